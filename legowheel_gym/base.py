@@ -1,0 +1,612 @@
+"""What every LegoWheel task shares: model building, the tire loop, actions, observations.
+
+A task (``legowheel_gym/tasks/*.py``) subclasses :class:`LegoWheelEnv` and supplies its terrain,
+its command or goal, its reward terms and its success test. See the task modules' docstrings
+for the per-task manual; this module documents the parts they share.
+
+Action (``Box(-1, 1, (12,))``, order :data:`legowheel_gym.robot.ACTUATORS`: 8 leg joints then
+4 wheels). Finite values outside [-1, 1] are clipped; a wrong shape, NaN or inf raises
+``ValueError``.
+
+* ``control_mode="torque"``: ``tau = a * 33.5 N m`` for each motor (the paper's interface).
+* ``control_mode="pd"``: legs track ``q* = q_stand + a * action_scale_rad`` (clipped to the
+  joint range) with ``tau = kp (q* - q) - kd qd``; wheels track ``w* = a * max_wheel_speed`` with
+  ``tau = kd_wheel (w* - w)``. The PD loop runs inside MuJoCo at the simulation rate (500 Hz),
+  and every torque saturates at 33.5 N m.
+
+Observation (flat ``float32`` vector; ``env.unwrapped.obs_layout`` maps names to slices):
+
+=================  ====  =========================================================
+name               size  content
+=================  ====  =========================================================
+gravity            3     unit gravity direction in the trunk frame (IMU)
+gyro               3     trunk angular velocity, trunk frame, rad/s (IMU)
+linvel             3     trunk linear velocity, trunk frame, m/s (state estimate)
+joint_pos          8     leg joint angles minus the standing posture, rad
+joint_vel          8     leg joint speeds, rad/s
+wheel_vel          4     wheel speeds, rad/s
+command            2/3   task command or goal (see the task)
+last_action        12    the previous action
+height_scan        45    (tasks with perception) trunk height above the terrain at a
+                         15 x 3 grid around the trunk (x -0.4..1.0 m, y -0.21/0/0.21 m,
+                         yaw-aligned) minus the standing height, m
+=================  ====  =========================================================
+
+Gaussian noise scaled by ``obs_noise`` (0 turns it off) is added per group.
+
+Privileged state (for an expert): ``env.unwrapped.model`` / ``.data`` (the live MuJoCo
+model and data), ``env.unwrapped.tires`` (the tire model, with its slip states and contact
+forces), ``env.unwrapped.terrain`` (dimensions and ``height(x, y)``), and
+``env.unwrapped.privileged_state()``, a dict of copies. ``get_full_state()`` /
+``set_full_state()`` save and restore everything a step depends on.
+
+Termination: the trunk tilts more than ``max_tilt_rad`` (``info["tipped"]``), the trunk touches
+the terrain (``info["body_contact"]``), or the simulation diverges (``info["diverged"]``: NaN or
+huge values; the step then returns the last good observation). Truncation comes from the time
+limit of the registration (``episode_duration_s * control_freq`` steps).
+
+Reward: ``sum(scale * term) * dt`` over the task's rate terms plus its event terms (success,
+termination) unscaled by ``dt``; every scaled term is in ``info`` as ``reward_<term>`` and they
+sum to the reward. ``info["energy_J"]`` is the episode's mechanical energy ``∫ Σ|τ·ω| dt``
+(integrated at the simulation rate), ``info["power_W"]`` its mean over the last step.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import mujoco
+import numpy as np
+from gymnasium import spaces, utils
+from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
+
+from legowheel_gym import robot
+from legowheel_gym.terrain import TERRAIN_CONAFFINITY, TERRAIN_CONTYPE, Terrain
+from legowheel_gym.tire import TireModel, TireParams
+
+__all__ = ["LegoWheelEnv"]
+
+_DEFAULT_CAMERA = {"distance": 2.2, "elevation": -20.0, "azimuth": 120.0, "lookat": np.array([0.0, 0.0, 0.2])}
+_BAD_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQACC,
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+)
+_OBS_NOISE_STD = {
+    "gravity": 0.02,
+    "gyro": 0.1,
+    "linvel": 0.05,
+    "joint_pos": 0.01,
+    "joint_vel": 0.5,
+    "wheel_vel": 0.5,
+    "command": 0.0,
+    "last_action": 0.0,
+    "height_scan": 0.01,
+}
+
+
+class LegoWheelEnv(MujocoEnv, utils.EzPickle):
+    """Base class of the LegoWheel tasks (see the module docstring for the shared manual).
+
+    Args (shared by every task):
+        control_mode: ``"pd"`` (joint position / wheel speed targets) or ``"torque"``.
+        control_freq: control rate, Hz; must divide the 500 Hz simulation rate.
+        friction: ground friction coefficient ``mu`` (tires and body), paper: 0.5.
+        tire_cx: longitudinal slip stiffness ``C_x`` of Eq. (7), N.
+        tire_cy: lateral slip stiffness ``C_y`` of Eq. (7), N/rad.
+        tire_relaxation_length: relaxation length of the slip states, m.
+        obs_noise: scale of the observation noise (0: none).
+        height_scan: include the height scan in the observation (``None``: the task's default).
+        reset_noise_scale: uniform noise on the initial leg angles, rad.
+        start_jitter_m: uniform noise on the start position (x and y), m.
+        heading_jitter_rad: uniform noise on the start heading, rad.
+        max_tilt_rad: trunk tilt from upright beyond which the episode ends as tipped.
+        kp_joint, kd_joint: leg PD gains in ``"pd"`` mode, N m/rad and N m s/rad.
+        kd_wheel: wheel speed gain in ``"pd"`` mode, N m s/rad (paper: 1).
+        action_scale_rad: leg target range around the standing posture in ``"pd"`` mode.
+        max_wheel_speed: wheel speed target at ``a = 1`` in ``"pd"`` mode, rad/s.
+        episode_duration_s: episode length used by the registered time limit, s.
+        reward_scales: overrides of the task's reward scales (unknown names raise).
+        render_mode, width, height, camera_name: as in Gymnasium's MuJoCo environments.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array", "depth_array"]}
+    sim_dt = 0.002
+    default_reward_scales: dict[str, float] = {}
+    event_terms: tuple[str, ...] = ()
+    default_height_scan = False
+    default_episode_duration_s = 20.0
+    command_size = 2
+
+    def __init__(
+        self,
+        control_mode: str = "pd",
+        control_freq: float = 50.0,
+        friction: float = 0.5,
+        tire_cx: float = 600.0,
+        tire_cy: float = 500.0,
+        tire_relaxation_length: float = 0.05,
+        obs_noise: float = 1.0,
+        height_scan: bool | None = None,
+        reset_noise_scale: float = 0.02,
+        start_jitter_m: float = 0.05,
+        heading_jitter_rad: float = 0.05,
+        max_tilt_rad: float = 1.0,
+        kp_joint: float = 40.0,
+        kd_joint: float = 1.0,
+        kd_wheel: float = 1.0,
+        action_scale_rad: float = 0.5,
+        max_wheel_speed: float = 30.0,
+        episode_duration_s: float | None = None,
+        reward_scales: dict[str, float] | None = None,
+        render_mode: str | None = None,
+        width: int = 640,
+        height: int = 480,
+        camera_name: str | None = "track",
+        _terrain: Terrain | None = None,
+        _task_kwargs: dict[str, Any] | None = None,
+    ) -> None:
+        task_kwargs = dict(_task_kwargs or {})
+        if _terrain is None:
+            raise TypeError("LegoWheelEnv is a base class: build a task (legowheel_gym.tasks)")
+        utils.EzPickle.__init__(
+            self, control_mode=control_mode, control_freq=control_freq, friction=friction,
+            tire_cx=tire_cx, tire_cy=tire_cy, tire_relaxation_length=tire_relaxation_length,
+            obs_noise=obs_noise, height_scan=height_scan, reset_noise_scale=reset_noise_scale,
+            start_jitter_m=start_jitter_m, heading_jitter_rad=heading_jitter_rad,
+            max_tilt_rad=max_tilt_rad, kp_joint=kp_joint, kd_joint=kd_joint, kd_wheel=kd_wheel,
+            action_scale_rad=action_scale_rad, max_wheel_speed=max_wheel_speed,
+            episode_duration_s=episode_duration_s, reward_scales=reward_scales,
+            render_mode=render_mode, width=width, height=height, camera_name=camera_name,
+            **task_kwargs,
+        )
+        if control_mode not in ("pd", "torque"):
+            raise ValueError(f"control_mode must be 'pd' or 'torque', got {control_mode!r}")
+        sim_hz = 1.0 / self.sim_dt
+        if not (isinstance(control_freq, (int, float)) and control_freq > 0):
+            raise ValueError(f"control_freq must be a positive number of Hz, got {control_freq!r}")
+        n_sub = int(round(sim_hz / control_freq))
+        if n_sub < 1 or abs(n_sub * control_freq - sim_hz) > 1e-6 * sim_hz:
+            raise ValueError(
+                f"control_freq={control_freq} Hz must divide the {sim_hz:.0f} Hz simulation rate "
+                f"(e.g. 25, 50, 100, 250, 500)"
+            )
+        for name, value in dict(friction=friction, kp_joint=kp_joint, kd_joint=kd_joint,
+                                kd_wheel=kd_wheel, action_scale_rad=action_scale_rad,
+                                max_wheel_speed=max_wheel_speed, obs_noise=obs_noise,
+                                reset_noise_scale=reset_noise_scale, start_jitter_m=start_jitter_m,
+                                heading_jitter_rad=heading_jitter_rad, max_tilt_rad=max_tilt_rad).items():
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        self.control_mode = control_mode
+        self.control_freq = float(control_freq)
+        self.friction = float(friction)
+        self.tire_params = TireParams(
+            cx_N=tire_cx, cy_N_per_rad=tire_cy, mu=friction, relaxation_length_m=tire_relaxation_length
+        )
+        self.obs_noise = float(obs_noise)
+        self.use_height_scan = self.default_height_scan if height_scan is None else bool(height_scan)
+        self.reset_noise_scale = reset_noise_scale
+        self.start_jitter_m = start_jitter_m
+        self.heading_jitter_rad = heading_jitter_rad
+        self.max_tilt_rad = max_tilt_rad
+        self.kp_joint, self.kd_joint, self.kd_wheel = kp_joint, kd_joint, kd_wheel
+        self.action_scale_rad = action_scale_rad
+        self.max_wheel_speed = max_wheel_speed
+        self.episode_duration_s = float(episode_duration_s or self.default_episode_duration_s)
+        self.reward_scales = dict(self.default_reward_scales)
+        for k, v in (reward_scales or {}).items():
+            if k not in self.reward_scales:
+                raise ValueError(f"unknown reward term {k!r}; known: {sorted(self.reward_scales)}")
+            self.reward_scales[k] = float(v)
+        self.terrain: Terrain = _terrain
+        self.camera_name_ = camera_name
+
+        # MujocoEnv builds the model through _initialize_simulation (overridden below).
+        self.metadata = {**type(self).metadata, "render_fps": int(round(control_freq))}
+        MujocoEnv.__init__(
+            self, str(robot.ASSET_PATH), n_sub, observation_space=None, render_mode=render_mode,
+            width=width, height=height, camera_name=camera_name,
+            default_camera_config=None if camera_name else _DEFAULT_CAMERA,
+            visual_options={mujoco.mjtVisFlag.mjVIS_CONTACTPOINT: False},
+        )
+        self._bind()
+        obs_size = self.obs_layout_size()
+        self.observation_space = spaces.Box(-np.inf, np.inf, (obs_size,), dtype=np.float32)
+
+    # -- construction ------------------------------------------------------------------------
+    def _initialize_simulation(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
+        spec = robot.load_spec(self.fullpath)
+        spec.option.timestep = self.sim_dt
+        for g in spec.geoms:
+            if g.condim == 3 and g.contype != TERRAIN_CONTYPE:
+                g.friction = [self.friction, 0.005, 0.0001]
+        self._add_scenery(spec)
+        self.terrain.build(spec, self.friction)
+        if self.control_mode == "pd":
+            self._set_pd_actuators(spec)
+        spec.visual.global_.offwidth = max(640, self.width)
+        spec.visual.global_.offheight = max(480, self.height)
+        model = spec.compile()
+        return model, mujoco.MjData(model)
+
+    @staticmethod
+    def _add_scenery(spec: mujoco.MjSpec) -> None:
+        tex = spec.add_texture()
+        tex.name, tex.type, tex.builtin = "grid", mujoco.mjtTexture.mjTEXTURE_2D, mujoco.mjtBuiltin.mjBUILTIN_CHECKER
+        tex.width = tex.height = 256
+        tex.rgb1, tex.rgb2 = [0.78, 0.80, 0.82], [0.68, 0.70, 0.72]
+        ground = spec.add_material()
+        ground.name = "ground"
+        ground.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "grid"
+        ground.texrepeat = [10, 10]
+        ground.texuniform = True
+        obstacle = spec.add_material()
+        obstacle.name, obstacle.rgba = "obstacle", [0.55, 0.50, 0.45, 1.0]
+        sky = spec.add_texture()
+        sky.name, sky.type, sky.builtin = "sky", mujoco.mjtTexture.mjTEXTURE_SKYBOX, mujoco.mjtBuiltin.mjBUILTIN_GRADIENT
+        sky.width = sky.height = 128
+        sky.rgb1, sky.rgb2 = [0.6, 0.75, 0.9], [0.95, 0.95, 0.95]
+        light = spec.worldbody.add_light()
+        light.pos, light.dir = [0, 0, 4], [0, 0.3, -1]
+        light.castshadow = False
+        light.mode = mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM
+
+    def _set_pd_actuators(self, spec: mujoco.MjSpec) -> None:
+        for act in spec.actuators:
+            forcerange = list(act.forcerange)
+            if act.name in robot.WHEEL_JOINTS:
+                act.set_to_velocity(kv=self.kd_wheel)
+            else:
+                act.set_to_position(kp=self.kp_joint, kv=self.kd_joint)
+            act.ctrllimited = False
+            act.forcelimited = True
+            act.forcerange = forcerange
+
+    def _set_action_space(self) -> spaces.Box:
+        self.action_space = spaces.Box(-1.0, 1.0, (len(robot.ACTUATORS),), dtype=np.float32)
+        return self.action_space
+
+    def _bind(self) -> None:
+        """Look up ids and addresses once; allocate buffers once."""
+        m = self.model
+        self.info = robot.vehicle_info(m)
+        self.tires = TireModel(m, list(robot.LEGS), self.tire_params)
+        self.trunk_id = m.body(robot.TRUNK_BODY).id
+        self.trunk_geom = m.geom(robot.TRUNK_BODY).id
+        self.terrain_geoms = {i for i in range(m.ngeom) if m.geom_contype[i] == TERRAIN_CONTYPE
+                              and m.geom_conaffinity[i] == TERRAIN_CONAFFINITY}
+        self.leg_qadr = np.array([m.joint(j).qposadr[0] for j in robot.LEG_JOINTS])
+        self.leg_dadr = np.array([m.joint(j).dofadr[0] for j in robot.LEG_JOINTS])
+        self.wheel_dadr = np.array([m.joint(j).dofadr[0] for j in robot.WHEEL_JOINTS])
+        self.wheel_qadr = np.array([m.joint(j).qposadr[0] for j in robot.WHEEL_JOINTS])
+        act_order = [m.actuator(a).id for a in robot.ACTUATORS]
+        if act_order != list(range(m.nu)):
+            raise RuntimeError("actuators in the MJCF are not in robot.ACTUATORS order")
+        self._gyro = slice(m.sensor("imu_gyro").adr[0], m.sensor("imu_gyro").adr[0] + 3)
+        self._vel = slice(m.sensor("imu_vel").adr[0], m.sensor("imu_vel").adr[0] + 3)
+        self.stand_key = m.key("stand").id
+        self.wheel_site_ids = [m.site(f"{leg}_wheel_center").id for leg in robot.LEGS]
+        self._last_action = np.zeros(m.nu)
+        self._energy = 0.0
+        self._step_energy = 0.0
+        self._power_buf = np.zeros(m.nu)
+        self._last_obs: np.ndarray | None = None
+        self._time0 = 0.0
+        self._steps = 0
+        self._start_xy = np.zeros(2)
+        gx, gy = np.meshgrid(np.linspace(-0.4, 1.0, 15), np.array([-0.21, 0.0, 0.21]), indexing="ij")
+        self._scan_local = np.stack([gx.ravel(), gy.ravel()], axis=1)
+        sizes = {
+            "gravity": 3, "gyro": 3, "linvel": 3, "joint_pos": 8, "joint_vel": 8, "wheel_vel": 4,
+            "command": self.command_size, "last_action": m.nu,
+        }
+        if self.use_height_scan:
+            sizes["height_scan"] = len(self._scan_local)
+        self.obs_layout: dict[str, slice] = {}
+        i = 0
+        for name, n in sizes.items():
+            self.obs_layout[name] = slice(i, i + n)
+            i += n
+        self._noise_std = np.concatenate([np.full(n, _OBS_NOISE_STD[k]) for k, n in sizes.items()])
+
+    def obs_layout_size(self) -> int:
+        """Length of the observation vector."""
+        return max(s.stop for s in self.obs_layout.values())
+
+    # -- actions -----------------------------------------------------------------------------
+    def _check_action(self, action: Any) -> np.ndarray:
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (self.model.nu,):
+            raise ValueError(f"action has shape {a.shape}, expected ({self.model.nu},)")
+        if not np.all(np.isfinite(a)):
+            bad = "NaN" if np.isnan(a).any() else "inf"
+            idx = np.flatnonzero(~np.isfinite(a)).tolist()
+            raise ValueError(f"action contains {bad} at indices {idx} (actuators {[robot.ACTUATORS[i] for i in idx]})")
+        return np.clip(a, -1.0, 1.0)
+
+    def action_to_ctrl(self, a: np.ndarray) -> np.ndarray:
+        """Map a normalised action in [-1, 1]^12 to MuJoCo ``ctrl`` for the control mode."""
+        if self.control_mode == "torque":
+            return a * self.info.torque_limit_Nm
+        q = self.info.default_leg_qpos + a[:8] * self.action_scale_rad
+        q = np.clip(q, self.info.joint_range[:, 0], self.info.joint_range[:, 1])
+        return np.concatenate([q, a[8:] * self.max_wheel_speed])
+
+    # -- simulation --------------------------------------------------------------------------
+    def _step_mujoco_simulation(self, ctrl: np.ndarray, n_frames: int) -> None:
+        m, d, tires = self.model, self.data, self.tires
+        d.ctrl[:] = ctrl
+        buf = self._power_buf
+        energy = 0.0
+        for _ in range(n_frames):
+            mujoco.mj_step1(m, d)
+            tires.apply(d)
+            mujoco.mj_step2(m, d)
+            tires.record_normal_forces(d)
+            np.multiply(d.actuator_force, d.actuator_velocity, out=buf)
+            energy += float(np.abs(buf).sum())
+        self._step_energy = energy * m.opt.timestep
+        self._energy += self._step_energy
+
+    def _warning_counts(self) -> tuple[int, ...]:
+        return tuple(int(self.data.warning[w].number) for w in _BAD_WARNINGS)
+
+    def _diverged(self, warnings_before: tuple[int, ...]) -> bool:
+        d = self.data
+        if self._warning_counts() != warnings_before:
+            return True
+        return not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel)) and np.abs(d.qvel).max() < 1e4)
+
+    def step(self, action: Any):
+        a = self._check_action(action)
+        before = self._warning_counts()
+        prev_xy = self.data.qpos[0:2].copy()
+        self.do_simulation(self.action_to_ctrl(a), self.frame_skip)
+        self._steps += 1
+        if self._diverged(before):
+            self.tires.reset()
+            obs = self._last_obs.copy()
+            info = {"diverged": True, "tipped": False, "body_contact": False, "success": False,
+                    "energy_J": self._energy, "time_s": self._steps * self.dt}
+            info.update({f"reward_{k}": 0.0 for k in self.reward_scales})
+            return obs, 0.0, True, False, info
+        tipped = self._tipped()
+        body_contact = self._body_contact()
+        terminated = tipped or body_contact
+        self._task_update()
+        terms = self._reward_terms(a, prev_xy, terminated)
+        self._task_advance()
+        rewards = {}
+        for k, v in terms.items():
+            scale = self.reward_scales[k]
+            rewards[f"reward_{k}"] = scale * v if k in self.event_terms else scale * v * self.dt
+        reward = float(sum(rewards.values()))
+        self._last_action = a
+        obs = self._get_obs()
+        info = self._get_info(tipped=tipped, body_contact=body_contact)
+        info.update(rewards)
+        if self.render_mode == "human":
+            self.render()
+        return obs, reward, terminated, False, info
+
+    # -- state -------------------------------------------------------------------------------
+    def trunk_rotation(self) -> np.ndarray:
+        """Rotation matrix of the trunk (world from trunk), 3 x 3."""
+        return self.data.xmat[self.trunk_id].reshape(3, 3)
+
+    def roll_pitch_yaw(self) -> tuple[float, float, float]:
+        """Trunk roll, pitch, yaw (ZYX Euler angles), rad."""
+        R = self.trunk_rotation()
+        roll = math.atan2(R[2, 1], R[2, 2])
+        pitch = -math.asin(max(-1.0, min(1.0, R[2, 0])))
+        yaw = math.atan2(R[1, 0], R[0, 0])
+        return roll, pitch, yaw
+
+    def _tipped(self) -> bool:
+        return bool(self.trunk_rotation()[2, 2] < math.cos(self.max_tilt_rad))
+
+    def _body_contact(self) -> bool:
+        d = self.data
+        if d.ncon == 0:
+            return False
+        geoms = d.contact.geom
+        hits = (geoms == self.trunk_geom).any(axis=1)
+        for g1, g2 in geoms[hits].tolist():
+            other = g2 if g1 == self.trunk_geom else g1
+            if other in self.terrain_geoms:
+                return True
+        return False
+
+    def wheel_positions(self) -> np.ndarray:
+        """World positions of the 4 wheel centres, (4, 3)."""
+        return self.data.site_xpos[self.wheel_site_ids].copy()
+
+    def privileged_state(self) -> dict[str, Any]:
+        """Copies of what only a simulator (or an expert) knows; see the module docstring."""
+        d = self.data
+        return {
+            "time_s": self._steps * self.dt,
+            "qpos": d.qpos.copy(),
+            "qvel": d.qvel.copy(),
+            "base_pos": d.qpos[0:3].copy(),
+            "base_quat": d.qpos[3:7].copy(),
+            "base_linvel_world": d.qvel[0:3].copy(),
+            "base_angvel_body": d.qvel[3:6].copy(),
+            "leg_qpos": d.qpos[self.leg_qadr].copy(),
+            "leg_qvel": d.qvel[self.leg_dadr].copy(),
+            "wheel_qvel": d.qvel[self.wheel_dadr].copy(),
+            "wheel_pos": self.wheel_positions(),
+            "wheel_normal_force_N": self.tires.fz,
+            "tire_fx_N": self.tires.fx,
+            "tire_fy_N": self.tires.fy,
+            "slip_ratio": self.tires.slip_ratio,
+            "slip_angle": self.tires.slip_angle,
+            "actuator_force_Nm": d.actuator_force.copy(),
+            "command": self.command_vector(),
+            "terrain": self.terrain.as_dict(),
+            "tire_params": self.tire_params.as_dict(),
+        }
+
+    def get_full_state(self) -> dict[str, Any]:
+        """Everything the next step depends on (MuJoCo, tires, task), for exact restore."""
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        mj = np.empty(mujoco.mj_stateSize(self.model, spec))
+        mujoco.mj_getState(self.model, self.data, mj, spec)
+        return {"mujoco": mj, "tires": self.tires.get_state(), "last_action": self._last_action.copy(),
+                "energy_J": self._energy, "steps": self._steps, "task": self._get_task_state(),
+                "start_xy": self._start_xy.copy()}
+
+    def set_full_state(self, state: dict[str, Any]) -> None:
+        """Restore a state returned by :meth:`get_full_state`."""
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        mujoco.mj_setState(self.model, self.data, np.asarray(state["mujoco"]), spec)
+        mujoco.mj_forward(self.model, self.data)
+        self.tires.set_state(state["tires"])
+        self._last_action = np.array(state["last_action"], dtype=float)
+        self._energy = float(state["energy_J"])
+        self._steps = int(state["steps"])
+        self._start_xy = np.array(state["start_xy"], dtype=float)
+        self._set_task_state(state["task"])
+        self._last_obs = self._get_obs(noise=False)
+
+    # -- reset -------------------------------------------------------------------------------
+    def reset_model(self) -> np.ndarray:
+        m, d = self.model, self.data
+        rng = self.np_random
+        mujoco.mj_resetDataKeyframe(m, d, self.stand_key)
+        j = self.start_jitter_m
+        x, y = rng.uniform(-j, j, 2) + self._start_offset()
+        yaw = rng.uniform(-self.heading_jitter_rad, self.heading_jitter_rad)
+        d.qpos[self.leg_qadr] += rng.uniform(-self.reset_noise_scale, self.reset_noise_scale, 8)
+        self.place_robot(x, y, yaw)
+        self.tires.reset()
+        self._last_action = np.zeros(m.nu)
+        self._energy = 0.0
+        self._step_energy = 0.0
+        self._steps = 0
+        self._start_xy = d.qpos[0:2].copy()
+        self._task_reset()
+        return self._get_obs()
+
+    def _start_offset(self) -> np.ndarray:
+        return np.zeros(2)
+
+    def place_robot(self, x: float, y: float, yaw: float) -> None:
+        """Put the trunk at (x, y) with heading ``yaw``, its wheels resting on the terrain.
+
+        The leg angles in ``data.qpos`` are kept; the trunk height is chosen so that the lowest
+        wheel touches the terrain below it.
+        """
+        d = self.data
+        d.qpos[0:3] = [x, y, 0.0]
+        d.qpos[3:7] = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+        d.qvel[:] = 0.0
+        mujoco.mj_kinematics(self.model, d)
+        wheels = d.site_xpos[self.wheel_site_ids]
+        ground = self.terrain.height(wheels[:, 0], wheels[:, 1])
+        d.qpos[2] = float(np.max(ground - wheels[:, 2])) + self.info.wheel_radius_m
+        mujoco.mj_forward(self.model, d)
+
+    # -- observation -------------------------------------------------------------------------
+    def _get_obs(self, noise: bool = True) -> np.ndarray:
+        d = self.data
+        R = self.trunk_rotation()
+        parts = [
+            -R[2, :],
+            d.sensordata[self._gyro],
+            d.sensordata[self._vel],
+            d.qpos[self.leg_qadr] - self.info.default_leg_qpos,
+            d.qvel[self.leg_dadr],
+            d.qvel[self.wheel_dadr],
+            self._task_obs(),
+            self._last_action,
+        ]
+        if self.use_height_scan:
+            parts.append(self.height_scan())
+        obs = np.concatenate(parts)
+        if noise and self.obs_noise > 0:
+            obs = obs + self.np_random.normal(size=obs.shape) * self._noise_std * self.obs_noise
+        obs = obs.astype(np.float32)
+        self._last_obs = obs
+        return obs
+
+    def height_scan(self) -> np.ndarray:
+        """Trunk height above the terrain at the scan grid, minus the standing height, m."""
+        _, _, yaw = self.roll_pitch_yaw()
+        c, s = math.cos(yaw), math.sin(yaw)
+        base = self.data.qpos[0:3]
+        px = base[0] + c * self._scan_local[:, 0] - s * self._scan_local[:, 1]
+        py = base[1] + s * self._scan_local[:, 0] + c * self._scan_local[:, 1]
+        return base[2] - self.terrain.height(px, py) - self.info.standing_height_m
+
+    def _get_info(self, tipped: bool, body_contact: bool) -> dict[str, Any]:
+        d = self.data
+        roll, pitch, yaw = self.roll_pitch_yaw()
+        info = {
+            "time_s": self._steps * self.dt,
+            "x_position": float(d.qpos[0]),
+            "y_position": float(d.qpos[1]),
+            "distance_m": float(d.qpos[0] - self._start_xy[0]),
+            "roll": roll,
+            "pitch": pitch,
+            "yaw": yaw,
+            "tipped": tipped,
+            "body_contact": body_contact,
+            "diverged": False,
+            "energy_J": self._energy,
+            "power_W": self._step_energy / self.dt,
+            "torque_Nm": d.actuator_force.copy(),
+            "wheel_normal_force_N": self.tires.fz,
+        }
+        info.update(self._task_info())
+        return info
+
+    def _get_reset_info(self) -> dict[str, Any]:
+        info = self._get_info(tipped=False, body_contact=False)
+        info.update({f"reward_{k}": 0.0 for k in self.reward_scales})
+        return info
+
+    # -- task hooks --------------------------------------------------------------------------
+    def _task_reset(self) -> None:
+        """Sample the task's command or goal with ``self.np_random``."""
+
+    def _task_update(self) -> None:
+        """Update task state after the physics of a step, before the reward (latched flags)."""
+
+    def _task_advance(self) -> None:
+        """Advance the task after the reward of a step (e.g. resample a command)."""
+
+    def _task_obs(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def command_vector(self) -> np.ndarray:
+        """The current command or goal, as in the observation (noise-free)."""
+        return self._task_obs()
+
+    def _task_info(self) -> dict[str, Any]:
+        raise NotImplementedError
+
+    def _reward_terms(self, action: np.ndarray, prev_xy: np.ndarray, terminated: bool) -> dict[str, float]:
+        raise NotImplementedError
+
+    def _get_task_state(self) -> dict[str, Any]:
+        return {}
+
+    def _set_task_state(self, state: dict[str, Any]) -> None:
+        pass
+
+    # shared reward terms ----------------------------------------------------------------------
+    def _common_penalties(self, action: np.ndarray) -> dict[str, float]:
+        d = self.data
+        gyro = d.sensordata[self._gyro]
+        vel = d.sensordata[self._vel]
+        R = self.trunk_rotation()
+        return {
+            "lin_vel_z": float(vel[2] ** 2),
+            "ang_vel_xy": float(gyro[0] ** 2 + gyro[1] ** 2),
+            "orientation": float(R[2, 0] ** 2 + R[2, 1] ** 2),
+            "energy": self._step_energy / self.dt,
+            "action_rate": float(np.sum((action - self._last_action) ** 2)),
+        }

@@ -1,0 +1,173 @@
+"""``LegoWheel-Flat-v0``: track random (vx, wz) commands on flat ground (paper Fig. 4).
+
+Command (``obs["command"]``, 2): commanded forward speed ``vx`` (m/s, trunk heading frame) and
+yaw rate ``wz`` (rad/s). A new command is drawn every ``command_period_s`` seconds, uniformly
+from ``vx_range`` x ``wz_range``; with probability ``zero_command_prob`` it is (0, 0).
+
+Reward terms (``info["reward_<term>"]``; rate terms are multiplied by the step ``dt``):
+
+===================  =======  =================================================================
+term                 scale    value
+===================  =======  =================================================================
+tracking_lin_vel     1.0      ``exp(-((vx - vx*)^2 + vy^2) / tracking_sigma)``
+tracking_ang_vel     0.5      ``exp(-(wz - wz*)^2 / tracking_sigma)``
+lin_vel_z            -0.5     ``vz^2`` (trunk frame)
+ang_vel_xy           -0.05    ``wx^2 + wy^2`` (trunk frame)
+orientation          -5.0     squared horizontal components of the trunk's up axis
+energy               -0.002   mechanical power ``Σ|τ·ω|``, W
+action_rate          -0.01    ``|a - a_prev|^2``
+termination          -10.0    event: 1 on the step that tips or touches the body down
+===================  =======  =================================================================
+
+Success (``info["success"]``): at the end of the episode (``episode_duration_s``, default 20 s),
+the RMS tracking errors over the episode are below ``success_vx_rms`` (m/s) and
+``success_wz_rms`` (rad/s) and the episode did not terminate. ``info`` also reports
+``command`` (current), ``vx``/``wz`` (measured) and ``rms_vx_error``/``rms_wz_error``.
+
+Arguments: those of :class:`legowheel_gym.base.LegoWheelEnv` and the ones above.
+
+Version history: v0, first release.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from legowheel_gym.base import LegoWheelEnv
+from legowheel_gym.terrain import Flat
+
+__all__ = ["FlatEnv"]
+
+
+class FlatEnv(LegoWheelEnv):
+    """Velocity-command tracking on flat ground; see the module docstring."""
+
+    default_reward_scales = {
+        "tracking_lin_vel": 1.0,
+        "tracking_ang_vel": 0.5,
+        "lin_vel_z": -0.5,
+        "ang_vel_xy": -0.05,
+        "orientation": -5.0,
+        "energy": -0.002,
+        "action_rate": -0.01,
+        "termination": -10.0,
+    }
+    event_terms = ("termination",)
+    default_episode_duration_s = 20.0
+    command_size = 2
+
+    def __init__(
+        self,
+        vx_range: tuple[float, float] = (-1.0, 1.0),
+        wz_range: tuple[float, float] = (-2.5, 2.5),
+        command_period_s: float = 4.0,
+        zero_command_prob: float = 0.1,
+        tracking_sigma: float = 0.25,
+        success_vx_rms: float = 0.25,
+        success_wz_rms: float = 0.5,
+        **kwargs: Any,
+    ) -> None:
+        for name, rng in (("vx_range", vx_range), ("wz_range", wz_range)):
+            if len(rng) != 2 or not rng[0] <= rng[1] or not all(map(math.isfinite, rng)):
+                raise ValueError(f"{name} must be (low, high) with low <= high, got {rng!r}")
+        if command_period_s <= 0:
+            raise ValueError(f"command_period_s must be > 0, got {command_period_s}")
+        if not 0 <= zero_command_prob <= 1:
+            raise ValueError(f"zero_command_prob must be in [0, 1], got {zero_command_prob}")
+        self.vx_range = tuple(float(v) for v in vx_range)
+        self.wz_range = tuple(float(v) for v in wz_range)
+        self.command_period_s = float(command_period_s)
+        self.zero_command_prob = float(zero_command_prob)
+        self.tracking_sigma = float(tracking_sigma)
+        self.success_vx_rms = float(success_vx_rms)
+        self.success_wz_rms = float(success_wz_rms)
+        self._command = np.zeros(2)
+        task_kwargs = dict(
+            vx_range=vx_range, wz_range=wz_range, command_period_s=command_period_s,
+            zero_command_prob=zero_command_prob, tracking_sigma=tracking_sigma,
+            success_vx_rms=success_vx_rms, success_wz_rms=success_wz_rms,
+        )
+        super().__init__(_terrain=Flat(), _task_kwargs=task_kwargs, **kwargs)
+
+    # -- command -----------------------------------------------------------------------------
+    def set_command(self, vx: float, wz: float, hold: bool = True) -> None:
+        """Override the command (e.g. for scripted experiments); ``hold`` stops resampling."""
+        self._command = np.array([vx, wz], dtype=float)
+        if hold:
+            self._next_resample = math.inf
+
+    def _sample_command(self) -> None:
+        rng = self.np_random
+        if rng.uniform() < self.zero_command_prob:
+            self._command = np.zeros(2)
+        else:
+            self._command = np.array([rng.uniform(*self.vx_range), rng.uniform(*self.wz_range)])
+
+    def _task_reset(self) -> None:
+        self._sample_command()
+        self._next_resample = self.command_period_s
+        self._sq_err = np.zeros(2)
+        self._terminated = False
+
+    def _task_update(self) -> None:
+        vx, wz = self.measured_velocity()
+        self._sq_err += (np.array([vx, wz]) - self._command) ** 2
+
+    def _task_advance(self) -> None:
+        if self._steps * self.dt >= self._next_resample - 1e-9:
+            self._sample_command()
+            self._next_resample += self.command_period_s
+
+    def measured_velocity(self) -> tuple[float, float]:
+        """Forward speed in the heading frame (m/s) and world yaw rate (rad/s) of the trunk."""
+        d = self.data
+        _, _, yaw = self.roll_pitch_yaw()
+        vx = math.cos(yaw) * d.qvel[0] + math.sin(yaw) * d.qvel[1]
+        wz = float(self.trunk_rotation()[2] @ d.qvel[3:6])
+        return float(vx), wz
+
+    def _task_obs(self) -> np.ndarray:
+        return self._command.copy()
+
+    def _get_task_state(self) -> dict[str, Any]:
+        return {"command": self._command.copy(), "next_resample": self._next_resample,
+                "sq_err": self._sq_err.copy(), "terminated": self._terminated}
+
+    def _set_task_state(self, state: dict[str, Any]) -> None:
+        self._command = np.array(state["command"], dtype=float)
+        self._next_resample = float(state["next_resample"])
+        self._sq_err = np.array(state["sq_err"], dtype=float)
+        self._terminated = bool(state["terminated"])
+
+    # -- reward and status -------------------------------------------------------------------
+    def _reward_terms(self, action, prev_xy, terminated):
+        d = self.data
+        vx, wz = self.measured_velocity()
+        _, _, yaw = self.roll_pitch_yaw()
+        vy = -math.sin(yaw) * d.qvel[0] + math.cos(yaw) * d.qvel[1]
+        self._terminated = self._terminated or terminated
+        terms = {
+            "tracking_lin_vel": math.exp(-((vx - self._command[0]) ** 2 + vy**2) / self.tracking_sigma),
+            "tracking_ang_vel": math.exp(-((wz - self._command[1]) ** 2) / self.tracking_sigma),
+        }
+        terms.update(self._common_penalties(action))
+        terms["termination"] = float(terminated)
+        return terms
+
+    def _task_info(self) -> dict[str, Any]:
+        n = max(self._steps, 1)
+        rms = np.sqrt(self._sq_err / n)
+        done = self._steps * self.dt >= self.episode_duration_s - 0.5 * self.dt
+        vx, wz = self.measured_velocity()
+        return {
+            "command": self._command.copy(),
+            "vx": vx,
+            "wz": wz,
+            "rms_vx_error": float(rms[0]),
+            "rms_wz_error": float(rms[1]),
+            "success": bool(done and not self._terminated and rms[0] < self.success_vx_rms
+                            and rms[1] < self.success_wz_rms),
+        }

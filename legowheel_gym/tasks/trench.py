@@ -1,0 +1,68 @@
+"""``LegoWheel-Trench-v0``: cross a ditch as long as the wheel diameter (paper Fig. 7).
+
+Terrain: a trench ``length_m`` (0.15 m) long in the driving direction and ``depth_m`` (0.2 m)
+deep, across the whole ground, its near edge ``start_x_m`` (1 m) ahead of the start. A wheel
+that rolls into it drops in whole: it has to be lifted over (the paper's trajectory mode).
+The height scan is on by default.
+
+Flags in ``info``: ``entrapped`` (latched) is set when a wheel centre over the trench sinks more
+than ``entrapment_depth_m`` (3 cm) below its rolling height on the edges; ``crossed`` when every
+wheel centre is past the far edge by a wheel radius. Success: crossed and never entrapped.
+Reward, command and the other arguments: see :mod:`legowheel_gym.tasks.goal` and
+:class:`legowheel_gym.base.LegoWheelEnv`.
+
+Version history: v0, first release.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from legowheel_gym.tasks.goal import GoalTaskEnv
+from legowheel_gym.terrain import Trench
+
+__all__ = ["TrenchEnv"]
+
+
+class TrenchEnv(GoalTaskEnv):
+    """The 0.15 m trench; see the module docstring."""
+
+    default_episode_duration_s = 20.0
+    default_height_scan = True
+
+    def __init__(
+        self,
+        start_x_m: float = 1.0,
+        length_m: float = 0.15,
+        depth_m: float = 0.20,
+        entrapment_depth_m: float = 0.03,
+        target_speed: float = 0.3,
+        goal_margin_m: float = 1.0,
+        **kwargs: Any,
+    ) -> None:
+        terrain = Trench(start_x_m=start_x_m, length_m=length_m, depth_m=depth_m)
+        if not entrapment_depth_m > 0:
+            raise ValueError(f"entrapment_depth_m must be > 0, got {entrapment_depth_m!r}")
+        self.entrapment_depth_m = float(entrapment_depth_m)
+        self._init_goal(target_speed, goal_margin_m)
+        task_kwargs = dict(start_x_m=start_x_m, length_m=length_m, depth_m=depth_m,
+                           entrapment_depth_m=entrapment_depth_m, target_speed=target_speed,
+                           goal_margin_m=goal_margin_m)
+        super().__init__(_terrain=terrain, _task_kwargs=task_kwargs, **kwargs)
+
+    def _task_reset(self) -> None:
+        super()._task_reset()
+        self._flags = {"entrapped": False, "crossed": False}
+
+    def _update_flags(self) -> None:
+        wheels = self.wheel_positions()
+        t = self.terrain
+        over = (wheels[:, 0] > t.start_x_m) & (wheels[:, 0] < t.start_x_m + t.length_m)
+        sunk = wheels[:, 2] < self.info.wheel_radius_m - self.entrapment_depth_m
+        if (over & sunk).any():
+            self._flags["entrapped"] = True
+        if (wheels[:, 0] > t.feature_end_x + self.info.wheel_radius_m).all():
+            self._flags["crossed"] = True
+
+    def _done_now(self) -> bool:
+        return self._flags["crossed"] and not self._flags["entrapped"]
