@@ -493,21 +493,31 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
     def _start_offset(self) -> np.ndarray:
         return np.zeros(2)
 
-    def place_robot(self, x: float, y: float, yaw: float) -> None:
-        """Put the trunk at (x, y) with heading ``yaw``, its wheels resting on the terrain.
+    def place_robot(self, x: float, y: float, yaw: float, pitch: float = 0.0) -> None:
+        """Put the trunk at (x, y) with heading ``yaw`` and ``pitch``, its wheels on the terrain.
 
-        The leg angles in ``data.qpos`` are kept; the trunk height is chosen so that the lowest
-        wheel touches the terrain below it.
+        The leg angles in ``data.qpos`` are kept. The trunk height is found from MuJoCo's exact
+        signed distances between the wheel and terrain geoms, so that the lowest wheel just
+        touches (also on inclines and step edges); velocities are zeroed.
         """
-        d = self.data
+        m, d = self.model, self.data
+        cy, sy, cp, sp = math.cos(yaw / 2), math.sin(yaw / 2), math.cos(pitch / 2), math.sin(pitch / 2)
         d.qpos[0:3] = [x, y, 0.0]
-        d.qpos[3:7] = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+        d.qpos[3:7] = [cy * cp, -sy * sp, cy * sp, sy * cp]  # yaw (z) then pitch (y)
         d.qvel[:] = 0.0
-        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_kinematics(m, d)
         wheels = d.site_xpos[self.wheel_site_ids]
         ground = self.terrain.height(wheels[:, 0], wheels[:, 1])
         d.qpos[2] = float(np.max(ground - wheels[:, 2])) + self.info.wheel_radius_m
-        mujoco.mj_forward(self.model, d)
+        wheel_geoms = [m.geom(f"{leg}_wheel").id for leg in robot.LEGS]
+        for _ in range(20):
+            mujoco.mj_kinematics(m, d)
+            gap = min(mujoco.mj_geomDistance(m, d, w, t, 1.0, None)
+                      for w in wheel_geoms for t in self.terrain_geoms)
+            if abs(gap) < 1e-7:
+                break
+            d.qpos[2] -= gap
+        mujoco.mj_forward(m, d)
 
     # -- observation -------------------------------------------------------------------------
     def _get_obs(self, noise: bool = True) -> np.ndarray:

@@ -115,18 +115,26 @@ def tire_step(
         phi = dt
     s = s * decay - vsx / sigma * phi
     alpha = alpha * decay - vsy / sigma * phi
-    blend = 1.0 - abs(vx) / params.low_speed_m_s
-    damping = params.low_speed_damping_Ns_per_m * blend if blend > 0.0 else 0.0
-    fx = params.cx_N * s - damping * vsx
-    fy = params.cy_N_per_rad * alpha - damping * vsy
     fmax = params.mu * fz
+    fx = params.cx_N * s
+    fy = params.cy_N_per_rad * alpha
     f = math.hypot(fx, fy)
-    if f > fmax:
+    if f > fmax:  # the patch slides: put the slip states back onto the cone (no wind-up)
         scale = fmax / f
-        fx *= scale
-        fy *= scale
         s *= scale
         alpha *= scale
+        fx *= scale
+        fy *= scale
+    blend = 1.0 - abs(vx) / params.low_speed_m_s
+    if blend > 0.0:
+        damping = params.low_speed_damping_Ns_per_m * blend
+        fx -= damping * vsx
+        fy -= damping * vsy
+        f = math.hypot(fx, fy)
+        if f > fmax:
+            scale = fmax / f
+            fx *= scale
+            fy *= scale
     return fx, fy, s, alpha
 
 
