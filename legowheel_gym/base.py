@@ -281,6 +281,9 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         self.leg_dadr = np.array([m.joint(j).dofadr[0] for j in robot.LEG_JOINTS])
         self.wheel_dadr = np.array([m.joint(j).dofadr[0] for j in robot.WHEEL_JOINTS])
         self.wheel_qadr = np.array([m.joint(j).qposadr[0] for j in robot.WHEEL_JOINTS])
+        self._pd_scale = np.array([self.action_scale_rad] * 8 + [self.max_wheel_speed] * 4)
+        self._ctrl_low = np.concatenate([self.info.joint_range[:, 0], np.full(4, -np.inf)])
+        self._ctrl_high = np.concatenate([self.info.joint_range[:, 1], np.full(4, np.inf)])
         act_order = [m.actuator(a).id for a in robot.ACTUATORS]
         if act_order != list(range(m.nu)):
             raise RuntimeError("actuators in the MJCF are not in robot.ACTUATORS order")
@@ -291,7 +294,12 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         self._last_action = np.zeros(m.nu)
         self._energy = 0.0
         self._step_energy = 0.0
-        self._power_buf = np.zeros(m.nu)
+        self._bad_warnings = np.array([int(w) for w in _BAD_WARNINGS])
+        self._cos_max_tilt = math.cos(self.max_tilt_rad)
+        dt = m.opt.timestep * self.frame_skip
+        self._reward_mult = {k: v if k in self.event_terms else v * dt for k, v in self.reward_scales.items()}
+        self._reward_names = {k: f"reward_{k}" for k in self.reward_scales}
+        self._rpy = (0.0, 0.0, 0.0)
         self._last_obs: np.ndarray | None = None
         self._time0 = 0.0
         self._steps = 0
@@ -330,34 +338,34 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         """Map a normalised action in [-1, 1]^12 to MuJoCo ``ctrl`` for the control mode."""
         if self.control_mode == "torque":
             return a * self.info.torque_limit_Nm
-        q = self.info.default_leg_qpos + a[:8] * self.action_scale_rad
-        q = np.clip(q, self.info.joint_range[:, 0], self.info.joint_range[:, 1])
-        return np.concatenate([q, a[8:] * self.max_wheel_speed])
+        ctrl = a * self._pd_scale
+        ctrl[:8] += self.info.default_leg_qpos
+        np.clip(ctrl, self._ctrl_low, self._ctrl_high, out=ctrl)
+        return ctrl
 
     # -- simulation --------------------------------------------------------------------------
     def _step_mujoco_simulation(self, ctrl: np.ndarray, n_frames: int) -> None:
         m, d, tires = self.model, self.data, self.tires
         d.ctrl[:] = ctrl
-        buf = self._power_buf
         energy = 0.0
         for _ in range(n_frames):
             mujoco.mj_step1(m, d)
             tires.apply(d)
             mujoco.mj_step2(m, d)
-            tires.record_normal_forces(d)
-            np.multiply(d.actuator_force, d.actuator_velocity, out=buf)
-            energy += float(np.abs(buf).sum())
+            energy += tires.record_normal_forces(d)
         self._step_energy = energy * m.opt.timestep
         self._energy += self._step_energy
 
-    def _warning_counts(self) -> tuple[int, ...]:
-        return tuple(int(self.data.warning[w].number) for w in _BAD_WARNINGS)
+    def _warning_counts(self) -> int:
+        return int(self.data.warning.number[self._bad_warnings].sum())
 
-    def _diverged(self, warnings_before: tuple[int, ...]) -> bool:
-        d = self.data
+    def _diverged(self, warnings_before: int) -> bool:
+        """MuJoCo flagged bad qpos/qvel/qacc (and reset itself), or velocities blew up."""
         if self._warning_counts() != warnings_before:
             return True
-        return not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel)) and np.abs(d.qvel).max() < 1e4)
+        v = self.data.qvel
+        speed2 = float(np.dot(v, v))  # NaN or inf anywhere makes this non-finite
+        return not speed2 < 1e8
 
     def step(self, action: Any):
         a = self._check_action(action)
@@ -365,6 +373,7 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         prev_xy = self.data.qpos[0:2].copy()
         self.do_simulation(self.action_to_ctrl(a), self.frame_skip)
         self._steps += 1
+        self._rpy = self.roll_pitch_yaw()
         if self._diverged(before):
             self.tires.reset()
             obs = self._last_obs.copy()
@@ -378,11 +387,9 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         self._task_update()
         terms = self._reward_terms(a, prev_xy, terminated)
         self._task_advance()
-        rewards = {}
-        for k, v in terms.items():
-            scale = self.reward_scales[k]
-            rewards[f"reward_{k}"] = scale * v if k in self.event_terms else scale * v * self.dt
-        reward = float(sum(rewards.values()))
+        mult, names = self._reward_mult, self._reward_names
+        rewards = {names[k]: mult[k] * v for k, v in terms.items()}
+        reward = sum(rewards.values())
         self._last_action = a
         obs = self._get_obs()
         info = self._get_info(tipped=tipped, body_contact=body_contact)
@@ -405,7 +412,7 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         return roll, pitch, yaw
 
     def _tipped(self) -> bool:
-        return bool(self.trunk_rotation()[2, 2] < math.cos(self.max_tilt_rad))
+        return bool(self.data.xmat[self.trunk_id, 8] < self._cos_max_tilt)
 
     def _body_contact(self) -> bool:
         d = self.data
@@ -468,6 +475,7 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         self._energy = float(state["energy_J"])
         self._steps = int(state["steps"])
         self._start_xy = np.array(state["start_xy"], dtype=float)
+        self._rpy = self.roll_pitch_yaw()
         self._set_task_state(state["task"])
         self._last_obs = self._get_obs(noise=False)
 
@@ -487,6 +495,7 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         self._step_energy = 0.0
         self._steps = 0
         self._start_xy = d.qpos[0:2].copy()
+        self._rpy = self.roll_pitch_yaw()
         self._task_reset()
         return self._get_obs()
 
@@ -534,7 +543,7 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
             self._last_action,
         ]
         if self.use_height_scan:
-            parts.append(self.height_scan())
+            parts.append(self.height_scan(self._rpy[2]))
         obs = np.concatenate(parts)
         if noise and self.obs_noise > 0:
             obs = obs + self.np_random.normal(size=obs.shape) * self._noise_std * self.obs_noise
@@ -542,9 +551,10 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         self._last_obs = obs
         return obs
 
-    def height_scan(self) -> np.ndarray:
+    def height_scan(self, yaw: float | None = None) -> np.ndarray:
         """Trunk height above the terrain at the scan grid, minus the standing height, m."""
-        _, _, yaw = self.roll_pitch_yaw()
+        if yaw is None:
+            yaw = self.roll_pitch_yaw()[2]
         c, s = math.cos(yaw), math.sin(yaw)
         base = self.data.qpos[0:3]
         px = base[0] + c * self._scan_local[:, 0] - s * self._scan_local[:, 1]
@@ -553,7 +563,7 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
 
     def _get_info(self, tipped: bool, body_contact: bool) -> dict[str, Any]:
         d = self.data
-        roll, pitch, yaw = self.roll_pitch_yaw()
+        roll, pitch, yaw = self._rpy
         info = {
             "time_s": self._steps * self.dt,
             "x_position": float(d.qpos[0]),

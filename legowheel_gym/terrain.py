@@ -22,6 +22,15 @@ TERRAIN_CONAFFINITY = 2
 _GROUND_HALF = 20.0  # half-size of the flat ground, m
 
 
+def _xy(x, y) -> tuple[np.ndarray, np.ndarray]:
+    """Float arrays of a common shape (no copy when they already are)."""
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if x.shape != y.shape:
+        x, y = np.broadcast_arrays(x, y)
+    return x, y
+
+
 class Terrain:
     """Base class: a terrain is flat ground plus a feature; subclasses add the feature."""
 
@@ -44,7 +53,7 @@ class Terrain:
     # -- geometry ----------------------------------------------------------------------------
     def height(self, x: np.ndarray | float, y: np.ndarray | float) -> np.ndarray:
         """Height (m) of the terrain's top surface at world (x, y); broadcasts like numpy."""
-        x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+        x, y = _xy(x, y)
         return np.zeros(x.shape)
 
     def build(self, spec: mujoco.MjSpec, friction: float) -> None:
@@ -140,7 +149,7 @@ class Slope(Terrain):
         return self._xs[3]
 
     def height(self, x, y):
-        x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+        x, y = _xy(x, y)
         x0, x1, x2, x3 = self._xs
         t = math.tan(math.radians(self.angle_deg))
         h_top = self.rise_m
@@ -194,7 +203,7 @@ class Trench(Terrain):
         return self.start_x_m + self.length_m
 
     def height(self, x, y):
-        x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+        x, y = _xy(x, y)
         inside = (x > self.start_x_m) & (x < self.start_x_m + self.length_m)
         return np.where(inside, -self.depth_m, 0.0)
 
@@ -253,7 +262,7 @@ class Stairs(Terrain):
         return self.landing_start_x
 
     def height(self, x, y):
-        x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+        x, y = _xy(x, y)
         k = np.floor((x - self.start_x_m) / self.run_m) + 1.0
         k = np.clip(k, 0.0, self.num_steps)
         end = self.landing_start_x + self.landing_m

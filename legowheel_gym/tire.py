@@ -35,6 +35,7 @@ from dataclasses import asdict, dataclass, fields
 
 import mujoco
 import numpy as np
+from numba import njit
 
 __all__ = ["TireParams", "tire_step", "TireModel"]
 
@@ -75,6 +76,49 @@ class TireParams:
         """The parameters as a plain dict (for ``info`` and metadata)."""
         return asdict(self)
 
+    def as_array(self) -> np.ndarray:
+        """``[C_x, C_y, mu, sigma, low-speed damping, low-speed limit]`` for the kernels."""
+        return np.array([self.cx_N, self.cy_N_per_rad, self.mu, self.relaxation_length_m,
+                         self.low_speed_damping_Ns_per_m, self.low_speed_m_s])
+
+
+@njit(cache=True)
+def _tire_step_core(vx, vsx, vsy, fz, s, alpha, cx, cy, mu, sigma, c_low, v_low, dt):
+    """Numba kernel of :func:`tire_step` (flat float arguments)."""
+    if not fz > 0.0 or not math.isfinite(fz):
+        return 0.0, 0.0, 0.0, 0.0
+    k = abs(vx) / sigma
+    x = k * dt
+    if x > 1e-9:
+        decay = math.exp(-x)
+        phi = -math.expm1(-x) / k
+    else:
+        decay = 1.0 - x
+        phi = dt
+    s = s * decay - vsx / sigma * phi
+    alpha = alpha * decay - vsy / sigma * phi
+    fmax = mu * fz
+    fx = cx * s
+    fy = cy * alpha
+    f = math.hypot(fx, fy)
+    if f > fmax:  # the patch slides: put the slip states back onto the cone (no wind-up)
+        scale = fmax / f
+        s *= scale
+        alpha *= scale
+        fx *= scale
+        fy *= scale
+    blend = 1.0 - abs(vx) / v_low
+    if blend > 0.0:
+        damping = c_low * blend
+        fx -= damping * vsx
+        fy -= damping * vsy
+        f = math.hypot(fx, fy)
+        if f > fmax:
+            scale = fmax / f
+            fx *= scale
+            fy *= scale
+    return fx, fy, s, alpha
+
 
 def tire_step(
     vx: float,
@@ -102,40 +146,96 @@ def tire_step(
         ``(fx, fy, s, alpha)``: longitudinal and lateral force (N) and the new slip states.
         In the air the forces are zero and the states reset to zero.
     """
-    if not fz > 0.0 or not math.isfinite(fz):
-        return 0.0, 0.0, 0.0, 0.0
-    sigma = params.relaxation_length_m
-    k = abs(vx) / sigma
-    x = k * dt
-    if x > 1e-9:
-        decay = math.exp(-x)
-        phi = -math.expm1(-x) / k
-    else:
-        decay = 1.0 - x
-        phi = dt
-    s = s * decay - vsx / sigma * phi
-    alpha = alpha * decay - vsy / sigma * phi
-    fmax = params.mu * fz
-    fx = params.cx_N * s
-    fy = params.cy_N_per_rad * alpha
-    f = math.hypot(fx, fy)
-    if f > fmax:  # the patch slides: put the slip states back onto the cone (no wind-up)
-        scale = fmax / f
-        s *= scale
-        alpha *= scale
-        fx *= scale
-        fy *= scale
-    blend = 1.0 - abs(vx) / params.low_speed_m_s
-    if blend > 0.0:
-        damping = params.low_speed_damping_Ns_per_m * blend
-        fx -= damping * vsx
-        fy -= damping * vsy
-        f = math.hypot(fx, fy)
-        if f > fmax:
-            scale = fmax / f
-            fx *= scale
-            fy *= scale
-    return fx, fy, s, alpha
+    return _tire_step_core(float(vx), float(vsx), float(vsy), float(fz), float(s), float(alpha),
+                           *params.as_array().tolist(), float(dt))
+
+
+# columns of the per-wheel state array
+_S, _ALPHA, _FZ, _FX, _FY, _EFC = range(6)
+
+
+@njit(cache=True)
+def _apply_kernel(ncon, geom, dist, efc_address, frame, pos, sensordata, sensor_adr, geom_wheel,
+                  body_ids, state, params, dt, xfrc_applied):
+    """One substep of the tire model for every wheel; writes ``xfrc_applied`` rows in place."""
+    n = state.shape[0]
+    chosen = np.full(n, -1)
+    flip = np.zeros(n)
+    for w in range(n):
+        state[w, _EFC] = -1.0
+    for c in range(ncon):
+        g1 = geom[c, 0]
+        w = geom_wheel[g1]
+        sign = -1.0  # the contact normal points from geom1 to geom2: flip if the wheel is geom1
+        if w < 0:
+            w = geom_wheel[geom[c, 1]]
+            sign = 1.0
+        if w < 0 or efc_address[c] < 0:
+            continue
+        if chosen[w] < 0 or dist[c] < dist[chosen[w]]:
+            chosen[w] = c
+            flip[w] = sign
+            state[w, _EFC] = efc_address[c]
+    cx, cy, mu, sigma, c_low, v_low = params[0], params[1], params[2], params[3], params[4], params[5]
+    for w in range(n):
+        b = body_ids[w]
+        c = chosen[w]
+        for j in range(6):
+            xfrc_applied[b, j] = 0.0
+        if c < 0:
+            state[w, _S] = state[w, _ALPHA] = state[w, _FX] = state[w, _FY] = 0.0
+            continue
+        nx, ny, nz = flip[w] * frame[c, 0], flip[w] * frame[c, 1], flip[w] * frame[c, 2]
+        px, py, pz = pos[c, 0], pos[c, 1], pos[c, 2]
+        ap, aa, al, av = sensor_adr[w, 0], sensor_adr[w, 1], sensor_adr[w, 2], sensor_adr[w, 3]
+        ox, oy, oz = sensordata[ap], sensordata[ap + 1], sensordata[ap + 2]
+        ax, ay, az = sensordata[aa], sensordata[aa + 1], sensordata[aa + 2]
+        vcx, vcy, vcz = sensordata[al], sensordata[al + 1], sensordata[al + 2]
+        wx, wy, wz = sensordata[av], sensordata[av + 1], sensordata[av + 2]
+        # heading e_x = axle x normal (normalised), lateral e_y = normal x e_x
+        ex, ey, ez = ay * nz - az * ny, az * nx - ax * nz, ax * ny - ay * nx
+        norm = math.sqrt(ex * ex + ey * ey + ez * ez)
+        if norm < 1e-9:  # axle along the normal: the wheel lies flat, no rolling direction
+            state[w, _S] = state[w, _ALPHA] = state[w, _FX] = state[w, _FY] = 0.0
+            continue
+        ex, ey, ez = ex / norm, ey / norm, ez / norm
+        lx, ly, lz = ny * ez - nz * ey, nz * ex - nx * ez, nx * ey - ny * ex
+        # velocity of the wheel's material point at the contact: v_centre + w x (p - centre)
+        rx, ry, rz = px - ox, py - oy, pz - oz
+        vpx = vcx + wy * rz - wz * ry
+        vpy = vcy + wz * rx - wx * rz
+        vpz = vcz + wx * ry - wy * rx
+        fx, fy, s, alpha = _tire_step_core(
+            vcx * ex + vcy * ey + vcz * ez,
+            vpx * ex + vpy * ey + vpz * ez,
+            vpx * lx + vpy * ly + vpz * lz,
+            state[w, _FZ], state[w, _S], state[w, _ALPHA],
+            cx, cy, mu, sigma, c_low, v_low, dt,
+        )
+        state[w, _S], state[w, _ALPHA], state[w, _FX], state[w, _FY] = s, alpha, fx, fy
+        Fx = fx * ex + fy * lx
+        Fy = fx * ey + fy * ly
+        Fz = fx * ez + fy * lz
+        # the force acts at the contact point: at the wheel centre (its CoM) that is the same
+        # force plus the moment (p - centre) x F
+        xfrc_applied[b, 0] = Fx
+        xfrc_applied[b, 1] = Fy
+        xfrc_applied[b, 2] = Fz
+        xfrc_applied[b, 3] = ry * Fz - rz * Fy
+        xfrc_applied[b, 4] = rz * Fx - rx * Fz
+        xfrc_applied[b, 5] = rx * Fy - ry * Fx
+
+
+@njit(cache=True)
+def _record_kernel(efc_force, state, actuator_force, actuator_velocity):
+    """Store each wheel's normal force after ``mj_step2``; return the motors' ``Σ|τ·ω|``, W."""
+    for w in range(state.shape[0]):
+        a = int(state[w, _EFC])
+        state[w, _FZ] = efc_force[a] if a >= 0 else 0.0
+    power = 0.0
+    for i in range(actuator_force.shape[0]):
+        power += abs(actuator_force[i] * actuator_velocity[i])
+    return power
 
 
 class TireModel:
@@ -144,195 +244,100 @@ class TireModel:
     Use it around a split step::
 
         mujoco.mj_step1(model, data)
-        tires.apply(data)            # tangential forces from slip, into data.xfrc_applied
+        tires.apply(data)                          # tangential forces, into data.xfrc_applied
         mujoco.mj_step2(model, data)
-        tires.record_normal_forces(data)
+        power = tires.record_normal_forces(data)   # also returns the motors' Σ|τ·ω|, W
 
     The normal force used in ``apply`` is the one MuJoCo computed for the same wheel in the
     previous substep (one substep of lag, 2 ms by default); everything else (contact point,
     normal, velocities) is that of the current substep. Wheel-centre position, axle and
     velocities come from the model's ``{leg}_wheel_pos|axle|linvel|angvel`` sensors, which
-    MuJoCo evaluates in ``mj_step1``.
+    MuJoCo evaluates in ``mj_step1``. Of several contacts of one wheel (a step edge), the
+    deepest is its tire patch; the others push along their normals only.
 
-    Attributes after each substep (arrays of shape (n_wheels,)): ``fz`` (N), ``fx``, ``fy`` (N,
+    The per-substep work is a numba kernel: a Python loop here cost ~15 us per substep, more
+    than MuJoCo's own step of this model (~11 us), and made the environments 4x slower than
+    raw stepping.
+
+    Read-outs after each substep (arrays of shape (n_wheels,)): ``fz`` (N), ``fx``, ``fy`` (N,
     in the wheel heading frame), ``slip_ratio``, ``slip_angle``, ``in_contact`` (bool).
     """
 
-    def __init__(
-        self,
-        model: mujoco.MjModel,
-        legs: list[str],
-        params: TireParams,
-    ) -> None:
+    def __init__(self, model: mujoco.MjModel, legs: list[str], params: TireParams) -> None:
         self.params = params
+        self._params = params.as_array()
         self.dt = float(model.opt.timestep)
         self.n = len(legs)
-        self.body_ids = [model.body(f"{leg}_wheel").id for leg in legs]
-        geom_ids = [model.geom(f"{leg}_wheel").id for leg in legs]
-        self._geom_to_wheel = {g: i for i, g in enumerate(geom_ids)}
-        self._sensor_adr = []
-        for leg in legs:
-            adr = [int(model.sensor(f"{leg}_wheel_{k}").adr[0]) for k in ("pos", "axle", "linvel", "angvel")]
-            self._sensor_adr.append(adr)
-        self._s = [0.0] * self.n
-        self._alpha = [0.0] * self.n
-        self._fz = [0.0] * self.n
-        self._fx = [0.0] * self.n
-        self._fy = [0.0] * self.n
-        self._efc = [-1] * self.n
-        self._xfrc = np.zeros((self.n, 6))
+        self.body_ids = np.array([model.body(f"{leg}_wheel").id for leg in legs], dtype=np.int64)
+        self._geom_wheel = np.full(model.ngeom, -1, dtype=np.int64)
+        for i, leg in enumerate(legs):
+            self._geom_wheel[model.geom(f"{leg}_wheel").id] = i
+        self._sensor_adr = np.array(
+            [[model.sensor(f"{leg}_wheel_{k}").adr[0] for k in ("pos", "axle", "linvel", "angvel")]
+             for leg in legs], dtype=np.int64)
+        self._state = np.zeros((self.n, 6))
+        self.reset()
 
     def reset(self) -> None:
         """Forget slip states and normal forces (call after resetting the simulation)."""
-        for i in range(self.n):
-            self._s[i] = self._alpha[i] = self._fz[i] = self._fx[i] = self._fy[i] = 0.0
-            self._efc[i] = -1
+        self._state[:] = 0.0
+        self._state[:, _EFC] = -1.0
 
-    # -- hot path ---------------------------------------------------------------------------
     def apply(self, data: mujoco.MjData) -> None:
         """Compute the tire forces for the current contacts and write ``data.xfrc_applied``.
 
         Call after ``mj_step1`` (contacts and sensors are current) and before ``mj_step2``.
         """
-        n = self.n
-        chosen = [-1] * n
-        efc_of = self._efc
-        for w in range(n):
-            efc_of[w] = -1
-        ncon = data.ncon
-        if ncon:
-            contact = data.contact
-            geoms = contact.geom.tolist()
-            dist = contact.dist.tolist()
-            efc = contact.efc_address.tolist()
-            lookup = self._geom_to_wheel
-            depth = [0.0] * n
-            for c in range(ncon):
-                g1, g2 = geoms[c]
-                w = lookup.get(g1, -1)
-                sign = -1.0  # contact normal points from geom1 to geom2: flip if wheel is geom1
-                if w < 0:
-                    w = lookup.get(g2, -1)
-                    sign = 1.0
-                if w < 0 or efc[c] < 0:
-                    continue
-                if chosen[w] < 0 or dist[c] < depth[w]:
-                    chosen[w] = c if sign > 0 else -2 - c  # encode the flip in the index
-                    depth[w] = dist[c]
-                    efc_of[w] = efc[c]
-        xfrc = self._xfrc
-        if max(efc_of) < 0:
-            if xfrc.any():
-                xfrc[:] = 0.0
-                data.xfrc_applied[self.body_ids] = xfrc
-            for w in range(n):
-                self._s[w] = self._alpha[w] = self._fx[w] = self._fy[w] = 0.0
-            return
-        frames = data.contact.frame.tolist()
-        positions = data.contact.pos.tolist()
-        sd = data.sensordata.tolist()
-        params, dt = self.params, self.dt
-        out = []
-        for w in range(n):
-            c = chosen[w]
-            if c == -1:
-                self._s[w] = self._alpha[w] = self._fx[w] = self._fy[w] = 0.0
-                out.append((0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
-                continue
-            if c >= 0:
-                nx, ny, nz = frames[c][0:3]
-            else:
-                c = -2 - c
-                nx, ny, nz = frames[c][0:3]
-                nx, ny, nz = -nx, -ny, -nz
-            px, py, pz = positions[c]
-            ap, aa, al, av = self._sensor_adr[w]
-            ox, oy, oz = sd[ap : ap + 3]
-            ax, ay, az = sd[aa : aa + 3]
-            vcx, vcy, vcz = sd[al : al + 3]
-            wx, wy, wz = sd[av : av + 3]
-            # heading e_x = axle x normal (normalised), lateral e_y = normal x e_x
-            ex, ey, ez = ay * nz - az * ny, az * nx - ax * nz, ax * ny - ay * nx
-            norm = math.sqrt(ex * ex + ey * ey + ez * ez)
-            if norm < 1e-9:  # axle along the normal: the wheel lies flat, no rolling direction
-                self._s[w] = self._alpha[w] = self._fx[w] = self._fy[w] = 0.0
-                out.append((0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
-                continue
-            ex, ey, ez = ex / norm, ey / norm, ez / norm
-            lx, ly, lz = ny * ez - nz * ey, nz * ex - nx * ez, nx * ey - ny * ex
-            # velocity of the wheel's material point at the contact: v_c + w x (p - centre)
-            rx, ry, rz = px - ox, py - oy, pz - oz
-            vpx = vcx + wy * rz - wz * ry
-            vpy = vcy + wz * rx - wx * rz
-            vpz = vcz + wx * ry - wy * rx
-            fx, fy, s, alpha = tire_step(
-                vcx * ex + vcy * ey + vcz * ez,
-                vpx * ex + vpy * ey + vpz * ez,
-                vpx * lx + vpy * ly + vpz * lz,
-                self._fz[w],
-                self._s[w],
-                self._alpha[w],
-                params,
-                dt,
-            )
-            self._s[w], self._alpha[w], self._fx[w], self._fy[w] = s, alpha, fx, fy
-            Fx = fx * ex + fy * lx
-            Fy = fx * ey + fy * ly
-            Fz = fx * ez + fy * lz
-            # the force acts at the contact point: at the wheel centre (its CoM) that is the
-            # same force plus the moment (p - centre) x F
-            out.append((Fx, Fy, Fz, ry * Fz - rz * Fy, rz * Fx - rx * Fz, rx * Fy - ry * Fx))
-        xfrc[:] = out
-        data.xfrc_applied[self.body_ids] = xfrc
+        c = data.contact
+        _apply_kernel(data.ncon, c.geom, c.dist, c.efc_address, c.frame, c.pos, data.sensordata,
+                      self._sensor_adr, self._geom_wheel, self.body_ids, self._state, self._params,
+                      self.dt, data.xfrc_applied)
 
-    def record_normal_forces(self, data: mujoco.MjData) -> None:
-        """Store each wheel's contact normal force; call after ``mj_step2``."""
-        efc_force = data.efc_force
-        for w in range(self.n):
-            a = self._efc[w]
-            self._fz[w] = float(efc_force[a]) if a >= 0 else 0.0
+    def record_normal_forces(self, data: mujoco.MjData) -> float:
+        """Store each wheel's contact normal force; call after ``mj_step2``.
+
+        Returns the motors' mechanical power ``Σ|τ·ω|`` (W) at this substep.
+        """
+        return _record_kernel(data.efc_force, self._state, data.actuator_force, data.actuator_velocity)
 
     # -- read-outs ----------------------------------------------------------------------------
     @property
     def fz(self) -> np.ndarray:
         """Normal force of each wheel's contact, N (0 in the air)."""
-        return np.array(self._fz)
+        return self._state[:, _FZ].copy()
 
     @property
     def fx(self) -> np.ndarray:
         """Longitudinal tire force of each wheel (heading frame), N."""
-        return np.array(self._fx)
+        return self._state[:, _FX].copy()
 
     @property
     def fy(self) -> np.ndarray:
         """Lateral tire force of each wheel (heading frame), N."""
-        return np.array(self._fy)
+        return self._state[:, _FY].copy()
 
     @property
     def slip_ratio(self) -> np.ndarray:
         """Longitudinal slip state ``s`` of each wheel."""
-        return np.array(self._s)
+        return self._state[:, _S].copy()
 
     @property
     def slip_angle(self) -> np.ndarray:
         """Lateral slip state ``alpha`` of each wheel, rad."""
-        return np.array(self._alpha)
+        return self._state[:, _ALPHA].copy()
 
     @property
     def in_contact(self) -> np.ndarray:
         """Whether each wheel has a contact with positive normal force."""
-        return np.array([f > 0.0 for f in self._fz])
+        return self._state[:, _FZ] > 0.0
 
     def get_state(self) -> np.ndarray:
-        """The tire's internal state ``[s (n), alpha (n), fz (n)]`` (for exact save/restore)."""
-        return np.array(self._s + self._alpha + self._fz)
+        """The tire's internal state (slip states, normal forces, ...), for exact restore."""
+        return self._state.copy()
 
     def set_state(self, state: np.ndarray) -> None:
         """Restore a state returned by :meth:`get_state`."""
-        state = np.asarray(state, dtype=float).ravel()
-        if state.shape != (3 * self.n,):
-            raise ValueError(f"tire state must have shape ({3 * self.n},), got {state.shape}")
-        n = self.n
-        self._s = state[:n].tolist()
-        self._alpha = state[n : 2 * n].tolist()
-        self._fz = state[2 * n :].tolist()
+        state = np.asarray(state, dtype=float)
+        if state.shape != self._state.shape:
+            raise ValueError(f"tire state must have shape {self._state.shape}, got {state.shape}")
+        self._state[:] = state

@@ -111,9 +111,10 @@ class FlatEnv(LegoWheelEnv):
         self._next_resample = self.command_period_s
         self._sq_err = np.zeros(2)
         self._terminated = False
+        self._vel_now = self.measured_velocity()
 
     def _task_update(self) -> None:
-        vx, wz = self.measured_velocity()
+        self._vel_now = vx, wz = self.measured_velocity()
         self._sq_err += (np.array([vx, wz]) - self._command) ** 2
 
     def _task_advance(self) -> None:
@@ -124,10 +125,12 @@ class FlatEnv(LegoWheelEnv):
     def measured_velocity(self) -> tuple[float, float]:
         """Forward speed in the heading frame (m/s) and world yaw rate (rad/s) of the trunk."""
         d = self.data
-        _, _, yaw = self.roll_pitch_yaw()
-        vx = math.cos(yaw) * d.qvel[0] + math.sin(yaw) * d.qvel[1]
-        wz = float(self.trunk_rotation()[2] @ d.qvel[3:6])
-        return float(vx), wz
+        R = d.xmat[self.trunk_id]
+        yaw = math.atan2(R[3], R[0])
+        v, w = d.qvel[0:6].tolist(), R.tolist()
+        vx = math.cos(yaw) * v[0] + math.sin(yaw) * v[1]
+        wz = w[6] * v[3] + w[7] * v[4] + w[8] * v[5]  # body angular velocity to world z
+        return vx, wz
 
     def _task_obs(self) -> np.ndarray:
         return self._command.copy()
@@ -141,12 +144,13 @@ class FlatEnv(LegoWheelEnv):
         self._next_resample = float(state["next_resample"])
         self._sq_err = np.array(state["sq_err"], dtype=float)
         self._terminated = bool(state["terminated"])
+        self._vel_now = self.measured_velocity()
 
     # -- reward and status -------------------------------------------------------------------
     def _reward_terms(self, action, prev_xy, terminated):
         d = self.data
-        vx, wz = self.measured_velocity()
-        _, _, yaw = self.roll_pitch_yaw()
+        vx, wz = self._vel_now
+        yaw = self._rpy[2]
         vy = -math.sin(yaw) * d.qvel[0] + math.cos(yaw) * d.qvel[1]
         self._terminated = self._terminated or terminated
         terms = {
@@ -161,7 +165,7 @@ class FlatEnv(LegoWheelEnv):
         n = max(self._steps, 1)
         rms = np.sqrt(self._sq_err / n)
         done = self._steps * self.dt >= self.episode_duration_s - 0.5 * self.dt
-        vx, wz = self.measured_velocity()
+        vx, wz = self._vel_now
         return {
             "command": self._command.copy(),
             "vx": vx,

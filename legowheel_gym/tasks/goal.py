@@ -72,7 +72,7 @@ class GoalTaskEnv(LegoWheelEnv):
         self._flags: dict[str, bool] = {}
 
     def _task_update(self) -> None:
-        roll, _, _ = self.roll_pitch_yaw()
+        roll = self._rpy[0]
         self._max_abs_roll = max(self._max_abs_roll, abs(roll))
         self._update_flags()
         self._success_now = (not self._success) and self._done_now()
@@ -85,14 +85,14 @@ class GoalTaskEnv(LegoWheelEnv):
         raise NotImplementedError
 
     def _task_obs(self) -> np.ndarray:
-        _, _, yaw = self.roll_pitch_yaw()
+        yaw = self._rpy[2]
         dx, dy = self.goal_xy - self.data.qpos[0:2]
         c, s = math.cos(yaw), math.sin(yaw)
         return np.array([c * dx + s * dy, -s * dx + c * dy, self.target_speed])
 
     def _reward_terms(self, action, prev_xy, terminated):
         d = self.data
-        roll, _, yaw = self.roll_pitch_yaw()
+        roll, _, yaw = self._rpy
         speed = (d.qpos[0] - prev_xy[0]) / self.dt
         gyro = d.sensordata[self._gyro]
         return {

@@ -1,0 +1,95 @@
+"""Throughput of every LegoWheel environment against raw MuJoCo stepping of the same model.
+
+For each environment (50 Hz control, 500 Hz simulation, pd mode, zero-mean random actions),
+it reports env steps/s, the simulated substeps/s they amount to, raw ``mj_step`` of the very
+same compiled model (no tire loop, no Python per substep) measured in the same run, the ratio
+of the two, and Gymnasium's ``Ant-v5`` for reference. Single thread.
+
+    python scripts/bench_env.py [--seconds 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import gymnasium as gym  # noqa: E402
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+import legowheel_gym  # noqa: E402,F401
+from legowheel_gym import ENV_IDS  # noqa: E402
+
+
+def timed(fn, seconds: float) -> float:
+    """Calls per second of ``fn`` over about ``seconds`` seconds (after a short warm-up)."""
+    for _ in range(10):
+        fn()
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        for _ in range(50):
+            fn()
+        n += 50
+    return n / (time.perf_counter() - t0)
+
+
+def bench_env(env_id: str, seconds: float) -> dict[str, float]:
+    env = gym.make(env_id, control_mode="pd", control_freq=50)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    actions = rng.normal(0.0, 0.1, (256, 12)).clip(-1, 1)
+    k = [0]
+
+    def env_step():
+        k[0] += 1
+        _, _, term, trunc, _ = env.step(actions[k[0] % 256])
+        if term or trunc:
+            env.reset()
+
+    env_rate = timed(env_step, seconds)
+    u = env.unwrapped
+    model, data = u.model, mujoco.MjData(u.model)
+    mujoco.mj_resetDataKeyframe(model, data, u.stand_key)
+    data.qpos[:] = u.data.qpos
+    data.ctrl[:] = u.action_to_ctrl(np.zeros(12))
+
+    def raw_step():
+        mujoco.mj_step(model, data)
+
+    raw_rate = timed(raw_step, seconds)
+    sub = u.frame_skip
+    return {"env_steps_s": env_rate, "substeps_s": env_rate * sub, "raw_steps_s": raw_rate,
+            "ratio": env_rate * sub / raw_rate}
+
+
+def bench_ant(seconds: float) -> float:
+    env = gym.make("Ant-v5")
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+
+    def step():
+        _, _, term, trunc, _ = env.step(rng.uniform(-1, 1, 8))
+        if term or trunc:
+            env.reset()
+
+    return timed(step, seconds)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=3.0, help="measuring time per figure")
+    args = parser.parse_args()
+    print(f"mujoco {mujoco.__version__}, gymnasium {gym.__version__}; 50 Hz control, 500 Hz simulation")
+    print(f"{'environment':24s} {'env steps/s':>12s} {'substeps/s':>11s} {'raw mj_step/s':>14s} {'ratio':>6s}")
+    for env_id in ENV_IDS:
+        r = bench_env(env_id, args.seconds)
+        print(f"{env_id:24s} {r['env_steps_s']:12.0f} {r['substeps_s']:11.0f} {r['raw_steps_s']:14.0f} {r['ratio']:6.2f}")
+    ant = bench_ant(args.seconds)
+    print(f"{'Ant-v5 (reference)':24s} {ant:12.0f} {ant * 5:11.0f} {'':14s} {'':6s}  (frame_skip 5)")
+
+
+if __name__ == "__main__":
+    main()
