@@ -318,6 +318,9 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
             self.obs_layout[name] = slice(i, i + n)
             i += n
         self._noise_std = np.concatenate([np.full(n, _OBS_NOISE_STD[k]) for k, n in sizes.items()])
+        self._noise_scaled = self._noise_std * self.obs_noise
+        self._obs_buf = np.zeros(i)
+        self._noise_buf = np.zeros(i)
 
     def obs_layout_size(self) -> int:
         """Length of the observation vector."""
@@ -530,24 +533,28 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
 
     # -- observation -------------------------------------------------------------------------
     def _get_obs(self, noise: bool = True) -> np.ndarray:
-        d = self.data
-        R = self.trunk_rotation()
-        parts = [
-            -R[2, :],
-            d.sensordata[self._gyro],
-            d.sensordata[self._vel],
-            d.qpos[self.leg_qadr] - self.info.default_leg_qpos,
-            d.qvel[self.leg_dadr],
-            d.qvel[self.wheel_dadr],
-            self._task_obs(),
-            self._last_action,
-        ]
+        d, L, buf = self.data, self.obs_layout, self._obs_buf
+        buf[L["gravity"]] = d.xmat[self.trunk_id, 6:9]
+        buf[L["gravity"]] *= -1.0
+        buf[L["gyro"]] = d.sensordata[self._gyro]
+        buf[L["linvel"]] = d.sensordata[self._vel]
+        buf[L["joint_pos"]] = d.qpos[self.leg_qadr]
+        buf[L["joint_pos"]] -= self.info.default_leg_qpos
+        buf[L["joint_vel"]] = d.qvel[self.leg_dadr]
+        buf[L["wheel_vel"]] = d.qvel[self.wheel_dadr]
+        buf[L["command"]] = self._task_obs()
+        buf[L["last_action"]] = self._last_action
         if self.use_height_scan:
-            parts.append(self.height_scan(self._rpy[2]))
-        obs = np.concatenate(parts)
+            buf[L["height_scan"]] = self.height_scan(self._rpy[2])
         if noise and self.obs_noise > 0:
-            obs = obs + self.np_random.normal(size=obs.shape) * self._noise_std * self.obs_noise
-        obs = obs.astype(np.float32)
+            noise_buf = self._noise_buf
+            self.np_random.standard_normal(out=noise_buf)
+            noise_buf *= self._noise_scaled
+            buf += noise_buf
+            obs = buf.astype(np.float32)
+            buf -= noise_buf
+        else:
+            obs = buf.astype(np.float32)
         self._last_obs = obs
         return obs
 

@@ -2,8 +2,9 @@
 
 For each environment (50 Hz control, 500 Hz simulation, pd mode, zero-mean random actions),
 it reports env steps/s, the simulated substeps/s they amount to, raw ``mj_step`` of the very
-same compiled model (no tire loop, no Python per substep) measured in the same run, the ratio
-of the two, and Gymnasium's ``Ant-v5`` for reference. Single thread.
+same compiled model (no tire loop, no Python per substep) measured in the same run, in
+alternating rounds (medians), the ratio of the two, and Gymnasium's ``Ant-v5`` for reference.
+Single thread.
 
     python scripts/bench_env.py [--seconds 3]
 """
@@ -24,16 +25,29 @@ import legowheel_gym  # noqa: E402,F401
 from legowheel_gym import ENV_IDS  # noqa: E402
 
 
-def timed(fn, seconds: float) -> float:
-    """Calls per second of ``fn`` over about ``seconds`` seconds (after a short warm-up)."""
-    for _ in range(10):
+def rate(fn, n: int) -> float:
+    """Calls per second of ``fn`` over ``n`` calls."""
+    t0 = time.perf_counter()
+    for _ in range(n):
         fn()
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        for _ in range(50):
-            fn()
-        n += 50
     return n / (time.perf_counter() - t0)
+
+
+def interleaved(fns: dict, seconds: float, rounds: int = 15) -> dict[str, float]:
+    """Median rate of each function, measured in alternating short rounds.
+
+    Alternating keeps a load change on this shared machine from landing on one side of a
+    ratio only.
+    """
+    for fn in fns.values():  # warm-up, and size each round to ~seconds / rounds / len(fns)
+        for _ in range(20):
+            fn()
+    sizes = {k: max(20, int(rate(fn, 200) * seconds / rounds / len(fns))) for k, fn in fns.items()}
+    rates = {k: [] for k in fns}
+    for _ in range(rounds):
+        for k, fn in fns.items():
+            rates[k].append(rate(fn, sizes[k]))
+    return {k: float(np.median(v)) for k, v in rates.items()}
 
 
 def bench_env(env_id: str, seconds: float) -> dict[str, float]:
@@ -49,7 +63,6 @@ def bench_env(env_id: str, seconds: float) -> dict[str, float]:
         if term or trunc:
             env.reset()
 
-    env_rate = timed(env_step, seconds)
     u = env.unwrapped
     model, data = u.model, mujoco.MjData(u.model)
     mujoco.mj_resetDataKeyframe(model, data, u.stand_key)
@@ -59,10 +72,10 @@ def bench_env(env_id: str, seconds: float) -> dict[str, float]:
     def raw_step():
         mujoco.mj_step(model, data)
 
-    raw_rate = timed(raw_step, seconds)
+    r = interleaved({"env": env_step, "raw": raw_step}, seconds)
     sub = u.frame_skip
-    return {"env_steps_s": env_rate, "substeps_s": env_rate * sub, "raw_steps_s": raw_rate,
-            "ratio": env_rate * sub / raw_rate}
+    return {"env_steps_s": r["env"], "substeps_s": r["env"] * sub, "raw_steps_s": r["raw"],
+            "ratio": r["env"] * sub / r["raw"]}
 
 
 def bench_ant(seconds: float) -> float:
@@ -75,7 +88,7 @@ def bench_ant(seconds: float) -> float:
         if term or trunc:
             env.reset()
 
-    return timed(step, seconds)
+    return interleaved({"ant": step}, seconds)["ant"]
 
 
 def main() -> None:

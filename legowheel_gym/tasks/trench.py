@@ -55,13 +55,14 @@ class TrenchEnv(GoalTaskEnv):
         self._flags = {"entrapped": False, "crossed": False}
 
     def _update_flags(self) -> None:
-        wheels = self.wheel_positions()
-        t = self.terrain
-        over = (wheels[:, 0] > t.start_x_m) & (wheels[:, 0] < t.start_x_m + t.length_m)
-        sunk = wheels[:, 2] < self.info.wheel_radius_m - self.entrapment_depth_m
-        if (over & sunk).any():
-            self._flags["entrapped"] = True
-        if (wheels[:, 0] > t.feature_end_x + self.info.wheel_radius_m).all():
+        t, r = self.terrain, self.info.wheel_radius_m
+        x0, x1, sunk = t.start_x_m, t.start_x_m + t.length_m, r - self.entrapment_depth_m
+        crossed = True
+        for x, _, z in self.data.site_xpos[self.wheel_site_ids].tolist():
+            if x0 < x < x1 and z < sunk:
+                self._flags["entrapped"] = True
+            crossed = crossed and x > x1 + r
+        if crossed:
             self._flags["crossed"] = True
 
     def _done_now(self) -> bool:
