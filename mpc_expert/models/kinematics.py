@@ -1,0 +1,93 @@
+"""Full kinematics of the wheel centres (CoW), paper Eqs. (4)-(5).
+
+Frames: the trunk (base) frame B at the trunk body origin; world frame W. Legs are planar
+(HFE and KFE pitch about y, no HAA): ``b_i(q) = hip_i + Ry(q_hfe) (knee_i + Ry(q_kfe) wheel_i)``.
+The MPC's position state is the whole-body CoM, so positions are expressed relative to it:
+``r_i = R(theta) (b_i(q) - c(q))`` with ``c(q)`` the CoM in the trunk frame.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from mpc_expert.params import LegParams, VehicleParams
+
+__all__ = ["rot_x", "rot_y", "rot_z", "rotation_zyx", "euler_rates_zyx", "leg_frames",
+           "wheel_centre_base", "com_base", "wheel_centres_world", "wheel_velocity_world"]
+
+
+def rot_x(a):
+    """Rotation about x by ``a`` (rad)."""
+    c, s = ca.cos(a), ca.sin(a)
+    return ca.vertcat(ca.horzcat(1, 0, 0), ca.horzcat(0, c, -s), ca.horzcat(0, s, c))
+
+
+def rot_y(a):
+    """Rotation about y by ``a`` (rad)."""
+    c, s = ca.cos(a), ca.sin(a)
+    return ca.vertcat(ca.horzcat(c, 0, s), ca.horzcat(0, 1, 0), ca.horzcat(-s, 0, c))
+
+
+def rot_z(a):
+    """Rotation about z by ``a`` (rad)."""
+    c, s = ca.cos(a), ca.sin(a)
+    return ca.vertcat(ca.horzcat(c, -s, 0), ca.horzcat(s, c, 0), ca.horzcat(0, 0, 1))
+
+
+def rotation_zyx(theta):
+    """World-from-trunk rotation ``R(theta)`` for ZYX Euler angles ``theta = (roll, pitch, yaw)``."""
+    return rot_z(theta[2]) @ rot_y(theta[1]) @ rot_x(theta[0])
+
+
+def euler_rates_zyx(theta, omega_world):
+    """``theta_dot`` from the world angular velocity (the ``W T_B`` map of Eq. 17)."""
+    cp, sp = ca.cos(theta[1]), ca.sin(theta[1])
+    cy, sy = ca.cos(theta[2]), ca.sin(theta[2])
+    a = (cy * omega_world[0] + sy * omega_world[1]) / cp
+    return ca.vertcat(a, -sy * omega_world[0] + cy * omega_world[1], omega_world[2] + sp * a)
+
+
+def leg_frames(leg: LegParams, q_hfe, q_kfe):
+    """Origins and rotations of thigh, shank and wheel in the trunk frame."""
+    R1 = rot_y(q_hfe)
+    R2 = R1 @ rot_y(q_kfe)
+    thigh = ca.DM(leg.hip)
+    shank = thigh + R1 @ ca.DM(leg.knee)
+    wheel = shank + R2 @ ca.DM(leg.wheel)
+    return (thigh, R1), (shank, R2), (wheel, R2)
+
+
+def wheel_centre_base(leg: LegParams, q_hfe, q_kfe):
+    """Eq. (4) in the trunk frame: wheel-centre position ``b_i(q)``."""
+    return leg_frames(leg, q_hfe, q_kfe)[2][0]
+
+
+def com_base(params: VehicleParams, qj):
+    """Whole-body CoM in the trunk frame, ``c(q)``; ``qj`` = 8 leg angles (HFE, KFE per leg)."""
+    acc = params.trunk.mass * ca.DM(params.trunk.com)
+    for i, leg in enumerate(params.legs):
+        for (origin, R), body in zip(leg_frames(leg, qj[2 * i], qj[2 * i + 1]),
+                                     (leg.thigh, leg.shank, leg.wheel_body)):
+            acc = acc + body.mass * (origin + R @ ca.DM(body.com))
+    return acc / params.total_mass
+
+
+def wheel_centres_world(params: VehicleParams, p_com, theta, qj):
+    """Eq. (4): the four wheel centres in the world frame, as a 3 x 4 matrix."""
+    R = rotation_zyx(theta)
+    c = com_base(params, qj)
+    cols = [p_com + R @ (wheel_centre_base(leg, qj[2 * i], qj[2 * i + 1]) - c)
+            for i, leg in enumerate(params.legs)]
+    return ca.horzcat(*cols)
+
+
+def wheel_velocity_world(params: VehicleParams, i: int, v_com, omega, theta, qj, uj):
+    """Eq. (5): velocity of wheel centre ``i`` (world) from the CoM velocity, the angular
+    velocity ``omega`` (world) and the joint velocities ``uj``: ``v + omega x r_i + R J_i uj``.
+
+    ``qj`` must be symbolic (``casadi.SX``): the Jacobian ``J_i`` is taken by casadi; wrap the
+    result in a ``casadi.Function`` to evaluate it at numbers."""
+    R = rotation_zyx(theta)
+    rel = wheel_centre_base(params.legs[i], qj[2 * i], qj[2 * i + 1]) - com_base(params, qj)
+    J = ca.jacobian(rel, qj)  # trunk-frame Jacobian of (b_i - c) w.r.t. the 8 joint angles
+    return v_com + ca.cross(omega, R @ rel) + R @ (J @ uj)

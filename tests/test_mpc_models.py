@@ -1,0 +1,98 @@
+"""The MPC's sub-models against MuJoCo: kinematics, Jacobians, mass, composite inertia."""
+
+import casadi as ca
+import mujoco
+import numpy as np
+import pytest
+
+from legowheel_gym import robot
+from mpc_expert.models.kinematics import (com_base, euler_rates_zyx, rotation_zyx, wheel_centres_world,
+                                          wheel_velocity_world)
+from mpc_expert.models.rigid_body import composite_inertia
+from mpc_expert.models.skid_steer import skid_steer_velocity, wheel_speed_reference
+from mpc_expert.params import vehicle_params
+
+MODEL = robot.load_spec().compile()
+PARAMS = vehicle_params(MODEL)
+LEG_Q = [MODEL.joint(j).qposadr[0] for j in robot.LEG_JOINTS]
+LEG_V = [MODEL.joint(j).dofadr[0] for j in robot.LEG_JOINTS]
+SITES = [MODEL.site(f"{leg}_wheel_center").id for leg in robot.LEGS]
+TRUNK = MODEL.body("trunk").id
+
+
+def zyx(R):
+    return np.array([np.arctan2(R[2, 1], R[2, 2]), -np.arcsin(R[2, 0]), np.arctan2(R[1, 0], R[0, 0])])
+
+
+def random_states(n, seed=0):
+    rng = np.random.default_rng(seed)
+    data = mujoco.MjData(MODEL)
+    for _ in range(n):
+        data.qpos[0:3] = rng.uniform(-1, 1, 3)
+        quat = rng.normal(size=4)
+        data.qpos[3:7] = quat / np.linalg.norm(quat)
+        data.qpos[LEG_Q] = rng.uniform(PARAMS.joint_lower, PARAMS.joint_upper)
+        data.qvel[:] = rng.normal(size=MODEL.nv)
+        mujoco.mj_forward(MODEL, data)
+        yield data
+
+
+def as_np(x):
+    return np.array(ca.DM(x)).squeeze()
+
+
+def test_mass_matches_mujoco():
+    assert PARAMS.total_mass == pytest.approx(MODEL.body_subtreemass[TRUNK], rel=1e-12)
+
+
+def test_wheel_centres_com_and_inertia_match_mujoco():
+    for data in random_states(100):
+        R = data.xmat[TRUNK].reshape(3, 3)
+        theta, qj = zyx(R), data.qpos[LEG_Q]
+        np.testing.assert_allclose(rotation_zyx(theta), R, atol=1e-9)
+        com = data.subtree_com[TRUNK]
+        np.testing.assert_allclose(as_np(R @ com_base(PARAMS, qj)) + data.xpos[TRUNK], com, atol=1e-9)
+        wheels = as_np(wheel_centres_world(PARAMS, com, theta, qj))
+        np.testing.assert_allclose(wheels.T, data.site_xpos[SITES], atol=1e-6)
+        # composite inertia about the CoM, summed from MuJoCo's own body frames
+        inertia = np.zeros((3, 3))
+        for b in range(1, MODEL.nbody):
+            Rb = data.ximat[b].reshape(3, 3)
+            d = data.xipos[b] - com
+            inertia += Rb @ np.diag(MODEL.body_inertia[b]) @ Rb.T + MODEL.body_mass[b] * (d @ d * np.eye(3) - np.outer(d, d))
+        np.testing.assert_allclose(R @ as_np(composite_inertia(PARAMS, qj)) @ R.T, inertia, atol=1e-9)
+
+
+def test_wheel_velocity_eq5_matches_mujoco_jacobians():
+    sym = [ca.SX.sym(n, k) for n, k in (("v", 3), ("w", 3), ("th", 3), ("q", 8), ("u", 8))]
+    fun = ca.Function("vel", sym, [ca.horzcat(*[wheel_velocity_world(PARAMS, i, *sym) for i in range(4)])])
+    jac = np.zeros((3, MODEL.nv))
+    jcom = np.zeros((3, MODEL.nv))
+    for data in random_states(100, seed=1):
+        R = data.xmat[TRUNK].reshape(3, 3)
+        theta, qj, uj = zyx(R), data.qpos[LEG_Q], data.qvel[LEG_V]
+        mujoco.mj_jacSubtreeCom(MODEL, data, jcom, TRUNK)
+        v_com = jcom @ data.qvel
+        omega = R @ data.qvel[3:6]  # MuJoCo's free-joint angular velocity is in the body frame
+        v = np.array(fun(v_com, omega, theta, qj, uj))
+        for i, site in enumerate(SITES):
+            mujoco.mj_jacSite(MODEL, data, jac, None, site)
+            np.testing.assert_allclose(v[:, i], jac @ data.qvel, atol=1e-6)
+
+
+def test_euler_rates_invert_the_angular_velocity_map():
+    rng = np.random.default_rng(2)
+    for _ in range(50):
+        theta = rng.uniform([-1, -1.2, -3], [1, 1.2, 3])
+        rates = rng.normal(size=3)
+        h = 1e-6  # omega_world from finite differences of R(theta(t))
+        R0, R1 = np.array(rotation_zyx(theta)), np.array(rotation_zyx(theta + h * rates))
+        W = (R1 - R0) / h @ R0.T
+        omega = np.array([W[2, 1], W[0, 2], W[1, 0]])
+        np.testing.assert_allclose(as_np(euler_rates_zyx(theta, omega)), rates, atol=1e-4)
+
+
+def test_skid_steer_eq8_inverts_eq22():
+    w = wheel_speed_reference(0.5, 1.2, PARAMS.wheel_radius, PARAMS.track_width)
+    vx, vy, wz = skid_steer_velocity(w, np.zeros(4), PARAMS.wheel_radius, PARAMS.track_width)
+    assert (vx, vy, wz) == pytest.approx((0.5, 0.0, 1.2))
