@@ -1,0 +1,209 @@
+"""The optimal control problem of the switched-system MPC, paper Eqs. (9)-(18).
+
+State (Eq. 15, 24): ``x = [v (3), omega (3), p (3), theta (3), q_j (8), w (4)]`` — CoM velocity
+and angular velocity in the world frame, CoM position, ZYX Euler angles (roll, pitch, yaw),
+leg joint angles (HFE, KFE per leg, LF RF LH RH) and wheel speeds.
+Input (Eq. 16, 28): ``u = [lambda (12), u_j (8), a (4), T (4)]`` — contact forces (world, leg
+by leg), joint velocities, wheel accelerations, wheel torques.
+
+Dynamics (Eq. 17): ``v_dot, omega_dot`` from the single rigid body (Eqs. 1-2),
+``p_dot = v``, ``theta_dot = T(theta)^-1 omega``, ``q_j_dot = u_j``, ``w_dot = a``; discretised
+with explicit Euler at the node spacing. (The ``B J_com^omega u`` term of Eq. 17, the body
+rotation induced by leg motion, is dropped.)
+
+Constraints per leg, chosen by the contact mode (the switched system):
+
+* both: wheel-centre normal velocity ``v_z = v_ref_z - (z - z_ref) / tau`` (Eq. 38 in stance
+  with ``v_ref_z = 0`` and ``z_ref`` the ground, Eq. 40 in swing with the cubic profile) and
+  wheel dynamics Eq. (6), ``(T - I_w a) / r_w = F_x``. The ``(z - z_ref) / tau`` term
+  (Baumgarte stabilisation, ``tau = height_time_constant``) is ours: with velocities alone
+  the Euler-discretised heights drift, and a wheel planned "in contact" hovered 6 mm up;
+* stance: tire equalities Eq. (7), ``F_x = C_x s``, ``F_y = C_y alpha`` in the wheel heading
+  frame (flat-terrain frame: yaw only);
+* swing: zero force Eq. (39), ``lambda = 0``;
+* inequalities, soft: friction cone Eq. (37) in stance, ``mu F_z - sqrt(F_x^2 + F_y^2 + eps^2) >= 0``;
+  wheel torque limits ``|T| <= 33.5 N m``; joint limits.
+
+Equalities are enforced exactly by projection in the solver; inequalities enter the cost as
+OCS2's relaxed log-barrier (``mu``, ``delta`` per constraint type). Soft, because the
+projected LQ subproblem then stays unconstrained (one Riccati pass, no QP) and an infeasible
+start still yields a plan. Cost Eq. (18): ``0.5 |x - x_ref|_Q^2 + 0.5 |u - u_ref|_R^2`` per
+node, times the node spacing, with Q and R of the paper's Tables 4 and 5.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from legowheel_gym.tire import TireParams
+from mpc_expert.models.kinematics import euler_rates_zyx, wheel_centres_world, wheel_velocity_world
+from mpc_expert.models.rigid_body import srbd_accelerations
+from mpc_expert.models.tire import tire_forces
+from mpc_expert.models.wheel_dynamics import wheel_dynamics_residual
+from mpc_expert.params import VehicleParams, vehicle_params
+
+__all__ = ["NX", "NU", "X", "U", "default_Q", "default_R", "Barrier", "LegoWheelOCP"]
+
+NX, NU = 24, 28
+
+
+class X:
+    """Slices of the state vector."""
+
+    v, omega, p, theta, q, w = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 20), slice(20, 24)
+
+
+class U:
+    """Slices of the input vector."""
+
+    lam, uj, a, T = slice(0, 12), slice(12, 20), slice(20, 24), slice(24, 28)
+
+
+def default_Q() -> np.ndarray:
+    """Diagonal of Q, paper Table 4."""
+    return np.array([500, 500, 100, 10, 30, 300, 5000, 1500, 1500, 300, 200, 300]
+                    + [500, 400] * 4 + [1000] * 4, dtype=float)
+
+
+def default_R() -> np.ndarray:
+    """Diagonal of R, paper Table 5."""
+    return np.array([10, 10, 1] * 4 + [80000] * 8 + [1] * 4 + [1] * 4, dtype=float)
+
+
+@dataclass(frozen=True)
+class Barrier:
+    """OCS2's relaxed log-barrier ``-mu ln(h)``, quadratic below ``h = delta``."""
+
+    mu: float = 0.1
+    delta: float = 5.0
+
+    def value(self, h: np.ndarray) -> np.ndarray:
+        mu, d = self.mu, self.delta
+        hs = np.maximum(h, d)
+        quad = mu / 2 * (((h - 2 * d) / d) ** 2 - 1) - mu * np.log(d)
+        return np.where(h > d, -mu * np.log(hs), quad)
+
+    def derivatives(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """First and second derivative w.r.t. ``h``."""
+        mu, d = self.mu, self.delta
+        hs = np.maximum(h, d)
+        return (np.where(h > d, -mu / hs, mu * (h - 2 * d) / d**2),
+                np.where(h > d, mu / hs**2, mu / d**2))
+
+
+# rows of the per-leg equality block
+_EQ_NORMAL_VEL, _EQ_WHEEL, _EQ_TIRE_X, _EQ_TIRE_Y, _EQ_LAM = 0, 1, 2, 3, 4  # _EQ_LAM: 3 rows
+_EQ_PER_LEG = 7
+_STANCE_ROWS = (_EQ_NORMAL_VEL, _EQ_WHEEL, _EQ_TIRE_X, _EQ_TIRE_Y)
+_SWING_ROWS = (_EQ_NORMAL_VEL, _EQ_WHEEL, _EQ_LAM, _EQ_LAM + 1, _EQ_LAM + 2)
+
+
+@dataclass
+class LegoWheelOCP:
+    """Problem description: models, cost weights, constraint settings, node spacing.
+
+    Builds casadi functions once (``node_derivatives`` and ``node_values``, mapped over the
+    horizon) that the solver calls every iteration; nothing is rebuilt per call.
+    """
+
+    params: VehicleParams = field(default_factory=vehicle_params)
+    tire: TireParams = field(default_factory=TireParams)
+    horizon_s: float = 1.0
+    num_nodes: int = 25
+    Q: np.ndarray = field(default_factory=default_Q)
+    R: np.ndarray = field(default_factory=default_R)
+    terminal_scale: float = 1.0
+    friction_barrier: Barrier = field(default_factory=lambda: Barrier(5.0, 0.5))
+    torque_barrier: Barrier = field(default_factory=lambda: Barrier(0.1, 5.0))
+    joint_barrier: Barrier = field(default_factory=lambda: Barrier(0.1, 0.1))
+    cone_eps: float = 0.5
+    height_time_constant: float = 0.08
+
+    def __post_init__(self) -> None:
+        if self.num_nodes < 2 or self.horizon_s <= 0:
+            raise ValueError("LegoWheelOCP needs num_nodes >= 2 and horizon_s > 0")
+        self.dt = self.horizon_s / self.num_nodes
+        self.Q = np.asarray(self.Q, dtype=float)
+        self.R = np.asarray(self.R, dtype=float)
+        if self.Q.shape != (NX,) or self.R.shape != (NU,):
+            raise ValueError(f"Q and R are diagonals of length {NX} and {NU}")
+        self._build()
+
+    # -- symbolic model ----------------------------------------------------------------------
+    def _build(self) -> None:
+        P, tire = self.params, self.tire
+        x = ca.SX.sym("x", NX)
+        u = ca.SX.sym("u", NU)
+        wheel_ref = ca.SX.sym("wheel_ref", 8)  # per leg: v_ref_z (4), then z_ref (4)
+        vz_ref, z_ref = wheel_ref[0:4], wheel_ref[4:8]
+        v, omega, p, theta, qj, w = (x[X.v], x[X.omega], x[X.p], x[X.theta], x[X.q], x[X.w])
+        lam = ca.reshape(u[U.lam], 3, 4)
+        uj, acc, torque = u[U.uj], u[U.a], u[U.T]
+        r = P.wheel_radius
+
+        centres = wheel_centres_world(P, p, theta, qj)
+        arms = centres - ca.repmat(p, 1, 4) - ca.repmat(ca.DM([0, 0, r]), 1, 4)  # contact points
+        v_dot, omega_dot = srbd_accelerations(P, theta, omega, qj, lam, arms)
+        xdot = ca.vertcat(v_dot, omega_dot, v, euler_rates_zyx(theta, omega), uj, acc)
+        x_next = x + self.dt * xdot
+
+        cy, sy = ca.cos(theta[2]), ca.sin(theta[2])
+        ex, ey = ca.vertcat(cy, sy, 0), ca.vertcat(-sy, cy, 0)
+        eq, ineq = [], []
+        for i in range(4):
+            vel = wheel_velocity_world(P, i, v, omega, theta, qj, uj)
+            fx, fy, fz = ca.dot(ex, lam[:, i]), ca.dot(ey, lam[:, i]), lam[2, i]
+            tx, ty = tire_forces(tire, ca.dot(ex, vel), ca.dot(ey, vel), w[i], r)
+            # Eqs. (38)/(40), with Baumgarte drift correction towards the planned height
+            eq += [vel[2] - vz_ref[i] + (centres[2, i] - z_ref[i]) / self.height_time_constant,
+                   wheel_dynamics_residual(P, torque[i], acc[i], fx),    # Eq. (6)
+                   fx - tx, fy - ty,                                     # Eq. (7)
+                   lam[0, i], lam[1, i], lam[2, i]]                      # Eq. (39)
+            ineq.append(tire.mu * fz - ca.sqrt(fx**2 + fy**2 + self.cone_eps**2))  # Eq. (37)
+        lim = P.torque_limit
+        ineq_t = ca.vertcat(lim - torque, lim + torque)
+        ineq_q = ca.vertcat(qj - ca.DM(P.joint_lower), ca.DM(P.joint_upper) - qj)
+        g = ca.vertcat(*eq)
+        h = ca.vertcat(*ineq, ineq_t, ineq_q)
+        args = [x, u, wheel_ref]
+        outs = [ca.densify(o) for o in (x_next, ca.jacobian(x_next, x), ca.jacobian(x_next, u), g,
+                                         ca.jacobian(g, x), ca.jacobian(g, u), h, ca.jacobian(h, x),
+                                         ca.jacobian(h, u))]
+        opts = {"cse": True}
+        self.node_derivatives = ca.Function("node_derivatives", args, outs, opts).map(self.num_nodes)
+        self.node_values = ca.Function("node_values", args, [outs[0], outs[3], outs[6]], opts).map(self.num_nodes)
+        self.node_single = ca.Function("node_single", args, outs, opts)
+        self.wheel_centres = ca.Function("wheel_centres", [x], [centres])
+        self.n_eq_leg = _EQ_PER_LEG
+        self.n_g = 4 * _EQ_PER_LEG
+        self.n_h = 4 + 8 + 16
+        self._barriers = [self.friction_barrier] * 4 + [self.torque_barrier] * 8 + [self.joint_barrier] * 16
+
+    # -- constraint selection ----------------------------------------------------------------
+    @staticmethod
+    def active_rows(stance: np.ndarray) -> np.ndarray:
+        """Indices of the equality rows active for contact flags ``stance`` (4 bools)."""
+        rows = []
+        for i, s in enumerate(stance):
+            base = i * _EQ_PER_LEG
+            rows += [base + k for k in (_STANCE_ROWS if s else _SWING_ROWS)]
+        return np.array(rows)
+
+    def ineq_mask(self, stance: np.ndarray) -> np.ndarray:
+        """Which inequalities are active (friction cones only for legs in contact)."""
+        return np.concatenate([np.asarray(stance, dtype=bool), np.ones(24, dtype=bool)])
+
+    def barrier_terms(self, h: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Barrier values, first and second derivatives of inequalities ``h`` (28 x N), masked
+        by ``mask`` (28 x N, 1 = active); each result has the shape of ``h``."""
+        val = np.empty_like(h)
+        d1 = np.empty_like(h)
+        d2 = np.empty_like(h)
+        for b, sl in ((self.friction_barrier, slice(0, 4)), (self.torque_barrier, slice(4, 12)),
+                      (self.joint_barrier, slice(12, 28))):
+            val[sl] = b.value(h[sl])
+            d1[sl], d2[sl] = b.derivatives(h[sl])
+        return val * mask, d1 * mask, d2 * mask

@@ -1,0 +1,90 @@
+"""References for the MPC: velocity mode (paper Eqs. 19-22) and a trajectory-mode hook.
+
+A reference maps node times to ``(x_ref, u_ref)``. In velocity mode, from the current state
+and a command ``(vx, wz)``: the CoM moves at ``vx`` along the heading while the heading turns
+at ``wz`` (Eqs. 19-20, integrated node by node), height and attitude stay level at the
+standing values, joints at the standing posture (Eq. 21), wheel speeds from Eq. (22); the
+input reference shares the weight equally among the wheels in contact. Trajectory mode (the
+trench and stairs issue fills it) interpolates a full-state plan given at its own times.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from mpc_expert.models.kinematics import com_base
+from mpc_expert.models.skid_steer import wheel_speed_reference
+from mpc_expert.modes import ModeSchedule
+from mpc_expert.params import VehicleParams
+from mpc_expert.problem import NU, NX, X
+
+__all__ = ["standing_com_height", "input_reference", "VelocityReference", "TrajectoryReference"]
+
+
+def standing_com_height(params: VehicleParams, trunk_height: float) -> float:
+    """CoM height (m) over flat ground for the standing posture at ``trunk_height``."""
+    return float(trunk_height + np.array(ca.DM(com_base(params, params.q_stand)))[2, 0])
+
+
+def input_reference(params: VehicleParams, stance: np.ndarray) -> np.ndarray:
+    """``u_ref`` for contact flags ``stance`` (n x 4): weight shared by the wheels in contact."""
+    stance = np.atleast_2d(stance).astype(float)
+    u = np.zeros((len(stance), NU))
+    n = np.maximum(stance.sum(axis=1, keepdims=True), 1.0)
+    weight = -params.total_mass * params.gravity[2]
+    u[:, 2:12:3] = stance * weight / n
+    return u
+
+
+class VelocityReference:
+    """Velocity mode (Eqs. 19-22) for a command ``(vx, wz)`` in the heading frame."""
+
+    def __init__(self, params: VehicleParams, com_height: float, vx: float = 0.0, wz: float = 0.0) -> None:
+        self.params = params
+        self.com_height = float(com_height)
+        self.set_command(vx, wz)
+
+    def set_command(self, vx: float, wz: float) -> None:
+        """Change the command (m/s, rad/s)."""
+        if not (np.isfinite(vx) and np.isfinite(wz)):
+            raise ValueError(f"command must be finite, got vx={vx}, wz={wz}")
+        self.vx, self.wz = float(vx), float(wz)
+
+    def __call__(self, times: np.ndarray, x0: np.ndarray, schedule: ModeSchedule) -> tuple[np.ndarray, np.ndarray]:
+        P = self.params
+        t = np.asarray(times, dtype=float) - times[0]
+        yaw = x0[X.theta][2] + self.wz * t
+        xr = np.zeros((len(t), NX))
+        xr[:, 0] = self.vx * np.cos(yaw)
+        xr[:, 1] = self.vx * np.sin(yaw)
+        xr[:, 5] = self.wz
+        if abs(self.wz) > 1e-9:
+            dx = self.vx / self.wz * (np.sin(yaw) - np.sin(yaw[0]))
+            dy = -self.vx / self.wz * (np.cos(yaw) - np.cos(yaw[0]))
+        else:
+            dx, dy = self.vx * np.cos(yaw[0]) * t, self.vx * np.sin(yaw[0]) * t
+        xr[:, 6] = x0[X.p][0] + dx
+        xr[:, 7] = x0[X.p][1] + dy
+        xr[:, 8] = self.com_height
+        xr[:, 11] = yaw
+        xr[:, X.q] = P.q_stand
+        xr[:, X.w] = wheel_speed_reference(self.vx, self.wz, P.wheel_radius, P.track_width)
+        ur = input_reference(P, schedule.flags_array(np.asarray(times)))
+        return xr, ur
+
+
+class TrajectoryReference:
+    """Trajectory mode: full-state references ``x_ref(t)``, ``u_ref(t)`` given on a time grid
+    (e.g. from an offline trajectory optimisation), linearly interpolated; held at the ends."""
+
+    def __init__(self, times: np.ndarray, x_ref: np.ndarray, u_ref: np.ndarray) -> None:
+        self.times = np.asarray(times, dtype=float)
+        self.x_ref = np.asarray(x_ref, dtype=float)
+        self.u_ref = np.asarray(u_ref, dtype=float)
+        if self.x_ref.shape != (len(self.times), NX) or self.u_ref.shape != (len(self.times), NU):
+            raise ValueError(f"trajectory reference needs x_ref (T, {NX}) and u_ref (T, {NU})")
+
+    def __call__(self, times: np.ndarray, x0: np.ndarray, schedule: ModeSchedule) -> tuple[np.ndarray, np.ndarray]:
+        interp = lambda table: np.stack([np.interp(times, self.times, table[:, j]) for j in range(table.shape[1])], 1)  # noqa: E731
+        return interp(self.x_ref), interp(self.u_ref)

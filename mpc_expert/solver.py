@@ -1,0 +1,325 @@
+"""Multiple-shooting SQP for the switched-system OCP, OCS2's shape (paper Algorithm 1).
+
+Per iteration: linearise dynamics, equalities and inequalities at every node (one mapped
+casadi call); eliminate the active state-input equalities by projection onto the null space
+of their input Jacobian (``u = Kc dx + kc + N dv``, exact for the linearisation); add the
+relaxed-barrier penalties of the inequalities to the cost (Gauss-Newton Hessians); solve the
+remaining unconstrained LQ problem with one Riccati recursion; roll the linear feedback
+forward; accept a step length by a backtracking line search on
+``cost + merit_weight * (|defects|_1 + |equalities|_1)``. No QP solver in the loop.
+
+In closed loop (:meth:`SqpSolver.solve` with ``max_iterations=1``) this is a real-time
+iteration warm-started from the previous, shifted solution; offline, iterate to convergence.
+A solve never raises on numerical trouble: it returns the best plan seen with a status.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mpc_expert.modes import ModeSchedule
+from mpc_expert.problem import NU, NX, LegoWheelOCP
+
+__all__ = ["SolveStatus", "Plan", "SqpSolver"]
+
+
+class SolveStatus:
+    """Outcome of a solve."""
+
+    CONVERGED = "converged"
+    MAX_ITERATIONS = "max_iterations"
+    LINE_SEARCH_FAILED = "line_search_failed"
+    NUMERICAL_ERROR = "numerical_error"
+
+
+@dataclass
+class Plan:
+    """A solution: node times (N+1), states (N+1 x 24), inputs (N x 28), contact flags (N x 4),
+    and solver figures."""
+
+    times: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    stance: np.ndarray
+    status: str = SolveStatus.MAX_ITERATIONS
+    iterations: int = 0
+    cost: float = float("nan")
+    max_dynamics_violation: float = float("nan")
+    max_equality_violation: float = float("nan")
+    min_inequality: float = float("nan")
+    history: list = field(default_factory=list)
+
+    @property
+    def max_constraint_violation(self) -> float:
+        """Largest dynamics defect or active-equality residual."""
+        return max(self.max_dynamics_violation, self.max_equality_violation)
+
+    def input_at(self, t: float) -> np.ndarray:
+        """Zero-order-hold input at time ``t``."""
+        k = int(np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.u) - 1))
+        return self.u[k]
+
+    def state_at(self, t: float) -> np.ndarray:
+        """Linearly interpolated state at time ``t``."""
+        return np.array([np.interp(t, self.times, self.x[:, j]) for j in range(NX)])
+
+
+class _Evaluator:
+    """Zero-copy evaluation of a mapped casadi function into preallocated numpy arrays.
+
+    casadi stores matrices column-major: an ``n x (m N)`` output lands in a C-order
+    ``(N m, n)`` array whose block ``k`` is node ``k``'s matrix transposed.
+    """
+
+    def __init__(self, fun, N: int, out_rows: list[int], out_cols: list[int]) -> None:
+        self.buf, self.run = fun.buffer()
+        self.N = N
+        self.inputs = [np.zeros((N, n)) for n in (NX, NU, 8)]
+        self.outputs = [np.zeros((N * c, r)) for r, c in zip(out_rows, out_cols)]
+        for i, a in enumerate(self.inputs):
+            self.buf.set_arg(i, memoryview(a))
+        for j, a in enumerate(self.outputs):
+            self.buf.set_res(j, memoryview(a))
+
+    def __call__(self, x: np.ndarray, u: np.ndarray, vz: np.ndarray) -> list[np.ndarray]:
+        self.inputs[0][:] = x
+        self.inputs[1][:] = u
+        self.inputs[2][:] = vz
+        self.run()
+        N = self.N
+        out = []
+        for a in self.outputs:
+            cols = a.shape[0] // N
+            if cols == 1:
+                out.append(a.T.copy())  # vector outputs: (n, N), node k in column k
+            else:
+                out.append(a.reshape(N, cols, a.shape[1]).transpose(0, 2, 1).copy())
+        return out
+
+
+class SqpSolver:
+    """SQP with projection, relaxed barriers and a Riccati LQ step; see the module docstring.
+
+    Args:
+        ocp: the problem description.
+        merit_weight: weight of the constraint violation in the line-search merit.
+        tolerance: convergence when the step's max |du| and |dx| and the constraint violation
+            are all below it.
+    """
+
+    def __init__(self, ocp: LegoWheelOCP, merit_weight: float = 1000.0, tolerance: float = 1e-4) -> None:
+        self.ocp = ocp
+        self.merit_weight = merit_weight
+        self.tolerance = tolerance
+        N = ocp.num_nodes
+        self.N = N
+        self._Qdt = ocp.Q * ocp.dt
+        self._Rdt = ocp.R * ocp.dt
+        self._Qf = ocp.Q * ocp.terminal_scale
+        self.x = np.zeros((N + 1, NX))
+        self.u = np.zeros((N, NU))
+        self.has_solution = False
+        ng, nh = ocp.n_g, ocp.n_h
+        self._eval_derivatives = _Evaluator(ocp.node_derivatives, N, [NX, NX, NX, ng, ng, ng, nh, nh, nh],
+                                            [1, NX, NU, 1, NX, NU, 1, NX, NU])
+        self._eval_values = _Evaluator(ocp.node_values, N, [NX, ng, nh], [1, 1, 1])
+
+    # -- setup -------------------------------------------------------------------------------
+    def initialize(self, x0: np.ndarray, u_guess: np.ndarray) -> None:
+        """Cold start: every node at ``x0`` with input ``u_guess``."""
+        self.x[:] = x0
+        self.u[:] = u_guess
+        self.has_solution = True
+
+    def shift(self, dt: float) -> None:
+        """Warm start for a solve ``dt`` seconds later: interpolate the previous solution."""
+        if not self.has_solution or dt <= 0:
+            return
+        h = self.ocp.dt
+        t_old = np.arange(self.N + 1) * h
+        t_new = np.minimum(t_old + dt, t_old[-1])
+        self.x = np.stack([np.interp(t_new, t_old, self.x[:, j]) for j in range(NX)], axis=1)
+        k = np.minimum(((np.arange(self.N) * h + dt) / h).astype(int), self.N - 1)
+        self.u = self.u[k]
+
+    # -- evaluation --------------------------------------------------------------------------
+    def _evaluate(self, x: np.ndarray, u: np.ndarray, vz_ref: np.ndarray, derivatives: bool):
+        """Node functions at nodes 0..N-1: vectors come as (n, N), matrices as (N, rows, cols)."""
+        f = self._eval_derivatives if derivatives else self._eval_values
+        return f(x[:-1], u, vz_ref)
+
+    def _merit(self, x, u, xr, ur, xn, g, h, eq_mask, ineq_mask):
+        """Merit, cost, per-node dynamics defects and per-node equality violations (L1)."""
+        dx = x - xr
+        du = u - ur
+        cost = 0.5 * np.sum(dx[:-1] ** 2 * self._Qdt) + 0.5 * np.sum(du**2 * self._Rdt)
+        cost += 0.5 * np.sum(dx[-1] ** 2 * self._Qf)
+        cost += float(self.ocp.barrier_terms(h, ineq_mask)[0].sum())
+        defect = np.abs(xn.T - x[1:]).sum(axis=1)
+        eqv = (np.abs(g) * eq_mask).sum(axis=0)
+        return cost + self.merit_weight * (defect.sum() + eqv.sum()), cost, defect, eqv
+
+    # -- solve -------------------------------------------------------------------------------
+    def wheel_height_reference(self, times: np.ndarray, x0: np.ndarray, schedule: ModeSchedule,
+                               ground_height: float | None) -> np.ndarray:
+        """Per node and leg ``[v_ref_z (4), z_ref (4)]`` for the normal-velocity rows.
+
+        ``z_ref`` is the ground (plus the wheel radius) in contact and the cubic swing profile
+        above it in the air (Eq. 40). Without ``ground_height`` the ground is taken flat at the
+        height of the wheels in contact at ``times[0]`` (perception-free velocity mode).
+        """
+        r = self.ocp.params.wheel_radius
+        if ground_height is None:
+            z = np.asarray(self.ocp.wheel_centres(x0))[2]
+            stance0 = np.array(schedule.flags_array(times[:1])[0], dtype=bool)
+            ground_height = float(np.mean(z[stance0] if stance0.any() else z)) - r
+        dt = self.ocp.dt
+        out = np.zeros((len(times), 8))
+        for k, t in enumerate(times):
+            for i in range(4):
+                z0, z1 = schedule.swing_height(t, i), schedule.swing_height(t + dt, i)
+                # the mean velocity over the node interval: Euler then lands on the profile
+                out[k, i] = (z1 - z0) / dt
+                out[k, 4 + i] = ground_height + r + z0
+        return out
+
+    def solve(self, x0: np.ndarray, t0: float, reference, schedule: ModeSchedule,
+              max_iterations: int = 1, max_line_search: int = 8, ground_height: float | None = None) -> Plan:
+        """Improve the current solution for initial state ``x0`` at time ``t0``.
+
+        ``reference(times, x0, schedule)`` returns ``(x_ref (N+1 x 24), u_ref (N+1 x 28))``;
+        ``ground_height`` (m) is the terrain under the wheels (default: estimated, flat).
+        """
+        x0 = np.asarray(x0, dtype=float)
+        if x0.shape != (NX,):
+            raise ValueError(f"state must have shape ({NX},), got {x0.shape}")
+        if not np.all(np.isfinite(x0)):
+            raise ValueError(f"state contains NaN or inf at indices {np.flatnonzero(~np.isfinite(x0)).tolist()}")
+        N, ocp = self.N, self.ocp
+        times = t0 + np.arange(N + 1) * ocp.dt
+        xr, ur_full = reference(times, x0, schedule)
+        ur = ur_full[:N]
+        stance = schedule.flags_array(times[:N])
+        vz_ref = self.wheel_height_reference(times[:N], x0, schedule, ground_height)
+        rows = [ocp.active_rows(s) for s in stance]
+        eq_mask = np.zeros((ocp.n_eq_leg * 4, N))
+        for k, r in enumerate(rows):
+            eq_mask[r, k] = 1.0
+        ineq_mask = np.stack([ocp.ineq_mask(s) for s in stance], axis=1).astype(float)
+        if not self.has_solution:
+            self.initialize(x0, ur[0])
+        self.x[0] = x0  # the initial-state constraint (Eq. 11), met exactly; defects do the rest
+        plan = Plan(times, self.x.copy(), self.u.copy(), stance)
+        last = None
+        try:
+            for it in range(max_iterations):
+                step, last = self._iteration(xr, ur, vz_ref, rows, eq_mask, ineq_mask, max_line_search)
+                plan.iterations = it + 1
+                plan.history.append(step)
+                if step["status"] != "ok":
+                    plan.status = SolveStatus.LINE_SEARCH_FAILED
+                    break
+                if step["step_norm"] < self.tolerance and step["violation"] < self.tolerance:
+                    plan.status = SolveStatus.CONVERGED
+                    break
+            else:
+                plan.status = SolveStatus.MAX_ITERATIONS
+        except (np.linalg.LinAlgError, FloatingPointError, ValueError) as err:
+            plan.status = SolveStatus.NUMERICAL_ERROR
+            plan.history.append({"status": "error", "error": repr(err)})
+            last = None
+        if last is None or not np.all(np.isfinite(self.x)) or not np.all(np.isfinite(self.u)):
+            if not (np.all(np.isfinite(self.x)) and np.all(np.isfinite(self.u))):
+                self.x, self.u = plan.x.copy(), plan.u.copy()  # back to the warm start
+            xn, g, h = self._evaluate(self.x, self.u, vz_ref, derivatives=False)
+            last = (xn, g, h, self._merit(self.x, self.u, xr, ur, xn, g, h, eq_mask, ineq_mask)[1])
+        xn, g, h, cost = last
+        plan.x, plan.u = self.x.copy(), self.u.copy()
+        plan.cost = float(cost)
+        plan.max_dynamics_violation = float(np.abs(xn.T - self.x[1:]).max())
+        plan.max_equality_violation = float((np.abs(g) * eq_mask).max())
+        plan.min_inequality = float(np.where(ineq_mask > 0, h, np.inf).min())
+        return plan
+
+    def _iteration(self, xr, ur, vz_ref, rows, eq_mask, ineq_mask, max_line_search):
+        N, ocp = self.N, self.ocp
+        x, u = self.x, self.u
+        xn, A, B, g, C, D, h, Hx, Hu = self._evaluate(x, u, vz_ref, derivatives=True)
+        merit0, cost0, defect0, eqv0 = self._merit(x, u, xr, ur, xn, g, h, eq_mask, ineq_mask)
+        _, D1, D2 = ocp.barrier_terms(h, ineq_mask)
+        defects = xn.T - x[1:]
+
+        # backward pass
+        S = np.diag(self._Qf)
+        s = self._Qf * (x[N] - xr[N])
+        gains = [None] * N
+        for k in range(N - 1, -1, -1):
+            r = rows[k]
+            Dk, Ck, gk = D[k][r], C[k][r], g[r, k]
+            Qm, Rm = np.linalg.qr(Dk.T, mode="complete")
+            m = len(r)
+            Q1, Nk = Qm[:, :m], Qm[:, m:]
+            RinvT_C = np.linalg.solve(Rm[:m].T, np.column_stack([Ck, gk]))
+            Kc = -Q1 @ RinvT_C[:, :NX]
+            kc = -Q1 @ RinvT_C[:, NX]
+            # stage cost derivatives (Gauss-Newton for the barriers)
+            d1, d2 = D1[:, k], D2[:, k]
+            lx = self._Qdt * (x[k] - xr[k]) + Hx[k].T @ d1
+            lu = self._Rdt * (u[k] - ur[k]) + Hu[k].T @ d1
+            Hxw = Hx[k] * d2[:, None]
+            lxx = np.diag(self._Qdt) + Hx[k].T @ Hxw
+            luu = np.diag(self._Rdt) + Hu[k].T @ (Hu[k] * d2[:, None])
+            lux = Hu[k].T @ Hxw
+            # substitute du = Kc dx + kc + N dv
+            luuKc = luu @ Kc + lux
+            Lxx = lxx + Kc.T @ luuKc + lux.T @ Kc
+            Lvv = Nk.T @ luu @ Nk
+            Lvx = Nk.T @ luuKc
+            Lx = lx + Kc.T @ (lu + luu @ kc) + lux.T @ kc
+            Lv = Nk.T @ (lu + luu @ kc)
+            Ap = A[k] + B[k] @ Kc
+            Bp = B[k] @ Nk
+            cp = defects[k] + B[k] @ kc
+            sS = s + S @ cp
+            SA = S @ Ap
+            Qxx = Lxx + Ap.T @ SA
+            Qvv = Lvv + Bp.T @ S @ Bp
+            Qvx = Lvx + Bp.T @ SA
+            qx = Lx + Ap.T @ sS
+            qv = Lv + Bp.T @ sS
+            Qvv = 0.5 * (Qvv + Qvv.T) + 1e-9 * np.eye(len(Qvv))
+            sol = np.linalg.solve(Qvv, np.column_stack([Qvx, qv]))
+            K, kff = -sol[:, :NX], -sol[:, NX]
+            S = Qxx + Qvx.T @ K
+            S = 0.5 * (S + S.T)
+            s = qx + Qvx.T @ kff
+            gains[k] = (K, kff, Kc, kc, Nk)
+
+        # forward pass (linear rollout of the multiple-shooting step); x[0] == x0 already
+        dx = np.zeros((N + 1, NX))
+        du = np.zeros((N, NU))
+        for k in range(N):
+            K, kff, Kc, kc, Nk = gains[k]
+            du[k] = Kc @ dx[k] + kc + Nk @ (K @ dx[k] + kff)
+            dx[k + 1] = A[k] @ dx[k] + B[k] @ du[k] + defects[k]
+
+        # line search on the merit
+        viol0 = max(defect0.max(), eqv0.max())
+        alpha = 1.0
+        for _ in range(max_line_search):
+            xt, ut = x + alpha * dx, u + alpha * du
+            xn, g, h = self._evaluate(xt, ut, vz_ref, derivatives=False)
+            merit, cost, defect, eqv = self._merit(xt, ut, xr, ur, xn, g, h, eq_mask, ineq_mask)
+            if np.isfinite(merit) and merit <= merit0:
+                break
+            alpha *= 0.5
+        else:
+            return ({"status": "line_search_failed", "alpha": 0.0, "merit": float(merit0), "cost": float(cost0),
+                     "violation": float(viol0), "step_norm": float(np.abs(du).max())}, None)
+        self.x, self.u = xt, ut
+        viol = max(defect.max(), eqv.max())
+        step = {"status": "ok", "alpha": alpha, "merit": float(merit), "cost": float(cost),
+                "violation": float(viol), "step_norm": float(alpha * max(np.abs(du).max(), np.abs(dx).max()))}
+        return step, (xn, g, h, cost)
