@@ -177,6 +177,7 @@ class LegoWheelOCP:
         self.node_values = ca.Function("node_values", args, [outs[0], outs[3], outs[6]], opts).map(self.num_nodes)
         self.node_single = ca.Function("node_single", args, outs, opts)
         self.wheel_centres = ca.Function("wheel_centres", [x], [centres])
+        self.xdot = ca.Function("xdot", [x, u], [xdot])
         self.n_eq_leg = _EQ_PER_LEG
         self.n_g = 4 * _EQ_PER_LEG
         self.n_h = 4 + 8 + 16

@@ -1,0 +1,125 @@
+"""The real-time MPC: problem + solver + references + mode schedule, one call per control tick.
+
+``LegoWheelMPC.solve(x, t)`` runs one real-time SQP iteration (warm-started from the previous
+plan shifted to ``t``) and returns a :class:`~mpc_expert.solver.Plan`; ``solve_offline`` iterates
+to convergence. A solve never raises inside a control loop: a non-finite or failed result
+falls back to the previous good plan (shifted), and every outcome is counted in
+``status_counts``; only a bad *input* (wrong shape, NaN in the state) raises ``ValueError``.
+
+:func:`state_from_mujoco` turns the simulator state into the MPC's 24-vector.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+
+import mujoco
+import numpy as np
+
+from legowheel_gym import robot
+from mpc_expert.modes import ModeSchedule
+from mpc_expert.params import vehicle_params
+from mpc_expert.problem import NX, LegoWheelOCP
+from mpc_expert.reference import VelocityReference, standing_com_height
+from mpc_expert.solver import Plan, SolveStatus, SqpSolver
+
+__all__ = ["LegoWheelMPC", "state_from_mujoco", "standing_state"]
+
+
+def state_from_mujoco(model: mujoco.MjModel, data: mujoco.MjData, jac_buffer: np.ndarray | None = None) -> np.ndarray:
+    """The MPC state (Eq. 15) of the vehicle in a MuJoCo simulation (after ``mj_forward``)."""
+    trunk = model.body(robot.TRUNK_BODY).id
+    jac = np.zeros((3, model.nv)) if jac_buffer is None else jac_buffer
+    mujoco.mj_jacSubtreeCom(model, data, jac, trunk)
+    R = data.xmat[trunk].reshape(3, 3)
+    x = np.empty(NX)
+    x[0:3] = jac @ data.qvel
+    x[3:6] = R @ data.qvel[3:6]
+    x[6:9] = data.subtree_com[trunk]
+    x[9] = math.atan2(R[2, 1], R[2, 2])
+    x[10] = -math.asin(max(-1.0, min(1.0, R[2, 0])))
+    x[11] = math.atan2(R[1, 0], R[0, 0])
+    x[12:20] = [data.qpos[model.joint(j).qposadr[0]] for j in robot.LEG_JOINTS]
+    x[20:24] = [data.qvel[model.joint(j).dofadr[0]] for j in robot.WHEEL_JOINTS]
+    return x
+
+
+def standing_state(ocp: LegoWheelOCP, trunk_height: float | None = None) -> np.ndarray:
+    """The vehicle standing still on flat ground at the origin."""
+    if trunk_height is None:
+        trunk_height = robot.vehicle_info(robot.load_spec().compile()).standing_height_m
+    x = np.zeros(NX)
+    x[8] = standing_com_height(ocp.params, trunk_height)
+    x[12:20] = ocp.params.q_stand
+    return x
+
+
+class LegoWheelMPC:
+    """Switched-system MPC in velocity mode (Eqs. 19-22) or with any reference object.
+
+    Args:
+        ocp: the problem (default: :class:`LegoWheelOCP` with the paper's weights, 1 s, 25 nodes).
+        schedule: the mode schedule (default all-stance driving).
+        reference: a callable ``(times, x0, schedule) -> (x_ref, u_ref)``; default velocity mode.
+    """
+
+    def __init__(self, ocp: LegoWheelOCP | None = None, schedule: ModeSchedule | None = None,
+                 reference=None) -> None:
+        self.ocp = ocp or LegoWheelOCP(params=vehicle_params())
+        self.solver = SqpSolver(self.ocp)
+        self.schedule = schedule or ModeSchedule.stance()
+        info = robot.vehicle_info(robot.load_spec().compile())
+        self.com_height = standing_com_height(self.ocp.params, info.standing_height_m)
+        self.reference = reference or VelocityReference(self.ocp.params, self.com_height)
+        self.plan: Plan | None = None
+        self._last_t: float | None = None
+        self.status_counts: Counter = Counter()
+        self.solve_times: list[float] = []
+
+    def set_command(self, vx: float, wz: float) -> None:
+        """Velocity-mode command: forward speed (m/s) and yaw rate (rad/s)."""
+        if not isinstance(self.reference, VelocityReference):
+            raise TypeError("set_command needs the velocity-mode reference")
+        self.reference.set_command(vx, wz)
+
+    def reset(self) -> None:
+        """Forget the warm start (e.g. at an episode start)."""
+        self.solver.has_solution = False
+        self.plan = None
+        self._last_t = None
+
+    def solve(self, x: np.ndarray, t: float, iterations: int = 1, ground_height: float | None = None) -> Plan:
+        """One MPC call at time ``t`` (s) from state ``x``; see the module docstring."""
+        x = np.asarray(x, dtype=float)
+        if x.shape != (NX,):
+            raise ValueError(f"MPC state must have shape ({NX},), got {x.shape}")
+        if not np.all(np.isfinite(x)):
+            raise ValueError(f"MPC state contains NaN or inf at indices {np.flatnonzero(~np.isfinite(x)).tolist()}")
+        start = time.perf_counter()
+        if self._last_t is not None:
+            self.solver.shift(t - self._last_t)
+        backup = (self.solver.x.copy(), self.solver.u.copy(), self.solver.has_solution)
+        plan = self.solver.solve(x, t, self.reference, self.schedule, max_iterations=iterations,
+                                 ground_height=ground_height)
+        good = np.all(np.isfinite(plan.u)) and np.all(np.isfinite(plan.x)) and plan.status != SolveStatus.NUMERICAL_ERROR
+        if not good:
+            self.solver.x, self.solver.u, self.solver.has_solution = backup
+            if self.plan is not None:
+                plan = Plan(plan.times, backup[0], backup[1], plan.stance, status=plan.status,
+                            iterations=plan.iterations)
+        self.status_counts[plan.status] += 1
+        self.plan = plan
+        self._last_t = t
+        self.solve_times.append(time.perf_counter() - start)
+        return plan
+
+    def solve_offline(self, x: np.ndarray, t: float = 0.0, max_iterations: int = 100) -> Plan:
+        """Iterate to convergence (cold start) and return the plan."""
+        self.reset()
+        plan = self.solver.solve(x, t, self.reference, self.schedule, max_iterations=max_iterations)
+        self.status_counts[plan.status] += 1
+        self.plan = plan
+        self._last_t = t
+        return plan

@@ -1,0 +1,139 @@
+"""The MPC: derivatives against finite differences, offline solves, trot, bad input."""
+
+import numpy as np
+import pytest
+
+from mpc_expert.modes import LF_RH, RF_LH, STANCE, ModeSchedule, SwingProfile, contact_flags, mode_number
+from mpc_expert.models.skid_steer import wheel_speed_reference
+from mpc_expert.mpc import LegoWheelMPC, standing_state
+from mpc_expert.problem import NU, NX, Barrier, LegoWheelOCP
+from mpc_expert.reference import input_reference
+from mpc_expert.solver import SolveStatus
+
+
+@pytest.fixture(scope="module")
+def ocp():
+    return LegoWheelOCP()
+
+
+@pytest.fixture(scope="module")
+def x_stand(ocp):
+    return standing_state(ocp)
+
+
+def test_contact_mode_numbering():
+    assert contact_flags(STANCE) == (True, True, True, True)
+    assert contact_flags(LF_RH) == (True, False, False, True)
+    assert contact_flags(RF_LH) == (False, True, True, False)
+    assert all(mode_number(contact_flags(m)) == m for m in range(16))
+    with pytest.raises(ValueError):
+        contact_flags(16)
+    trot = ModeSchedule.trot(period=0.8, t0=1.0)
+    assert trot.mode_at(0.5) == STANCE and trot.mode_at(1.1) == LF_RH and trot.mode_at(1.5) == RF_LH
+    assert trot.mode_at(1.9) == LF_RH
+    with pytest.raises(ValueError):
+        ModeSchedule([1.0, 0.5], [15, 9, 15])
+
+
+def test_swing_profile_eq40():
+    p = SwingProfile(height_m=0.1)
+    assert p.height(0.0, 0.4) == 0.0 and p.height(0.4, 0.4) == 0.0
+    assert p.height(0.2, 0.4) == pytest.approx(0.1)
+    assert p.velocity(0.0, 0.4) == 0.0 and p.velocity(0.2, 0.4) == pytest.approx(0.0)
+    h = 1e-6  # velocity is the derivative of height
+    assert p.velocity(0.1, 0.4) == pytest.approx((p.height(0.1 + h, 0.4) - p.height(0.1 - h, 0.4)) / (2 * h), rel=1e-6)
+
+
+def test_every_solver_derivative_matches_finite_differences(ocp, x_stand):
+    rng = np.random.default_rng(0)
+    f = ocp.node_single
+    for _ in range(5):
+        x = x_stand + rng.normal(0, 0.05, NX)
+        x[0:3] += [0.4, 0.05, 0.0]
+        u = input_reference(ocp.params, np.ones((1, 4)))[0] + rng.normal(0, 1.0, NU)
+        p = np.concatenate([rng.normal(0, 0.1, 4), np.full(4, 0.07)])
+        out = [np.array(o) for o in f(x, u, p)]
+        for value_idx, jac_idx, wrt in ((0, 1, "x"), (0, 2, "u"), (3, 4, "x"), (3, 5, "u"), (6, 7, "x"), (6, 8, "u")):
+            base = x if wrt == "x" else u
+            fd = np.zeros_like(out[jac_idx])
+            for j in range(len(base)):
+                e = np.zeros(len(base))
+                e[j] = 1e-6
+                args_p = (x + e, u, p) if wrt == "x" else (x, u + e, p)
+                args_m = (x - e, u, p) if wrt == "x" else (x, u - e, p)
+                fd[:, j] = (np.array(f(*args_p)[value_idx]) - np.array(f(*args_m)[value_idx])).ravel() / 2e-6
+            scale = max(1.0, np.abs(out[jac_idx]).max())
+            np.testing.assert_allclose(out[jac_idx], fd, rtol=1e-4, atol=1e-4 * scale)
+    # the barrier's derivatives too, in both branches
+    b = Barrier(5.0, 0.5)
+    h = np.array([-3.0, 0.1, 0.49, 0.51, 2.0, 30.0])
+    d1, d2 = b.derivatives(h)
+    np.testing.assert_allclose(d1, (b.value(h + 1e-6) - b.value(h - 1e-6)) / 2e-6, rtol=1e-4)
+    np.testing.assert_allclose(d2, (b.derivatives(h + 1e-6)[0] - b.derivatives(h - 1e-6)[0]) / 2e-6, rtol=1e-4)
+
+
+def test_offline_solve_from_standstill_to_half_a_metre_per_second(ocp, x_stand):
+    mpc = LegoWheelMPC(ocp)
+    mpc.set_command(0.5, 0.0)
+    plan = mpc.solve_offline(x_stand)
+    assert plan.status == SolveStatus.CONVERGED  # step and violation below solver.tolerance (1e-4)
+    assert plan.max_constraint_violation < 1e-3
+    assert plan.min_inequality > -0.5  # friction cones and limits hold (soft, within 0.5 N)
+    # steady state at the end of the horizon: the wheel speeds of Eq. (22)
+    w22 = wheel_speed_reference(0.5, 0.0, ocp.params.wheel_radius, ocp.params.track_width)
+    np.testing.assert_allclose(plan.x[-3:, 20:24], np.tile(w22, (3, 1)), rtol=0.01)
+    assert plan.x[-3:, 0] == pytest.approx(0.5, abs=0.01)
+
+
+def test_forces_carry_the_weight_at_rest(ocp, x_stand):
+    mpc = LegoWheelMPC(ocp)
+    plan = mpc.solve_offline(x_stand)
+    weight = ocp.params.total_mass * -ocp.params.gravity[2]
+    # the last input only sets the terminal velocity, which the log barrier's interior push on
+    # the friction cones (larger F_z, further inside) trades against a weak terminal cost: it
+    # carries ~8 % more; every other node carries the weight
+    np.testing.assert_allclose(plan.u[:-1, 2:12:3].sum(axis=1), weight, rtol=1e-3)
+    assert plan.max_constraint_violation < 1e-3
+
+
+def test_trot_swing_legs_carry_no_force_and_reach_swing_height(ocp, x_stand):
+    schedule = ModeSchedule.trot(period=0.8, t0=0.1, swing_height=0.1)
+    mpc = LegoWheelMPC(ocp, schedule=schedule)
+    mpc.set_command(0.3, 0.0)
+    plan = mpc.solve_offline(x_stand)
+    assert plan.status == SolveStatus.CONVERGED and plan.max_constraint_violation < 1e-3
+    forces = plan.u[:, :12].reshape(-1, 4, 3)
+    swing = plan.stance < 0.5
+    assert swing.any()
+    assert np.abs(forces[swing]).max() < 1e-6
+    z = np.array([np.asarray(ocp.wheel_centres(x))[2] for x in plan.x])
+    r = ocp.params.wheel_radius
+    for leg in range(4):
+        planned = np.array([schedule.swing_height(t, leg) for t in plan.times])
+        height = z[:, leg] - r
+        # the contact switch happens at nodes (40 ms apart): the plan lags the profile by at
+        # most one node, and its apex reaches the commanded 0.1 m
+        np.testing.assert_allclose(height, planned, atol=0.012)
+        swung = planned.max() > 0
+        if swung:
+            assert height.max() == pytest.approx(0.1, abs=0.005)
+        # legs in contact, well after any touch-down, stay on the ground
+        stance_nodes = np.array([contact_flags(schedule.mode_at(t))[leg] for t in plan.times])
+        settled = stance_nodes & np.concatenate([[True, True], stance_nodes[:-2]]) & np.concatenate([[True], stance_nodes[:-1]])
+        assert np.abs(height[settled]).max() < 2e-3
+
+
+def test_bad_state_is_rejected_and_failures_fall_back(ocp, x_stand):
+    mpc = LegoWheelMPC(ocp)
+    with pytest.raises(ValueError, match="NaN"):
+        mpc.solve(np.full(NX, np.nan), 0.0)
+    with pytest.raises(ValueError, match="shape"):
+        mpc.solve(np.zeros(10), 0.0)
+    first = mpc.solve(x_stand, 0.0)
+    bad = x_stand.copy()
+    bad[10] = np.pi / 2  # pitch at the Euler singularity: the linearisation is not finite
+    plan = mpc.solve(bad, 0.01)
+    assert np.all(np.isfinite(plan.u)) and np.all(np.isfinite(plan.x))
+    assert plan.status != SolveStatus.CONVERGED
+    assert sum(mpc.status_counts.values()) == 2
+    assert first.status in (SolveStatus.MAX_ITERATIONS, SolveStatus.CONVERGED)
