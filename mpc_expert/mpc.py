@@ -90,8 +90,13 @@ class LegoWheelMPC:
         self.plan = None
         self._last_t = None
 
-    def solve(self, x: np.ndarray, t: float, iterations: int = 1, ground_height: float | None = None) -> Plan:
-        """One MPC call at time ``t`` (s) from state ``x``; see the module docstring."""
+    def solve(self, x: np.ndarray, t: float, iterations: int = 1, ground_height: float | None = None,
+              cold_start_iterations: int = 20) -> Plan:
+        """One MPC call at time ``t`` (s) from state ``x``; see the module docstring.
+
+        Without a warm start (first call, after :meth:`reset`) it iterates up to
+        ``cold_start_iterations`` times: one real-time iteration from a flat guess is poor.
+        """
         x = np.asarray(x, dtype=float)
         if x.shape != (NX,):
             raise ValueError(f"MPC state must have shape ({NX},), got {x.shape}")
@@ -101,6 +106,8 @@ class LegoWheelMPC:
         if self._last_t is not None:
             self.solver.shift(t - self._last_t)
         backup = (self.solver.x.copy(), self.solver.u.copy(), self.solver.has_solution)
+        if not self.solver.has_solution:
+            iterations = max(iterations, cold_start_iterations)
         plan = self.solver.solve(x, t, self.reference, self.schedule, max_iterations=iterations,
                                  ground_height=ground_height)
         good = np.all(np.isfinite(plan.u)) and np.all(np.isfinite(plan.x)) and plan.status != SolveStatus.NUMERICAL_ERROR

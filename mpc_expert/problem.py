@@ -19,7 +19,9 @@ Constraints per leg, chosen by the contact mode (the switched system):
   (Baumgarte stabilisation, ``tau = height_time_constant``) is ours: with velocities alone
   the Euler-discretised heights drift, and a wheel planned "in contact" hovered 6 mm up;
 * stance: tire equalities Eq. (7), ``F_x = C_x s``, ``F_y = C_y alpha`` in the wheel heading
-  frame (flat-terrain frame: yaw only);
+  frame (flat-terrain frame: yaw only), multiplied through by the slip denominator
+  ``sqrt(V_x^2 + v_low^2)`` (rows in N m/s): dividing by a speed that passes near zero made
+  the residual after a Newton step hundreds of N in trot;
 * swing: zero force Eq. (39), ``lambda = 0``;
 * inequalities, soft: friction cone Eq. (37) in stance, ``mu F_z - sqrt(F_x^2 + F_y^2 + eps^2) >= 0``;
   wheel torque limits ``|T| <= 33.5 N m``; joint limits.
@@ -41,7 +43,7 @@ import numpy as np
 from legowheel_gym.tire import TireParams
 from mpc_expert.models.kinematics import euler_rates_zyx, wheel_centres_world, wheel_velocity_world
 from mpc_expert.models.rigid_body import srbd_accelerations
-from mpc_expert.models.tire import tire_forces
+from mpc_expert.models.tire import tire_speed
 from mpc_expert.models.wheel_dynamics import wheel_dynamics_residual
 from mpc_expert.params import VehicleParams, vehicle_params
 
@@ -156,11 +158,14 @@ class LegoWheelOCP:
         for i in range(4):
             vel = wheel_velocity_world(P, i, v, omega, theta, qj, uj)
             fx, fy, fz = ca.dot(ex, lam[:, i]), ca.dot(ey, lam[:, i]), lam[2, i]
-            tx, ty = tire_forces(tire, ca.dot(ex, vel), ca.dot(ey, vel), w[i], r)
+            vfx, vfy = ca.dot(ex, vel), ca.dot(ey, vel)
+            speed = tire_speed(tire, vfx)
             # Eqs. (38)/(40), with Baumgarte drift correction towards the planned height
             eq += [vel[2] - vz_ref[i] + (centres[2, i] - z_ref[i]) / self.height_time_constant,
                    wheel_dynamics_residual(P, torque[i], acc[i], fx),    # Eq. (6)
-                   fx - tx, fy - ty,                                     # Eq. (7)
+                   # Eq. (7) times the slip denominator: the same solutions, far milder
+                   # curvature than dividing by a speed that passes near zero
+                   fx * speed - tire.cx_N * (w[i] * r - vfx), fy * speed + tire.cy_N_per_rad * vfy,
                    lam[0, i], lam[1, i], lam[2, i]]                      # Eq. (39)
             ineq.append(tire.mu * fz - ca.sqrt(fx**2 + fy**2 + self.cone_eps**2))  # Eq. (37)
         lim = P.torque_limit

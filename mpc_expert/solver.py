@@ -6,7 +6,7 @@ of their input Jacobian (``u = Kc dx + kc + N dv``, exact for the linearisation)
 relaxed-barrier penalties of the inequalities to the cost (Gauss-Newton Hessians); solve the
 remaining unconstrained LQ problem with one Riccati recursion; roll the linear feedback
 forward; accept a step length by a backtracking line search on
-``cost + merit_weight * (|defects|_1 + |equalities|_1)``. No QP solver in the loop.
+``cost + rho * (|defects|_1 + |equalities|_1)``, ``rho`` at least twice the largest costate. No QP solver in the loop.
 
 In closed loop (:meth:`SqpSolver.solve` with ``max_iterations=1``) this is a real-time
 iteration warm-started from the previous, shifted solution; offline, iterate to convergence.
@@ -104,7 +104,8 @@ class SqpSolver:
 
     Args:
         ocp: the problem description.
-        merit_weight: weight of the constraint violation in the line-search merit.
+        merit_weight: least weight of the constraint violation in the line-search merit (it
+            grows with the costates).
         tolerance: convergence when the step's max |du| and |dx| and the constraint violation
             are all below it.
     """
@@ -141,8 +142,8 @@ class SqpSolver:
         t_old = np.arange(self.N + 1) * h
         t_new = np.minimum(t_old + dt, t_old[-1])
         self.x = np.stack([np.interp(t_new, t_old, self.x[:, j]) for j in range(NX)], axis=1)
-        k = np.minimum(((np.arange(self.N) * h + dt) / h).astype(int), self.N - 1)
-        self.u = self.u[k]
+        t_u = np.minimum(t_old[:-1] + dt, t_old[-2])
+        self.u = np.stack([np.interp(t_u, t_old[:-1], self.u[:, j]) for j in range(NU)], axis=1)
 
     # -- evaluation --------------------------------------------------------------------------
     def _evaluate(self, x: np.ndarray, u: np.ndarray, vz_ref: np.ndarray, derivatives: bool):
@@ -247,46 +248,58 @@ class SqpSolver:
         N, ocp = self.N, self.ocp
         x, u = self.x, self.u
         xn, A, B, g, C, D, h, Hx, Hu = self._evaluate(x, u, vz_ref, derivatives=True)
-        merit0, cost0, defect0, eqv0 = self._merit(x, u, xr, ur, xn, g, h, eq_mask, ineq_mask)
+        _, cost0, defect0, eqv0 = self._merit(x, u, xr, ur, xn, g, h, eq_mask, ineq_mask)
         _, D1, D2 = ocp.barrier_terms(h, ineq_mask)
         defects = xn.T - x[1:]
 
-        # backward pass
+        # projection of the active equalities and the stage-cost expansion, batched over the
+        # nodes that share a contact mode (same active rows)
+        T = lambda M: np.swapaxes(M, -1, -2)  # noqa: E731
+        lx = self._Qdt * (x[:N] - xr[:N]) + np.einsum("khx,hk->kx", Hx, D1)
+        lu = self._Rdt * (u - ur) + np.einsum("khu,hk->ku", Hu, D1)
+        Hxw = Hx * D2.T[:, :, None]
+        lxx = np.diag(self._Qdt) + T(Hx) @ Hxw
+        luu = np.diag(self._Rdt) + T(Hu) @ (Hu * D2.T[:, :, None])
+        lux = T(Hu) @ Hxw
+        stages = [None] * N
+        groups: dict[tuple, list[int]] = {}
+        for k, r in enumerate(rows):
+            groups.setdefault(tuple(r), []).append(k)
+        for key, idx in groups.items():
+            r, idx, m = np.array(key), np.array(idx), len(key)
+            Dg, Cg, gg = D[idx][:, r, :], C[idx][:, r, :], g[r][:, idx].T
+            Qm, Rm = np.linalg.qr(T(Dg), mode="complete")
+            Q1, Ng = Qm[:, :, :m], Qm[:, :, m:]
+            sol = np.linalg.solve(T(Rm[:, :m, :]), np.concatenate([Cg, gg[:, :, None]], axis=2))
+            Kc = -Q1 @ sol[:, :, :NX]
+            kc = -(Q1 @ sol[:, :, NX:])[:, :, 0]
+            luu_g, lux_g = luu[idx], lux[idx]
+            luuKc = luu_g @ Kc + lux_g
+            t = lu[idx] + (luu_g @ kc[:, :, None])[:, :, 0]
+            Lxx = lxx[idx] + T(Kc) @ luuKc + T(lux_g) @ Kc
+            Lvv = T(Ng) @ luu_g @ Ng
+            Lvx = T(Ng) @ luuKc
+            Lx = lx[idx] + (T(Kc) @ t[:, :, None])[:, :, 0] + (T(lux_g) @ kc[:, :, None])[:, :, 0]
+            Lv = (T(Ng) @ t[:, :, None])[:, :, 0]
+            Ap = A[idx] + B[idx] @ Kc
+            Bp = B[idx] @ Ng
+            cp = defects[idx] + (B[idx] @ kc[:, :, None])[:, :, 0]
+            for j, k in enumerate(idx):
+                stages[k] = (Lxx[j], Lvv[j], Lvx[j], Lx[j], Lv[j], Ap[j], Bp[j], cp[j], Kc[j], kc[j], Ng[j])
+
+        # backward Riccati recursion on the projected, unconstrained LQ problem
         S = np.diag(self._Qf)
         s = self._Qf * (x[N] - xr[N])
         gains = [None] * N
+        max_costate = float(np.abs(s).max())
         for k in range(N - 1, -1, -1):
-            r = rows[k]
-            Dk, Ck, gk = D[k][r], C[k][r], g[r, k]
-            Qm, Rm = np.linalg.qr(Dk.T, mode="complete")
-            m = len(r)
-            Q1, Nk = Qm[:, :m], Qm[:, m:]
-            RinvT_C = np.linalg.solve(Rm[:m].T, np.column_stack([Ck, gk]))
-            Kc = -Q1 @ RinvT_C[:, :NX]
-            kc = -Q1 @ RinvT_C[:, NX]
-            # stage cost derivatives (Gauss-Newton for the barriers)
-            d1, d2 = D1[:, k], D2[:, k]
-            lx = self._Qdt * (x[k] - xr[k]) + Hx[k].T @ d1
-            lu = self._Rdt * (u[k] - ur[k]) + Hu[k].T @ d1
-            Hxw = Hx[k] * d2[:, None]
-            lxx = np.diag(self._Qdt) + Hx[k].T @ Hxw
-            luu = np.diag(self._Rdt) + Hu[k].T @ (Hu[k] * d2[:, None])
-            lux = Hu[k].T @ Hxw
-            # substitute du = Kc dx + kc + N dv
-            luuKc = luu @ Kc + lux
-            Lxx = lxx + Kc.T @ luuKc + lux.T @ Kc
-            Lvv = Nk.T @ luu @ Nk
-            Lvx = Nk.T @ luuKc
-            Lx = lx + Kc.T @ (lu + luu @ kc) + lux.T @ kc
-            Lv = Nk.T @ (lu + luu @ kc)
-            Ap = A[k] + B[k] @ Kc
-            Bp = B[k] @ Nk
-            cp = defects[k] + B[k] @ kc
+            Lxx, Lvv, Lvx, Lx, Lv, Ap, Bp, cp, Kc, kc, Nk = stages[k]
             sS = s + S @ cp
             SA = S @ Ap
+            SB = S @ Bp
             Qxx = Lxx + Ap.T @ SA
-            Qvv = Lvv + Bp.T @ S @ Bp
-            Qvx = Lvx + Bp.T @ SA
+            Qvv = Lvv + Bp.T @ SB
+            Qvx = Lvx + SB.T @ Ap
             qx = Lx + Ap.T @ sS
             qv = Lv + Bp.T @ sS
             Qvv = 0.5 * (Qvv + Qvv.T) + 1e-9 * np.eye(len(Qvv))
@@ -295,6 +308,7 @@ class SqpSolver:
             S = Qxx + Qvx.T @ K
             S = 0.5 * (S + S.T)
             s = qx + Qvx.T @ kff
+            max_costate = max(max_costate, float(np.abs(s).max()))
             gains[k] = (K, kff, Kc, kc, Nk)
 
         # forward pass (linear rollout of the multiple-shooting step); x[0] == x0 already
@@ -305,19 +319,23 @@ class SqpSolver:
             du[k] = Kc @ dx[k] + kc + Nk @ (K @ dx[k] + kff)
             dx[k + 1] = A[k] @ dx[k] + B[k] @ du[k] + defects[k]
 
-        # line search on the merit
-        viol0 = max(defect0.max(), eqv0.max())
+        # backtracking line search on the l1 merit ``cost + rho |violation|_1``; rho exceeds
+        # twice the largest costate (the dynamics multipliers), which makes the SQP step a
+        # descent direction of the merit
+        rho = max(self.merit_weight, 2.0 * max_costate)
+        merit0 = cost0 + rho * (defect0.sum() + eqv0.sum())
         alpha = 1.0
         for _ in range(max_line_search):
             xt, ut = x + alpha * dx, u + alpha * du
             xn, g, h = self._evaluate(xt, ut, vz_ref, derivatives=False)
-            merit, cost, defect, eqv = self._merit(xt, ut, xr, ur, xn, g, h, eq_mask, ineq_mask)
+            _, cost, defect, eqv = self._merit(xt, ut, xr, ur, xn, g, h, eq_mask, ineq_mask)
+            merit = cost + rho * (defect.sum() + eqv.sum())
             if np.isfinite(merit) and merit <= merit0:
                 break
             alpha *= 0.5
         else:
             return ({"status": "line_search_failed", "alpha": 0.0, "merit": float(merit0), "cost": float(cost0),
-                     "violation": float(viol0), "step_norm": float(np.abs(du).max())}, None)
+                     "violation": float(max(defect0.max(), eqv0.max())), "step_norm": float(np.abs(du).max())}, None)
         self.x, self.u = xt, ut
         viol = max(defect.max(), eqv.max())
         step = {"status": "ok", "alpha": alpha, "merit": float(merit), "cost": float(cost),

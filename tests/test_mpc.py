@@ -137,3 +137,20 @@ def test_bad_state_is_rejected_and_failures_fall_back(ocp, x_stand):
     assert plan.status != SolveStatus.CONVERGED
     assert sum(mpc.status_counts.values()) == 2
     assert first.status in (SolveStatus.MAX_ITERATIONS, SolveStatus.CONVERGED)
+
+
+def test_trajectory_mode_hook_reproduces_velocity_mode(ocp, x_stand):
+    from mpc_expert.reference import TrajectoryReference, VelocityReference
+
+    velocity = LegoWheelMPC(ocp)
+    velocity.set_command(0.4, 0.5)
+    plan_v = velocity.solve_offline(x_stand)
+    ref = VelocityReference(ocp.params, velocity.com_height, 0.4, 0.5)
+    xr, ur = ref(plan_v.times, x_stand, velocity.schedule)
+    trajectory = LegoWheelMPC(ocp, reference=TrajectoryReference(plan_v.times, xr, ur))
+    plan_t = trajectory.solve_offline(x_stand)
+    np.testing.assert_allclose(plan_t.x, plan_v.x, atol=1e-6)
+    with pytest.raises(TypeError):
+        trajectory.set_command(0.1, 0.0)
+    with pytest.raises(ValueError, match="x_ref"):
+        TrajectoryReference(plan_v.times, xr[:, :5], ur)

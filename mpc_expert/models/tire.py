@@ -13,12 +13,17 @@ import casadi as ca
 
 from legowheel_gym.tire import TireParams
 
-__all__ = ["slip", "tire_forces"]
+__all__ = ["tire_speed", "slip", "tire_forces"]
+
+
+def tire_speed(params: TireParams, v_forward):
+    """The slip denominator ``|V_x|``, smoothed: ``sqrt(V_x^2 + v_low^2)``."""
+    return ca.sqrt(v_forward**2 + params.low_speed_m_s**2)
 
 
 def slip(params: TireParams, v_forward, v_lateral, wheel_speed, radius):
     """Regularised slip ratio ``s`` and slip angle ``alpha`` (Eq. 7's arguments)."""
-    speed = ca.sqrt(v_forward**2 + params.low_speed_m_s**2)
+    speed = tire_speed(params, v_forward)
     return (wheel_speed * radius - v_forward) / speed, -v_lateral / speed
 
 
