@@ -8,8 +8,9 @@
   a positive pitch swings the link backwards (right-hand rule about +y).
 
   Chosen numbers (the paper gives leg length, wheel diameter, motor limit and friction only):
-    trunk 0.44 x 0.24 x 0.10 m box, 7.6 kg; hips at x = +-0.22 m (wheelbase 0.44 m), y = +-0.16 m
-    thigh 0.15 m, 0.50 kg; shank 0.15 m, 0.30 kg; wheel radius 0.075 m, width 0.04 m, 1.10 kg (hub motor:
+    trunk 0.44 x 0.24 x 0.10 m box, 7.6 kg (inertia of the box); hips at x = +-0.22 m
+    (wheelbase 0.44 m), y = +-0.16 m
+    thigh 0.15 m, 0.50 kg, shank 0.15 m, 0.30 kg (inertias of their capsules); wheel radius 0.075 m, width 0.04 m, 1.10 kg (hub motor:
     a solid disk, axle inertia 0.5 m r^2 = 0.00309 kg m^2)
     wheel centres at y = +-0.21 m (track width B = 0.42 m); total mass 15.2 kg
     12 torque motors, |tau| <= 33.5 N m; rotor inertia (armature) 0.005 kg m^2 on leg joints
@@ -42,10 +43,10 @@
         <joint axis="0 1 0" armature="0.001" damping="0.0"/>
       </default>
       <default class="thigh">
-        <geom type="capsule" size="0.018" fromto="0 0 0 0 0 -0.15" mass="0.5" rgba="0.85 0.45 0.1 1"/>
+        <geom type="capsule" size="0.018" fromto="0 0 0 0 0 -0.15" mass="0" rgba="0.85 0.45 0.1 1"/>
       </default>
       <default class="shank">
-        <geom type="capsule" size="0.014" fromto="0 0 0 0 0 -0.15" mass="0.3" rgba="0.85 0.45 0.1 1"/>
+        <geom type="capsule" size="0.014" fromto="0 0 0 0 0 -0.15" mass="0" rgba="0.85 0.45 0.1 1"/>
       </default>
       <default class="wheel_visual">
         <geom type="cylinder" size="0.075 0.02" euler="1.5707963 0 0" mass="0" contype="0" conaffinity="0" group="1" rgba="0.1 0.1 0.1 1"/>
@@ -64,14 +65,19 @@
   <worldbody>
     <body name="trunk" pos="0 0 0.3226" childclass="legowheel">
       <freejoint name="root"/>
-      <geom name="trunk" type="box" size="0.22 0.12 0.05" mass="7.6" material="trunk"/>
+      <!-- explicit inertials everywhere: MuJoCo and Pinocchio's MJCF parser then agree (the
+           latter ignores a geom's mass attribute and uses its density instead) -->
+      <inertial pos="0 0 0" mass="7.6" diaginertia="0.04281333 0.12894667 0.15909333"/>
+      <geom name="trunk" type="box" size="0.22 0.12 0.05" mass="0" material="trunk"/>
       <site name="imu" pos="0 0 0" size="0.01"/>
       <camera name="track" mode="trackcom" pos="-0.9 -1.6 0.7" xyaxes="0.87 -0.49 0 0.2 0.35 0.91"/>
 
       <body name="LF_thigh" pos="0.22 0.16 0">
+        <inertial pos="0 0 -0.075" mass="0.5" diaginertia="0.0013098 0.0013098 0.0000787655"/>
         <joint name="LF_HFE" class="hfe"/>
         <geom name="LF_thigh" class="thigh"/>
         <body name="LF_shank" pos="0 0 -0.15">
+          <inertial pos="0 0 -0.075" mass="0.3" diaginertia="0.00072882830 0.00072882830 0.000028749249"/>
           <joint name="LF_KFE" class="kfe"/>
           <geom name="LF_shank" class="shank"/>
           <body name="LF_wheel" pos="0 0.05 -0.15">
@@ -86,9 +92,11 @@
       </body>
 
       <body name="RF_thigh" pos="0.22 -0.16 0">
+        <inertial pos="0 0 -0.075" mass="0.5" diaginertia="0.0013098 0.0013098 0.0000787655"/>
         <joint name="RF_HFE" class="hfe"/>
         <geom name="RF_thigh" class="thigh"/>
         <body name="RF_shank" pos="0 0 -0.15">
+          <inertial pos="0 0 -0.075" mass="0.3" diaginertia="0.00072882830 0.00072882830 0.000028749249"/>
           <joint name="RF_KFE" class="kfe"/>
           <geom name="RF_shank" class="shank"/>
           <body name="RF_wheel" pos="0 -0.05 -0.15">
@@ -103,9 +111,11 @@
       </body>
 
       <body name="LH_thigh" pos="-0.22 0.16 0">
+        <inertial pos="0 0 -0.075" mass="0.5" diaginertia="0.0013098 0.0013098 0.0000787655"/>
         <joint name="LH_HFE" class="hfe"/>
         <geom name="LH_thigh" class="thigh"/>
         <body name="LH_shank" pos="0 0 -0.15">
+          <inertial pos="0 0 -0.075" mass="0.3" diaginertia="0.00072882830 0.00072882830 0.000028749249"/>
           <joint name="LH_KFE" class="kfe"/>
           <geom name="LH_shank" class="shank"/>
           <body name="LH_wheel" pos="0 0.05 -0.15">
@@ -120,9 +130,11 @@
       </body>
 
       <body name="RH_thigh" pos="-0.22 -0.16 0">
+        <inertial pos="0 0 -0.075" mass="0.5" diaginertia="0.0013098 0.0013098 0.0000787655"/>
         <joint name="RH_HFE" class="hfe"/>
         <geom name="RH_thigh" class="thigh"/>
         <body name="RH_shank" pos="0 0 -0.15">
+          <inertial pos="0 0 -0.075" mass="0.3" diaginertia="0.00072882830 0.00072882830 0.000028749249"/>
           <joint name="RH_KFE" class="kfe"/>
           <geom name="RH_shank" class="shank"/>
           <body name="RH_wheel" pos="0 -0.05 -0.15">

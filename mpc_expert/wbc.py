@@ -1,0 +1,301 @@
+"""Whole-body controller: a weighted QP (proxsuite, dense) on the floating-base dynamics.
+
+Pinocchio's model is parsed from the same MJCF as the simulator. Variables
+``z = [qdd (18), f (12), tau (12)]`` — generalized accelerations (Pinocchio's convention: base
+linear and angular acceleration in the base frame), contact forces at the four contact
+points (world frame) and motor torques (8 legs, 4 wheels).
+
+Hard constraints: the floating-base equations of motion ``M qdd + h = S^T tau + sum J_c^T f``;
+for a wheel in contact, zero acceleration of its contact point along the normal and along
+the rolling direction (the lateral row is left free: without HAA joints the 12 x 18 stance
+Jacobian has rank 11, and skid steering needs lateral slip, which the tire model supplies);
+for a wheel in the air, ``f = 0``; friction pyramids in the wheel heading frame
+``|f_x|, |f_y| <= mu f_z``, ``f_z >= 0``; torque limits ``|tau| <= 33.5 N m``.
+
+Weighted tasks (least squares, weights in :class:`WbcWeights`): base linear and angular
+acceleration from the MPC plan with PD feedback (1), swing-wheel vertical tracking (100),
+leg joint tracking (1), wheel speed tracking (1), contact forces towards the MPC's (0.01),
+torque regularisation (1e-4). Weighted rather than hierarchical: one QP per tick, as in
+legged_control. One QP object per number of wheels in contact (dimensions differ), each
+built once and warm-started; a failed solve returns the previous torques (or zero) and is
+counted in ``failures``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+import proxsuite
+
+from legowheel_gym import robot
+
+__all__ = ["WbcWeights", "WbcTarget", "PinocchioRobot", "WholeBodyController"]
+
+
+@dataclass
+class WbcWeights:
+    """Task weights and feedback gains of the WBC."""
+
+    base: float = 1.0
+    swing: float = 100.0
+    joints: float = 1.0
+    wheels: float = 1.0
+    forces: float = 0.01
+    torque: float = 1e-4
+    kp_base: float = 100.0
+    kd_base: float = 20.0
+    kp_joint: float = 100.0
+    kd_joint: float = 20.0
+    kd_wheel: float = 20.0
+    kp_swing: float = 400.0
+    kd_swing: float = 40.0
+
+
+@dataclass
+class WbcTarget:
+    """What the WBC tracks at one tick (world frame unless said otherwise).
+
+    Attributes:
+        base_pos, base_vel, base_acc: desired trunk position (m), velocity, acceleration.
+        base_rpy, base_omega, base_omega_dot: desired ZYX angles, angular velocity, acceleration.
+        q, qd: desired leg joint angles and speeds (8).
+        wheel_speed, wheel_acc: desired wheel speeds and accelerations (4).
+        forces: desired contact forces (3 x 4, world).
+        wheel_torque: desired wheel torques (4).
+        stance: contact flags (4 bools).
+        swing_z, swing_vz: desired wheel-centre height and vertical speed of swing legs (4).
+    """
+
+    base_pos: np.ndarray
+    base_vel: np.ndarray
+    base_acc: np.ndarray
+    base_rpy: np.ndarray
+    base_omega: np.ndarray
+    base_omega_dot: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    wheel_speed: np.ndarray
+    wheel_acc: np.ndarray
+    forces: np.ndarray
+    wheel_torque: np.ndarray
+    stance: np.ndarray
+    swing_z: np.ndarray
+    swing_vz: np.ndarray
+
+
+def _rpy_matrix(rpy: np.ndarray) -> np.ndarray:
+    cr, sr = math.cos(rpy[0]), math.sin(rpy[0])
+    cp, sp = math.cos(rpy[1]), math.sin(rpy[1])
+    cy, sy = math.cos(rpy[2]), math.sin(rpy[2])
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+class PinocchioRobot:
+    """Pinocchio's model of the vehicle, parsed from the MJCF, with MuJoCo conversions.
+
+    MuJoCo's free joint has ``qpos = [p, quat (w x y z)]``, ``qvel = [v_world, omega_body]``;
+    Pinocchio's free flyer ``q = [p, quat (x y z w)]``, ``v = [v_body, omega_body]``.
+    """
+
+    def __init__(self, path=robot.ASSET_PATH) -> None:
+        self.model = pin.buildModelFromMJCF(str(path))
+        self.data = self.model.createData()
+        self.wheel_frames = [self.model.getFrameId(f"{leg}_wheel_center") for leg in robot.LEGS]
+        self.leg_v = [self.model.joints[self.model.getJointId(j)].idx_v for j in robot.LEG_JOINTS]
+        self.wheel_v = [self.model.joints[self.model.getJointId(j)].idx_v for j in robot.WHEEL_JOINTS]
+        self.act_v = self.leg_v + self.wheel_v  # actuated dofs in action order
+        self.nv = self.model.nv
+
+    def from_mujoco(self, m: mujoco.MjModel, d: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
+        """Pinocchio ``(q, v)`` of the MuJoCo state (joint order must match, checked at build)."""
+        q = d.qpos.copy()
+        q[3:7] = [d.qpos[4], d.qpos[5], d.qpos[6], d.qpos[3]]
+        v = d.qvel.copy()
+        R = d.xmat[m.body(robot.TRUNK_BODY).id].reshape(3, 3)
+        v[0:3] = R.T @ d.qvel[0:3]
+        return q, v
+
+
+class WholeBodyController:
+    """See the module docstring. ``compute(q, v, target, mu)`` returns 12 torques (action order)."""
+
+    def __init__(self, pin_robot: PinocchioRobot | None = None, weights: WbcWeights | None = None,
+                 wheel_radius: float = 0.075, torque_limit: float = 33.5) -> None:
+        self.robot = pin_robot or PinocchioRobot()
+        self.w = weights or WbcWeights()
+        self.r = wheel_radius
+        self.torque_limit = torque_limit
+        self.nv = self.robot.nv
+        self.n = self.nv + 12 + 12
+        self._qps: dict[int, proxsuite.proxqp.dense.QP] = {}
+        self._initialized: set[int] = set()
+        self.failures = 0
+        self.solves = 0
+        self.last_tau = np.zeros(12)
+        self.last_forces = np.zeros((3, 4))
+        S = np.zeros((12, self.nv))
+        for i, dof in enumerate(self.robot.act_v):
+            S[i, dof] = 1.0
+        self.S = S
+
+    def _qp(self, n_eq: int, n_in: int):
+        qp = self._qps.get(n_eq)
+        if qp is None:
+            qp = proxsuite.proxqp.dense.QP(self.n, n_eq, n_in)
+            qp.settings.eps_abs = 1e-6
+            qp.settings.max_iter = 200  # a tick that needs more is a failure (fallback)
+            qp.settings.verbose = False
+            qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+            self._qps[n_eq] = qp
+        return qp
+
+    def compute(self, q: np.ndarray, v: np.ndarray, target: WbcTarget, mu: float) -> np.ndarray:
+        """Torques for one tick; never raises on a failed QP (returns the previous torques)."""
+        self.solves += 1
+        try:
+            tau = self._solve(q, v, target, mu)
+        except (RuntimeError, ValueError, np.linalg.LinAlgError):
+            tau = None
+        if tau is None or not np.all(np.isfinite(tau)):
+            self.failures += 1
+            return self.last_tau.copy()
+        self.last_tau = tau
+        return tau
+
+    def _solve(self, q, v, t: WbcTarget, mu):
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
+            return None
+        rm, rd, nv, w = self.robot.model, self.robot.data, self.nv, self.w
+        pin.computeAllTerms(rm, rd, q, v)
+        pin.computeJointJacobiansTimeVariation(rm, rd, q, v)
+        pin.updateFramePlacements(rm, rd)
+        M, h = rd.M, rd.nle
+        R = rd.oMf[rm.getFrameId("trunk")].rotation
+        nz = np.array([0.0, 0.0, 1.0])
+        # contact-point Jacobians (world-aligned) and their drift terms
+        Jc, dJv = [], []
+        for fid in self.robot.wheel_frames:
+            J = pin.getFrameJacobian(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)
+            dJ = pin.getFrameJacobianTimeVariation(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)
+            off = -self.r * nz  # contact point relative to the wheel centre
+            skew = np.array([[0, -off[2], off[1]], [off[2], 0, -off[0]], [-off[1], off[0], 0]])
+            Jp = J[:3] - skew @ J[3:]
+            dJp = dJ[:3] - skew @ dJ[3:]
+            Jc.append(Jp)
+            dJv.append(dJp @ v)
+        yaw = math.atan2(R[1, 0], R[0, 0])
+        ex = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+        ey = np.array([-math.sin(yaw), math.cos(yaw), 0.0])
+        n, iq, if_, it = self.n, slice(0, nv), slice(nv, nv + 12), slice(nv + 12, nv + 24)
+
+        # equalities
+        A_rows, b_rows = [], []
+        eom = np.zeros((nv, n))
+        eom[:, iq] = M
+        for i in range(4):
+            eom[:, nv + 3 * i: nv + 3 * i + 3] = -Jc[i].T
+        eom[:, it] = -self.S.T
+        A_rows.append(eom)
+        b_rows.append(-h)
+        for i in range(4):
+            if t.stance[i]:
+                for d in (nz, ex):
+                    row = np.zeros(n)
+                    row[iq] = d @ Jc[i]
+                    A_rows.append(row[None])
+                    b_rows.append(np.array([-d @ dJv[i]]))
+            else:
+                row = np.zeros((3, n))
+                row[:, nv + 3 * i: nv + 3 * i + 3] = np.eye(3)
+                A_rows.append(row)
+                b_rows.append(np.zeros(3))
+        A = np.vstack(A_rows)
+        b = np.concatenate(b_rows)
+
+        # inequalities: friction pyramids (all legs; trivial for swing legs with f = 0), torques
+        C = np.zeros((4 * 5 + 12, n))
+        lo = np.full(len(C), -1e20)
+        up = np.zeros(len(C))
+        for i in range(4):
+            base = nv + 3 * i
+            for k, (d, s) in enumerate(((ex, 1), (ex, -1), (ey, 1), (ey, -1))):
+                C[5 * i + k, base:base + 3] = s * d - mu * nz  # s f.d - mu f_z <= 0
+            C[5 * i + 4, base:base + 3] = -nz  # -f_z <= 0
+        C[20:, it] = np.eye(12)
+        lo[20:], up[20:] = -self.torque_limit, self.torque_limit
+
+        # weighted tasks: H = sum w J^T J, g = -sum w J^T b
+        H = np.zeros((n, n))
+        g = np.zeros(n)
+
+        def task(J, target, weight):
+            nonlocal H, g
+            H += weight * J.T @ J
+            g -= weight * J.T @ target
+
+        vb_world = R @ v[0:3]
+        omega_world = R @ v[3:6]
+        p = q[0:3]
+        # base linear: classical acceleration R (a + omega x v_body)
+        a_des = t.base_acc + w.kp_base * (t.base_pos - p) + w.kd_base * (t.base_vel - vb_world)
+        Jb = np.zeros((3, n))
+        Jb[:, 0:3] = R
+        task(Jb, a_des - R @ np.cross(v[3:6], v[0:3]), w.base)
+        # base angular
+        R_des = _rpy_matrix(t.base_rpy)
+        E = R_des @ R.T
+        rot_err = 0.5 * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
+        al_des = t.base_omega_dot + w.kp_base * rot_err + w.kd_base * (t.base_omega - omega_world)
+        Ja = np.zeros((3, n))
+        Ja[:, 3:6] = R
+        task(Ja, al_des, w.base)
+        # leg joints and wheels
+        Jj = np.zeros((8, n))
+        for k, dof in enumerate(self.robot.leg_v):
+            Jj[k, dof] = 1.0
+        qj = np.array([q[idx + 1] for idx in self.robot.leg_v])  # q index = v index + 1 (quaternion)
+        qdj = v[self.robot.leg_v]
+        task(Jj, w.kp_joint * (t.q - qj) + w.kd_joint * (t.qd - qdj), w.joints)
+        Jw = np.zeros((4, n))
+        for k, dof in enumerate(self.robot.wheel_v):
+            Jw[k, dof] = 1.0
+        task(Jw, t.wheel_acc + w.kd_wheel * (t.wheel_speed - v[self.robot.wheel_v]), w.wheels)
+        # swing wheels: vertical tracking of the wheel centre
+        for i in range(4):
+            if not t.stance[i]:
+                fid = self.robot.wheel_frames[i]
+                z = rd.oMf[fid].translation[2]
+                J = pin.getFrameJacobian(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)[2]
+                dJ = pin.getFrameJacobianTimeVariation(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)[2]
+                row = np.zeros((1, n))
+                row[0, iq] = J
+                az = w.kp_swing * (t.swing_z[i] - z) + w.kd_swing * (t.swing_vz[i] - J @ v)
+                task(row, np.array([az - dJ @ v]), w.swing)
+        # contact forces and torques
+        Jf = np.zeros((12, n))
+        Jf[:, if_] = np.eye(12)
+        task(Jf, np.asarray(t.forces).T.ravel(), w.forces)
+        Jt = np.zeros((12, n))
+        Jt[:, it] = np.eye(12)
+        tau_ref = np.concatenate([np.zeros(8), t.wheel_torque])
+        task(Jt, tau_ref, w.torque)
+
+        qp = self._qp(len(A), len(C))
+        key = len(A)
+        if key not in self._initialized:
+            qp.init(H, g, A, b, C, lo, up)
+            self._initialized.add(key)
+        else:
+            qp.update(H, g, A, b, C, lo, up)
+        qp.solve()
+        if qp.results.info.status != proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED:
+            return None
+        z = qp.results.x
+        self.last_forces = z[if_].reshape(4, 3).T.copy()
+        return np.clip(z[it], -self.torque_limit, self.torque_limit)
