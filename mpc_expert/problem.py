@@ -190,12 +190,22 @@ class LegoWheelOCP:
 
     # -- constraint selection ----------------------------------------------------------------
     @staticmethod
-    def active_rows(stance: np.ndarray) -> np.ndarray:
-        """Indices of the equality rows active for contact flags ``stance`` (4 bools)."""
+    def active_rows(stance: np.ndarray, first_node: bool = False) -> np.ndarray:
+        """Indices of the equality rows active for contact flags ``stance`` (4 bools).
+
+        At the first node (the measured state) the tire rows are left out: there the slip is
+        that of the measurement, and at low speed, where the tire equality is a stiff damper
+        (``C_x / v_low`` = 6000 N per m/s), 1 cm/s of velocity noise demanded 60 N per wheel
+        and drove the real-time iteration unstable on the simulator.
+        """
         rows = []
         for i, s in enumerate(stance):
             base = i * _EQ_PER_LEG
-            rows += [base + k for k in (_STANCE_ROWS if s else _SWING_ROWS)]
+            if s:
+                keep = (_EQ_NORMAL_VEL, _EQ_WHEEL) if first_node else _STANCE_ROWS
+            else:
+                keep = _SWING_ROWS
+            rows += [base + k for k in keep]
         return np.array(rows)
 
     def ineq_mask(self, stance: np.ndarray) -> np.ndarray:

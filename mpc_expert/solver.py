@@ -204,7 +204,7 @@ class SqpSolver:
         ur = ur_full[:N]
         stance = schedule.flags_array(times[:N])
         vz_ref = self.wheel_height_reference(times[:N], x0, schedule, ground_height)
-        rows = [ocp.active_rows(s) for s in stance]
+        rows = [ocp.active_rows(s, first_node=(k == 0)) for k, s in enumerate(stance)]
         eq_mask = np.zeros((ocp.n_eq_leg * 4, N))
         for k, r in enumerate(rows):
             eq_mask[r, k] = 1.0

@@ -1,0 +1,130 @@
+"""``MPCExpert``: the MPC + WBC as a policy in the LegoWheel environments (SB3-style ``predict``).
+
+It reads the privileged state of the environment it was built for (``env.unwrapped``), runs
+the MPC at ``mpc_rate`` Hz and the WBC at the environment's control rate (500 Hz is the
+paper's architecture: ``gym.make(id, control_mode="torque", control_freq=500)``, where the
+MPC runs every fifth step), and returns actions in the environment's action mode:
+
+* ``"torque"``: the WBC's motor torques, normalised by 33.5 N m.
+* ``"pd"``: joint-angle and wheel-speed targets read off the MPC plan (for distillation);
+  the WBC is not used, the environment's PD loop tracks the plan.
+
+At control rates below 500 Hz the WBC runs once per step and its torques are held for the
+step (zero-order hold): the feedback bandwidth drops with the rate (see ``degraded``).
+
+Commands: on ``LegoWheel-Flat-v0`` the environment's own command; on the goal tasks, velocity
+mode towards the goal at the task's target speed (trajectory mode is the next issue).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from legowheel_gym.base import LegoWheelEnv
+from mpc_expert.modes import ModeSchedule
+from mpc_expert.mpc import LegoWheelMPC, state_from_mujoco
+from mpc_expert.problem import LegoWheelOCP
+from mpc_expert.wbc import WbcTarget, WholeBodyController
+
+__all__ = ["MPCExpert"]
+
+
+class MPCExpert:
+    """See the module docstring.
+
+    Args:
+        env: a LegoWheel environment, wrapped or not.
+        mpc_rate: MPC calls per second of simulated time (paper: 100).
+        schedule: contact-mode schedule (default all-stance driving).
+        heading_gain: yaw-rate command per rad of bearing error on the goal tasks.
+    """
+
+    def __init__(self, env: Any, mpc_rate: float = 100.0, schedule: ModeSchedule | None = None,
+                 heading_gain: float = 1.0, ocp: LegoWheelOCP | None = None) -> None:
+        u: LegoWheelEnv = env.unwrapped
+        if not isinstance(u, LegoWheelEnv):
+            raise TypeError(f"MPCExpert needs a LegoWheel environment, got {type(u).__name__}")
+        self.env = u
+        self.mpc = LegoWheelMPC(ocp, schedule=schedule)
+        self.wbc = WholeBodyController(wheel_radius=u.info.wheel_radius_m, torque_limit=u.info.torque_limit_Nm)
+        self.mpc_period = 1.0 / mpc_rate
+        self.heading_gain = heading_gain
+        self.degraded = u.control_mode == "torque" and u.control_freq < 500
+        self.timing = {"mpc_s": [], "wbc_s": []}
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the plan and the warm start (call at every episode start)."""
+        self.mpc.reset()
+        self._next_mpc = -1.0
+        self._plan_t = 0.0
+        self._ground = None
+
+    # -- command -----------------------------------------------------------------------------
+    def _command(self) -> tuple[float, float]:
+        u = self.env
+        cmd = u.command_vector()
+        if cmd.size == 2:
+            return float(cmd[0]), float(cmd[1])
+        dx, dy, speed = cmd
+        return float(speed), float(self.heading_gain * np.arctan2(dy, max(dx, 1e-3)))
+
+    # -- policy ------------------------------------------------------------------------------
+    def predict(self, obs: Any = None, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        """Action for the environment's current (privileged) state; ``obs`` is not needed."""
+        u = self.env
+        m, d = u.model, u.data
+        t = u._steps * u.dt
+        if t >= self._next_mpc - 1e-9:
+            start = time.perf_counter()
+            self.mpc.set_command(*self._command())
+            x = state_from_mujoco(m, d)
+            self.mpc.solve(x, t)
+            self._plan_t = t
+            self._next_mpc = t + self.mpc_period
+            self.timing["mpc_s"].append(time.perf_counter() - start)
+        plan = self.mpc.plan
+        tp = t - self._plan_t + plan.times[0]
+        xs = plan.state_at(tp)
+        us = plan.input_at(tp)
+        if u.control_mode == "pd":
+            a = np.zeros(12, dtype=np.float32)
+            a[:8] = (xs[12:20] - u.info.default_leg_qpos) / u.action_scale_rad
+            a[8:] = xs[20:24] / u.max_wheel_speed
+            return np.clip(a, -1, 1), state
+        start = time.perf_counter()
+        target = self._wbc_target(xs, us, tp)
+        q, v = self.wbc.robot.from_mujoco(m, d)
+        tau = self.wbc.compute(q, v, target, u.tire_params.mu)
+        self.timing["wbc_s"].append(time.perf_counter() - start)
+        return (tau / u.info.torque_limit_Nm).astype(np.float32), state
+
+    def _wbc_target(self, xs: np.ndarray, us: np.ndarray, t: float) -> WbcTarget:
+        u, d, P = self.env, self.env.data, self.mpc.ocp.params
+        trunk = u.trunk_id
+        com_offset = d.subtree_com[trunk] - d.xpos[trunk]
+        lam = us[0:12].reshape(4, 3).T
+        stance = np.array(self.mpc.schedule.flags_array(np.array([t]))[0], dtype=bool)
+        base_acc = P.gravity + lam.sum(axis=1) / P.total_mass
+        if self._ground is None:
+            self._ground = float(np.min(u.wheel_positions()[:, 2])) - P.wheel_radius
+        sched = self.mpc.schedule
+        swing_z = np.array([self._ground + P.wheel_radius + sched.swing_height(t, i) for i in range(4)])
+        swing_vz = np.array([sched.swing_velocity(t, i) for i in range(4)])
+        return WbcTarget(
+            base_pos=xs[6:9] - com_offset, base_vel=xs[0:3], base_acc=base_acc,
+            base_rpy=xs[9:12], base_omega=xs[3:6], base_omega_dot=np.zeros(3),
+            q=xs[12:20], qd=us[12:20], wheel_speed=xs[20:24], wheel_acc=us[20:24],
+            forces=lam, wheel_torque=us[24:28], stance=stance, swing_z=swing_z, swing_vz=swing_vz)
+
+    # -- figures -----------------------------------------------------------------------------
+    def stats(self) -> dict[str, Any]:
+        """Per-call timing (median ms) and solver status counts."""
+        med = lambda v: float(np.median(v) * 1e3) if v else float("nan")  # noqa: E731
+        return {"mpc_median_ms": med(self.timing["mpc_s"]), "wbc_median_ms": med(self.timing["wbc_s"]),
+                "mpc_calls": len(self.timing["mpc_s"]), "wbc_calls": len(self.timing["wbc_s"]),
+                "mpc_status": dict(self.mpc.status_counts), "wbc_failures": self.wbc.failures}
