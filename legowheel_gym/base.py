@@ -182,6 +182,10 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         self.control_mode = control_mode
         self.control_freq = float(control_freq)
         self.friction = float(friction)
+        for name, value in (("tire_cx", tire_cx), ("tire_cy", tire_cy),
+                            ("tire_relaxation_length", tire_relaxation_length)):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
         self.tire_params = TireParams(
             cx_N=tire_cx, cy_N_per_rad=tire_cy, mu=friction, relaxation_length_m=tire_relaxation_length
         )
@@ -194,7 +198,15 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         self.kp_joint, self.kd_joint, self.kd_wheel = kp_joint, kd_joint, kd_wheel
         self.action_scale_rad = action_scale_rad
         self.max_wheel_speed = max_wheel_speed
-        self.episode_duration_s = float(episode_duration_s or self.default_episode_duration_s)
+        if episode_duration_s is None:
+            episode_duration_s = self.default_episode_duration_s
+        if not (isinstance(episode_duration_s, (int, float)) and math.isfinite(episode_duration_s)
+                and episode_duration_s * control_freq >= 1):
+            raise ValueError(f"episode_duration_s must be at least one control step, got {episode_duration_s!r}")
+        self.episode_duration_s = float(episode_duration_s)
+        for name, value in (("width", width), ("height", height)):
+            if not (isinstance(value, int) and value > 0):
+                raise ValueError(f"{name} must be a positive integer of pixels, got {value!r}")
         self.reward_scales = dict(self.default_reward_scales)
         for k, v in (reward_scales or {}).items():
             if k not in self.reward_scales:
@@ -287,8 +299,6 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         act_order = [m.actuator(a).id for a in robot.ACTUATORS]
         if act_order != list(range(m.nu)):
             raise RuntimeError("actuators in the MJCF are not in robot.ACTUATORS order")
-        self._gyro = slice(m.sensor("imu_gyro").adr[0], m.sensor("imu_gyro").adr[0] + 3)
-        self._vel = slice(m.sensor("imu_vel").adr[0], m.sensor("imu_vel").adr[0] + 3)
         self.stand_key = m.key("stand").id
         self.wheel_site_ids = [m.site(f"{leg}_wheel_center").id for leg in robot.LEGS]
         self._last_action = np.zeros(m.nu)
@@ -300,6 +310,7 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         self._reward_mult = {k: v if k in self.event_terms else v * dt for k, v in self.reward_scales.items()}
         self._reward_names = {k: f"reward_{k}" for k in self.reward_scales}
         self._rpy = (0.0, 0.0, 0.0)
+        self._noise_rng = np.random.default_rng(0)
         self._last_obs: np.ndarray | None = None
         self._time0 = 0.0
         self._steps = 0
@@ -376,14 +387,20 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         prev_xy = self.data.qpos[0:2].copy()
         self.do_simulation(self.action_to_ctrl(a), self.frame_skip)
         self._steps += 1
-        self._rpy = self.roll_pitch_yaw()
         if self._diverged(before):
             self.tires.reset()
             obs = self._last_obs.copy()
-            info = {"diverged": True, "tipped": False, "body_contact": False, "success": False,
-                    "energy_J": self._energy, "time_s": self._steps * self.dt}
+            mujoco.mj_kinematics(self.model, self.data)  # MuJoCo reset the state
+            self._rpy = self.roll_pitch_yaw()
+            info = self._get_info(tipped=False, body_contact=False)
             info.update({f"reward_{k}": 0.0 for k in self.reward_scales})
+            info["diverged"] = True
             return obs, 0.0, True, False, info
+        # mj_step2 integrated qpos/qvel after the last mj_step1: refresh the kinematics so that
+        # observations, termination and success see the state the step ends in (the IMU is read
+        # from qvel for the same reason; the contact list stays that of the last substep)
+        mujoco.mj_kinematics(self.model, self.data)
+        self._rpy = self.roll_pitch_yaw()
         tipped = self._tipped()
         body_contact = self._body_contact()
         terminated = tipped or body_contact
@@ -405,6 +422,10 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
     def trunk_rotation(self) -> np.ndarray:
         """Rotation matrix of the trunk (world from trunk), 3 x 3."""
         return self.data.xmat[self.trunk_id].reshape(3, 3)
+
+    def trunk_linvel(self) -> np.ndarray:
+        """Linear velocity of the trunk origin (the IMU site) in the trunk frame, m/s."""
+        return self.data.qvel[0:3] @ self.trunk_rotation()
 
     def roll_pitch_yaw(self) -> tuple[float, float, float]:
         """Trunk roll, pitch, yaw (ZYX Euler angles), rad."""
@@ -466,7 +487,8 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         mujoco.mj_getState(self.model, self.data, mj, spec)
         return {"mujoco": mj, "tires": self.tires.get_state(), "last_action": self._last_action.copy(),
                 "energy_J": self._energy, "steps": self._steps, "task": self._get_task_state(),
-                "start_xy": self._start_xy.copy()}
+                "start_xy": self._start_xy.copy(), "rng": self.np_random.bit_generator.state,
+                "noise_rng": self._noise_rng.bit_generator.state}
 
     def set_full_state(self, state: dict[str, Any]) -> None:
         """Restore a state returned by :meth:`get_full_state`."""
@@ -478,6 +500,8 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         self._energy = float(state["energy_J"])
         self._steps = int(state["steps"])
         self._start_xy = np.array(state["start_xy"], dtype=float)
+        self.np_random.bit_generator.state = state["rng"]
+        self._noise_rng.bit_generator.state = state["noise_rng"]
         self._rpy = self.roll_pitch_yaw()
         self._set_task_state(state["task"])
         self._last_obs = self._get_obs(noise=False)
@@ -499,6 +523,9 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         self._steps = 0
         self._start_xy = d.qpos[0:2].copy()
         self._rpy = self.roll_pitch_yaw()
+        # observation noise has its own stream, so that the task's draws (commands, starts)
+        # do not depend on obs_noise
+        self._noise_rng = self.np_random.spawn(1)[0]
         self._task_reset()
         return self._get_obs()
 
@@ -536,8 +563,8 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         d, L, buf = self.data, self.obs_layout, self._obs_buf
         buf[L["gravity"]] = d.xmat[self.trunk_id, 6:9]
         buf[L["gravity"]] *= -1.0
-        buf[L["gyro"]] = d.sensordata[self._gyro]
-        buf[L["linvel"]] = d.sensordata[self._vel]
+        buf[L["gyro"]] = d.qvel[3:6]  # the free joint's angular velocity is in the trunk frame
+        buf[L["linvel"]] = self.trunk_linvel()
         buf[L["joint_pos"]] = d.qpos[self.leg_qadr]
         buf[L["joint_pos"]] -= self.info.default_leg_qpos
         buf[L["joint_vel"]] = d.qvel[self.leg_dadr]
@@ -548,7 +575,7 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
             buf[L["height_scan"]] = self.height_scan(self._rpy[2])
         if noise and self.obs_noise > 0:
             noise_buf = self._noise_buf
-            self.np_random.standard_normal(out=noise_buf)
+            self._noise_rng.standard_normal(out=noise_buf)
             noise_buf *= self._noise_scaled
             buf += noise_buf
             obs = buf.astype(np.float32)
@@ -627,8 +654,8 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
     # shared reward terms ----------------------------------------------------------------------
     def _common_penalties(self, action: np.ndarray) -> dict[str, float]:
         d = self.data
-        gyro = d.sensordata[self._gyro]
-        vel = d.sensordata[self._vel]
+        gyro = d.qvel[3:6]
+        vel = self.trunk_linvel()
         R = self.trunk_rotation()
         return {
             "lin_vel_z": float(vel[2] ** 2),

@@ -107,7 +107,8 @@ class Slope(Terrain):
         angle_deg: ramp inclination, degrees (paper: 25).
         up_length_m: length of the up ramp *along the incline* (paper: 2.2).
         top_length_m: length of the level top (paper: 2.0).
-        down_length_m: length of the down ramp along the incline (paper: 2.2).
+        down_length_m: length of the down ramp along the incline (paper: 2.2); it descends the
+            whole rise, so its angle is ``asin(rise / down_length_m)`` (25 deg when symmetric).
         start_x_m: x where the up ramp starts.
         width_m: lateral extent of the hill (centred on y = 0).
     """
@@ -128,6 +129,9 @@ class Slope(Terrain):
                 raise ValueError(f"Slope.{name} must be > 0")
         if self.top_length_m < 0:
             raise ValueError("Slope.top_length_m must be >= 0")
+        if self.down_length_m < self.rise_m:
+            raise ValueError(f"Slope.down_length_m ({self.down_length_m}) must be at least the rise "
+                             f"({self.rise_m:.3f} m) for the down ramp to reach the ground")
 
     @property
     def rise_m(self) -> float:
@@ -135,13 +139,16 @@ class Slope(Terrain):
         return self.up_length_m * math.sin(math.radians(self.angle_deg))
 
     @property
+    def down_angle_rad(self) -> float:
+        """Inclination of the down ramp: it descends ``rise_m`` over ``down_length_m``."""
+        return math.asin(self.rise_m / self.down_length_m)
+
+    @property
     def _xs(self) -> tuple[float, float, float, float]:
-        c = math.cos(math.radians(self.angle_deg))
         x0 = self.start_x_m
-        x1 = x0 + self.up_length_m * c
+        x1 = x0 + self.up_length_m * math.cos(math.radians(self.angle_deg))
         x2 = x1 + self.top_length_m
-        h_down = self.down_length_m * math.sin(math.radians(self.angle_deg))
-        x3 = x2 + h_down / math.tan(math.radians(self.angle_deg))
+        x3 = x2 + self.down_length_m * math.cos(self.down_angle_rad)
         return x0, x1, x2, x3
 
     @property
@@ -151,10 +158,10 @@ class Slope(Terrain):
     def height(self, x, y):
         x, y = _xy(x, y)
         x0, x1, x2, x3 = self._xs
-        t = math.tan(math.radians(self.angle_deg))
-        h_top = self.rise_m
-        h_down = self.down_length_m * math.sin(math.radians(self.angle_deg))
-        z = np.minimum(np.clip((x - x0) * t, 0.0, h_top), np.clip(h_down - (x - x2) * t, 0.0, h_top))
+        h = self.rise_m
+        up = (x - x0) * math.tan(math.radians(self.angle_deg))
+        down = (x3 - x) * math.tan(self.down_angle_rad)
+        z = np.clip(np.minimum(up, down), 0.0, h)
         z = np.where((x > x0) & (x < x3), z, 0.0)
         return np.where(np.abs(y) <= self.width_m / 2, z, 0.0)
 
@@ -162,11 +169,10 @@ class Slope(Terrain):
         self._add_ground(spec, friction)
         x0, x1, x2, x3 = self._xs
         w = self.width_m / 2
-        h_top = self.rise_m
-        h_down = self.down_length_m * math.sin(math.radians(self.angle_deg))
-        profile = [(x0, 0.0), (x1, h_top), (x2, h_top), (x3, h_top - h_down)]
-        # close the (convex) profile at ground level; sink the bottom 1 cm below the plane so
-        # that the seam with the ground never shows a gap
+        h = self.rise_m
+        profile = [(x0, 0.0), (x1, h), (x2, h), (x3, 0.0)]
+        # close the (convex) profile below ground level; sink the bottom 1 cm below the plane
+        # so that the seam with the ground never shows a gap
         verts = []
         for px, pz in [(x0, -0.01)] + profile + [(x3, -0.01)]:
             for py in (-w, w):

@@ -318,12 +318,15 @@ class TireModel:
 
     @property
     def slip_ratio(self) -> np.ndarray:
-        """Longitudinal slip state ``s`` of each wheel."""
+        """Longitudinal slip *state* ``s`` of each wheel: the regularised (relaxation-length)
+        slip, clamped onto the friction cone when the patch slides. In steady rolling it is
+        the slip ratio of Eq. (7); while sliding it is not the kinematic slip."""
         return self._state[:, _S].copy()
 
     @property
     def slip_angle(self) -> np.ndarray:
-        """Lateral slip state ``alpha`` of each wheel, rad."""
+        """Lateral slip *state* ``alpha`` of each wheel (regularised and clamped like
+        :attr:`slip_ratio`), rad."""
         return self._state[:, _ALPHA].copy()
 
     @property

@@ -103,6 +103,9 @@ class LegoWheelMPC:
         if not np.all(np.isfinite(x)):
             raise ValueError(f"MPC state contains NaN or inf at indices {np.flatnonzero(~np.isfinite(x)).tolist()}")
         start = time.perf_counter()
+        if self.solver.has_solution:  # measured yaw is in (-pi, pi]; the plan's is continuous
+            x = x.copy()
+            x[11] += 2 * math.pi * round((self.solver.x[0, 11] - x[11]) / (2 * math.pi))
         if self._last_t is not None:
             self.solver.shift(t - self._last_t)
         backup = (self.solver.x.copy(), self.solver.u.copy(), self.solver.has_solution)

@@ -163,6 +163,12 @@ def test_unknown_or_bad_options_are_rejected():
         make("LegoWheel-Trench-v0", length_m=-0.1)
     with pytest.raises(ValueError, match="friction"):
         make(friction=float("nan"))
+    with pytest.raises(ValueError, match="episode_duration_s"):
+        make(episode_duration_s=0)
+    with pytest.raises(ValueError, match="tire_cx"):
+        make(tire_cx=-1.0)
+    with pytest.raises(ValueError, match="tracking_sigma"):
+        make(tracking_sigma=0.0)
 
 
 def test_tipping_and_body_contact_terminate():
@@ -234,6 +240,41 @@ def test_full_state_restores_exactly():
     np.testing.assert_array_equal(np.array(first), np.array(second))
 
 
+def test_full_state_restores_random_streams_too():
+    # with observation noise on, and across a command resample (Flat redraws every 4 s)
+    env = make("LegoWheel-Flat-v0", command_period_s=0.2).unwrapped
+    env.reset(seed=5)
+    state = env.get_full_state()
+    first = [env.step(np.zeros(12))[0] for _ in range(30)]
+    env.reset(seed=6)
+    env.set_full_state(state)
+    second = [env.step(np.zeros(12))[0] for _ in range(30)]
+    np.testing.assert_array_equal(np.array(first), np.array(second))
+
+
+def test_commands_do_not_depend_on_observation_noise():
+    def commands(noise):
+        env = make("LegoWheel-Flat-v0", obs_noise=noise, command_period_s=0.1).unwrapped
+        env.reset(seed=5)
+        out = []
+        for _ in range(20):
+            env.step(np.zeros(12))
+            out.append(env.command_vector())
+        return np.array(out)
+
+    np.testing.assert_array_equal(commands(0.0), commands(1.0))
+
+
+def test_diverged_step_reports_every_info_key():
+    for env_id in ("LegoWheel-Flat-v0", "LegoWheel-Trench-v0"):
+        env = make(env_id)
+        _, info_reset = env.reset(seed=0)
+        env.unwrapped.data.qvel[:] = 1e12
+        _, _, terminated, _, info = env.step(np.zeros(12))
+        assert terminated and info["diverged"]
+        assert set(info) == set(info_reset)
+
+
 def test_privileged_state_has_the_simulator_truth():
     env = make("LegoWheel-Slope-v0").unwrapped
     env.reset(seed=0)
@@ -243,3 +284,19 @@ def test_privileged_state_has_the_simulator_truth():
     assert p["wheel_pos"].shape == (4, 3)
     assert p["terrain"]["type"] == "slope" and p["tire_params"]["mu"] == 0.5
     assert legowheel_gym.__version__
+
+
+def test_observation_is_the_state_the_step_ends_in():
+    env = make("LegoWheel-Trench-v0", obs_noise=0.0).unwrapped
+    env.reset(seed=0)
+    rng = np.random.default_rng(1)
+    for _ in range(15):
+        obs, *_ = env.step(rng.uniform(-1, 1, 12))
+    d, L = env.data, env.obs_layout
+    R = np.zeros(9)
+    mujoco_quat2mat = __import__("mujoco").mju_quat2Mat
+    mujoco_quat2mat(R, d.qpos[3:7])
+    R = R.reshape(3, 3)
+    np.testing.assert_allclose(obs[L["gravity"]], -R[2], atol=1e-6)
+    np.testing.assert_allclose(obs[L["gyro"]], d.qvel[3:6], atol=1e-5)
+    np.testing.assert_allclose(obs[L["linvel"]], R.T @ d.qvel[0:3], atol=1e-5)

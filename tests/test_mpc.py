@@ -154,3 +154,15 @@ def test_trajectory_mode_hook_reproduces_velocity_mode(ocp, x_stand):
         trajectory.set_command(0.1, 0.0)
     with pytest.raises(ValueError, match="x_ref"):
         TrajectoryReference(plan_v.times, xr[:, :5], ur)
+
+
+def test_yaw_wrapping_across_pi_is_unwrapped(ocp, x_stand):
+    mpc = LegoWheelMPC(ocp)
+    x = x_stand.copy()
+    x[11] = np.pi - 0.01
+    mpc.solve_offline(x)
+    x2 = x.copy()
+    x2[11] = -np.pi + 0.005  # the same heading 0.015 rad later, as atan2 reports it
+    plan = mpc.solve(x2, 0.01)
+    assert plan.max_constraint_violation < 0.1  # a 2 pi jump would leave a 6.28 defect
+    assert plan.x[0, 11] == pytest.approx(np.pi + 0.005)

@@ -96,3 +96,9 @@ def test_skid_steer_eq8_inverts_eq22():
     w = wheel_speed_reference(0.5, 1.2, PARAMS.wheel_radius, PARAMS.track_width)
     vx, vy, wz = skid_steer_velocity(w, np.zeros(4), PARAMS.wheel_radius, PARAMS.track_width)
     assert (vx, vy, wz) == pytest.approx((0.5, 0.0, 1.2))
+    # with the tire model's slip s = (w r - V) / V, the wheel centres move at V = w r / (1 + s)
+    r = PARAMS.wheel_radius
+    w = np.full(4, 10.0)
+    s = np.full(4, 0.05)
+    vx, _, wz = skid_steer_velocity(w, s, r, PARAMS.track_width)
+    assert (10.0 * r - vx) / vx == pytest.approx(0.05) and wz == pytest.approx(0.0)

@@ -10,7 +10,8 @@ from legowheel_gym import robot
 from legowheel_gym.terrain import Flat, Slope, Stairs, Trench, TERRAIN_CONTYPE
 
 TERRAINS = [Flat(), Slope(), Trench(), Stairs(), Trench(length_m=0.10, depth_m=0.3),
-            Stairs(rise_m=0.12, run_m=0.3, num_steps=6), Slope(angle_deg=15, top_length_m=0.5)]
+            Stairs(rise_m=0.12, run_m=0.3, num_steps=6), Slope(angle_deg=15, top_length_m=0.5),
+            Slope(down_length_m=1.0), Slope(down_length_m=3.0)]
 
 
 def compiled(terrain):

@@ -73,6 +73,8 @@ class FlatEnv(LegoWheelEnv):
         for name, rng in (("vx_range", vx_range), ("wz_range", wz_range)):
             if len(rng) != 2 or not rng[0] <= rng[1] or not all(map(math.isfinite, rng)):
                 raise ValueError(f"{name} must be (low, high) with low <= high, got {rng!r}")
+        if not tracking_sigma > 0:
+            raise ValueError(f"tracking_sigma must be > 0, got {tracking_sigma!r}")
         if command_period_s <= 0:
             raise ValueError(f"command_period_s must be > 0, got {command_period_s}")
         if not 0 <= zero_command_prob <= 1:

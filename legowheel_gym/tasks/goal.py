@@ -94,7 +94,7 @@ class GoalTaskEnv(LegoWheelEnv):
         d = self.data
         roll, _, yaw = self._rpy
         speed = (d.qpos[0] - prev_xy[0]) / self.dt
-        gyro = d.sensordata[self._gyro]
+        gyro = d.qvel[3:6]
         return {
             "progress": float(np.clip(speed, -self.target_speed, self.target_speed)),
             "lateral": float(d.qpos[1] ** 2),

@@ -13,9 +13,14 @@ __all__ = ["skid_steer_velocity", "wheel_speed_reference"]
 
 
 def skid_steer_velocity(w, s, radius: float, track: float, beta: float = 0.0):
-    """Eq. (8): body ``(V_x, V_y, omega_z)`` from wheel speeds ``w`` (4) and slip ratios ``s`` (4)."""
-    left = 0.5 * (w[0] * (1 - s[0]) + w[2] * (1 - s[2]))
-    right = 0.5 * (w[1] * (1 - s[1]) + w[3] * (1 - s[3]))
+    """Eq. (8): body ``(V_x, V_y, omega_z)`` from wheel speeds ``w`` (4) and slip ratios ``s`` (4).
+
+    The paper writes ``w (1 - s)`` with the driving slip ``s' = (w r - V) / (w r)``; with this
+    project's slip ``s = (w r - V) / |V|`` (Eq. 7, the tire model) the same wheel-centre speed
+    is ``w r / (1 + s)`` when driving forwards, which is what is used here.
+    """
+    left = 0.5 * (w[0] / (1 + s[0]) + w[2] / (1 + s[2]))
+    right = 0.5 * (w[1] / (1 + s[1]) + w[3] / (1 + s[3]))
     vx = radius / 2 * (left + right)
     return vx, vx * math.tan(beta), radius * (right - left) / track
 
