@@ -18,10 +18,18 @@ Constraints per leg, chosen by the contact mode (the switched system):
   wheel dynamics Eq. (6), ``(T - I_w a) / r_w = F_x``. The ``(z - z_ref) / tau`` term
   (Baumgarte stabilisation, ``tau = height_time_constant``) is ours: with velocities alone
   the Euler-discretised heights drift, and a wheel planned "in contact" hovered 6 mm up;
-* stance: tire equalities Eq. (7), ``F_x = C_x s``, ``F_y = C_y alpha`` in the wheel heading
-  frame (flat-terrain frame: yaw only), multiplied through by the slip denominator
-  ``sqrt(V_x^2 + v_low^2)`` (rows in N m/s): dividing by a speed that passes near zero made
-  the residual after a Newton step hundreds of N in trot;
+* stance: tire equalities Eq. (7) in the wheel heading frame (flat-terrain frame: yaw only),
+  ``F_x = C_x s``, ``F_y = C_y alpha`` (``tire_model="linear"``, the paper's, default), or with
+  the combined force saturating smoothly at ``mu F_z`` along the slip direction like the
+  simulator's tire (``tire_model="saturating"``, experimental):
+  ``F = C s / sqrt(1 + |C s|^2 / (mu F_z)^2)`` with ``C s = (C_x s, C_y alpha)``. The linear
+  model cannot skid-steer: turning needs sliding wheels, and with the friction cone as a
+  separate inequality the plan stays in the linear range and does not turn (measured: 0.002
+  rad/s for 0.3 commanded). The saturating one turns at large commands (1.9 rad/s for 2.5)
+  but not at small ones (stick-slip is non-convex), and the trot solve stalls with it. The
+  rows are multiplied through by the denominator, ``F sqrt(V^2 + v_low^2 [+ |C v_slip|^2 /
+  (mu F_z)^2]) = C v_slip`` with ``v_slip = (w r - V_x, -V_y)``, in N m/s: dividing by a speed
+  that passes near zero made the residual after a Newton step hundreds of N in trot;
 * swing: zero force Eq. (39), ``lambda = 0``;
 * inequalities, soft: friction cone Eq. (37) in stance, ``mu F_z - sqrt(F_x^2 + F_y^2 + eps^2) >= 0``;
   wheel torque limits ``|T| <= 33.5 N m``; joint limits.
@@ -122,11 +130,14 @@ class LegoWheelOCP:
     torque_barrier: Barrier = field(default_factory=lambda: Barrier(0.1, 5.0))
     joint_barrier: Barrier = field(default_factory=lambda: Barrier(0.1, 0.1))
     cone_eps: float = 0.5
+    tire_model: str = "linear"
     height_time_constant: float = 0.08
 
     def __post_init__(self) -> None:
         if self.num_nodes < 2 or self.horizon_s <= 0:
             raise ValueError("LegoWheelOCP needs num_nodes >= 2 and horizon_s > 0")
+        if self.tire_model not in ("linear", "saturating"):
+            raise ValueError(f"tire_model must be 'linear' or 'saturating', got {self.tire_model!r}")
         self.dt = self.horizon_s / self.num_nodes
         self.Q = np.asarray(self.Q, dtype=float)
         self.R = np.asarray(self.R, dtype=float)
@@ -160,12 +171,17 @@ class LegoWheelOCP:
             fx, fy, fz = ca.dot(ex, lam[:, i]), ca.dot(ey, lam[:, i]), lam[2, i]
             vfx, vfy = ca.dot(ex, vel), ca.dot(ey, vel)
             speed = tire_speed(tire, vfx)
+            slip_x, slip_y = w[i] * r - vfx, -vfy  # slip velocities (numerators of s, alpha)
+            if self.tire_model == "saturating":
+                fmax = tire.mu * ca.sqrt(fz**2 + self.cone_eps**2)
+                den = ca.sqrt(speed**2 + ((tire.cx_N * slip_x) ** 2 + (tire.cy_N_per_rad * slip_y) ** 2) / fmax**2)
+            else:
+                den = speed
             # Eqs. (38)/(40), with Baumgarte drift correction towards the planned height
             eq += [vel[2] - vz_ref[i] + (centres[2, i] - z_ref[i]) / self.height_time_constant,
                    wheel_dynamics_residual(P, torque[i], acc[i], fx),    # Eq. (6)
-                   # Eq. (7) times the slip denominator: the same solutions, far milder
-                   # curvature than dividing by a speed that passes near zero
-                   fx * speed - tire.cx_N * (w[i] * r - vfx), fy * speed + tire.cy_N_per_rad * vfy,
+                   # Eq. (7) times its denominator (see the module docstring)
+                   fx * den - tire.cx_N * slip_x, fy * den - tire.cy_N_per_rad * slip_y,
                    lam[0, i], lam[1, i], lam[2, i]]                      # Eq. (39)
             ineq.append(tire.mu * fz - ca.sqrt(fx**2 + fy**2 + self.cone_eps**2))  # Eq. (37)
         lim = P.torque_limit

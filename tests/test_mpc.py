@@ -166,3 +166,20 @@ def test_yaw_wrapping_across_pi_is_unwrapped(ocp, x_stand):
     plan = mpc.solve(x2, 0.01)
     assert plan.max_constraint_violation < 0.1  # a 2 pi jump would leave a 6.28 defect
     assert plan.x[0, 11] == pytest.approx(np.pi + 0.005)
+
+
+def test_saturating_tire_option_turns_in_place():
+    # the experimental saturating tire lets the plan skid-steer: a spot-turn command is
+    # followed (nominal closed loop, the MPC's own model as plant), and its forces stay in the cone
+    ocp = LegoWheelOCP(tire_model="saturating")
+    x = standing_state(ocp)
+    mpc = LegoWheelMPC(ocp)
+    mpc.set_command(0.0, 2.5)
+    for k in range(150):
+        plan = mpc.solve(x, k * 0.01)
+        x = x + 0.01 * np.asarray(ocp.xdot(x, plan.u[0])).ravel()
+    assert x[5] > 1.0
+    lam = plan.u[0, :12].reshape(4, 3)
+    assert (np.hypot(lam[:, 0], lam[:, 1]) <= 0.5 * lam[:, 2] + 1.0).all()
+    with pytest.raises(ValueError, match="tire_model"):
+        LegoWheelOCP(tire_model="magic")
