@@ -397,9 +397,10 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
             info["diverged"] = True
             return obs, 0.0, True, False, info
         # mj_step2 integrated qpos/qvel after the last mj_step1: refresh the kinematics so that
-        # observations, termination and success see the state the step ends in (the IMU is read
+        # observations, termination, success and an expert see the state the step ends in (the IMU is read
         # from qvel for the same reason; the contact list stays that of the last substep)
         mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_comPos(self.model, self.data)  # subtree CoMs too (experts read them)
         self._rpy = self.roll_pitch_yaw()
         tipped = self._tipped()
         body_contact = self._body_contact()

@@ -4,7 +4,9 @@ Runs the MPC at 100 Hz (one real-time SQP iteration per call, warm-started from 
 previous plan) in closed loop with the MPC's own model as the plant (Algorithm 1's
 "PredictState": the first planned input applied for 10 ms), and reports per call: median and
 p95 wall time, the ratio to the 10 ms budget of the paper's 100 Hz, iterations, cost and the
-max constraint violation (dynamics defects and active equalities). The baseline measured in
+max constraint violation (dynamics defects and active equalities), and the speed and yaw
+rate reached at the end of the run (the plant is the MPC's model: this is what the plan can
+do, not what the simulator does). The baseline measured in
 the same run is one mapped casadi evaluation of all derivatives, the floor of an iteration.
 
     python scripts/bench_mpc.py [--seconds 3] [--horizon 1.0] [--nodes 25]
@@ -42,7 +44,7 @@ def closed_loop(mpc: LegoWheelMPC, x0: np.ndarray, seconds: float, rate_hz: floa
     ms = np.array(times[5:]) * 1e3  # skip the first calls (cold start)
     return {"median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)),
             "iterations": float(np.mean(iters)), "cost": float(np.median(costs)),
-            "max_violation": float(np.max(viols[5:])), "final_vx": float(x[0]),
+            "max_violation": float(np.max(viols[5:])), "final_vx": float(x[0]), "final_wz": float(x[5]),
             "status": dict(mpc.status_counts)}
 
 
@@ -74,11 +76,13 @@ def main() -> None:
     trot = LegoWheelMPC(ocp, schedule=ModeSchedule.trot(period=0.8, t0=0.2, swing_height=0.1))
     trot.set_command(0.3, 0.0)
     rows.append(("trot  vx 0.3 m/s, 0.8 s period", trot))
-    print(f"{'problem':34s} {'median ms':>9s} {'p95 ms':>7s} {'/10 ms':>6s} {'x base':>6s} {'iters':>5s} {'cost':>10s} {'max viol':>9s}")
+    print(f"{'problem':34s} {'median ms':>9s} {'p95 ms':>7s} {'/10 ms':>6s} {'x base':>6s} {'iters':>5s} "
+          f"{'cost':>10s} {'max viol':>9s} {'end vx':>6s} {'end wz':>6s}")
     for name, mpc in rows:
         r = closed_loop(mpc, x0, args.seconds)
         print(f"{name:34s} {r['median_ms']:9.2f} {r['p95_ms']:7.2f} {r['median_ms'] / 10:6.2f} "
-              f"{r['median_ms'] / base:6.1f} {r['iterations']:5.1f} {r['cost']:10.1f} {r['max_violation']:9.1e}  {r['status']}")
+              f"{r['median_ms'] / base:6.1f} {r['iterations']:5.1f} {r['cost']:10.1f} {r['max_violation']:9.1e} "
+              f"{r['final_vx']:6.2f} {r['final_wz']:6.2f}  {r['status']}")
 
 
 if __name__ == "__main__":

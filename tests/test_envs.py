@@ -300,3 +300,19 @@ def test_observation_is_the_state_the_step_ends_in():
     np.testing.assert_allclose(obs[L["gravity"]], -R[2], atol=1e-6)
     np.testing.assert_allclose(obs[L["gyro"]], d.qvel[3:6], atol=1e-5)
     np.testing.assert_allclose(obs[L["linvel"]], R.T @ d.qvel[0:3], atol=1e-5)
+
+
+def test_privileged_kinematics_are_fresh_after_a_step():
+    import mujoco
+
+    env = make("LegoWheel-Flat-v0").unwrapped
+    env.reset(seed=0)
+    rng = np.random.default_rng(2)
+    for _ in range(10):
+        env.step(rng.uniform(-1, 1, 12))
+    fresh = mujoco.MjData(env.model)
+    fresh.qpos[:], fresh.qvel[:] = env.data.qpos, env.data.qvel
+    mujoco.mj_forward(env.model, fresh)
+    np.testing.assert_allclose(env.data.subtree_com, fresh.subtree_com, atol=1e-12)
+    np.testing.assert_allclose(env.data.xmat, fresh.xmat, atol=1e-12)
+    np.testing.assert_allclose(env.data.site_xpos, fresh.site_xpos, atol=1e-12)

@@ -1,0 +1,45 @@
+"""MPCExpert in closed loop with the simulator (short runs)."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import legowheel_gym  # noqa: F401
+from mpc_expert.expert import MPCExpert
+
+
+def test_expert_drives_forward_in_torque_mode_at_500_hz():
+    env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0)
+    u = env.unwrapped
+    obs, _ = env.reset(seed=0)
+    u.set_command(0.5, 0.0)
+    expert = MPCExpert(env)
+    for _ in range(750):  # 1.5 s
+        action, _ = expert.predict(obs, deterministic=True)
+        assert action.shape == (12,) and np.all(np.abs(action) <= 1.0)
+        obs, _, terminated, _, info = env.step(action)
+        assert not terminated
+    assert info["vx"] > 0.3
+    stats = expert.stats()
+    assert stats["wbc_failures"] == 0
+    assert stats["mpc_calls"] == pytest.approx(150, abs=1)  # 100 Hz: every fifth step
+    assert stats["wbc_calls"] == 750
+
+
+def test_expert_in_pd_mode_returns_plan_targets():
+    env = gym.make("LegoWheel-Flat-v0", control_mode="pd", obs_noise=0.0)
+    u = env.unwrapped
+    obs, _ = env.reset(seed=0)
+    u.set_command(0.3, 0.0)
+    expert = MPCExpert(env)
+    assert not expert.degraded
+    for _ in range(25):
+        action, _ = expert.predict(obs)
+        obs, *_ = env.step(action)
+    # wheel-speed targets follow the plan towards Eq. (22)'s 4 rad/s
+    assert np.all(action[8:] * u.max_wheel_speed > 0.5)
+
+
+def test_expert_needs_a_legowheel_env():
+    with pytest.raises(TypeError, match="LegoWheel"):
+        MPCExpert(gym.make("Ant-v5"))
