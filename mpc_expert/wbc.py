@@ -14,8 +14,9 @@ for a wheel in the air, ``f = 0``; friction pyramids in the wheel heading frame
 
 Weighted tasks (least squares, weights in :class:`WbcWeights`): base linear and angular
 acceleration from the MPC plan with PD feedback (1), swing-wheel vertical tracking (100),
-leg joint tracking (1), wheel speed tracking (1), contact forces towards the MPC's (0.01),
-torque regularisation (1e-4). Weighted rather than hierarchical: one QP per tick, as in
+leg joint tracking (0.01: a regulariser; with weight 1 it overrode the base task and the trunk
+sank 10 cm while accelerating to 1 m/s), wheel speed tracking (1), contact forces towards the
+MPC's (0.01), torque regularisation (1e-4). Weighted rather than hierarchical: one QP per tick, as in
 legged_control. One QP object per number of wheels in contact (dimensions differ), each
 built once and warm-started; a failed solve returns the previous torques (or zero) and is
 counted in ``failures``.
@@ -42,7 +43,7 @@ class WbcWeights:
 
     base: float = 1.0
     swing: float = 100.0
-    joints: float = 1.0
+    joints: float = 0.01
     wheels: float = 1.0
     forces: float = 0.01
     torque: float = 1e-4
