@@ -8,22 +8,27 @@ import legowheel_gym  # noqa: F401
 from mpc_expert.expert import MPCExpert
 
 
-def test_expert_drives_forward_in_torque_mode_at_500_hz():
+def test_expert_velocity_step_settles_within_5_percent():
     env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0)
     u = env.unwrapped
-    obs, _ = env.reset(seed=0)
-    u.set_command(0.5, 0.0)
+    obs, _ = env.reset(seed=3)
+    u.set_command(1.0, 0.0)
     expert = MPCExpert(env)
-    for _ in range(750):  # 1.5 s
+    vx, z = [], []
+    for _ in range(1000):  # 2 s
         action, _ = expert.predict(obs, deterministic=True)
         assert action.shape == (12,) and np.all(np.abs(action) <= 1.0)
         obs, _, terminated, _, info = env.step(action)
         assert not terminated
-    assert info["vx"] > 0.3
+        vx.append(info["vx"])
+        z.append(u.data.qpos[2])
+    # settled: the last second within 5 % of the 1 m/s step; the trunk holds its height
+    assert np.all(np.abs(np.array(vx[500:]) - 1.0) < 0.05)
+    assert np.ptp(z) < 0.01
     stats = expert.stats()
     assert stats["wbc_failures"] == 0
-    assert stats["mpc_calls"] == pytest.approx(150, abs=1)  # 100 Hz: every fifth step
-    assert stats["wbc_calls"] == 750
+    assert stats["mpc_calls"] == pytest.approx(200, abs=1)  # 100 Hz: every fifth step
+    assert stats["wbc_calls"] == 1000
 
 
 def test_expert_in_pd_mode_returns_plan_targets():

@@ -41,11 +41,21 @@ def test_driver_turns_the_right_way_but_under_turns():
     assert 0.05 < achieved < 1.0
 
 
-def test_demo_writes_video_plot_and_metrics(tmp_path):
-    out = tmp_path / "demo"
-    subprocess.run([sys.executable, str(ROOT / "scripts" / "demo.py"), "--out", str(out), "--seconds", "1.5"],
+def test_scripted_drive_writes_video_plot_and_metrics(tmp_path):
+    out = tmp_path / "scripted"
+    subprocess.run([sys.executable, str(ROOT / "scripts" / "scripted_drive.py"), "--out", str(out), "--seconds", "1.5"],
                    check=True, capture_output=True, timeout=300)
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["simulated_s"] == pytest.approx(1.5) and not metrics["tipped"]
     assert (out / "tracking.png").stat().st_size > 10_000
     assert (out / "demo.mp4").stat().st_size > 10_000
+
+
+def test_make_demo_script_runs_the_expert_and_writes_its_outputs(tmp_path):
+    out = tmp_path / "demo"
+    subprocess.run([sys.executable, str(ROOT / "scripts" / "run_expert.py"), "--out", str(out), "--seconds", "1.2",
+                    "--video"], check=True, capture_output=True, timeout=300)
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert not metrics["terminated"] and metrics["wbc_failures"] == 0
+    assert (out / "tracking.png").stat().st_size > 10_000
+    assert (out / "rollout.mp4").stat().st_size > 5_000

@@ -1,13 +1,13 @@
-"""The main job (``make demo``): drive the LegoWheel through a command sequence on flat ground.
+"""Drive the LegoWheel with the scripted skid-steer policy through a command sequence on flat ground.
 
-Until the MPC expert lands, the driver is the scripted skid-steer policy
-(:class:`legowheel_gym.scripted.SkidSteerDriver`, Eq. 22). Writes under ``--out``:
+The driver is :class:`legowheel_gym.scripted.SkidSteerDriver` (open-loop Eq. 22); the
+schedule includes turns, which the MPC expert cannot do yet. Writes under ``--out``:
 
 * ``demo.mp4``       the drive, rendered headless (``MUJOCO_GL=egl``)
 * ``tracking.png``   commanded vs measured forward speed and yaw rate, and wheel slip
 * ``metrics.json``   RMS tracking errors, energy, distance, wall time
 
-    python scripts/demo.py --out runs/demo [--seconds 12] [--no-video]
+    python scripts/scripted_drive.py --out runs/scripted [--seconds 12] [--no-video]
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ def command_at(t: float) -> tuple[float, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=Path("runs/demo"))
+    parser.add_argument("--out", type=Path, default=Path("runs/scripted"))
     parser.add_argument("--seconds", type=float, default=12.0)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--no-video", action="store_true")
