@@ -1,0 +1,138 @@
+"""Train an SB3 policy from scratch on a LegoWheel task (PPO or SAC).
+
+Reads top to bottom: arguments, environments, model, callbacks, training, saving.
+
+    python scripts/train_rl.py --task trench --algo ppo --steps 2000000 --seed 0 [--n-envs 2]
+    python scripts/train_rl.py --task trench --algo ppo --steps 1000000 --resume runs/rl/trench_ppo_s0/checkpoints/model_500000_steps.zip
+    tensorboard --logdir runs/rl
+
+Writes under ``--out`` (default ``runs/rl/<task>_<algo>_s<seed>``): ``model.zip`` (opens with
+``PPO.load`` / ``SAC.load``), ``vecnormalize.pkl`` (observation/reward statistics, needed to run
+the policy), ``checkpoints/`` (model and statistics every ``--checkpoint-freq`` steps),
+``eval/`` (evaluations every ``--eval-freq`` steps, best model), TensorBoard logs in ``tb/``,
+and ``config.json``. Environments run in ``SubprocVecEnv`` workers when ``--n-envs > 1``.
+
+Defaults per task: the environment's own reward terms and scales (see each task's docstring),
+``"pd"`` control at 50 Hz, observations normalised by ``VecNormalize`` (rewards too, for PPO).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import gymnasium as gym  # noqa: E402
+import torch  # noqa: E402
+from stable_baselines3 import PPO, SAC  # noqa: E402
+from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback  # noqa: E402
+from stable_baselines3.common.monitor import Monitor  # noqa: E402
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize  # noqa: E402
+
+import legowheel_gym  # noqa: E402,F401
+
+TASKS = {"flat": "LegoWheel-Flat-v0", "slope": "LegoWheel-Slope-v0",
+         "trench": "LegoWheel-Trench-v0", "stairs": "LegoWheel-Stairs-v0"}
+ALGOS = {"ppo": PPO, "sac": SAC}
+
+
+@dataclass
+class Args:
+    task: str = "trench"
+    algo: str = "ppo"
+    steps: int = 1_000_000
+    seed: int = 0
+    n_envs: int = 2
+    control_mode: str = "pd"
+    out: str = ""
+    checkpoint_freq: int = 100_000
+    eval_freq: int = 50_000
+    eval_episodes: int = 5
+    resume: str = ""
+    progress: bool = True
+    tensorboard: bool = True
+
+
+def parse_args() -> Args:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    for f in fields(Args):
+        flag = "--" + f.name.replace("_", "-")
+        if f.type in (bool, "bool"):
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default)
+        else:
+            parser.add_argument(flag, type=type(f.default), default=f.default)
+    args = Args(**vars(parser.parse_args()))
+    if args.task not in TASKS:
+        parser.error(f"--task must be one of {sorted(TASKS)}")
+    if args.algo not in ALGOS:
+        parser.error(f"--algo must be one of {sorted(ALGOS)}")
+    args.out = args.out or f"runs/rl/{args.task}_{args.algo}_s{args.seed}"
+    return args
+
+
+def make_env(env_id: str, control_mode: str, seed: int):
+    def thunk():
+        env = Monitor(gym.make(env_id, control_mode=control_mode))
+        env.reset(seed=seed)
+        return env
+
+    return thunk
+
+
+def vec_env(args: Args, n: int, seed: int):
+    thunks = [make_env(TASKS[args.task], args.control_mode, seed + i) for i in range(n)]
+    return SubprocVecEnv(thunks) if n > 1 else DummyVecEnv(thunks)
+
+
+def main(args: Args) -> Path:
+    out = Path(args.out)
+    (out / "checkpoints").mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps(asdict(args), indent=2))
+    torch.set_num_threads(1)
+
+    # environments: training (normalised) and evaluation (statistics synced from training)
+    venv = vec_env(args, args.n_envs, args.seed)
+    eval_venv = vec_env(args, 1, args.seed + 10_000)
+    norm_reward = args.algo == "ppo"
+    algo = ALGOS[args.algo]
+    if args.resume:
+        ckpt = Path(args.resume)
+        stats = ckpt.with_name(ckpt.name.replace("model_", "model_vecnormalize_").replace(".zip", ".pkl"))
+        if not stats.exists():
+            stats = ckpt.parent / "vecnormalize.pkl"
+        try:
+            venv = VecNormalize.load(str(stats), venv)
+            model = algo.load(str(ckpt), env=venv, device="cpu")
+        except Exception as err:  # SB3 raises many kinds on a bad file; name the file
+            raise ValueError(f"cannot resume from {ckpt} (statistics {stats}): {err}") from err
+        reset = False
+    else:
+        venv = VecNormalize(venv, norm_obs=True, norm_reward=norm_reward)
+        tb = str(out / "tb") if args.tensorboard else None
+        model = algo("MlpPolicy", venv, seed=args.seed, verbose=0, tensorboard_log=tb, device="cpu")
+        reset = True
+    eval_venv = VecNormalize(eval_venv, norm_obs=True, norm_reward=False, training=False)
+
+    callbacks = CallbackList([
+        CheckpointCallback(max(args.checkpoint_freq // args.n_envs, 1), str(out / "checkpoints"),
+                           name_prefix="model", save_vecnormalize=True),
+        EvalCallback(eval_venv, n_eval_episodes=args.eval_episodes,
+                     eval_freq=max(args.eval_freq // args.n_envs, 1), log_path=str(out / "eval"),
+                     best_model_save_path=str(out / "eval"), deterministic=True, verbose=0),
+    ])
+    model.learn(total_timesteps=args.steps, callback=callbacks, progress_bar=args.progress,
+                reset_num_timesteps=reset, tb_log_name=f"{args.task}_{args.algo}")
+    model.save(out / "model.zip")
+    venv.save(str(out / "vecnormalize.pkl"))
+    venv.close()
+    eval_venv.close()
+    print(f"saved {out / 'model.zip'} and {out / 'vecnormalize.pkl'} after {model.num_timesteps} steps")
+    return out
+
+
+if __name__ == "__main__":
+    main(parse_args())

@@ -1,0 +1,58 @@
+"""scripts/train_rl.py: a short real PPO run trains, checkpoints, saves, reloads and resumes."""
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from stable_baselines3 import PPO
+from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+import legowheel_gym  # noqa: F401
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def load_script():
+    spec = importlib.util.spec_from_file_location("train_rl", ROOT / "scripts" / "train_rl.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["train_rl"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_ppo_trains_saves_reloads_and_resumes(tmp_path):
+    tr = load_script()
+    args = tr.Args(task="flat", algo="ppo", steps=300, n_envs=1, out=str(tmp_path / "run"),
+                   checkpoint_freq=1000, eval_freq=1000, eval_episodes=1, progress=False)
+    out = tr.main(args)
+    assert (out / "model.zip").exists() and (out / "vecnormalize.pkl").exists()
+    assert list((out / "tb").iterdir())  # TensorBoard events
+    ckpts = sorted((out / "checkpoints").glob("model_*_steps.zip"))
+    assert ckpts and list((out / "checkpoints").glob("model_vecnormalize_*_steps.pkl"))
+
+    model = PPO.load(out / "model.zip", device="cpu")
+    env = gym.make("LegoWheel-Flat-v0")
+    venv = VecNormalize.load(str(out / "vecnormalize.pkl"), DummyVecEnv([lambda: env]))
+    venv.training = False
+    obs = venv.reset()
+    action, _ = model.predict(obs, deterministic=True)
+    assert action.shape == (1, 12) and np.all(np.abs(action) <= 1.0)
+    first = model.num_timesteps
+
+    resumed = tr.main(tr.Args(task="flat", algo="ppo", steps=300, n_envs=1, out=str(tmp_path / "resumed"),
+                              checkpoint_freq=1000, eval_freq=1000, eval_episodes=1, progress=False,
+                              resume=str(ckpts[-1])))
+    assert PPO.load(resumed / "model.zip", device="cpu").num_timesteps > first
+
+
+def test_resume_from_an_unreadable_checkpoint_names_it(tmp_path):
+    tr = load_script()
+    bad = tmp_path / "model_100_steps.zip"
+    bad.write_bytes(b"not a zip")
+    (tmp_path / "model_vecnormalize_100_steps.pkl").write_bytes(b"nope")
+    with pytest.raises(ValueError, match="model_100_steps.zip"):
+        tr.main(tr.Args(task="flat", steps=10, n_envs=1, out=str(tmp_path / "r"), progress=False,
+                        resume=str(bad)))
