@@ -6,8 +6,10 @@ paper's architecture: ``gym.make(id, control_mode="torque", control_freq=500)``,
 MPC runs every fifth step), and returns actions in the environment's action mode:
 
 * ``"torque"``: the WBC's motor torques, normalised by 33.5 N m.
-* ``"pd"``: joint-angle and wheel-speed targets read off the MPC plan (for distillation);
-  the WBC is not used, the environment's PD loop tracks the plan.
+* ``"pd"``: joint-angle and wheel-speed targets for which the environment's PD law gives the
+  WBC's torques at the start of the step (for distillation into PD-mode students). Plain plan
+  targets (joint angles and wheel speeds of the plan) let the legs sag under the PD's
+  steady-state error, and the trunk sank 14 cm.
 
 At control rates below 500 Hz the WBC runs once per step and its torques are held for the
 step (zero-order hold): the feedback bandwidth drops with the rate (see ``degraded``).
@@ -91,17 +93,28 @@ class MPCExpert:
         tp = t - self._plan_t + plan.times[0]
         xs = plan.state_at(tp)
         us = plan.input_at(tp)
-        if u.control_mode == "pd":
-            a = np.zeros(12, dtype=np.float32)
-            a[:8] = (xs[12:20] - u.info.default_leg_qpos) / u.action_scale_rad
-            a[8:] = xs[20:24] / u.max_wheel_speed
-            return np.clip(a, -1, 1), state
         start = time.perf_counter()
         target = self._wbc_target(xs, us, tp)
         q, v = self.wbc.robot.from_mujoco(m, d)
         tau = self.wbc.compute(q, v, target, u.tire_params.mu)
         self.timing["wbc_s"].append(time.perf_counter() - start)
+        if u.control_mode == "pd":
+            return self._pd_targets(tau), state
         return (tau / u.info.torque_limit_Nm).astype(np.float32), state
+
+    def _pd_targets(self, tau: np.ndarray) -> np.ndarray:
+        """PD targets whose PD torque, at this instant, is the WBC's ``tau``.
+
+        Legs: ``q* = q + (tau + kd qd) / kp``; wheels: ``w* = w + tau / kd_wheel``. The environment's
+        PD loop then starts the step with the WBC's torques and stiffens around them.
+        """
+        u, d = self.env, self.env.data
+        q, qd = d.qpos[u.leg_qadr], d.qvel[u.leg_dadr]
+        w = d.qvel[u.wheel_dadr]
+        a = np.zeros(12)
+        a[:8] = (q + (tau[:8] + u.kd_joint * qd) / u.kp_joint - u.info.default_leg_qpos) / u.action_scale_rad
+        a[8:] = (w + tau[8:] / u.kd_wheel) / u.max_wheel_speed
+        return np.clip(a, -1.0, 1.0).astype(np.float32)
 
     def _wbc_target(self, xs: np.ndarray, us: np.ndarray, t: float) -> WbcTarget:
         u, d, P = self.env, self.env.data, self.mpc.ocp.params

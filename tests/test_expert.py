@@ -31,18 +31,23 @@ def test_expert_velocity_step_settles_within_5_percent():
     assert stats["wbc_calls"] == 1000
 
 
-def test_expert_in_pd_mode_returns_plan_targets():
-    env = gym.make("LegoWheel-Flat-v0", control_mode="pd", obs_noise=0.0)
+def test_expert_in_pd_mode_at_50_hz_tracks_speed():
+    env = gym.make("LegoWheel-Flat-v0", control_mode="pd", control_freq=50, obs_noise=0.0)
     u = env.unwrapped
-    obs, _ = env.reset(seed=0)
-    u.set_command(0.3, 0.0)
+    obs, _ = env.reset(seed=1)
+    u.set_command(1.0, 0.0)
     expert = MPCExpert(env)
     assert not expert.degraded
-    for _ in range(25):
+    vx, z = [], []
+    for _ in range(100):  # 2 s
         action, _ = expert.predict(obs)
-        obs, *_ = env.step(action)
-    # wheel-speed targets follow the plan towards Eq. (22)'s 4 rad/s
-    assert np.all(action[8:] * u.max_wheel_speed > 0.5)
+        assert np.all(np.abs(action) <= 1.0)
+        obs, _, terminated, _, info = env.step(action)
+        assert not terminated
+        vx.append(info["vx"])
+        z.append(u.data.qpos[2])
+    assert np.all(np.abs(np.array(vx[50:]) - 1.0) < 0.05)
+    assert np.ptp(z) < 0.02
 
 
 def test_expert_needs_a_legowheel_env():
