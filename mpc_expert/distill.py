@@ -1,0 +1,242 @@
+"""Distil the MPC expert into an ordinary SB3 policy: datasets, rollouts, BC and DAgger.
+
+* :class:`ExpertDataset`: observations, expert actions and episode boundaries with the env id
+  and keyword arguments they came from, saved as one ``.npz`` (arrays ``obs``, ``actions``,
+  ``episode_starts`` and a JSON string ``meta``). Loading checks the file and, given an env,
+  that ids and shapes match, raising ``ValueError`` that names the mismatch.
+* :func:`collect`: expert rollouts (optionally with a student acting, DAgger's mixture),
+  in parallel worker processes, or through Ray when asked and installed.
+* :func:`behaviour_cloning`: maximum likelihood of the expert's actions under the policy of
+  a PPO model (Gaussian, learned log-std), so the result is a ``PPO`` that ``PPO.load`` opens
+  and PPO can fine-tune.
+* :func:`dagger`: iterate: roll out the mixture ``beta * expert + (1 - beta) * student``, label
+  every visited state with the expert's action, aggregate, re-fit (``beta`` decays).
+
+The expert acts through the public environment API (privileged state included), so it labels
+the states the student visits online: nothing is relabelled offline. No dependency on the
+``imitation`` package (it pins older gymnasium and SB3).
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+__all__ = ["ExpertDataset", "rollout_episodes", "collect", "behaviour_cloning", "dagger", "new_student"]
+
+_FORMAT = "legowheel-expert-dataset/1"
+
+
+@dataclass
+class ExpertDataset:
+    """Expert-labelled transitions (see the module docstring for the file format)."""
+
+    obs: np.ndarray
+    actions: np.ndarray
+    episode_starts: np.ndarray
+    env_id: str
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.obs = np.asarray(self.obs, dtype=np.float32)
+        self.actions = np.asarray(self.actions, dtype=np.float32)
+        self.episode_starts = np.asarray(self.episode_starts, dtype=bool)
+        n = len(self.obs)
+        if self.obs.ndim != 2 or self.actions.ndim != 2 or len(self.actions) != n or len(self.episode_starts) != n:
+            raise ValueError(f"dataset arrays disagree: obs {self.obs.shape}, actions {self.actions.shape}, "
+                             f"episode_starts {self.episode_starts.shape}")
+
+    def __len__(self) -> int:
+        return len(self.obs)
+
+    @property
+    def num_episodes(self) -> int:
+        """Number of episodes (episode starts)."""
+        return int(self.episode_starts.sum())
+
+    def __add__(self, other: "ExpertDataset") -> "ExpertDataset":
+        if other.env_id != self.env_id or other.obs.shape[1:] != self.obs.shape[1:]:
+            raise ValueError(f"cannot join datasets of {self.env_id} {self.obs.shape[1:]} and "
+                             f"{other.env_id} {other.obs.shape[1:]}")
+        meta = dict(self.meta, sources=self.meta.get("sources", 1) + other.meta.get("sources", 1))
+        return ExpertDataset(np.concatenate([self.obs, other.obs]), np.concatenate([self.actions, other.actions]),
+                             np.concatenate([self.episode_starts, other.episode_starts]), self.env_id,
+                             self.env_kwargs, meta)
+
+    def save(self, path: str | Path) -> Path:
+        """Write the dataset to ``path`` (``.npz``)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        meta = {"format": _FORMAT, "env_id": self.env_id, "env_kwargs": self.env_kwargs, **self.meta}
+        with open(path, "wb") as f:
+            np.savez(f, obs=self.obs, actions=self.actions, episode_starts=self.episode_starts,
+                     meta=np.array(json.dumps(meta)))
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path, env: gym.Env | None = None) -> "ExpertDataset":
+        """Read a dataset; with ``env``, check that it was made for that env and its shapes."""
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                meta = json.loads(str(z["meta"]))
+                obs, actions, starts = z["obs"], z["actions"], z["episode_starts"]
+        except Exception as err:
+            raise ValueError(f"cannot read expert dataset {path}: {err}") from err
+        if meta.get("format") != _FORMAT:
+            raise ValueError(f"{path} is not an expert dataset (format {meta.get('format')!r}, expected {_FORMAT!r})")
+        env_id, env_kwargs = meta.pop("env_id"), meta.pop("env_kwargs")
+        meta.pop("format")
+        data = cls(obs, actions, starts, env_id, env_kwargs, meta)
+        if env is not None:
+            data.check_compatible(env)
+        return data
+
+    def check_compatible(self, env: Any) -> None:
+        """Raise ``ValueError`` naming the mismatch if ``env`` is not what the data came from."""
+        if hasattr(env, "num_envs"):  # an SB3 VecEnv
+            spec = env.get_attr("spec", [0])[0]
+        else:
+            spec = env.unwrapped.spec
+        spec_id = spec.id if spec is not None else None
+        if spec_id is not None and spec_id != self.env_id:
+            raise ValueError(f"dataset is for {self.env_id}, the environment is {spec_id}")
+        if env.observation_space.shape != self.obs.shape[1:]:
+            raise ValueError(f"dataset observations have shape {self.obs.shape[1:]}, "
+                             f"the environment's {env.observation_space.shape}")
+        if env.action_space.shape != self.actions.shape[1:]:
+            raise ValueError(f"dataset actions have shape {self.actions.shape[1:]}, "
+                             f"the environment's {env.action_space.shape}")
+
+
+def rollout_episodes(env_id: str, env_kwargs: dict[str, Any], seeds: list[int], student_path: str | None = None,
+                     beta: float = 1.0) -> ExpertDataset:
+    """Run one episode per seed; the expert labels every state. With a student, each step's
+    action is the expert's with probability ``beta``, else the student's (DAgger)."""
+    from mpc_expert.expert import MPCExpert
+
+    env = gym.make(env_id, **env_kwargs)
+    student = PPO.load(student_path, device="cpu") if student_path else None
+    obs_l, act_l, start_l = [], [], []
+    for seed in seeds:
+        rng = np.random.default_rng(seed + 7919)
+        obs, _ = env.reset(seed=seed)
+        expert = MPCExpert(env)
+        done, first = False, True
+        while not done:
+            a_exp, _ = expert.predict(obs)
+            obs_l.append(obs)
+            act_l.append(a_exp)
+            start_l.append(first)
+            first = False
+            act = a_exp
+            if student is not None and rng.uniform() >= beta:
+                act, _ = student.predict(obs, deterministic=True)
+            obs, _, terminated, truncated, _ = env.step(act)
+            done = terminated or truncated
+    env.close()
+    return ExpertDataset(np.array(obs_l), np.array(act_l), np.array(start_l), env_id, env_kwargs,
+                         {"expert": "MPCExpert", "seeds": list(seeds), "beta": beta,
+                          "created": time.strftime("%Y-%m-%dT%H:%M:%S")})
+
+
+def _rollout_star(args) -> ExpertDataset:
+    return rollout_episodes(*args)
+
+
+def collect(env_id: str, env_kwargs: dict[str, Any], seeds: list[int], workers: int = 2,
+            backend: str = "process", student_path: str | None = None, beta: float = 1.0) -> ExpertDataset:
+    """Expert rollouts for ``seeds``, split over ``workers`` processes (``backend="process"``)
+    or Ray tasks (``backend="ray"``, needs ``pip install ray``; connects to a running cluster
+    when ``RAY_ADDRESS`` is set)."""
+    if backend not in ("process", "ray"):
+        raise ValueError(f"backend must be 'process' or 'ray', got {backend!r}")
+    chunks = [list(c) for c in np.array_split(np.asarray(seeds), max(1, min(workers, len(seeds)))) if len(c)]
+    jobs = [(env_id, env_kwargs, [int(s) for s in c], student_path, beta) for c in chunks]
+    if backend == "ray":
+        try:
+            import ray
+        except ImportError as err:
+            raise ValueError("backend='ray' needs Ray: pip install 'ray[default]'") from err
+        ray.init(ignore_reinit_error=True)
+        remote = ray.remote(_rollout_star)
+        parts = ray.get([remote.remote(j) for j in jobs])
+    elif len(jobs) == 1:
+        parts = [_rollout_star(jobs[0])]
+    else:
+        with mp.get_context("spawn").Pool(len(jobs)) as pool:
+            parts = pool.map(_rollout_star, jobs)
+    data = parts[0]
+    for p in parts[1:]:
+        data = data + p
+    data.meta["seeds"] = [int(s) for s in seeds]
+    return data
+
+
+def new_student(env_id: str, env_kwargs: dict[str, Any], seed: int = 0, **ppo_kwargs: Any) -> PPO:
+    """A fresh PPO model (MLP policy) for the environment, to be trained by BC."""
+    venv = DummyVecEnv([lambda: gym.make(env_id, **env_kwargs)])
+    return PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **ppo_kwargs)
+
+
+def behaviour_cloning(data: ExpertDataset, model: PPO | None = None, epochs: int = 20, batch_size: int = 256,
+                      lr: float = 1e-3, seed: int = 0) -> PPO:
+    """Fit the policy of ``model`` (default :func:`new_student`) to the expert's actions by
+    maximum likelihood; returns the model (an ordinary PPO)."""
+    if model is None:
+        model = new_student(data.env_id, data.env_kwargs, seed=seed)
+    data.check_compatible(model.env)
+    policy = model.policy
+    policy.set_training_mode(True)
+    opt = torch.optim.Adam(policy.parameters(), lr=lr)
+    obs = torch.as_tensor(data.obs)
+    act = torch.as_tensor(np.clip(data.actions, -1, 1))
+    gen = torch.Generator().manual_seed(seed)
+    losses = []
+    for _ in range(epochs):
+        perm = torch.randperm(len(obs), generator=gen)
+        for i in range(0, len(obs), batch_size):
+            idx = perm[i:i + batch_size]
+            dist = policy.get_distribution(obs[idx])
+            loss = -dist.log_prob(act[idx]).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            losses.append(float(loss.detach()))
+    policy.set_training_mode(False)
+    model.bc_losses = losses  # for inspection; not saved
+    return model
+
+
+def dagger(data: ExpertDataset, iterations: int = 3, episodes_per_iteration: int = 4, beta0: float = 0.5,
+           beta_decay: float = 0.5, workers: int = 2, seed: int = 0, bc_epochs: int = 20,
+           model: PPO | None = None, backend: str = "process") -> tuple[PPO, ExpertDataset]:
+    """DAgger from an initial dataset: BC, then ``iterations`` rounds of mixture rollouts with
+    ``beta = beta0 * beta_decay**k``, expert labels on every visited state, aggregation, re-fit."""
+    model = behaviour_cloning(data, model=model, epochs=bc_epochs, seed=seed)
+    next_seed = max(data.meta.get("seeds", [seed]) or [seed]) + 1
+    with tempfile.TemporaryDirectory() as tmp:
+        for k in range(iterations):
+            beta = beta0 * beta_decay**k
+            path = str(Path(tmp) / f"student_{k}.zip")
+            model.save(path)
+            seeds = list(range(next_seed, next_seed + episodes_per_iteration))
+            next_seed += episodes_per_iteration
+            new = collect(data.env_id, data.env_kwargs, seeds, workers=workers, student_path=path,
+                          beta=beta, backend=backend)
+            data = data + new
+            model = behaviour_cloning(data, model=model, epochs=bc_epochs, seed=seed + k + 1)
+    data.meta["dagger_iterations"] = iterations
+    return model, data

@@ -1,0 +1,74 @@
+"""Distil the MPC expert into an SB3 PPO policy: expert rollouts, behaviour cloning, DAgger.
+
+    python scripts/distill.py --task flat --episodes 16 --dagger-iters 3 --workers 2 --out runs/distill/flat
+    python scripts/distill.py --task flat --episodes 256 --backend ray ...   # Ray: pip install 'ray[default]';
+                                                                            # RAY_ADDRESS=... for a cluster
+
+Writes under ``--out``: ``dataset_expert.npz`` (the initial expert rollouts), ``dataset_dagger.npz``
+(aggregated, when DAgger ran), ``model.zip`` (a PPO model: ``PPO.load`` opens it; observations are
+not normalised) and ``config.json``. The student acts in the same action mode as the data
+(``--control-mode pd`` by default, the expert's PD targets at 50 Hz).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import torch  # noqa: E402
+
+import legowheel_gym  # noqa: E402,F401
+from mpc_expert.distill import behaviour_cloning, collect, dagger  # noqa: E402
+
+TASKS = {"flat": "LegoWheel-Flat-v0", "slope": "LegoWheel-Slope-v0",
+         "trench": "LegoWheel-Trench-v0", "stairs": "LegoWheel-Stairs-v0"}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", choices=sorted(TASKS), default="flat")
+    parser.add_argument("--episodes", type=int, default=16)
+    parser.add_argument("--dagger-iters", type=int, default=3)
+    parser.add_argument("--dagger-episodes", type=int, default=4)
+    parser.add_argument("--beta0", type=float, default=0.5)
+    parser.add_argument("--bc-epochs", type=int, default=30)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--backend", choices=["process", "ray"], default="process")
+    parser.add_argument("--control-mode", choices=["pd", "torque"], default="pd")
+    parser.add_argument("--episode-seconds", type=float, default=None)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args()
+    out = args.out or Path(f"runs/distill/{args.task}")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps({k: str(v) for k, v in vars(args).items()}, indent=2))
+    torch.set_num_threads(1)
+    env_kwargs = {"control_mode": args.control_mode}
+    if args.control_mode == "torque":
+        env_kwargs["control_freq"] = 500
+    if args.episode_seconds:
+        env_kwargs["episode_duration_s"] = args.episode_seconds
+
+    start = time.perf_counter()
+    seeds = list(range(args.seed, args.seed + args.episodes))
+    data = collect(TASKS[args.task], env_kwargs, seeds, workers=args.workers, backend=args.backend)
+    data.save(out / "dataset_expert.npz")
+    print(f"expert: {data.num_episodes} episodes, {len(data)} transitions in {time.perf_counter() - start:.0f} s")
+    if args.dagger_iters > 0:
+        model, data = dagger(data, iterations=args.dagger_iters, episodes_per_iteration=args.dagger_episodes,
+                             beta0=args.beta0, workers=args.workers, seed=args.seed, bc_epochs=args.bc_epochs,
+                             backend=args.backend)
+        data.save(out / "dataset_dagger.npz")
+    else:
+        model = behaviour_cloning(data, epochs=args.bc_epochs, seed=args.seed)
+    model.save(out / "model.zip")
+    print(f"saved {out / 'model.zip'} ({len(data)} transitions, {time.perf_counter() - start:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,83 @@
+"""Distillation: dataset format, expert rollouts in worker processes, BC and DAgger into PPO."""
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from stable_baselines3 import PPO
+
+import legowheel_gym  # noqa: F401
+from mpc_expert.distill import ExpertDataset, behaviour_cloning, collect, dagger
+
+ENV_ID = "LegoWheel-Flat-v0"
+KWARGS = {"control_mode": "pd", "episode_duration_s": 0.6, "obs_noise": 0.0}
+
+
+@pytest.fixture(scope="module")
+def data():
+    return collect(ENV_ID, KWARGS, seeds=[0, 1], workers=2)
+
+
+def test_rollouts_in_worker_processes_are_expert_labelled(data):
+    assert data.num_episodes == 2 and len(data) == 2 * 30
+    assert data.obs.shape == (60, 43) and data.actions.shape == (60, 12)
+    assert np.all(np.abs(data.actions) <= 1.0) and np.abs(data.actions).max() > 0.01
+    assert data.meta["seeds"] == [0, 1] and data.env_kwargs == KWARGS
+    # the same seeds in one process give the same data (workers are deterministic)
+    again = collect(ENV_ID, KWARGS, seeds=[0, 1], workers=1)
+    np.testing.assert_allclose(again.obs, data.obs, atol=1e-5)
+
+
+def test_dataset_reloads_identically_and_rejects_mismatches(data, tmp_path):
+    path = data.save(tmp_path / "d.npz")
+    back = ExpertDataset.load(path, env=gym.make(ENV_ID, **KWARGS))
+    np.testing.assert_array_equal(back.obs, data.obs)
+    np.testing.assert_array_equal(back.actions, data.actions)
+    np.testing.assert_array_equal(back.episode_starts, data.episode_starts)
+    assert back.env_id == ENV_ID and back.env_kwargs == KWARGS and back.meta["seeds"] == [0, 1]
+    with pytest.raises(ValueError, match="LegoWheel-Trench-v0"):
+        ExpertDataset.load(path, env=gym.make("LegoWheel-Trench-v0"))
+    with pytest.raises(ValueError, match="observations have shape"):
+        back.check_compatible(gym.make(ENV_ID, **KWARGS).unwrapped.__class__(height_scan=True))
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"garbage")
+    with pytest.raises(ValueError, match="bad.npz"):
+        ExpertDataset.load(bad)
+    with open(tmp_path / "other.npz", "wb") as f:
+        np.savez(f, obs=data.obs, actions=data.actions, episode_starts=data.episode_starts,
+                 meta=np.array(json.dumps({"format": "something-else"})))
+    with pytest.raises(ValueError, match="not an expert dataset"):
+        ExpertDataset.load(tmp_path / "other.npz")
+
+
+def test_bc_and_one_dagger_iteration_give_a_ppo_model(data, tmp_path):
+    model = behaviour_cloning(data, epochs=30, batch_size=32)
+    assert model.bc_losses[-1] < model.bc_losses[0]
+    model, aggregated = dagger(data, iterations=1, episodes_per_iteration=1, workers=1, bc_epochs=5, model=model)
+    assert len(aggregated) > len(data) and aggregated.meta["dagger_iterations"] == 1
+    model.save(tmp_path / "student.zip")
+    loaded = PPO.load(tmp_path / "student.zip", device="cpu")
+    env = gym.make(ENV_ID, **KWARGS)
+    obs, _ = env.reset(seed=5)
+    action, _ = loaded.predict(obs, deterministic=True)
+    assert env.action_space.contains(np.clip(action, -1, 1).astype(np.float32)) and action.shape == (12,)
+    # and PPO can go on training it
+    loaded.set_env(model.env)
+    loaded.learn(64)
+
+
+def test_distill_script_end_to_end(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    out = tmp_path / "distill"
+    subprocess.run([sys.executable, str(root / "scripts" / "distill.py"), "--task", "flat", "--episodes", "2",
+                    "--dagger-iters", "1", "--dagger-episodes", "1", "--episode-seconds", "0.4",
+                    "--bc-epochs", "2", "--workers", "1", "--out", str(out)], check=True, capture_output=True,
+                   timeout=300)
+    data = ExpertDataset.load(out / "dataset_dagger.npz", env=gym.make(ENV_ID))
+    assert data.num_episodes == 3
+    PPO.load(out / "model.zip", device="cpu")
