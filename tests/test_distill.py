@@ -81,3 +81,22 @@ def test_distill_script_end_to_end(tmp_path):
     data = ExpertDataset.load(out / "dataset_dagger.npz", env=gym.make(ENV_ID))
     assert data.num_episodes == 3
     PPO.load(out / "model.zip", device="cpu")
+
+
+def test_compare_runs_policies_and_writes_its_table(tmp_path, data):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    student = behaviour_cloning(data, epochs=2)
+    student.save(tmp_path / "student" / "model.zip")
+    out = tmp_path / "cmp"
+    subprocess.run([sys.executable, str(root / "scripts" / "compare.py"), "--tasks", "flat", "--seeds", "1",
+                    "--expert", "--distilled", str(tmp_path / "student" / "model.zip"),
+                    "--episode-seconds", "0.3", "--out", str(out)], check=True, capture_output=True, timeout=300)
+    table = (out / "results.md").read_text()
+    assert "expert (MPC+WBC)" in table and "distilled (BC/DAgger)" in table
+    results = json.loads((out / "results.json").read_text())
+    assert results["flat"]["expert (MPC+WBC)"][0]["steps"] == 15
+    assert (out / "results.png").exists()

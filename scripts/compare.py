@@ -1,0 +1,176 @@
+"""Compare the MPC expert, RL-from-scratch and distilled policies on LegoWheel tasks.
+
+Every policy runs through the same SB3-style ``predict`` on the same seeds; per episode it
+records success, distance progressed, energy (∫|τ·ω| dt, the env's ``energy_J``), RMS motor
+torque, tipping/body contact, and the compute time per action. Writes ``results.md`` (a
+table), ``results.json`` and ``results.png`` under ``--out``.
+
+    python scripts/compare.py --tasks trench stairs --seeds 10 --expert \\
+        --rl runs/rl/trench_ppo_s0/model.zip --distilled runs/distill/trench/model.zip --out docs/compare
+
+An RL model is run with the ``vecnormalize.pkl`` beside it (as ``train_rl.py`` saves it); a
+distilled model without (BC trains on raw observations). Policies must match the task's
+observation space (an RL/distilled model trained on one task is skipped on others).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import gymnasium as gym  # noqa: E402
+import matplotlib  # noqa: E402
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from stable_baselines3 import PPO, SAC  # noqa: E402
+from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize  # noqa: E402
+
+import legowheel_gym  # noqa: E402,F401
+from mpc_expert.expert import MPCExpert  # noqa: E402
+
+TASKS = {"flat": "LegoWheel-Flat-v0", "slope": "LegoWheel-Slope-v0",
+         "trench": "LegoWheel-Trench-v0", "stairs": "LegoWheel-Stairs-v0"}
+
+
+class SB3Policy:
+    """An SB3 model file, with optional VecNormalize statistics for its observations."""
+
+    def __init__(self, path: Path, normalize: bool) -> None:
+        self.path = Path(path)
+        try:
+            self.model = PPO.load(self.path, device="cpu")
+        except Exception:
+            try:
+                self.model = SAC.load(self.path, device="cpu")
+            except Exception as err:
+                raise ValueError(f"cannot load policy {self.path}: {err}") from err
+        self.stats = self.path.parent / "vecnormalize.pkl" if normalize else None
+        self.norm = None
+
+    def bind(self, env: gym.Env) -> bool:
+        """Prepare for ``env``; False when the model does not fit its observation space."""
+        if self.model.observation_space.shape != env.observation_space.shape:
+            return False
+        if self.stats is not None and self.stats.exists():
+            self.norm = VecNormalize.load(str(self.stats), DummyVecEnv([lambda: env]))
+            self.norm.training = False
+        return True
+
+    def reset(self) -> None:
+        pass
+
+    def predict(self, obs):
+        if self.norm is not None:
+            obs = self.norm.normalize_obs(obs)
+        action, _ = self.model.predict(obs, deterministic=True)
+        return action
+
+
+class ExpertPolicy:
+    """The MPC expert (re-created per environment, reset per episode)."""
+
+    def bind(self, env: gym.Env) -> bool:
+        self.expert = MPCExpert(env)
+        return True
+
+    def reset(self) -> None:
+        self.expert.reset()
+
+    def predict(self, obs):
+        return self.expert.predict(obs)[0]
+
+
+def run_episode(env: gym.Env, policy, seed: int) -> dict:
+    obs, _ = env.reset(seed=seed)
+    policy.reset()
+    compute, torques, done, info = [], [], False, {}
+    while not done:
+        t0 = time.perf_counter()
+        action = policy.predict(obs)
+        compute.append(time.perf_counter() - t0)
+        obs, _, terminated, truncated, info = env.step(np.clip(action, -1, 1))
+        torques.append(info["torque_Nm"])
+        done = terminated or truncated
+    tq = np.array(torques)
+    return {"seed": seed, "success": bool(info["success"]), "distance_m": float(info["distance_m"]),
+            "energy_J": float(info["energy_J"]), "rms_torque_Nm": float(np.sqrt(np.mean(tq**2))),
+            "tipped": bool(info["tipped"] or info["body_contact"]), "diverged": bool(info["diverged"]),
+            "steps": len(compute), "compute_ms_per_action": float(np.mean(compute) * 1e3)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--tasks", nargs="+", choices=sorted(TASKS), default=["trench", "stairs"])
+    parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--expert", action="store_true", help="include the MPC expert")
+    parser.add_argument("--rl", type=Path, default=None, help="RL model.zip (vecnormalize.pkl beside it)")
+    parser.add_argument("--distilled", type=Path, default=None, help="distilled model.zip")
+    parser.add_argument("--control-mode", choices=["pd", "torque"], default="pd")
+    parser.add_argument("--episode-seconds", type=float, default=None)
+    parser.add_argument("--out", type=Path, default=Path("docs/compare"))
+    args = parser.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    policies = {}
+    if args.expert:
+        policies["expert (MPC+WBC)"] = ExpertPolicy()
+    if args.rl:
+        policies["RL from scratch"] = SB3Policy(args.rl, normalize=True)
+    if args.distilled:
+        policies["distilled (BC/DAgger)"] = SB3Policy(args.distilled, normalize=False)
+    if not policies:
+        parser.error("give at least one of --expert, --rl, --distilled")
+
+    kwargs = {"control_mode": args.control_mode}
+    if args.control_mode == "torque":
+        kwargs["control_freq"] = 500
+    if args.episode_seconds:
+        kwargs["episode_duration_s"] = args.episode_seconds
+    results: dict[str, dict[str, list]] = {}
+    for task in args.tasks:
+        env = gym.make(TASKS[task], **kwargs)
+        results[task] = {}
+        for name, policy in policies.items():
+            if not policy.bind(env):
+                print(f"skip {name} on {task}: observation shapes differ")
+                continue
+            results[task][name] = [run_episode(env, policy, s) for s in range(args.seeds)]
+            print(task, name, "success", np.mean([r["success"] for r in results[task][name]]))
+        env.close()
+    (args.out / "results.json").write_text(json.dumps(results, indent=2))
+
+    lines = [f"# Policy comparison ({args.seeds} seeds, control mode `{args.control_mode}`)", "",
+             "| task | policy | success rate | distance (m) | energy ∫|τ·ω| (J) | RMS torque (N·m) | "
+             "tipped/body contact | compute per action (ms) |", "|---|---|---|---|---|---|---|---|"]
+    for task, per in results.items():
+        for name, rows in per.items():
+            col = lambda k: np.array([r[k] for r in rows], dtype=float)  # noqa: E731
+            lines.append(f"| {task} | {name} | {col('success').mean():.2f} | {col('distance_m').mean():.2f} | "
+                         f"{col('energy_J').mean():.1f} | {col('rms_torque_Nm').mean():.2f} | "
+                         f"{int(col('tipped').sum())}/{len(rows)} | {col('compute_ms_per_action').mean():.3f} |")
+    (args.out / "results.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    labels = [f"{t}\n{n}" for t, per in results.items() for n in per]
+    succ = [np.mean([r["success"] for r in rows]) for per in results.values() for rows in per.values()]
+    comp = [np.mean([r["compute_ms_per_action"] for r in rows]) for per in results.values() for rows in per.values()]
+    ax[0].bar(range(len(labels)), succ)
+    ax[0].set_ylabel("success rate")
+    ax[1].bar(range(len(labels)), comp)
+    ax[1].set_yscale("log")
+    ax[1].set_ylabel("compute per action (ms)")
+    for a in ax:
+        a.set_xticks(range(len(labels)), labels, fontsize=7)
+    fig.tight_layout()
+    fig.savefig(args.out / "results.png", dpi=100)
+
+
+if __name__ == "__main__":
+    main()
