@@ -102,7 +102,9 @@ def run_episode(env: gym.Env, policy, seed: int) -> dict:
     return {"seed": seed, "success": bool(info["success"]), "distance_m": float(info["distance_m"]),
             "energy_J": float(info["energy_J"]), "rms_torque_Nm": float(np.sqrt(np.mean(tq**2))),
             "tipped": bool(info["tipped"] or info["body_contact"]), "diverged": bool(info["diverged"]),
-            "steps": len(compute), "compute_ms_per_action": float(np.mean(compute) * 1e3)}
+            "steps": len(compute), "compute_ms_per_action": float(np.mean(compute) * 1e3),
+            "rms_vx_error": float(info.get("rms_vx_error", np.nan)),
+            "rms_wz_error": float(info.get("rms_wz_error", np.nan))}
 
 
 def main() -> None:
@@ -114,6 +116,8 @@ def main() -> None:
     parser.add_argument("--distilled", type=Path, default=None, help="distilled model.zip")
     parser.add_argument("--control-mode", choices=["pd", "torque"], default="pd")
     parser.add_argument("--episode-seconds", type=float, default=None)
+    parser.add_argument("--env-kwargs", type=json.loads, default={},
+                        help='extra environment keywords as JSON, e.g. \'{"wz_range": [0, 0]}\'')
     parser.add_argument("--out", type=Path, default=Path("docs/compare"))
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
@@ -132,6 +136,7 @@ def main() -> None:
         kwargs["control_freq"] = 500
     if args.episode_seconds:
         kwargs["episode_duration_s"] = args.episode_seconds
+    kwargs.update(args.env_kwargs)
     results: dict[str, dict[str, list]] = {}
     for task in args.tasks:
         env = gym.make(TASKS[task], **kwargs)
@@ -147,13 +152,15 @@ def main() -> None:
 
     lines = [f"# Policy comparison ({args.seeds} seeds, control mode `{args.control_mode}`)", "",
              "| task | policy | success rate | distance (m) | energy ∫|τ·ω| (J) | RMS torque (N·m) | "
-             "tipped/body contact | compute per action (ms) |", "|---|---|---|---|---|---|---|---|"]
+             "tipped/body contact | compute per action (ms) | RMS vx, wz error (Flat) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for task, per in results.items():
         for name, rows in per.items():
             col = lambda k: np.array([r[k] for r in rows], dtype=float)  # noqa: E731
             lines.append(f"| {task} | {name} | {col('success').mean():.2f} | {col('distance_m').mean():.2f} | "
                          f"{col('energy_J').mean():.1f} | {col('rms_torque_Nm').mean():.2f} | "
-                         f"{int(col('tipped').sum())}/{len(rows)} | {col('compute_ms_per_action').mean():.3f} |")
+                         f"{int(col('tipped').sum())}/{len(rows)} | {col('compute_ms_per_action').mean():.3f} | "
+                         f"{col('rms_vx_error').mean():.3f}, {col('rms_wz_error').mean():.3f} |")
     (args.out / "results.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

@@ -41,6 +41,8 @@ def main() -> None:
     parser.add_argument("--backend", choices=["process", "ray"], default="process")
     parser.add_argument("--control-mode", choices=["pd", "torque"], default="pd")
     parser.add_argument("--episode-seconds", type=float, default=None)
+    parser.add_argument("--env-kwargs", type=json.loads, default={},
+                        help='extra environment keywords as JSON, e.g. \'{"wz_range": [0, 0]}\'')
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
@@ -53,6 +55,7 @@ def main() -> None:
         env_kwargs["control_freq"] = 500
     if args.episode_seconds:
         env_kwargs["episode_duration_s"] = args.episode_seconds
+    env_kwargs.update(args.env_kwargs)
 
     start = time.perf_counter()
     seeds = list(range(args.seed, args.seed + args.episodes))
