@@ -5,7 +5,8 @@ its command or goal, its reward terms and its success test. See the task modules
 for the per-task manual; this module documents the parts they share.
 
 Action (``Box(-1, 1, (12,))``, order :data:`legowheel_gym.robot.ACTUATORS`: 8 leg joints then
-4 wheels). Finite values outside [-1, 1] are clipped; a wrong shape, NaN or inf raises
+4 wheels; with ``vehicle="haa"`` ``Box(-1, 1, (16,))``, 12 leg joints (HAA, HFE, KFE per leg)).
+Finite values outside [-1, 1] are clipped; a wrong shape, NaN or inf raises
 ``ValueError``.
 
 * ``control_mode="torque"``: ``tau = a * 33.5 N m`` for each motor (the paper's interface).
@@ -22,8 +23,8 @@ name               size  content
 gravity            3     unit gravity direction in the trunk frame (IMU)
 gyro               3     trunk angular velocity, trunk frame, rad/s (IMU)
 linvel             3     trunk linear velocity, trunk frame, m/s (state estimate)
-joint_pos          8     leg joint angles minus the standing posture, rad
-joint_vel          8     leg joint speeds, rad/s
+joint_pos          8/12  leg joint angles minus the standing posture, rad
+joint_vel          8/12  leg joint speeds, rad/s
 wheel_vel          4     wheel speeds, rad/s
 command            2/3   task command or goal (see the task)
 last_action        12    the previous action
@@ -109,6 +110,9 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         episode_duration_s: episode length used by the registered time limit, s.
         reward_scales: overrides of the task's reward scales (unknown names raise).
         render_mode, width, height, camera_name: as in Gymnasium's MuJoCo environments.
+        vehicle: ``"legowheel"`` (no HAA, the paper's vehicle) or ``"haa"`` (the conventional
+            wheeled-legged robot of the paper's comparison: the same vehicle plus a hip
+            abduction joint per leg, ``assets/legowheel_haa.xml``).
     """
 
     metadata = {"render_modes": ["human", "rgb_array", "depth_array"]}
@@ -144,6 +148,7 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         width: int = 640,
         height: int = 480,
         camera_name: str | None = "track",
+        vehicle: str = "legowheel",
         _terrain: Terrain | None = None,
         _task_kwargs: dict[str, Any] | None = None,
     ) -> None:
@@ -159,8 +164,11 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
             action_scale_rad=action_scale_rad, max_wheel_speed=max_wheel_speed,
             episode_duration_s=episode_duration_s, reward_scales=reward_scales,
             render_mode=render_mode, width=width, height=height, camera_name=camera_name,
-            **task_kwargs,
+            vehicle=vehicle, **task_kwargs,
         )
+        if vehicle not in ("legowheel", "haa"):
+            raise ValueError(f"vehicle must be 'legowheel' or 'haa' (the conventional robot with HAA joints), got {vehicle!r}")
+        self.vehicle = vehicle
         if control_mode not in ("pd", "torque"):
             raise ValueError(f"control_mode must be 'pd' or 'torque', got {control_mode!r}")
         sim_hz = 1.0 / self.sim_dt
@@ -218,7 +226,8 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         # MujocoEnv builds the model through _initialize_simulation (overridden below).
         self.metadata = {**type(self).metadata, "render_fps": int(round(control_freq))}
         MujocoEnv.__init__(
-            self, str(robot.ASSET_PATH), n_sub, observation_space=None, render_mode=render_mode,
+            self, str(robot.HAA_ASSET_PATH if vehicle == "haa" else robot.ASSET_PATH), n_sub,
+            observation_space=None, render_mode=render_mode,
             width=width, height=height, camera_name=camera_name,
             default_camera_config=None if camera_name else _DEFAULT_CAMERA,
             visual_options={mujoco.mjtVisFlag.mjVIS_CONTACTPOINT: False},
@@ -277,7 +286,7 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
             act.forcerange = forcerange
 
     def _set_action_space(self) -> spaces.Box:
-        self.action_space = spaces.Box(-1.0, 1.0, (len(robot.ACTUATORS),), dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (self.model.nu,), dtype=np.float32)
         return self.action_space
 
     def _bind(self) -> None:
@@ -289,16 +298,19 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         self.trunk_geom = m.geom(robot.TRUNK_BODY).id
         self.terrain_geoms = {i for i in range(m.ngeom) if m.geom_contype[i] == TERRAIN_CONTYPE
                               and m.geom_conaffinity[i] == TERRAIN_CONAFFINITY}
-        self.leg_qadr = np.array([m.joint(j).qposadr[0] for j in robot.LEG_JOINTS])
-        self.leg_dadr = np.array([m.joint(j).dofadr[0] for j in robot.LEG_JOINTS])
+        self.leg_joint_names = robot.leg_joints(m)
+        self.actuator_names = robot.actuators(m)
+        self.n_leg = len(self.leg_joint_names)
+        self.leg_qadr = np.array([m.joint(j).qposadr[0] for j in self.leg_joint_names])
+        self.leg_dadr = np.array([m.joint(j).dofadr[0] for j in self.leg_joint_names])
         self.wheel_dadr = np.array([m.joint(j).dofadr[0] for j in robot.WHEEL_JOINTS])
         self.wheel_qadr = np.array([m.joint(j).qposadr[0] for j in robot.WHEEL_JOINTS])
-        self._pd_scale = np.array([self.action_scale_rad] * 8 + [self.max_wheel_speed] * 4)
+        self._pd_scale = np.array([self.action_scale_rad] * self.n_leg + [self.max_wheel_speed] * 4)
         self._ctrl_low = np.concatenate([self.info.joint_range[:, 0], np.full(4, -np.inf)])
         self._ctrl_high = np.concatenate([self.info.joint_range[:, 1], np.full(4, np.inf)])
-        act_order = [m.actuator(a).id for a in robot.ACTUATORS]
+        act_order = [m.actuator(a).id for a in self.actuator_names]
         if act_order != list(range(m.nu)):
-            raise RuntimeError("actuators in the MJCF are not in robot.ACTUATORS order")
+            raise RuntimeError("actuators in the MJCF are not in leg-joints-then-wheels order")
         self.stand_key = m.key("stand").id
         self.wheel_site_ids = [m.site(f"{leg}_wheel_center").id for leg in robot.LEGS]
         self._last_action = np.zeros(m.nu)
@@ -318,7 +330,7 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         gx, gy = np.meshgrid(np.linspace(-0.4, 1.0, 15), np.array([-0.21, 0.0, 0.21]), indexing="ij")
         self._scan_local = np.stack([gx.ravel(), gy.ravel()], axis=1)
         sizes = {
-            "gravity": 3, "gyro": 3, "linvel": 3, "joint_pos": 8, "joint_vel": 8, "wheel_vel": 4,
+            "gravity": 3, "gyro": 3, "linvel": 3, "joint_pos": self.n_leg, "joint_vel": self.n_leg, "wheel_vel": 4,
             "command": self.command_size, "last_action": m.nu,
         }
         if self.use_height_scan:
@@ -345,7 +357,7 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         if not np.all(np.isfinite(a)):
             bad = "NaN" if np.isnan(a).any() else "inf"
             idx = np.flatnonzero(~np.isfinite(a)).tolist()
-            raise ValueError(f"action contains {bad} at indices {idx} (actuators {[robot.ACTUATORS[i] for i in idx]})")
+            raise ValueError(f"action contains {bad} at indices {idx} (actuators {[self.actuator_names[i] for i in idx]})")
         return np.clip(a, -1.0, 1.0)
 
     def action_to_ctrl(self, a: np.ndarray) -> np.ndarray:
@@ -353,7 +365,7 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         if self.control_mode == "torque":
             return a * self.info.torque_limit_Nm
         ctrl = a * self._pd_scale
-        ctrl[:8] += self.info.default_leg_qpos
+        ctrl[: self.n_leg] += self.info.default_leg_qpos
         np.clip(ctrl, self._ctrl_low, self._ctrl_high, out=ctrl)
         return ctrl
 
@@ -515,7 +527,7 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         j = self.start_jitter_m
         x, y = rng.uniform(-j, j, 2) + self._start_offset()
         yaw = rng.uniform(-self.heading_jitter_rad, self.heading_jitter_rad)
-        d.qpos[self.leg_qadr] += rng.uniform(-self.reset_noise_scale, self.reset_noise_scale, 8)
+        d.qpos[self.leg_qadr] += rng.uniform(-self.reset_noise_scale, self.reset_noise_scale, self.n_leg)
         self.place_robot(x, y, yaw)
         self.tires.reset()
         self._last_action = np.zeros(m.nu)

@@ -19,6 +19,9 @@ __all__ = [
     "LEG_JOINTS",
     "WHEEL_JOINTS",
     "ACTUATORS",
+    "HAA_LEG_JOINTS",
+    "leg_joints",
+    "actuators",
     "TRUNK_BODY",
     "IMU_SITE",
     "load_spec",
@@ -46,6 +49,23 @@ WHEEL_JOINTS: tuple[str, ...] = tuple(f"{leg}_WHEEL" for leg in LEGS)
 
 ACTUATORS: tuple[str, ...] = LEG_JOINTS + WHEEL_JOINTS
 """Actuator order of the action vector: 8 leg motors then 4 wheel motors."""
+
+HAA_LEG_JOINTS: tuple[str, ...] = tuple(f"{leg}_{j}" for leg in LEGS for j in ("HAA", "HFE", "KFE"))
+"""The 12 leg joints of the HAA variant (abduction, flexion, knee), leg by leg."""
+
+
+def leg_joints(model: mujoco.MjModel) -> tuple[str, ...]:
+    """The leg joints of a compiled vehicle model: :data:`LEG_JOINTS` or :data:`HAA_LEG_JOINTS`."""
+    try:
+        model.joint(f"{LEGS[0]}_HAA")
+    except KeyError:
+        return LEG_JOINTS
+    return HAA_LEG_JOINTS
+
+
+def actuators(model: mujoco.MjModel) -> tuple[str, ...]:
+    """Actuator (action) order of a compiled vehicle model: its leg joints, then the wheels."""
+    return leg_joints(model) + WHEEL_JOINTS
 
 TRUNK_BODY = "trunk"
 IMU_SITE = "imu"
@@ -105,8 +125,8 @@ class VehicleInfo:
         torque_limit_Nm: motor torque limit (all 12 motors).
         wheel_inertia_kgm2: wheel inertia about its axle, armature included (``I_w``, Eq. 6).
         standing_height_m: trunk-centre height above flat ground in the ``stand`` keyframe.
-        default_leg_qpos: HFE/KFE angles of the ``stand`` keyframe, rad, in ``LEG_JOINTS`` order.
-        joint_range: (8, 2) leg joint limits, rad.
+        default_leg_qpos: leg angles of the ``stand`` keyframe, rad, in :func:`leg_joints` order.
+        joint_range: (n_leg, 2) leg joint limits, rad (n_leg = 8, or 12 with HAA joints).
     """
 
     total_mass_kg: float
@@ -129,7 +149,8 @@ def vehicle_info(model: mujoco.MjModel) -> VehicleInfo:
     centres = np.array([data.site(f"{leg}_wheel_center").xpos for leg in LEGS])
     trunk = model.body(TRUNK_BODY).id
     radius = float(model.geom(f"{LEGS[0]}_wheel").size[0])
-    leg_qadr = [int(model.joint(j).qposadr[0]) for j in LEG_JOINTS]
+    legs = leg_joints(model)
+    leg_qadr = [int(model.joint(j).qposadr[0]) for j in legs]
     wheel_body = model.body(f"{LEGS[0]}_wheel").id
     wheel_dof = int(model.joint(WHEEL_JOINTS[0]).dofadr[0])
     torque = float(model.actuator(ACTUATORS[0]).forcerange[1])
@@ -142,5 +163,5 @@ def vehicle_info(model: mujoco.MjModel) -> VehicleInfo:
         wheel_inertia_kgm2=float(model.body_inertia[wheel_body, 1] + model.dof_armature[wheel_dof]),
         standing_height_m=float(data.xpos[trunk, 2] - (centres[0, 2] - radius)),
         default_leg_qpos=np.array([model.key_qpos[key, a] for a in leg_qadr]),
-        joint_range=np.array([model.joint(j).range for j in LEG_JOINTS]),
+        joint_range=np.array([model.joint(j).range for j in legs]),
     )

@@ -55,6 +55,6 @@ class SkidSteerDriver:
             dx, dy, target = cmd
             vx = self.speed if self.speed is not None else target
             wz = self.heading_gain * float(np.arctan2(dy, max(dx, 1e-3)))
-        action = np.zeros(12, dtype=np.float32)
-        action[8:] = np.clip(self.wheel_speeds(vx, wz) / self.env.max_wheel_speed, -1, 1)
+        action = np.zeros(self.env.model.nu, dtype=np.float32)
+        action[-4:] = np.clip(self.wheel_speeds(vx, wz) / self.env.max_wheel_speed, -1, 1)
         return action, state

@@ -49,6 +49,9 @@ class MPCExpert:
         u: LegoWheelEnv = env.unwrapped
         if not isinstance(u, LegoWheelEnv):
             raise TypeError(f"MPCExpert needs a LegoWheel environment, got {type(u).__name__}")
+        if u.vehicle != "legowheel":
+            raise ValueError(f"MPCExpert models the LegoWheel (no HAA joints); vehicle={u.vehicle!r} needs "
+                             "the conventional contact-point controller, which is not built yet")
         self.env = u
         self.mpc = LegoWheelMPC(ocp, schedule=schedule)
         self.wbc = WholeBodyController(wheel_radius=u.info.wheel_radius_m, torque_limit=u.info.torque_limit_Nm)

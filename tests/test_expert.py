@@ -53,3 +53,5 @@ def test_expert_in_pd_mode_at_50_hz_tracks_speed():
 def test_expert_needs_a_legowheel_env():
     with pytest.raises(TypeError, match="LegoWheel"):
         MPCExpert(gym.make("Ant-v5"))
+    with pytest.raises(ValueError, match="HAA"):
+        MPCExpert(gym.make("LegoWheel-Flat-v0", vehicle="haa"))

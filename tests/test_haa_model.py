@@ -59,3 +59,28 @@ def test_pinocchio_parses_the_haa_variant():
     m = pin.buildModelFromMJCF(str(robot.HAA_ASSET_PATH))
     assert m.nv == 22
     assert sum(m.inertias[i].mass for i in range(m.njoints)) == pytest.approx(15.2)
+
+
+@pytest.mark.parametrize("env_id", ["LegoWheel-Flat-v0", "LegoWheel-Trench-v0"])
+@pytest.mark.parametrize("mode", ["pd", "torque"])
+def test_every_task_takes_the_haa_vehicle(env_id, mode):
+    import warnings
+
+    import gymnasium as gym
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make(env_id, vehicle="haa", control_mode=mode)
+    assert env.action_space.shape == (16,)
+    u = env.unwrapped
+    assert u.obs_layout["joint_pos"].stop - u.obs_layout["joint_pos"].start == 12
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        check_env(u, skip_render_check=True)
+    obs, _ = env.reset(seed=0)
+    for _ in range(25):
+        obs, _, terminated, _, info = env.step(np.zeros(16))
+    if mode == "pd":  # the PD loop holds the standing posture, HAA at zero
+        assert not terminated
+        assert np.abs(u.data.qpos[u.leg_qadr][0::3]).max() < 0.05
+    with pytest.raises(ValueError, match="vehicle"):
+        gym.make(env_id, vehicle="tank")
