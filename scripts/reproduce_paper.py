@@ -1,0 +1,155 @@
+"""Reproduce the paper's experiments that the expert can run so far, ours beside the paper's.
+
+    python scripts/reproduce_paper.py [--out docs/paper] [--only table2 table1]
+
+* ``table2``: straight line at 1 m/s on μ = 0.6 (the paper's comparison simulations), torques
+  over a 4 s window after the speed settles: RMS and max HFE, KFE and wheel torque (the
+  LegoWheel column of Table 2), plus the energy proxies: ∫Σ|τ| dt (the paper uses torque as the
+  proxy) and ∫Σ|τ·ω| dt.
+* ``table1``: all legs in contact ("leg standing") at 0.3 m/s on μ = 0.5: roll and pitch
+  variation (max − min over the window) and RMS HFE/KFE torque (the standing column of Table 1;
+  the trot column needs the trot gait in closed loop, not yet working).
+
+Each writes ``<name>.md`` (table, ours vs paper, with the command) and ``<name>.png`` under
+``--out``. MPC 100 Hz + WBC 500 Hz in torque mode, as in the paper.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import gymnasium as gym  # noqa: E402
+import matplotlib  # noqa: E402
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+import legowheel_gym  # noqa: E402,F401
+from mpc_expert.expert import MPCExpert  # noqa: E402
+
+PAPER_TABLE2 = {"RMS HFE torque (N·m)": 0.831, "max HFE torque (N·m)": 2.938, "RMS KFE torque (N·m)": 3.176,
+                "max KFE torque (N·m)": 8.027, "RMS wheel torque (N·m)": 3.088, "max wheel torque (N·m)": 8.533}
+PAPER_TABLE1 = {"roll variation (rad)": 0.0136, "pitch variation (rad)": 0.0132,
+                "RMS HFE torque (N·m)": 0.2731, "RMS KFE torque (N·m)": 3.3907}
+
+
+def drive(speed: float, friction: float, settle_s: float, window_s: float, seed: int = 0) -> dict[str, np.ndarray]:
+    """Drive straight at ``speed`` with the expert; log the window after ``settle_s``."""
+    env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0,
+                   friction=friction, episode_duration_s=settle_s + window_s + 1)
+    u = env.unwrapped
+    obs, _ = env.reset(seed=seed)
+    u.set_command(speed, 0.0)
+    expert = MPCExpert(env)
+    log = {k: [] for k in ("t", "vx", "roll", "pitch", "tau", "omega")}
+    for k in range(int((settle_s + window_s) * 500)):
+        action, _ = expert.predict(obs)
+        obs, _, terminated, _, info = env.step(action)
+        if terminated:
+            raise RuntimeError(f"the expert fell at t = {k / 500:.2f} s")
+        if k >= settle_s * 500:
+            log["t"].append(k / 500)
+            log["vx"].append(info["vx"])
+            log["roll"].append(info["roll"])
+            log["pitch"].append(info["pitch"])
+            log["tau"].append(u.data.actuator_force.copy())
+            log["omega"].append(u.data.actuator_velocity.copy())
+    env.close()
+    return {k: np.array(v) for k, v in log.items()}
+
+
+def rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(x**2)))
+
+
+def write(out: Path, name: str, title: str, command: str, rows: list[tuple[str, float, float | None]], note: str):
+    lines = [f"# {title}", "", f"Command: `{command}`", "", "| metric | ours (simulation) | paper |", "|---|---|---|"]
+    for metric, ours, paper in rows:
+        lines.append(f"| {metric} | {ours:.4g} | {'' if paper is None else f'{paper:.4g}'} |")
+    lines += ["", note, ""]
+    (out / f"{name}.md").write_text("\n".join(lines))
+    print("\n".join(lines))
+
+
+def table2(out: Path) -> None:
+    log = drive(1.0, 0.6, settle_s=3.0, window_s=4.0)
+    tau, omega = log["tau"], log["omega"]
+    hfe, kfe, wheel = tau[:, 0:8:2], tau[:, 1:8:2], tau[:, 8:12]
+    dt = 1 / 500
+    ours = {"RMS HFE torque (N·m)": rms(hfe), "max HFE torque (N·m)": float(np.abs(hfe).max()),
+            "RMS KFE torque (N·m)": rms(kfe), "max KFE torque (N·m)": float(np.abs(kfe).max()),
+            "RMS wheel torque (N·m)": rms(wheel), "max wheel torque (N·m)": float(np.abs(wheel).max())}
+    rows = [(k, v, PAPER_TABLE2[k]) for k, v in ours.items()]
+    rows += [("mean speed in the window (m/s)", float(log["vx"].mean()), None),
+             ("∫Σ|τ| dt over 4 s (N·m·s)", float(np.abs(tau).sum() * dt), None),
+             ("∫Σ|τ·ω| dt over 4 s (J)", float(np.abs(tau * omega).sum() * dt), None)]
+    write(out, "table2_straight_line", "Table 2 (LegoWheel column): straight line at 1 m/s, μ = 0.6",
+          "python scripts/reproduce_paper.py --only table2", rows,
+          "Ours are well below the paper's: at constant speed on flat, rigid ground nothing in the "
+          "simulation resists rolling (no rolling resistance, no drivetrain friction, no floor "
+          "irregularity), so the wheels need almost no torque and the legs only carry the weight; "
+          "the paper's figures are hardware measurements that include all of these. The HAA "
+          "robot's column (and the −52.33 % energy claim) needs the conventional controller (issue #7).")
+    fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    ax[0].plot(log["t"], hfe[:, 0], label="LF HFE")
+    ax[0].plot(log["t"], kfe[:, 0], label="LF KFE")
+    ax[0].legend()
+    ax[0].set_ylabel("torque (N·m)")
+    ax[1].plot(log["t"], wheel)
+    ax[1].set_ylabel("wheel torque (N·m)")
+    ax[1].set_xlabel("time (s)")
+    fig.suptitle("Straight line 1 m/s, μ = 0.6 (paper Fig. 10 / Table 2, LegoWheel)")
+    fig.tight_layout()
+    fig.savefig(out / "table2_straight_line.png", dpi=100)
+
+
+def table1(out: Path) -> None:
+    log = drive(0.3, 0.5, settle_s=2.0, window_s=4.0)
+    tau = log["tau"]
+    ours = {"roll variation (rad)": float(np.ptp(log["roll"])), "pitch variation (rad)": float(np.ptp(log["pitch"])),
+            "RMS HFE torque (N·m)": rms(tau[:, 0:8:2]), "RMS KFE torque (N·m)": rms(tau[:, 1:8:2])}
+    rows = [(k, v, PAPER_TABLE1[k]) for k, v in ours.items()]
+    rows.append(("mean speed in the window (m/s)", float(log["vx"].mean()), None))
+    write(out, "table1_leg_standing", "Table 1 (leg standing column): all-stance driving at 0.3 m/s, μ = 0.5",
+          "python scripts/reproduce_paper.py --only table1", rows,
+          "Roll and pitch barely move in simulation (flat rigid floor, no sensor noise, exact "
+          "state); the paper's hardware variation includes estimation noise and floor "
+          "irregularities. The HFE torque is close to the paper's; the KFE torque is 40 % lower, "
+          "plausibly because our 15.2 kg vehicle and its knee lever are guesses (the paper gives "
+          "neither mass nor geometry beyond leg length and wheel size). The leg-swing column needs "
+          "the trot gait in closed loop (not yet working).")
+    fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    ax[0].plot(log["t"], log["roll"], label="roll")
+    ax[0].plot(log["t"], log["pitch"], label="pitch")
+    ax[0].legend()
+    ax[0].set_ylabel("rad")
+    ax[1].plot(log["t"], tau[:, 0], label="LF HFE")
+    ax[1].plot(log["t"], tau[:, 1], label="LF KFE")
+    ax[1].legend()
+    ax[1].set_ylabel("torque (N·m)")
+    ax[1].set_xlabel("time (s)")
+    fig.suptitle("All-stance driving at 0.3 m/s (paper Fig. 6 / Table 1, leg standing)")
+    fig.tight_layout()
+    fig.savefig(out / "table1_leg_standing.png", dpi=100)
+
+
+EXPERIMENTS = {"table2": table2, "table1": table1}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path("docs/paper"))
+    parser.add_argument("--only", nargs="+", choices=sorted(EXPERIMENTS), default=sorted(EXPERIMENTS))
+    args = parser.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    for name in args.only:
+        EXPERIMENTS[name](args.out)
+
+
+if __name__ == "__main__":
+    main()
