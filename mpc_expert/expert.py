@@ -45,7 +45,8 @@ class MPCExpert:
     """
 
     def __init__(self, env: Any, mpc_rate: float = 100.0, schedule: ModeSchedule | None = None,
-                 heading_gain: float = 1.0, ocp: LegoWheelOCP | None = None) -> None:
+                 heading_gain: float = 1.0, ocp: LegoWheelOCP | None = None,
+                 measured_lateral_force: bool = False) -> None:
         u: LegoWheelEnv = env.unwrapped
         if not isinstance(u, LegoWheelEnv):
             raise TypeError(f"MPCExpert needs a LegoWheel environment, got {type(u).__name__}")
@@ -57,6 +58,7 @@ class MPCExpert:
         self.wbc = WholeBodyController(wheel_radius=u.info.wheel_radius_m, torque_limit=u.info.torque_limit_Nm)
         self.mpc_period = 1.0 / mpc_rate
         self.heading_gain = heading_gain
+        self.measured_lateral_force = measured_lateral_force
         self.degraded = u.control_mode == "torque" and u.control_freq < 500
         self.timing = {"mpc_s": [], "wbc_s": []}
         self.reset()
@@ -135,7 +137,8 @@ class MPCExpert:
             base_pos=xs[6:9] - com_offset, base_vel=xs[0:3], base_acc=base_acc,
             base_rpy=xs[9:12], base_omega=xs[3:6], base_omega_dot=np.zeros(3),
             q=xs[12:20], qd=us[12:20], wheel_speed=xs[20:24], wheel_acc=us[20:24],
-            forces=lam, wheel_torque=us[24:28], stance=stance, swing_z=swing_z, swing_vz=swing_vz)
+            forces=lam, wheel_torque=us[24:28], stance=stance, swing_z=swing_z, swing_vz=swing_vz,
+            lateral_force=u.tires.fy if self.measured_lateral_force else None)
 
     # -- figures -----------------------------------------------------------------------------
     def stats(self) -> dict[str, Any]:

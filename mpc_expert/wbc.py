@@ -69,6 +69,9 @@ class WbcTarget:
         wheel_torque: desired wheel torques (4).
         stance: contact flags (4 bools).
         swing_z, swing_vz: desired wheel-centre height and vertical speed of swing legs (4).
+        lateral_force: the tire's current lateral force per wheel (N, heading frame), or None.
+            When given, a wheel in contact gets the equality ``f . e_y = lateral_force``: the
+            lateral force is what the tire delivers, not a free variable of the QP.
     """
 
     base_pos: np.ndarray
@@ -86,6 +89,7 @@ class WbcTarget:
     stance: np.ndarray
     swing_z: np.ndarray
     swing_vz: np.ndarray
+    lateral_force: np.ndarray | None = None
 
 
 def _rpy_matrix(rpy: np.ndarray) -> np.ndarray:
@@ -146,7 +150,7 @@ class WholeBodyController:
         self.S = S
 
     def _qp(self, n_eq: int, n_in: int):
-        qp = self._qps.get(n_eq)
+        qp = self._qps.get(n_eq)  # keyed by n_eq: one object per active-row count
         if qp is None:
             qp = proxsuite.proxqp.dense.QP(self.n, n_eq, n_in)
             qp.settings.eps_abs = 1e-6
@@ -211,6 +215,11 @@ class WholeBodyController:
                     row[iq] = d @ Jc[i]
                     A_rows.append(row[None])
                     b_rows.append(np.array([-d @ dJv[i]]))
+                if t.lateral_force is not None:
+                    row = np.zeros(n)
+                    row[nv + 3 * i: nv + 3 * i + 3] = ey
+                    A_rows.append(row[None])
+                    b_rows.append(np.array([t.lateral_force[i]]))
             else:
                 row = np.zeros((3, n))
                 row[:, nv + 3 * i: nv + 3 * i + 3] = np.eye(3)
