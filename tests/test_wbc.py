@@ -101,3 +101,15 @@ def test_standing_closed_loop_is_stable():
     assert np.linalg.norm(env.data.qpos[0:3] - start) < 0.01
     assert abs(info["roll"]) < 0.01 and abs(info["pitch"]) < 0.01
     assert wbc.failures == 0
+
+
+def test_lateral_force_equality_takes_the_tires_force():
+    env = make_env()
+    env.reset(seed=0)
+    wbc = WholeBodyController()
+    target = standing_target(env, np.tile([[0.0], [0.0], [37.0]], (1, 4)))
+    target.lateral_force = np.array([2.0, -1.0, 0.5, 0.0])
+    q, v = wbc.robot.from_mujoco(env.model, env.data)
+    wbc.compute(q, v, target, mu=0.5)
+    assert wbc.failures == 0
+    np.testing.assert_allclose(wbc.last_forces[1], target.lateral_force, atol=1e-5)  # yaw = 0: e_y = y
