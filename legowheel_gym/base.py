@@ -49,7 +49,9 @@ limit of the registration (``episode_duration_s * control_freq`` steps).
 Reward: ``sum(scale * term) * dt`` over the task's rate terms plus its event terms (success,
 termination) unscaled by ``dt``; every scaled term is in ``info`` as ``reward_<term>`` and they
 sum to the reward. ``info["energy_J"]`` is the episode's mechanical energy ``∫ Σ|τ·ω| dt``
-(integrated at the simulation rate), ``info["power_W"]`` its mean over the last step.
+(integrated at the simulation rate), ``info["power_W"]`` its mean over the last step;
+``info["torque_Nm"]`` holds the motor torques at the end of the step, ``info["torque_rms_Nm"]``
+their RMS over the step's substeps.
 """
 
 from __future__ import annotations
@@ -317,6 +319,8 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         self._energy = 0.0
         self._step_energy = 0.0
         self._bad_warnings = np.array([int(w) for w in _BAD_WARNINGS])
+        self._tau_sq = np.zeros(m.nu)
+        self._tau_rms = np.zeros(m.nu)
         self._cos_max_tilt = math.cos(self.max_tilt_rad)
         dt = m.opt.timestep * self.frame_skip
         self._reward_mult = {k: v if k in self.event_terms else v * dt for k, v in self.reward_scales.items()}
@@ -374,11 +378,15 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         m, d, tires = self.model, self.data, self.tires
         d.ctrl[:] = ctrl
         energy = 0.0
+        tau_sq = self._tau_sq
+        tau_sq[:] = 0.0
         for _ in range(n_frames):
             mujoco.mj_step1(m, d)
             tires.apply(d)
             mujoco.mj_step2(m, d)
             energy += tires.record_normal_forces(d)
+            tau_sq += d.actuator_force * d.actuator_force
+        self._tau_rms = np.sqrt(tau_sq / n_frames)
         self._step_energy = energy * m.opt.timestep
         self._energy += self._step_energy
 
@@ -625,6 +633,7 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
             "energy_J": self._energy,
             "power_W": self._step_energy / self.dt,
             "torque_Nm": d.actuator_force.copy(),
+            "torque_rms_Nm": self._tau_rms.copy(),
             "wheel_normal_force_N": self.tires.fz,
         }
         info.update(self._task_info())

@@ -2,8 +2,10 @@
 
 * :class:`ExpertDataset`: observations, expert actions and episode boundaries with the env id
   and keyword arguments they came from, saved as one ``.npz`` (arrays ``obs``, ``actions``,
-  ``episode_starts`` and a JSON string ``meta``). Loading checks the file and, given an env,
-  that ids and shapes match, raising ``ValueError`` that names the mismatch.
+  ``episode_starts`` and a JSON string ``meta``: format tag, env id and kwargs, expert, seeds,
+  beta, date; an aggregated DAgger dataset keeps one record per collection under ``parts``).
+  Loading checks the file and, given an env, that id, shapes and control mode/rate match,
+  raising ``ValueError`` that names the mismatch.
 * :func:`collect`: expert rollouts (optionally with a student acting, DAgger's mixture),
   in parallel worker processes, or through Ray when asked and installed.
 * :func:`behaviour_cloning`: maximum likelihood of the expert's actions under the policy of
@@ -70,7 +72,12 @@ class ExpertDataset:
         if other.env_id != self.env_id or other.obs.shape[1:] != self.obs.shape[1:]:
             raise ValueError(f"cannot join datasets of {self.env_id} {self.obs.shape[1:]} and "
                              f"{other.env_id} {other.obs.shape[1:]}")
-        meta = dict(self.meta, sources=self.meta.get("sources", 1) + other.meta.get("sources", 1))
+        if other.env_kwargs.get("control_mode") != self.env_kwargs.get("control_mode"):
+            raise ValueError(f"cannot join datasets of control modes {self.env_kwargs.get('control_mode')!r} "
+                             f"and {other.env_kwargs.get('control_mode')!r}")
+        parts = self.meta.get("parts", [self.meta]) + other.meta.get("parts", [other.meta])
+        meta = {"expert": self.meta.get("expert"), "parts": parts,
+                "seeds": [s for p in parts for s in p.get("seeds", [])]}
         return ExpertDataset(np.concatenate([self.obs, other.obs]), np.concatenate([self.actions, other.actions]),
                              np.concatenate([self.episode_starts, other.episode_starts]), self.env_id,
                              self.env_kwargs, meta)
@@ -119,6 +126,13 @@ class ExpertDataset:
         if env.action_space.shape != self.actions.shape[1:]:
             raise ValueError(f"dataset actions have shape {self.actions.shape[1:]}, "
                              f"the environment's {env.action_space.shape}")
+        unwrapped = env.get_attr("unwrapped", [0])[0] if hasattr(env, "num_envs") else env.unwrapped
+        for key in ("control_mode", "control_freq"):
+            want, have = self.env_kwargs.get(key), getattr(unwrapped, key, None)
+            if want is None or have is None:
+                continue
+            if (float(have) != float(want)) if key == "control_freq" else (have != want):
+                raise ValueError(f"dataset was recorded with {key}={want!r}, the environment has {have!r}")
 
 
 def rollout_episodes(env_id: str, env_kwargs: dict[str, Any], seeds: list[int], student_path: str | None = None,
@@ -181,7 +195,9 @@ def collect(env_id: str, env_kwargs: dict[str, Any], seeds: list[int], workers: 
     data = parts[0]
     for p in parts[1:]:
         data = data + p
-    data.meta["seeds"] = [int(s) for s in seeds]
+    if len(parts) > 1:  # one collection: flatten the worker parts into one record
+        data.meta = {"expert": "MPCExpert", "seeds": [int(s) for s in seeds], "beta": beta,
+                     "created": parts[0].meta["created"]}
     return data
 
 
@@ -216,7 +232,7 @@ def behaviour_cloning(data: ExpertDataset, model: PPO | None = None, epochs: int
             opt.step()
             losses.append(float(loss.detach()))
     policy.set_training_mode(False)
-    model.bc_losses = losses  # for inspection; not saved
+    model.bc_losses = losses  # the training losses, for inspection (saved with the model)
     return model
 
 

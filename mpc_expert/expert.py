@@ -1,7 +1,8 @@
 """``MPCExpert``: the MPC + WBC as a policy in the LegoWheel environments (SB3-style ``predict``).
 
 It reads the privileged state of the environment it was built for (``env.unwrapped``), runs
-the MPC at ``mpc_rate`` Hz and the WBC at the environment's control rate (500 Hz is the
+the MPC at ``mpc_rate`` Hz of simulated time (on a fixed grid; at most once per step, so at the
+control rate when that is lower) and the WBC at the environment's control rate (500 Hz is the
 paper's architecture: ``gym.make(id, control_mode="torque", control_freq=500)``, where the
 MPC runs every fifth step), and returns actions in the environment's action mode:
 
@@ -20,6 +21,7 @@ mode towards the goal at the task's target speed (trajectory mode is the next is
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any
 
@@ -60,6 +62,7 @@ class MPCExpert:
         self.heading_gain = heading_gain
         self.measured_lateral_force = measured_lateral_force
         self.degraded = u.control_mode == "torque" and u.control_freq < 500
+        self.mpc_rate_effective = min(mpc_rate, u.control_freq)
         self.timing = {"mpc_s": [], "wbc_s": []}
         self.reset()
 
@@ -92,7 +95,9 @@ class MPCExpert:
             x = state_from_mujoco(m, d)
             self.mpc.solve(x, t)
             self._plan_t = t
-            self._next_mpc = t + self.mpc_period
+            # next call on the fixed grid k * period (no drift when period is not a whole
+            # number of control steps); below mpc_rate of control, that is every step
+            self._next_mpc = (math.floor(t / self.mpc_period + 1e-9) + 1) * self.mpc_period
             self.timing["mpc_s"].append(time.perf_counter() - start)
         plan = self.mpc.plan
         tp = t - self._plan_t + plan.times[0]

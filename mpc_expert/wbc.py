@@ -17,8 +17,8 @@ acceleration from the MPC plan with PD feedback (1), swing-wheel vertical tracki
 leg joint tracking (0.01: a regulariser; with weight 1 it overrode the base task and the trunk
 sank 10 cm while accelerating to 1 m/s), wheel speed tracking (1), contact forces towards the
 MPC's (0.01), torque regularisation (1e-4). Weighted rather than hierarchical: one QP per tick, as in
-legged_control. One QP object per number of wheels in contact (dimensions differ), each
-built once and warm-started; a failed solve returns the previous torques (or zero) and is
+legged_control. One QP object per number of equality rows (it depends on the contact mode),
+each built once and warm-started; a failed solve returns the previous torques (or zero) and is
 counted in ``failures``.
 """
 
@@ -116,9 +116,14 @@ class PinocchioRobot:
         self.wheel_v = [self.model.joints[self.model.getJointId(j)].idx_v for j in robot.WHEEL_JOINTS]
         self.act_v = self.leg_v + self.wheel_v  # actuated dofs in action order
         self.nv = self.model.nv
+        # from_mujoco copies qpos/qvel straight across: the joint order must be MuJoCo's
+        mj = mujoco.MjModel.from_xml_path(str(path))
+        names = [self.model.names[i] for i in range(2, self.model.njoints)]
+        if names != [mj.joint(j).name for j in range(1, mj.njnt)]:
+            raise RuntimeError(f"Pinocchio's joint order {names} differs from MuJoCo's")
 
     def from_mujoco(self, m: mujoco.MjModel, d: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
-        """Pinocchio ``(q, v)`` of the MuJoCo state (joint order must match, checked at build)."""
+        """Pinocchio ``(q, v)`` of the MuJoCo state (same joint order, checked at build)."""
         q = d.qpos.copy()
         q[3:7] = [d.qpos[4], d.qpos[5], d.qpos[6], d.qpos[3]]
         v = d.qvel.copy()

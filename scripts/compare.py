@@ -8,8 +8,9 @@ table), ``results.json`` and ``results.png`` under ``--out``.
     python scripts/compare.py --tasks trench stairs --seeds 10 --expert \\
         --rl runs/rl/trench_ppo_s0/model.zip --distilled runs/distill/trench/model.zip --out docs/compare
 
-An RL model is run with the ``vecnormalize.pkl`` beside it (as ``train_rl.py`` saves it); a
-distilled model without (BC trains on raw observations). Policies must match the task's
+An RL model is run with the VecNormalize statistics saved with it by ``train_rl.py`` (a missing
+file is an error, not a silent run on raw observations); a distilled model without (BC trains
+on raw observations). A model whose ``config.json`` records another control mode is refused. Policies must match the task's
 observation space (an RL/distilled model trained on one task is skipped on others).
 """
 
@@ -39,8 +40,28 @@ TASKS = {"flat": "LegoWheel-Flat-v0", "slope": "LegoWheel-Slope-v0",
          "trench": "LegoWheel-Trench-v0", "stairs": "LegoWheel-Stairs-v0"}
 
 
+def statistics_for(model_path: Path) -> Path | None:
+    """The VecNormalize statistics saved with a model by ``train_rl.py``: ``vecnormalize.pkl``
+    beside ``model.zip`` or ``best_model.zip``, ``model_vecnormalize_<N>_steps.pkl`` beside a
+    checkpoint."""
+    name = model_path.name
+    candidates = [model_path.with_name(name.replace("model_", "model_vecnormalize_").replace(".zip", ".pkl"))
+                  if name.startswith("model_") else None,
+                  model_path.parent / "vecnormalize.pkl", model_path.parent.parent / "vecnormalize.pkl"]
+    return next((c for c in candidates if c is not None and c.exists()), None)
+
+
+def recorded_mode(model_path: Path) -> str | None:
+    """The control mode a model was trained in, from the ``config.json`` its script wrote."""
+    for cfg in (model_path.parent / "config.json", model_path.parent.parent / "config.json"):
+        if cfg.exists():
+            mode = json.loads(cfg.read_text()).get("control_mode")
+            return mode if mode in ("pd", "torque") else None
+    return None
+
+
 class SB3Policy:
-    """An SB3 model file, with optional VecNormalize statistics for its observations."""
+    """An SB3 model file, with the VecNormalize statistics of its training when asked."""
 
     def __init__(self, path: Path, normalize: bool) -> None:
         self.path = Path(path)
@@ -51,14 +72,21 @@ class SB3Policy:
                 self.model = SAC.load(self.path, device="cpu")
             except Exception as err:
                 raise ValueError(f"cannot load policy {self.path}: {err}") from err
-        self.stats = self.path.parent / "vecnormalize.pkl" if normalize else None
+        self.stats = statistics_for(self.path) if normalize else None
+        if normalize and self.stats is None:
+            raise ValueError(f"no VecNormalize statistics found for {self.path} (vecnormalize.pkl or "
+                             "model_vecnormalize_<N>_steps.pkl beside it): the policy would see raw observations")
+        self.mode = recorded_mode(self.path)
         self.norm = None
 
     def bind(self, env: gym.Env) -> bool:
         """Prepare for ``env``; False when the model does not fit its observation space."""
         if self.model.observation_space.shape != env.observation_space.shape:
             return False
-        if self.stats is not None and self.stats.exists():
+        if self.mode is not None and self.mode != env.unwrapped.control_mode:
+            raise ValueError(f"{self.path} was trained in control_mode={self.mode!r}, the comparison runs "
+                             f"{env.unwrapped.control_mode!r} (use --control-mode {self.mode})")
+        if self.stats is not None:
             self.norm = VecNormalize.load(str(self.stats), DummyVecEnv([lambda: env]))
             self.norm.training = False
         return True
@@ -90,17 +118,16 @@ class ExpertPolicy:
 def run_episode(env: gym.Env, policy, seed: int) -> dict:
     obs, _ = env.reset(seed=seed)
     policy.reset()
-    compute, torques, done, info = [], [], False, {}
+    compute, torque_sq, done, info = [], [], False, {}
     while not done:
         t0 = time.perf_counter()
         action = policy.predict(obs)
         compute.append(time.perf_counter() - t0)
         obs, _, terminated, truncated, info = env.step(np.clip(action, -1, 1))
-        torques.append(info["torque_Nm"])
+        torque_sq.append(info["torque_rms_Nm"] ** 2)  # RMS over the step's substeps
         done = terminated or truncated
-    tq = np.array(torques)
     return {"seed": seed, "success": bool(info["success"]), "distance_m": float(info["distance_m"]),
-            "energy_J": float(info["energy_J"]), "rms_torque_Nm": float(np.sqrt(np.mean(tq**2))),
+            "energy_J": float(info["energy_J"]), "rms_torque_Nm": float(np.sqrt(np.mean(torque_sq))),
             "tipped": bool(info["tipped"] or info["body_contact"]), "diverged": bool(info["diverged"]),
             "steps": len(compute), "compute_ms_per_action": float(np.mean(compute) * 1e3),
             "rms_vx_error": float(info.get("rms_vx_error", np.nan)),
@@ -111,6 +138,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tasks", nargs="+", choices=sorted(TASKS), default=["trench", "stairs"])
     parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--seed-offset", type=int, default=10_000,
+                        help="evaluate on seeds offset..offset+N-1, away from training seeds (0, 1, ...)")
     parser.add_argument("--expert", action="store_true", help="include the MPC expert")
     parser.add_argument("--rl", type=Path, default=None, help="RL model.zip (vecnormalize.pkl beside it)")
     parser.add_argument("--distilled", type=Path, default=None, help="distilled model.zip")
@@ -131,9 +160,7 @@ def main() -> None:
     if not policies:
         parser.error("give at least one of --expert, --rl, --distilled")
 
-    kwargs = {"control_mode": args.control_mode}
-    if args.control_mode == "torque":
-        kwargs["control_freq"] = 500
+    kwargs = {"control_mode": args.control_mode, "control_freq": 500 if args.control_mode == "torque" else 50}
     if args.episode_seconds:
         kwargs["episode_duration_s"] = args.episode_seconds
     kwargs.update(args.env_kwargs)
@@ -145,12 +172,14 @@ def main() -> None:
             if not policy.bind(env):
                 print(f"skip {name} on {task}: observation shapes differ")
                 continue
-            results[task][name] = [run_episode(env, policy, s) for s in range(args.seeds)]
+            seeds = range(args.seed_offset, args.seed_offset + args.seeds)
+            results[task][name] = [run_episode(env, policy, s) for s in seeds]
             print(task, name, "success", np.mean([r["success"] for r in results[task][name]]))
         env.close()
     (args.out / "results.json").write_text(json.dumps(results, indent=2))
 
-    lines = [f"# Policy comparison ({args.seeds} seeds, control mode `{args.control_mode}`)", "",
+    lines = [f"# Policy comparison ({args.seeds} seeds from {args.seed_offset}, control mode `{args.control_mode}`)",
+             "", f"Command: `python scripts/compare.py {' '.join(os.sys.argv[1:])}`", "",
              "| task | policy | success rate | distance (m) | energy ∫|τ·ω| (J) | RMS torque (N·m) | "
              "tipped/body contact | compute per action (ms) | RMS vx, wz error (Flat) |",
              "|---|---|---|---|---|---|---|---|---|"]

@@ -50,9 +50,7 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps({k: str(v) for k, v in vars(args).items()}, indent=2))
     torch.set_num_threads(1)
-    env_kwargs = {"control_mode": args.control_mode}
-    if args.control_mode == "torque":
-        env_kwargs["control_freq"] = 500
+    env_kwargs = {"control_mode": args.control_mode, "control_freq": 500 if args.control_mode == "torque" else 50}
     if args.episode_seconds:
         env_kwargs["episode_duration_s"] = args.episode_seconds
     env_kwargs.update(args.env_kwargs)

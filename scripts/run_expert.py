@@ -54,15 +54,20 @@ def command_at(segments, t):
 
 
 def settling_time(t, v, v_cmd, t_step, t_next, tol=0.05):
-    """Time after ``t_step`` until ``v`` stays within ``tol`` of ``v_cmd`` (5 % of the command,
-    at least 0.05 m/s) up to ``t_next``; NaN if it never settles in that window."""
+    """Time after ``t_step`` until ``v`` stays within the band of ``v_cmd`` (5 % of the
+    command, at least 0.05 m/s) up to ``t_next``: the first time after which every sample is
+    inside. NaN if the window is empty or the last sample in it is still outside."""
     band = max(tol * abs(v_cmd), 0.05)
-    window = (t >= t_step) & (t < t_next)
-    outside = np.flatnonzero(window & (np.abs(v - v_cmd) > band))
-    if len(outside) == 0:
-        return 0.0
-    last = outside[-1]
-    return float(t[last] - t_step) if window[min(last + 1, len(t) - 1)] else float("nan")
+    window = np.flatnonzero((t >= t_step) & (t < t_next))
+    if len(window) == 0:
+        return float("nan")
+    outside = np.abs(v[window] - v_cmd) > band
+    if outside[-1]:
+        return float("nan")
+    if not outside.any():
+        return float(t[window[0]] - t_step)
+    first_inside = window[np.flatnonzero(outside)[-1] + 1]
+    return float(t[first_inside] - t_step)
 
 
 def rollout(args, seed: int, out: Path, video: bool) -> dict:

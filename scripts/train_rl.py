@@ -3,7 +3,8 @@
 Reads top to bottom: arguments, environments, model, callbacks, training, saving.
 
     python scripts/train_rl.py --task trench --algo ppo --steps 2000000 --seed 0 [--n-envs 2]
-    python scripts/train_rl.py --task trench --algo ppo --steps 1000000 --resume runs/rl/trench_ppo_s0/checkpoints/model_500000_steps.zip
+    python scripts/train_rl.py --task trench --algo ppo --steps 500000 --resume runs/rl/trench_ppo_s0/checkpoints/model_500000_steps.zip
+    # on resume --steps counts the *additional* steps (here to 1 M in all)
     tensorboard --logdir runs/rl
 
 Writes under ``--out`` (default ``runs/rl/<task>_<algo>_s<seed>``): ``model.zip`` (opens with
@@ -13,7 +14,9 @@ the policy), ``checkpoints/`` (model and statistics every ``--checkpoint-freq`` 
 and ``config.json``. Environments run in ``SubprocVecEnv`` workers when ``--n-envs > 1``.
 
 Defaults per task: the environment's own reward terms and scales (see each task's docstring),
-``"pd"`` control at 50 Hz, observations normalised by ``VecNormalize`` (rewards too, for PPO).
+``"pd"`` control at 50 Hz (``--control-mode torque`` trains at 500 Hz), observations normalised by
+``VecNormalize`` (rewards too, for PPO). On ``--resume``, ``--steps`` counts additional steps;
+SAC's replay buffer is checkpointed and reloaded. Ctrl-C saves the model learnt so far.
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import gymnasium as gym  # noqa: E402
 import torch  # noqa: E402
 from stable_baselines3 import PPO, SAC  # noqa: E402
-from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback  # noqa: E402
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback, EvalCallback  # noqa: E402
 from stable_baselines3.common.monitor import Monitor  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize  # noqa: E402
 
@@ -74,9 +77,26 @@ def parse_args() -> Args:
     return args
 
 
+class SaveStatistics(BaseCallback):
+    """Save the training VecNormalize statistics next to each new best model."""
+
+    def __init__(self, path: Path) -> None:
+        super().__init__()
+        self.path = path
+
+    def _on_step(self) -> bool:
+        env = self.model.get_vec_normalize_env()
+        if env is not None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            env.save(str(self.path))
+        return True
+
+
 def make_env(env_id: str, control_mode: str, seed: int):
+    freq = 500 if control_mode == "torque" else 50  # torque mode at the paper's WBC rate
+
     def thunk():
-        env = Monitor(gym.make(env_id, control_mode=control_mode))
+        env = Monitor(gym.make(env_id, control_mode=control_mode, control_freq=freq))
         env.reset(seed=seed)
         return env
 
@@ -109,6 +129,9 @@ def main(args: Args) -> Path:
             model = algo.load(str(ckpt), env=venv, device="cpu")
         except Exception as err:  # SB3 raises many kinds on a bad file; name the file
             raise ValueError(f"cannot resume from {ckpt} (statistics {stats}): {err}") from err
+        buffer = ckpt.with_name(ckpt.name.replace("model_", "model_replay_buffer_").replace(".zip", ".pkl"))
+        if args.algo == "sac" and buffer.exists():
+            model.load_replay_buffer(str(buffer))
         reset = False
     else:
         venv = VecNormalize(venv, norm_obs=True, norm_reward=norm_reward)
@@ -119,13 +142,18 @@ def main(args: Args) -> Path:
 
     callbacks = CallbackList([
         CheckpointCallback(max(args.checkpoint_freq // args.n_envs, 1), str(out / "checkpoints"),
-                           name_prefix="model", save_vecnormalize=True),
+                           name_prefix="model", save_vecnormalize=True,
+                           save_replay_buffer=args.algo == "sac"),
         EvalCallback(eval_venv, n_eval_episodes=args.eval_episodes,
                      eval_freq=max(args.eval_freq // args.n_envs, 1), log_path=str(out / "eval"),
-                     best_model_save_path=str(out / "eval"), deterministic=True, verbose=0),
+                     best_model_save_path=str(out / "eval"), deterministic=True, verbose=0,
+                     callback_on_new_best=SaveStatistics(out / "eval" / "vecnormalize.pkl")),
     ])
-    model.learn(total_timesteps=args.steps, callback=callbacks, progress_bar=args.progress,
-                reset_num_timesteps=reset, tb_log_name=f"{args.task}_{args.algo}")
+    try:
+        model.learn(total_timesteps=args.steps, callback=callbacks, progress_bar=args.progress,
+                    reset_num_timesteps=reset, tb_log_name=f"{args.task}_{args.algo}")
+    except KeyboardInterrupt:
+        print("interrupted: saving what was learnt so far")
     model.save(out / "model.zip")
     venv.save(str(out / "vecnormalize.pkl"))
     venv.close()

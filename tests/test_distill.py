@@ -100,3 +100,8 @@ def test_compare_runs_policies_and_writes_its_table(tmp_path, data):
     results = json.loads((out / "results.json").read_text())
     assert results["flat"]["expert (MPC+WBC)"][0]["steps"] == 15
     assert (out / "results.png").exists()
+
+
+def test_dataset_rejects_another_control_mode(data):
+    with pytest.raises(ValueError, match="control_mode"):
+        data.check_compatible(gym.make(ENV_ID, control_mode="torque"))
