@@ -86,5 +86,7 @@ class TrajectoryReference:
             raise ValueError(f"trajectory reference needs x_ref (T, {NX}) and u_ref (T, {NU})")
 
     def __call__(self, times: np.ndarray, x0: np.ndarray, schedule: ModeSchedule) -> tuple[np.ndarray, np.ndarray]:
-        interp = lambda table: np.stack([np.interp(times, self.times, table[:, j]) for j in range(table.shape[1])], 1)  # noqa: E731
-        return interp(self.x_ref), interp(self.u_ref)
+        from mpc_expert.solver import _interp_rows
+
+        times = np.asarray(times, dtype=float)
+        return _interp_rows(times, self.times, self.x_ref), _interp_rows(times, self.times, self.u_ref)

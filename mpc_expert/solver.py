@@ -25,6 +25,14 @@ from mpc_expert.problem import NU, NX, LegoWheelOCP
 __all__ = ["SolveStatus", "Plan", "SqpSolver"]
 
 
+def _interp_rows(t_new: np.ndarray, t: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """Row-wise linear interpolation of ``rows`` (len(t) x n) at ``t_new``, clamped at the ends."""
+    t_new = np.clip(t_new, t[0], t[-1])
+    k = np.clip(np.searchsorted(t, t_new, side="right") - 1, 0, len(t) - 2)
+    w = ((t_new - t[k]) / (t[k + 1] - t[k]))[:, None]
+    return rows[k] * (1 - w) + rows[k + 1] * w
+
+
 class SolveStatus:
     """Outcome of a solve."""
 
@@ -62,8 +70,8 @@ class Plan:
         return self.u[k]
 
     def state_at(self, t: float) -> np.ndarray:
-        """Linearly interpolated state at time ``t``."""
-        return np.array([np.interp(t, self.times, self.x[:, j]) for j in range(NX)])
+        """Linearly interpolated state at time ``t`` (held at the ends)."""
+        return _interp_rows(np.array([t]), self.times, self.x)[0]
 
 
 class _Evaluator:
@@ -140,10 +148,8 @@ class SqpSolver:
             return
         h = self.ocp.dt
         t_old = np.arange(self.N + 1) * h
-        t_new = np.minimum(t_old + dt, t_old[-1])
-        self.x = np.stack([np.interp(t_new, t_old, self.x[:, j]) for j in range(NX)], axis=1)
-        t_u = np.minimum(t_old[:-1] + dt, t_old[-2])
-        self.u = np.stack([np.interp(t_u, t_old[:-1], self.u[:, j]) for j in range(NU)], axis=1)
+        self.x = _interp_rows(t_old + dt, t_old, self.x)
+        self.u = _interp_rows(t_old[:-1] + dt, t_old[:-1], self.u)
 
     # -- evaluation --------------------------------------------------------------------------
     def _evaluate(self, x: np.ndarray, u: np.ndarray, vz_ref: np.ndarray, derivatives: bool):
@@ -178,6 +184,10 @@ class SqpSolver:
             ground_height = float(np.mean(z[stance0] if stance0.any() else z)) - r
         dt = self.ocp.dt
         out = np.zeros((len(times), 8))
+        no_more_events = not schedule.event_times or schedule.event_times[-1] < times[0]
+        if no_more_events and schedule.modes[-1] == 15:
+            out[:, 4:] = ground_height + r  # all stance over the horizon: flat ground, no swing
+            return out
         for k, t in enumerate(times):
             for i in range(4):
                 z0, z1 = schedule.swing_height(t, i), schedule.swing_height(t + dt, i)
