@@ -90,6 +90,7 @@ def test_compare_runs_policies_and_writes_its_table(tmp_path, data):
 
     root = Path(__file__).resolve().parent.parent
     student = behaviour_cloning(data, epochs=2)
+    (tmp_path / "student").mkdir()
     student.save(tmp_path / "student" / "model.zip")
     out = tmp_path / "cmp"
     subprocess.run([sys.executable, str(root / "scripts" / "compare.py"), "--tasks", "flat", "--seeds", "1",
