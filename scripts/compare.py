@@ -100,6 +100,20 @@ class SB3Policy:
         action, _ = self.model.predict(obs, deterministic=True)
         return action
 
+    def network_ms(self, obs: np.ndarray, repeats: int = 200) -> float:
+        """Time (ms) of the policy network alone on one observation: SB3's ``predict`` adds
+        numpy/torch conversions and checks that a deployed policy would not pay."""
+        import torch
+
+        x = torch.as_tensor(np.asarray(obs, dtype=np.float32)[None])
+        policy = self.model.policy
+        with torch.no_grad():
+            policy._predict(x, deterministic=True)
+            t0 = time.perf_counter()
+            for _ in range(repeats):
+                policy._predict(x, deterministic=True)
+        return (time.perf_counter() - t0) / repeats * 1e3
+
 
 class ExpertPolicy:
     """The MPC expert (re-created per environment, reset per episode)."""
@@ -117,6 +131,7 @@ class ExpertPolicy:
 
 def run_episode(env: gym.Env, policy, seed: int) -> dict:
     obs, _ = env.reset(seed=seed)
+    network = policy.network_ms(obs) if hasattr(policy, "network_ms") else float("nan")
     policy.reset()
     compute, torque_sq, done, info = [], [], False, {}
     while not done:
@@ -130,6 +145,7 @@ def run_episode(env: gym.Env, policy, seed: int) -> dict:
             "energy_J": float(info["energy_J"]), "rms_torque_Nm": float(np.sqrt(np.mean(torque_sq))),
             "tipped": bool(info["tipped"] or info["body_contact"]), "diverged": bool(info["diverged"]),
             "steps": len(compute), "compute_ms_per_action": float(np.mean(compute) * 1e3),
+            "network_ms_per_action": network,
             "rms_vx_error": float(info.get("rms_vx_error", np.nan)),
             "rms_wz_error": float(info.get("rms_wz_error", np.nan))}
 
@@ -181,14 +197,15 @@ def main() -> None:
     lines = [f"# Policy comparison ({args.seeds} seeds from {args.seed_offset}, control mode `{args.control_mode}`)",
              "", f"Command: `python scripts/compare.py {' '.join(os.sys.argv[1:])}`", "",
              "| task | policy | success rate | distance (m) | energy ∫|τ·ω| (J) | RMS torque (N·m) | "
-             "tipped/body contact | compute per action (ms) | RMS vx, wz error (Flat) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "tipped/body contact | compute per action (ms) | network alone (ms) | RMS vx, wz error (Flat) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for task, per in results.items():
         for name, rows in per.items():
             col = lambda k: np.array([r[k] for r in rows], dtype=float)  # noqa: E731
             lines.append(f"| {task} | {name} | {col('success').mean():.2f} | {col('distance_m').mean():.2f} | "
                          f"{col('energy_J').mean():.1f} | {col('rms_torque_Nm').mean():.2f} | "
                          f"{int(col('tipped').sum())}/{len(rows)} | {col('compute_ms_per_action').mean():.3f} | "
+                         f"{col('network_ms_per_action').mean():.3f} | "
                          f"{col('rms_vx_error').mean():.3f}, {col('rms_wz_error').mean():.3f} |")
     (args.out / "results.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
