@@ -150,8 +150,8 @@ def tire_step(
                            *params.as_array().tolist(), float(dt))
 
 
-# columns of the per-wheel state array
-_S, _ALPHA, _FZ, _FX, _FY, _EFC = range(6)
+# columns of the per-wheel state array: slip states, forces, contact row, contact normal
+_S, _ALPHA, _FZ, _FX, _FY, _EFC, _NX, _NY, _NZ = range(9)
 
 
 @njit(cache=True)
@@ -186,6 +186,7 @@ def _apply_kernel(ncon, geom, dist, efc_address, frame, pos, sensordata, sensor_
             state[w, _S] = state[w, _ALPHA] = state[w, _FX] = state[w, _FY] = 0.0
             continue
         nx, ny, nz = flip[w] * frame[c, 0], flip[w] * frame[c, 1], flip[w] * frame[c, 2]
+        state[w, _NX], state[w, _NY], state[w, _NZ] = nx, ny, nz
         px, py, pz = pos[c, 0], pos[c, 1], pos[c, 2]
         ap, aa, al, av = sensor_adr[w, 0], sensor_adr[w, 1], sensor_adr[w, 2], sensor_adr[w, 3]
         ox, oy, oz = sensordata[ap], sensordata[ap + 1], sensordata[ap + 2]
@@ -275,13 +276,14 @@ class TireModel:
         self._sensor_adr = np.array(
             [[model.sensor(f"{leg}_wheel_{k}").adr[0] for k in ("pos", "axle", "linvel", "angvel")]
              for leg in legs], dtype=np.int64)
-        self._state = np.zeros((self.n, 6))
+        self._state = np.zeros((self.n, 9))
         self.reset()
 
     def reset(self) -> None:
         """Forget slip states and normal forces (call after resetting the simulation)."""
         self._state[:] = 0.0
         self._state[:, _EFC] = -1.0
+        self._state[:, _NZ] = 1.0
 
     def apply(self, data: mujoco.MjData) -> None:
         """Compute the tire forces for the current contacts and write ``data.xfrc_applied``.
@@ -328,6 +330,12 @@ class TireModel:
         """Lateral slip *state* ``alpha`` of each wheel (regularised and clamped like
         :attr:`slip_ratio`), rad."""
         return self._state[:, _ALPHA].copy()
+
+    @property
+    def contact_normal(self) -> np.ndarray:
+        """Unit contact normal (terrain to wheel, world) of each wheel's tire patch, (n, 3);
+        the last one seen while a wheel is in the air."""
+        return self._state[:, _NX:_NZ + 1].copy()
 
     @property
     def in_contact(self) -> np.ndarray:

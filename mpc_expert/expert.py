@@ -56,7 +56,8 @@ class MPCExpert:
             raise ValueError(f"MPCExpert models the LegoWheel (no HAA joints); vehicle={u.vehicle!r} needs "
                              "the conventional contact-point controller, which is not built yet")
         self.env = u
-        self.mpc = LegoWheelMPC(ocp, schedule=schedule)
+        # on the obstacle tasks the ground is estimated as a plane through the wheels (the slope)
+        self.mpc = LegoWheelMPC(ocp, schedule=schedule, ground="flat" if u.command_size == 2 else "plane")
         self.wbc = WholeBodyController(wheel_radius=u.info.wheel_radius_m, torque_limit=u.info.torque_limit_Nm)
         self.mpc_period = 1.0 / mpc_rate
         self.heading_gain = heading_gain
@@ -143,7 +144,8 @@ class MPCExpert:
             base_rpy=xs[9:12], base_omega=xs[3:6], base_omega_dot=np.zeros(3),
             q=xs[12:20], qd=us[12:20], wheel_speed=xs[20:24], wheel_acc=us[20:24],
             forces=lam, wheel_torque=us[24:28], stance=stance, swing_z=swing_z, swing_vz=swing_vz,
-            lateral_force=u.tires.fy if self.measured_lateral_force else None)
+            lateral_force=u.tires.fy if self.measured_lateral_force else None,
+            contact_normals=u.tires.contact_normal)
 
     # -- figures -----------------------------------------------------------------------------
     def stats(self) -> dict[str, Any]:

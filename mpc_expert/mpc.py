@@ -66,7 +66,10 @@ class LegoWheelMPC:
     """
 
     def __init__(self, ocp: LegoWheelOCP | None = None, schedule: ModeSchedule | None = None,
-                 reference=None) -> None:
+                 reference=None, ground: str = "flat") -> None:
+        if ground not in ("flat", "plane"):
+            raise ValueError(f"ground must be 'flat' or 'plane', got {ground!r}")
+        self.ground = ground
         self.ocp = ocp or LegoWheelOCP(params=vehicle_params())
         self.solver = SqpSolver(self.ocp)
         self.schedule = schedule or ModeSchedule.stance()
@@ -111,8 +114,13 @@ class LegoWheelMPC:
         backup = (self.solver.x.copy(), self.solver.u.copy(), self.solver.has_solution)
         if not self.solver.has_solution:
             iterations = max(iterations, cold_start_iterations)
+        normal = None
+        if self.ground == "plane":
+            normal, plane = self.estimate_ground_plane(x)
+            if hasattr(self.reference, "ground_plane"):
+                self.reference.ground_plane = plane
         plan = self.solver.solve(x, t, self.reference, self.schedule, max_iterations=iterations,
-                                 ground_height=ground_height)
+                                 ground_height=ground_height, ground_normal=normal)
         good = np.all(np.isfinite(plan.u)) and np.all(np.isfinite(plan.x)) and plan.status != SolveStatus.NUMERICAL_ERROR
         if not good:
             self.solver.x, self.solver.u, self.solver.has_solution = backup
@@ -124,6 +132,19 @@ class LegoWheelMPC:
         self._last_t = t
         self.solve_times.append(time.perf_counter() - start)
         return plan
+
+    def estimate_ground_plane(self, x: np.ndarray) -> tuple[np.ndarray, tuple[float, float, float]]:
+        """Perception-free ground estimate: the plane ``z = a + b x + c y`` through the wheel
+        centres (least squares; the paper's "estimated through the state estimation"), and its
+        unit normal. Falls back to flat when the fit is ill-conditioned."""
+        c = np.asarray(self.ocp.wheel_centres(x))
+        A = np.column_stack([np.ones(4), c[0], c[1]])
+        coef, *_ = np.linalg.lstsq(A, c[2], rcond=None)
+        a, b, cc = (float(v) for v in coef)
+        if not np.all(np.isfinite(coef)) or abs(b) > 2 or abs(cc) > 2:
+            return np.array([0.0, 0.0, 1.0]), (float(np.mean(c[2])), 0.0, 0.0)
+        n = np.array([-b, -cc, 1.0])
+        return n / np.linalg.norm(n), (a, b, cc)
 
     def solve_offline(self, x: np.ndarray, t: float = 0.0, max_iterations: int = 100) -> Plan:
         """Iterate to convergence (cold start) and return the plan."""

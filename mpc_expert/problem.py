@@ -13,8 +13,9 @@ rotation induced by leg motion, is dropped.)
 
 Constraints per leg, chosen by the contact mode (the switched system):
 
-* both: wheel-centre normal velocity ``v_z = v_ref_z - (z - z_ref) / tau`` (Eq. 38 in stance
-  with ``v_ref_z = 0`` and ``z_ref`` the ground, Eq. 40 in swing with the cubic profile) and
+* both: wheel-centre normal velocity ``n . v = v_ref - (n . c - d_ref) / tau`` with ``n`` the
+  ground normal (Eq. 38 in stance with ``v_ref = 0`` and ``d_ref`` the ground plane offset by a
+  wheel radius; Eq. 40 in swing with the cubic profile along n; flat ground: n = z) and
   wheel dynamics Eq. (6), ``(T - I_w a) / r_w = F_x``. The ``(z - z_ref) / tau`` term
   (Baumgarte stabilisation, ``tau = height_time_constant``) is ours: with velocities alone
   the Euler-discretised heights drift, and a wheel planned "in contact" hovered 6 mm up;
@@ -150,8 +151,10 @@ class LegoWheelOCP:
         P, tire = self.params, self.tire
         x = ca.SX.sym("x", NX)
         u = ca.SX.sym("u", NU)
-        wheel_ref = ca.SX.sym("wheel_ref", 8)  # per leg: v_ref_z (4), then z_ref (4)
-        vz_ref, z_ref = wheel_ref[0:4], wheel_ref[4:8]
+        # per leg: v_ref_n (4), d_ref (4); then the ground normal n (3): the rows keep
+        # n . v = v_ref_n and n . centre = d_ref (flat ground: n = z, d_ref = height)
+        wheel_ref = ca.SX.sym("wheel_ref", 11)
+        vz_ref, z_ref, normal = wheel_ref[0:4], wheel_ref[4:8], wheel_ref[8:11]
         v, omega, p, theta, qj, w = (x[X.v], x[X.omega], x[X.p], x[X.theta], x[X.q], x[X.w])
         lam = ca.reshape(u[U.lam], 3, 4)
         uj, acc, torque = u[U.uj], u[U.a], u[U.T]
@@ -178,7 +181,8 @@ class LegoWheelOCP:
             else:
                 den = speed
             # Eqs. (38)/(40), with Baumgarte drift correction towards the planned height
-            eq += [vel[2] - vz_ref[i] + (centres[2, i] - z_ref[i]) / self.height_time_constant,
+            eq += [ca.dot(normal, vel) - vz_ref[i]
+                   + (ca.dot(normal, centres[:, i]) - z_ref[i]) / self.height_time_constant,
                    wheel_dynamics_residual(P, torque[i], acc[i], fx),    # Eq. (6)
                    # Eq. (7) times its denominator (see the module docstring)
                    fx * den - tire.cx_N * slip_x, fy * den - tire.cy_N_per_rad * slip_y,

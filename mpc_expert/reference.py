@@ -43,6 +43,7 @@ class VelocityReference:
     def __init__(self, params: VehicleParams, com_height: float, vx: float = 0.0, wz: float = 0.0) -> None:
         self.params = params
         self.com_height = float(com_height)
+        self.ground_plane: tuple[float, float, float] | None = None  # z = a + b x + c y of the wheel centres
         self.set_command(vx, wz)
 
     def set_command(self, vx: float, wz: float) -> None:
@@ -68,6 +69,16 @@ class VelocityReference:
         xr[:, 7] = x0[X.p][1] + dy
         xr[:, 8] = self.com_height
         xr[:, 11] = yaw
+        if self.ground_plane is not None:  # follow an estimated ground plane (perception-free)
+            a, b, c = self.ground_plane
+            n = np.array([-b, -c, 1.0]) / np.sqrt(1 + b * b + c * c)
+            r = P.wheel_radius
+            xr[:, 8] = a + b * xr[:, 6] + c * xr[:, 7] + (self.com_height - r) / n[2]
+            xr[:, 2] = b * xr[:, 0] + c * xr[:, 1]
+            nh_x = np.cos(yaw) * n[0] + np.sin(yaw) * n[1]  # the normal in the heading frame
+            nh_y = -np.sin(yaw) * n[0] + np.cos(yaw) * n[1]
+            xr[:, 10] = np.arctan2(nh_x, n[2])
+            xr[:, 9] = -np.arctan2(nh_y, n[2])
         xr[:, X.q] = P.q_stand
         xr[:, X.w] = wheel_speed_reference(self.vx, self.wz, P.wheel_radius, P.track_width)
         ur = input_reference(P, schedule.flags_array(np.asarray(times)))

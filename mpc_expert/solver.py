@@ -84,7 +84,7 @@ class _Evaluator:
     def __init__(self, fun, N: int, out_rows: list[int], out_cols: list[int]) -> None:
         self.buf, self.run = fun.buffer()
         self.N = N
-        self.inputs = [np.zeros((N, n)) for n in (NX, NU, 8)]
+        self.inputs = [np.zeros((N, n)) for n in (NX, NU, 11)]
         self.outputs = [np.zeros((N * c, r)) for r, c in zip(out_rows, out_cols)]
         for i, a in enumerate(self.inputs):
             self.buf.set_arg(i, memoryview(a))
@@ -170,34 +170,42 @@ class SqpSolver:
 
     # -- solve -------------------------------------------------------------------------------
     def wheel_height_reference(self, times: np.ndarray, x0: np.ndarray, schedule: ModeSchedule,
-                               ground_height: float | None) -> np.ndarray:
-        """Per node and leg ``[v_ref_z (4), z_ref (4)]`` for the normal-velocity rows.
+                               ground_height: float | None, ground_normal: np.ndarray | None = None) -> np.ndarray:
+        """Per node ``[v_ref (4), d_ref (4), n (3)]`` for the normal-velocity rows.
 
-        ``z_ref`` is the ground (plus the wheel radius) in contact and the cubic swing profile
-        above it in the air (Eq. 40). Without ``ground_height`` the ground is taken flat at the
-        height of the wheels in contact at ``times[0]`` (perception-free velocity mode).
+        The ground is a plane with unit normal ``n`` (default vertical). ``d_ref`` keeps a wheel in
+        contact one radius off it and a swinging one on the cubic profile above it (Eq. 40).
+        Without ``ground_height`` the plane passes a wheel radius below the wheels in contact at
+        ``times[0]`` (perception-free velocity mode).
         """
         r = self.ocp.params.wheel_radius
+        n = np.array([0.0, 0.0, 1.0]) if ground_normal is None else np.asarray(ground_normal, dtype=float)
+        n = n / np.linalg.norm(n)
         if ground_height is None:
-            z = np.asarray(self.ocp.wheel_centres(x0))[2]
+            c = np.asarray(self.ocp.wheel_centres(x0))
             stance0 = np.array(schedule.flags_array(times[:1])[0], dtype=bool)
-            ground_height = float(np.mean(z[stance0] if stance0.any() else z)) - r
+            offsets = n @ (c[:, stance0] if stance0.any() else c)
+            plane = float(np.mean(offsets)) - r  # n . p = plane for points p on the ground
+        else:
+            plane = float(n[2] * ground_height)
         dt = self.ocp.dt
-        out = np.zeros((len(times), 8))
+        out = np.zeros((len(times), 11))
+        out[:, 8:11] = n
         no_more_events = not schedule.event_times or schedule.event_times[-1] < times[0]
         if no_more_events and schedule.modes[-1] == 15:
-            out[:, 4:] = ground_height + r  # all stance over the horizon: flat ground, no swing
+            out[:, 4:8] = plane + r  # all stance over the horizon: no swing
             return out
         for k, t in enumerate(times):
             for i in range(4):
                 z0, z1 = schedule.swing_height(t, i), schedule.swing_height(t + dt, i)
                 # the mean velocity over the node interval: Euler then lands on the profile
                 out[k, i] = (z1 - z0) / dt
-                out[k, 4 + i] = ground_height + r + z0
+                out[k, 4 + i] = plane + r + z0
         return out
 
     def solve(self, x0: np.ndarray, t0: float, reference, schedule: ModeSchedule,
-              max_iterations: int = 1, max_line_search: int = 8, ground_height: float | None = None) -> Plan:
+              max_iterations: int = 1, max_line_search: int = 8, ground_height: float | None = None,
+              ground_normal: np.ndarray | None = None) -> Plan:
         """Improve the current solution for initial state ``x0`` at time ``t0``.
 
         ``reference(times, x0, schedule)`` returns ``(x_ref (N+1 x 24), u_ref (N+1 x 28))``;
@@ -213,7 +221,7 @@ class SqpSolver:
         xr, ur_full = reference(times, x0, schedule)
         ur = ur_full[:N]
         stance = schedule.flags_array(times[:N])
-        vz_ref = self.wheel_height_reference(times[:N], x0, schedule, ground_height)
+        vz_ref = self.wheel_height_reference(times[:N], x0, schedule, ground_height, ground_normal)
         rows = [ocp.active_rows(s, first_node=(k == 0)) for k, s in enumerate(stance)]
         eq_mask = np.zeros((ocp.n_eq_leg * 4, N))
         for k, r in enumerate(rows):

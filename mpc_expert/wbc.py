@@ -69,6 +69,8 @@ class WbcTarget:
         wheel_torque: desired wheel torques (4).
         stance: contact flags (4 bools).
         swing_z, swing_vz: desired wheel-centre height and vertical speed of swing legs (4).
+        contact_normals: (4, 3) unit contact normals (world) of the wheels, or None for
+            vertical ones (flat ground). The contact rows and friction pyramids use them.
         lateral_force: the tire's current lateral force per wheel (N, heading frame), or None.
             When given, a wheel in contact gets the equality ``f . e_y = lateral_force``: the
             lateral force is what the tire delivers, not a free variable of the QP.
@@ -90,6 +92,7 @@ class WbcTarget:
     swing_z: np.ndarray
     swing_vz: np.ndarray
     lateral_force: np.ndarray | None = None
+    contact_normals: np.ndarray | None = None
 
 
 def _rpy_matrix(rpy: np.ndarray) -> np.ndarray:
@@ -193,15 +196,31 @@ class WholeBodyController:
         for fid in self.robot.wheel_frames:
             J = pin.getFrameJacobian(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)
             dJ = pin.getFrameJacobianTimeVariation(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)
-            off = -self.r * nz  # contact point relative to the wheel centre
+            k = len(Jc)
+            n_k = nz if t.contact_normals is None else np.asarray(t.contact_normals[k], dtype=float)
+            off = -self.r * n_k  # contact point relative to the wheel centre
             skew = np.array([[0, -off[2], off[1]], [off[2], 0, -off[0]], [-off[1], off[0], 0]])
             Jp = J[:3] - skew @ J[3:]
             dJp = dJ[:3] - skew @ dJ[3:]
             Jc.append(Jp)
             dJv.append(dJp @ v)
         yaw = math.atan2(R[1, 0], R[0, 0])
-        ex = np.array([math.cos(yaw), math.sin(yaw), 0.0])
-        ey = np.array([-math.sin(yaw), math.cos(yaw), 0.0])
+        ex0 = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+        ey0 = np.array([-math.sin(yaw), math.cos(yaw), 0.0])
+        normals, exs, eys = [], [], []
+        for i in range(4):  # each contact's frame: normal, heading (axle x normal), lateral
+            ni = nz if t.contact_normals is None else np.asarray(t.contact_normals[i], dtype=float)
+            if t.contact_normals is None:
+                exi, eyi = ex0, ey0
+            else:
+                axle = rd.oMf[self.robot.wheel_frames[i]].rotation[:, 1]
+                exi = np.cross(axle, ni)
+                exi = exi / max(np.linalg.norm(exi), 1e-9)
+                eyi = np.cross(ni, exi)
+            normals.append(ni)
+            exs.append(exi)
+            eys.append(eyi)
+        ex, ey = ex0, ey0
         n, iq, if_, it = self.n, slice(0, nv), slice(nv, nv + 12), slice(nv + 12, nv + 24)
 
         # equalities
@@ -215,14 +234,14 @@ class WholeBodyController:
         b_rows.append(-h)
         for i in range(4):
             if t.stance[i]:
-                for d in (nz, ex):
+                for d in (normals[i], exs[i]):
                     row = np.zeros(n)
                     row[iq] = d @ Jc[i]
                     A_rows.append(row[None])
                     b_rows.append(np.array([-d @ dJv[i]]))
                 if t.lateral_force is not None:
                     row = np.zeros(n)
-                    row[nv + 3 * i: nv + 3 * i + 3] = ey
+                    row[nv + 3 * i: nv + 3 * i + 3] = eys[i]
                     A_rows.append(row[None])
                     b_rows.append(np.array([t.lateral_force[i]]))
             else:
@@ -239,9 +258,10 @@ class WholeBodyController:
         up = np.zeros(len(C))
         for i in range(4):
             base = nv + 3 * i
-            for k, (d, s) in enumerate(((ex, 1), (ex, -1), (ey, 1), (ey, -1))):
-                C[5 * i + k, base:base + 3] = s * d - mu * nz  # s f.d - mu f_z <= 0
-            C[5 * i + 4, base:base + 3] = -nz  # -f_z <= 0
+            ni = normals[i]
+            for k, (d, s) in enumerate(((exs[i], 1), (exs[i], -1), (eys[i], 1), (eys[i], -1))):
+                C[5 * i + k, base:base + 3] = s * d - mu * ni  # s f.d - mu f_n <= 0
+            C[5 * i + 4, base:base + 3] = -ni  # -f_n <= 0
         C[20:, it] = np.eye(12)
         lo[20:], up[20:] = -self.torque_limit, self.torque_limit
 

@@ -62,7 +62,8 @@ def main() -> None:
     flat.set_command(0.5, 0.3)
     solver = flat.solver
     x_guess, u_guess = solver.x.copy(), solver.u.copy()
-    wheel_ref = np.zeros((ocp.num_nodes, 8))
+    wheel_ref = np.zeros((ocp.num_nodes, 11))
+    wheel_ref[:, 10] = 1.0  # ground normal z
     evals = []
     for _ in range(50):
         t0 = time.perf_counter()

@@ -51,7 +51,8 @@ def test_every_solver_derivative_matches_finite_differences(ocp, x_stand):
         x = x_stand + rng.normal(0, 0.05, NX)
         x[0:3] += [0.4, 0.05, 0.0]
         u = input_reference(ocp.params, np.ones((1, 4)))[0] + rng.normal(0, 1.0, NU)
-        p = np.concatenate([rng.normal(0, 0.1, 4), np.full(4, 0.07)])
+        n = rng.normal([0, 0, 1], 0.2)
+        p = np.concatenate([rng.normal(0, 0.1, 4), np.full(4, 0.07), n / np.linalg.norm(n)])
         out = [np.array(o) for o in f(x, u, p)]
         for value_idx, jac_idx, wrt in ((0, 1, "x"), (0, 2, "u"), (3, 4, "x"), (3, 5, "u"), (6, 7, "x"), (6, 8, "u")):
             base = x if wrt == "x" else u
