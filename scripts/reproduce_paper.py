@@ -10,8 +10,8 @@
   variation (max − min over the window) and RMS HFE/KFE torque (the standing column of Table 1;
   the trot column needs the trot gait in closed loop, not yet working).
 
-* ``fig8``: the 25° slope in perception-free velocity mode at μ = 0.5 and 0.6: crossed or not,
-  max and min roll on the hill (paper: within ±0.0533 rad).
+* ``fig8``: the 25° slope in perception-free velocity mode at μ = 0.5 and 0.6, seeds 0-4:
+  reached the top, crossed, roll extremes (paper: within ±0.0533 rad).
 
 Each writes ``<name>.md`` (table, ours vs paper, with the command) and ``<name>.png`` under
 ``--out``. MPC 100 Hz + WBC 500 Hz in torque mode, as in the paper.
@@ -141,48 +141,57 @@ def table1(out: Path) -> None:
     fig.savefig(out / "table1_leg_standing.png", dpi=100)
 
 
-def fig8(out: Path) -> None:
+def slope_run(friction: float, seed: int) -> dict:
+    """One run over the hill; returns what was reached and the roll/pitch traces."""
+    env = gym.make("LegoWheel-Slope-v0", control_mode="torque", control_freq=500, obs_noise=0.0,
+                   friction=friction)
+    u = env.unwrapped
+    obs, _ = env.reset(seed=seed)
+    expert = MPCExpert(env)
+    t, x, z, roll, pitch, done_at, terminated = [], [], [], [], [], None, False
+    for k in range(int(u.episode_duration_s * 500)):
+        action, _ = expert.predict(obs)
+        obs, _, terminated, truncated, info = env.step(action)
+        t.append(k / 500)
+        x.append(info["x_position"])
+        z.append(float(u.data.qpos[2]))
+        roll.append(info["roll"])
+        pitch.append(info["pitch"])
+        if info["success"] and done_at is None:
+            done_at = k / 500
+        if terminated or truncated or done_at is not None:
+            break
+    top = u.terrain.rise_m + 0.25  # trunk well above the top's level: on the plateau
+    env.close()
+    return {"t": np.array(t), "roll": np.array(roll), "pitch": np.array(pitch), "crossed": done_at is not None,
+            "time": done_at, "terminated": bool(terminated), "reached_top": bool(np.max(z) > top)}
+
+
+def fig8(out: Path, seeds: int = 5) -> None:
     """The 25° slope in perception-free velocity mode (ground plane estimated from the wheels)."""
     rows, curves = [], {}
     for friction in (0.5, 0.6):
-        env = gym.make("LegoWheel-Slope-v0", control_mode="torque", control_freq=500, obs_noise=0.0,
-                       friction=friction)
-        u = env.unwrapped
-        obs, _ = env.reset(seed=0)
-        expert = MPCExpert(env)
-        t, x, roll, pitch, done_at = [], [], [], [], None
-        for k in range(int(u.episode_duration_s * 500)):
-            action, _ = expert.predict(obs)
-            obs, _, terminated, truncated, info = env.step(action)
-            t.append(k / 500)
-            x.append(info["x_position"])
-            roll.append(info["roll"])
-            pitch.append(info["pitch"])
-            if info["success"] and done_at is None:
-                done_at = k / 500
-            if terminated or truncated:
-                break
-        env.close()
-        curves[friction] = (np.array(t), np.array(x), np.array(roll), np.array(pitch))
-        on_hill = np.array(x) < u.terrain.feature_end_x
-        rows += [(f"μ = {friction}: crossed (all wheels past the hill)", float(done_at is not None), None),
-                 (f"μ = {friction}: time to cross (s)", float("nan") if done_at is None else done_at, None),
-                 (f"μ = {friction}: terminated (tipped or body contact)", float(terminated), None),
-                 (f"μ = {friction}: max roll on the hill (rad)", float(np.max(np.array(roll)[on_hill])), 0.0533),
-                 (f"μ = {friction}: min roll on the hill (rad)", float(np.min(np.array(roll)[on_hill])), -0.0533)]
-    write(out, "fig8_slope", "Fig. 8: the 25° slope (2.2 m up, 2 m level, 2.2 m down), velocity mode, 0.5 m/s",
+        runs = [slope_run(friction, s) for s in range(seeds)]
+        curves[friction] = runs[0]
+        rolls = np.concatenate([r["roll"] for r in runs])
+        ok = [r for r in runs if r["crossed"]]
+        rows += [(f"μ = {friction}: reached the top (of {seeds} seeds)", float(sum(r["reached_top"] for r in runs)), None),
+                 (f"μ = {friction}: crossed, no tipping (of {seeds})", float(len(ok)), None),
+                 (f"μ = {friction}: mean time to cross (s)", float(np.mean([r["time"] for r in ok])) if ok else float("nan"), None),
+                 (f"μ = {friction}: min roll, all runs (rad)", float(rolls.min()), -0.0533),
+                 (f"μ = {friction}: max roll, all runs (rad)", float(rolls.max()), 0.0533)]
+    write(out, "fig8_slope", f"Fig. 8: the 25° slope (2.2 m up, 2 m level, 2.2 m down), velocity mode, 0.5 m/s, seeds 0-{seeds - 1}",
           "python scripts/reproduce_paper.py --only fig8", rows,
           "Perception-free: the MPC fits a ground plane through the four wheel centres at every "
-          "call and the WBC uses the measured contact normals. At μ = 0.5 holding and braking on "
-          "25° need almost all the friction there is (tan 25° = 0.466): the outcome there is "
-          "fragile — a roll excursion on the down ramp in this run, and a crash on the down ramp "
-          "in another script's run of the same seed (tiny differences grow at the friction "
-          "limit; not yet explained). At μ = 0.6 roll stays well inside the paper's ±0.0533 rad. "
-          "The paper's slope surface is not specified.")
+          "call and the WBC uses the measured contact normals. The climb and the plateau work; "
+          "the descent is where runs fail: braking down 25° needs almost all the friction there "
+          "is (tan 25° = 0.466, μ = 0.5 or 0.6), the wheels slide, the vehicle speeds up and "
+          "tips or hits the ramp with its trunk. The paper crossed on hardware on an "
+          "unspecified surface with roll within ±0.0533 rad.")
     fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-    for friction, (t, x, roll, pitch) in curves.items():
-        ax[0].plot(t, roll, label=f"roll, μ = {friction}")
-        ax[1].plot(t, pitch, label=f"pitch, μ = {friction}")
+    for friction, r in curves.items():
+        ax[0].plot(r["t"], r["roll"], label=f"roll, μ = {friction}, seed 0")
+        ax[1].plot(r["t"], r["pitch"], label=f"pitch, μ = {friction}, seed 0")
     ax[0].axhline(0.0533, color="k", ls=":", lw=0.8)
     ax[0].axhline(-0.0533, color="k", ls=":", lw=0.8)
     ax[0].legend()

@@ -184,3 +184,18 @@ def test_saturating_tire_option_turns_in_place():
     assert (np.hypot(lam[:, 0], lam[:, 1]) <= 0.5 * lam[:, 2] + 1.0).all()
     with pytest.raises(ValueError, match="tire_model"):
         LegoWheelOCP(tire_model="magic")
+
+
+def test_ground_plane_estimate_follows_the_wheels(ocp, x_stand):
+    from mpc_expert.models.kinematics import rotation_zyx
+
+    mpc = LegoWheelMPC(ocp, ground="plane")
+    x = x_stand.copy()
+    x[9:12] = [0.1, -0.35, 0.4]  # the trunk (and its wheels) tilted as on a slope
+    n, (a, b, c) = mpc.estimate_ground_plane(x)
+    body_z = np.asarray(rotation_zyx(x[9:12]))[:, 2]
+    assert n @ body_z == pytest.approx(1.0, abs=1e-6)  # wheels under the trunk: plane parallel to it
+    flat_n, _ = LegoWheelMPC(ocp, ground="plane").estimate_ground_plane(x_stand)
+    np.testing.assert_allclose(flat_n, [0, 0, 1], atol=1e-9)
+    with pytest.raises(ValueError, match="ground"):
+        LegoWheelMPC(ocp, ground="bumpy")
