@@ -19,7 +19,8 @@ Constraints per leg, chosen by the contact mode (the switched system):
   wheel dynamics Eq. (6), ``(T - I_w a) / r_w = F_x``. The ``(z - z_ref) / tau`` term
   (Baumgarte stabilisation, ``tau = height_time_constant``) is ours: with velocities alone
   the Euler-discretised heights drift, and a wheel planned "in contact" hovered 6 mm up;
-* stance: tire equalities Eq. (7) in the wheel heading frame (flat-terrain frame: yaw only),
+* stance: tire equalities Eq. (7) in the terrain frame ``tR_w`` (heading projected on the ground
+  plane, lateral, ground normal; flat ground: yaw only),
   ``F_x = C_x s``, ``F_y = C_y alpha`` (``tire_model="linear"``, the paper's, default), or with
   the combined force saturating smoothly at ``mu F_z`` along the slip direction like the
   simulator's tire (``tire_model="saturating"``, experimental):
@@ -32,7 +33,8 @@ Constraints per leg, chosen by the contact mode (the switched system):
   (mu F_z)^2]) = C v_slip`` with ``v_slip = (w r - V_x, -V_y)``, in N m/s: dividing by a speed
   that passes near zero made the residual after a Newton step hundreds of N in trot;
 * swing: zero force Eq. (39), ``lambda = 0``;
-* inequalities, soft: friction cone Eq. (37) in stance, ``mu F_z - sqrt(F_x^2 + F_y^2 + eps^2) >= 0``;
+* inequalities, soft: friction cone Eq. (37) in stance, in the terrain frame,
+  ``mu F_n - sqrt(F_x^2 + F_y^2 + eps^2) >= 0``;
   wheel torque limits ``|T| <= 33.5 N m``; joint limits.
 
 Equalities are enforced exactly by projection in the solver; inequalities enter the cost as
@@ -166,12 +168,16 @@ class LegoWheelOCP:
         xdot = ca.vertcat(v_dot, omega_dot, v, euler_rates_zyx(theta, omega), uj, acc)
         x_next = x + self.dt * xdot
 
+        # the terrain frame (the paper's tR_w): heading along the ground plane, lateral, normal
         cy, sy = ca.cos(theta[2]), ca.sin(theta[2])
-        ex, ey = ca.vertcat(cy, sy, 0), ca.vertcat(-sy, cy, 0)
+        heading = ca.vertcat(cy, sy, 0)
+        ex = heading - ca.dot(heading, normal) * normal
+        ex = ex / ca.norm_2(ex)
+        ey = ca.cross(normal, ex)
         eq, ineq = [], []
         for i in range(4):
             vel = wheel_velocity_world(P, i, v, omega, theta, qj, uj)
-            fx, fy, fz = ca.dot(ex, lam[:, i]), ca.dot(ey, lam[:, i]), lam[2, i]
+            fx, fy, fz = ca.dot(ex, lam[:, i]), ca.dot(ey, lam[:, i]), ca.dot(normal, lam[:, i])
             vfx, vfy = ca.dot(ex, vel), ca.dot(ey, vel)
             speed = tire_speed(tire, vfx)
             slip_x, slip_y = w[i] * r - vfx, -vfy  # slip velocities (numerators of s, alpha)

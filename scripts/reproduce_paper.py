@@ -183,11 +183,13 @@ def fig8(out: Path, seeds: int = 5) -> None:
     write(out, "fig8_slope", f"Fig. 8: the 25° slope (2.2 m up, 2 m level, 2.2 m down), velocity mode, 0.5 m/s, seeds 0-{seeds - 1}",
           "python scripts/reproduce_paper.py --only fig8", rows,
           "Perception-free: the MPC fits a ground plane through the four wheel centres at every "
-          "call and the WBC uses the measured contact normals. The climb and the plateau work; "
-          "the descent is where runs fail: braking down 25° needs almost all the friction there "
-          "is (tan 25° = 0.466, μ = 0.5 or 0.6), the wheels slide, the vehicle speeds up and "
-          "tips or hits the ramp with its trunk. The paper crossed on hardware on an "
-          "unspecified surface with roll within ±0.0533 rad.")
+          "call; its normal-velocity rows, tire frame and friction cones use that plane, and the "
+          "WBC uses the measured contact normals. (With a horizontal tire frame and cone the "
+          "descent failed in 4 of 5 seeds: the world-frame cone let the plan brake harder than "
+          "the 25° slope allows at μ = 0.5-0.6.) The roll is not held: it drifts slowly over the "
+          "run to 0.1-0.25 rad and is corrected only slowly; with the paper's weight on joint "
+          "velocities (R = 80 000) the plan barely moves the legs to level the trunk. The "
+          "paper's ±0.0533 rad is not met.")
     fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
     for friction, r in curves.items():
         ax[0].plot(r["t"], r["roll"], label=f"roll, μ = {friction}, seed 0")
