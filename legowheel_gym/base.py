@@ -384,8 +384,7 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
             mujoco.mj_step1(m, d)
             tires.apply(d)
             mujoco.mj_step2(m, d)
-            energy += tires.record_normal_forces(d)
-            tau_sq += d.actuator_force * d.actuator_force
+            energy += tires.record_normal_forces(d, tau_sq)
         self._tau_rms = np.sqrt(tau_sq / n_frames)
         self._step_energy = energy * m.opt.timestep
         self._energy += self._step_energy
@@ -405,7 +404,7 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         a = self._check_action(action)
         before = self._warning_counts()
         prev_xy = self.data.qpos[0:2].copy()
-        self.do_simulation(self.action_to_ctrl(a), self.frame_skip)
+        self._step_mujoco_simulation(self.action_to_ctrl(a), self.frame_skip)  # action checked above
         self._steps += 1
         if self._diverged(before):
             self.tires.reset()

@@ -155,10 +155,18 @@ _S, _ALPHA, _FZ, _FX, _FY, _EFC, _NX, _NY, _NZ = range(9)
 
 
 @njit(cache=True)
-def _apply_kernel(ncon, geom, dist, efc_address, frame, pos, sensordata, sensor_adr, geom_wheel,
-                  body_ids, state, params, dt, xfrc_applied):
-    """One substep of the tire model for every wheel; writes ``xfrc_applied`` rows in place."""
+def _apply_kernel(ncon, geom, dist, efc_address, frame, pos, sensordata, ints, state, params, xfrc_applied):
+    """One substep of the tire model for every wheel; writes ``xfrc_applied`` rows in place.
+
+    ``ints`` packs, per wheel, ``[body id, 4 sensor addresses]`` then the geom-to-wheel map;
+    ``params`` is :meth:`TireParams.as_array` followed by the time step (fewer arguments: each
+    costs dispatch time every substep).
+    """
     n = state.shape[0]
+    body_ids = ints[0:5 * n:5]
+    sensor_adr = ints[0:5 * n].reshape(n, 5)[:, 1:5]
+    geom_wheel = ints[5 * n:]
+    dt = params[6]
     chosen = np.full(n, -1)
     flip = np.zeros(n)
     for w in range(n):
@@ -228,14 +236,16 @@ def _apply_kernel(ncon, geom, dist, efc_address, frame, pos, sensordata, sensor_
 
 
 @njit(cache=True)
-def _record_kernel(efc_force, state, actuator_force, actuator_velocity):
-    """Store each wheel's normal force after ``mj_step2``; return the motors' ``Σ|τ·ω|``, W."""
+def _record_kernel(efc_force, state, actuator_force, actuator_velocity, tau_sq):
+    """Store each wheel's normal force after ``mj_step2``, add ``τ²`` to ``tau_sq``; return the
+    motors' ``Σ|τ·ω|``, W."""
     for w in range(state.shape[0]):
         a = int(state[w, _EFC])
         state[w, _FZ] = efc_force[a] if a >= 0 else 0.0
     power = 0.0
     for i in range(actuator_force.shape[0]):
         power += abs(actuator_force[i] * actuator_velocity[i])
+        tau_sq[i] += actuator_force[i] * actuator_force[i]
     return power
 
 
@@ -266,7 +276,7 @@ class TireModel:
 
     def __init__(self, model: mujoco.MjModel, legs: list[str], params: TireParams) -> None:
         self.params = params
-        self._params = params.as_array()
+        self._params = np.append(params.as_array(), float(model.opt.timestep))
         self.dt = float(model.opt.timestep)
         self.n = len(legs)
         self.body_ids = np.array([model.body(f"{leg}_wheel").id for leg in legs], dtype=np.int64)
@@ -277,6 +287,7 @@ class TireModel:
             [[model.sensor(f"{leg}_wheel_{k}").adr[0] for k in ("pos", "axle", "linvel", "angvel")]
              for leg in legs], dtype=np.int64)
         self._state = np.zeros((self.n, 9))
+        self._ints = np.concatenate([np.column_stack([self.body_ids, self._sensor_adr]).ravel(), self._geom_wheel])
         self.reset()
 
     def reset(self) -> None:
@@ -292,15 +303,17 @@ class TireModel:
         """
         c = data.contact
         _apply_kernel(data.ncon, c.geom, c.dist, c.efc_address, c.frame, c.pos, data.sensordata,
-                      self._sensor_adr, self._geom_wheel, self.body_ids, self._state, self._params,
-                      self.dt, data.xfrc_applied)
+                      self._ints, self._state, self._params, data.xfrc_applied)
 
-    def record_normal_forces(self, data: mujoco.MjData) -> float:
+    def record_normal_forces(self, data: mujoco.MjData, tau_sq: np.ndarray | None = None) -> float:
         """Store each wheel's contact normal force; call after ``mj_step2``.
 
-        Returns the motors' mechanical power ``Σ|τ·ω|`` (W) at this substep.
+        Returns the motors' mechanical power ``Σ|τ·ω|`` (W) at this substep; adds the squared
+        motor torques to ``tau_sq`` when given (for RMS torques over a control step).
         """
-        return _record_kernel(data.efc_force, self._state, data.actuator_force, data.actuator_velocity)
+        if tau_sq is None:
+            tau_sq = np.zeros(data.actuator_force.shape[0])
+        return _record_kernel(data.efc_force, self._state, data.actuator_force, data.actuator_velocity, tau_sq)
 
     # -- read-outs ----------------------------------------------------------------------------
     @property
