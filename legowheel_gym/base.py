@@ -358,11 +358,11 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (self.model.nu,):
             raise ValueError(f"action has shape {a.shape}, expected ({self.model.nu},)")
-        if not np.all(np.isfinite(a)):
+        if not np.isfinite(a).all():
             bad = "NaN" if np.isnan(a).any() else "inf"
             idx = np.flatnonzero(~np.isfinite(a)).tolist()
             raise ValueError(f"action contains {bad} at indices {idx} (actuators {[self.actuator_names[i] for i in idx]})")
-        return np.clip(a, -1.0, 1.0)
+        return np.minimum(np.maximum(a, -1.0), 1.0)
 
     def action_to_ctrl(self, a: np.ndarray) -> np.ndarray:
         """Map a normalised action in [-1, 1]^12 to MuJoCo ``ctrl`` for the control mode."""
@@ -462,12 +462,11 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         d = self.data
         if d.ncon == 0:
             return False
-        geoms = d.contact.geom
-        hits = (geoms == self.trunk_geom).any(axis=1)
-        for g1, g2 in geoms[hits].tolist():
-            other = g2 if g1 == self.trunk_geom else g1
-            if other in self.terrain_geoms:
-                return True
+        tg = self.trunk_geom
+        for g1, g2 in d.contact.geom.tolist():  # a handful of contacts: plain Python is cheapest
+            if g1 == tg or g2 == tg:
+                if (g2 if g1 == tg else g1) in self.terrain_geoms:
+                    return True
         return False
 
     def wheel_positions(self) -> np.ndarray:
