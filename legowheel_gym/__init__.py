@@ -28,7 +28,7 @@ __version__ = "0.1.0"
 __all__ = [
     "LegoWheelEnv", "FlatEnv", "SlopeEnv", "TrenchEnv", "StairsEnv",
     "Terrain", "Flat", "Slope", "Trench", "Stairs",
-    "TireParams", "TireModel", "tire_step", "ENV_IDS", "make_timed",
+    "TireParams", "TireModel", "tire_step", "ENV_IDS", "TASK_IDS", "standard_control_freq", "make_timed",
 ]
 
 _TASKS: dict[str, type[LegoWheelEnv]] = {
@@ -38,6 +38,15 @@ _TASKS: dict[str, type[LegoWheelEnv]] = {
     "LegoWheel-Stairs-v0": StairsEnv,
 }
 ENV_IDS: tuple[str, ...] = tuple(_TASKS)
+TASK_IDS: dict[str, str] = {"flat": "LegoWheel-Flat-v0", "slope": "LegoWheel-Slope-v0",
+                            "trench": "LegoWheel-Trench-v0", "stairs": "LegoWheel-Stairs-v0"}
+"""Short task names (as the scripts take them) to environment ids."""
+
+
+def standard_control_freq(control_mode: str) -> float:
+    """The control rate the scripts use per action mode: 50 Hz for PD targets, 500 Hz (the
+    paper's WBC rate) for torques."""
+    return 500.0 if control_mode == "torque" else 50.0
 
 
 def make_timed(env_cls: type[LegoWheelEnv], **kwargs: Any) -> gym.Env:

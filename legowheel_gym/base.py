@@ -449,11 +449,7 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
 
     def roll_pitch_yaw(self) -> tuple[float, float, float]:
         """Trunk roll, pitch, yaw (ZYX Euler angles), rad."""
-        R = self.trunk_rotation()
-        roll = math.atan2(R[2, 1], R[2, 2])
-        pitch = -math.asin(max(-1.0, min(1.0, R[2, 0])))
-        yaw = math.atan2(R[1, 0], R[0, 0])
-        return roll, pitch, yaw
+        return robot.euler_zyx(self.trunk_rotation())
 
     def _tipped(self) -> bool:
         return bool(self.data.xmat[self.trunk_id, 8] < self._cos_max_tilt)

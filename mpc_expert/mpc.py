@@ -38,9 +38,7 @@ def state_from_mujoco(model: mujoco.MjModel, data: mujoco.MjData, jac_buffer: np
     x[0:3] = jac @ data.qvel
     x[3:6] = R @ data.qvel[3:6]
     x[6:9] = data.subtree_com[trunk]
-    x[9] = math.atan2(R[2, 1], R[2, 2])
-    x[10] = -math.asin(max(-1.0, min(1.0, R[2, 0])))
-    x[11] = math.atan2(R[1, 0], R[0, 0])
+    x[9:12] = robot.euler_zyx(R)
     x[12:20] = [data.qpos[model.joint(j).qposadr[0]] for j in robot.LEG_JOINTS]
     x[20:24] = [data.qvel[model.joint(j).dofadr[0]] for j in robot.WHEEL_JOINTS]
     return x

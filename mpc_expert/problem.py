@@ -54,7 +54,7 @@ import numpy as np
 from legowheel_gym.tire import TireParams
 from mpc_expert.models.kinematics import euler_rates_zyx, wheel_centres_world, wheel_velocity_world
 from mpc_expert.models.rigid_body import srbd_accelerations
-from mpc_expert.models.tire import tire_speed
+from mpc_expert.models.tire import tire_residuals
 from mpc_expert.models.wheel_dynamics import wheel_dynamics_residual
 from mpc_expert.params import VehicleParams, vehicle_params
 
@@ -178,20 +178,13 @@ class LegoWheelOCP:
         for i in range(4):
             vel = wheel_velocity_world(P, i, v, omega, theta, qj, uj)
             fx, fy, fz = ca.dot(ex, lam[:, i]), ca.dot(ey, lam[:, i]), ca.dot(normal, lam[:, i])
-            vfx, vfy = ca.dot(ex, vel), ca.dot(ey, vel)
-            speed = tire_speed(tire, vfx)
-            slip_x, slip_y = w[i] * r - vfx, -vfy  # slip velocities (numerators of s, alpha)
-            if self.tire_model == "saturating":
-                fmax = tire.mu * ca.sqrt(fz**2 + self.cone_eps**2)
-                den = ca.sqrt(speed**2 + ((tire.cx_N * slip_x) ** 2 + (tire.cy_N_per_rad * slip_y) ** 2) / fmax**2)
-            else:
-                den = speed
+            fmax = tire.mu * ca.sqrt(fz**2 + self.cone_eps**2) if self.tire_model == "saturating" else None
+            res_x, res_y = tire_residuals(tire, fx, fy, ca.dot(ex, vel), ca.dot(ey, vel), w[i], r, fmax)
             # Eqs. (38)/(40), with Baumgarte drift correction towards the planned height
             eq += [ca.dot(normal, vel) - vz_ref[i]
                    + (ca.dot(normal, centres[:, i]) - z_ref[i]) / self.height_time_constant,
                    wheel_dynamics_residual(P, torque[i], acc[i], fx),    # Eq. (6)
-                   # Eq. (7) times its denominator (see the module docstring)
-                   fx * den - tire.cx_N * slip_x, fy * den - tire.cy_N_per_rad * slip_y,
+                   res_x, res_y,                                         # Eq. (7)
                    lam[0, i], lam[1, i], lam[2, i]]                      # Eq. (39)
             ineq.append(tire.mu * fz - ca.sqrt(fx**2 + fy**2 + self.cone_eps**2))  # Eq. (37)
         lim = P.torque_limit

@@ -33,11 +33,9 @@ import numpy as np  # noqa: E402
 from stable_baselines3 import PPO, SAC  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize  # noqa: E402
 
-import legowheel_gym  # noqa: E402,F401
+from legowheel_gym import TASK_IDS, standard_control_freq  # noqa: E402
 from mpc_expert.expert import MPCExpert  # noqa: E402
 
-TASKS = {"flat": "LegoWheel-Flat-v0", "slope": "LegoWheel-Slope-v0",
-         "trench": "LegoWheel-Trench-v0", "stairs": "LegoWheel-Stairs-v0"}
 
 
 def statistics_for(model_path: Path) -> Path | None:
@@ -152,7 +150,7 @@ def run_episode(env: gym.Env, policy, seed: int) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--tasks", nargs="+", choices=sorted(TASKS), default=["trench", "stairs"])
+    parser.add_argument("--tasks", nargs="+", choices=sorted(TASK_IDS), default=["trench", "stairs"])
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--seed-offset", type=int, default=10_000,
                         help="evaluate on seeds offset..offset+N-1, away from training seeds (0, 1, ...)")
@@ -176,13 +174,13 @@ def main() -> None:
     if not policies:
         parser.error("give at least one of --expert, --rl, --distilled")
 
-    kwargs = {"control_mode": args.control_mode, "control_freq": 500 if args.control_mode == "torque" else 50}
+    kwargs = {"control_mode": args.control_mode, "control_freq": standard_control_freq(args.control_mode)}
     if args.episode_seconds:
         kwargs["episode_duration_s"] = args.episode_seconds
     kwargs.update(args.env_kwargs)
     results: dict[str, dict[str, list]] = {}
     for task in args.tasks:
-        env = gym.make(TASKS[task], **kwargs)
+        env = gym.make(TASK_IDS[task], **kwargs)
         results[task] = {}
         for name, policy in policies.items():
             if not policy.bind(env):

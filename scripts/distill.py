@@ -22,16 +22,14 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import torch  # noqa: E402
 
-import legowheel_gym  # noqa: E402,F401
+from legowheel_gym import TASK_IDS, standard_control_freq  # noqa: E402
 from mpc_expert.distill import behaviour_cloning, collect, dagger  # noqa: E402
 
-TASKS = {"flat": "LegoWheel-Flat-v0", "slope": "LegoWheel-Slope-v0",
-         "trench": "LegoWheel-Trench-v0", "stairs": "LegoWheel-Stairs-v0"}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--task", choices=sorted(TASKS), default="flat")
+    parser.add_argument("--task", choices=sorted(TASK_IDS), default="flat")
     parser.add_argument("--episodes", type=int, default=16)
     parser.add_argument("--dagger-iters", type=int, default=3)
     parser.add_argument("--dagger-episodes", type=int, default=4)
@@ -50,14 +48,14 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps({k: str(v) for k, v in vars(args).items()}, indent=2))
     torch.set_num_threads(1)
-    env_kwargs = {"control_mode": args.control_mode, "control_freq": 500 if args.control_mode == "torque" else 50}
+    env_kwargs = {"control_mode": args.control_mode, "control_freq": standard_control_freq(args.control_mode)}
     if args.episode_seconds:
         env_kwargs["episode_duration_s"] = args.episode_seconds
     env_kwargs.update(args.env_kwargs)
 
     start = time.perf_counter()
     seeds = list(range(args.seed, args.seed + args.episodes))
-    data = collect(TASKS[args.task], env_kwargs, seeds, workers=args.workers, backend=args.backend)
+    data = collect(TASK_IDS[args.task], env_kwargs, seeds, workers=args.workers, backend=args.backend)
     data.save(out / "dataset_expert.npz")
     print(f"expert: {data.num_episodes} episodes, {len(data)} transitions in {time.perf_counter() - start:.0f} s")
     if args.dagger_iters > 0:

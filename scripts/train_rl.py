@@ -36,10 +36,8 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Check
 from stable_baselines3.common.monitor import Monitor  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize  # noqa: E402
 
-import legowheel_gym  # noqa: E402,F401
+from legowheel_gym import TASK_IDS, standard_control_freq  # noqa: E402
 
-TASKS = {"flat": "LegoWheel-Flat-v0", "slope": "LegoWheel-Slope-v0",
-         "trench": "LegoWheel-Trench-v0", "stairs": "LegoWheel-Stairs-v0"}
 ALGOS = {"ppo": PPO, "sac": SAC}
 
 
@@ -69,8 +67,8 @@ def parse_args() -> Args:
         else:
             parser.add_argument(flag, type=type(f.default), default=f.default)
     args = Args(**vars(parser.parse_args()))
-    if args.task not in TASKS:
-        parser.error(f"--task must be one of {sorted(TASKS)}")
+    if args.task not in TASK_IDS:
+        parser.error(f"--task must be one of {sorted(TASK_IDS)}")
     if args.algo not in ALGOS:
         parser.error(f"--algo must be one of {sorted(ALGOS)}")
     args.out = args.out or f"runs/rl/{args.task}_{args.algo}_s{args.seed}"
@@ -93,7 +91,7 @@ class SaveStatistics(BaseCallback):
 
 
 def make_env(env_id: str, control_mode: str, seed: int):
-    freq = 500 if control_mode == "torque" else 50  # torque mode at the paper's WBC rate
+    freq = standard_control_freq(control_mode)
 
     def thunk():
         env = Monitor(gym.make(env_id, control_mode=control_mode, control_freq=freq))
@@ -104,7 +102,7 @@ def make_env(env_id: str, control_mode: str, seed: int):
 
 
 def vec_env(args: Args, n: int, seed: int):
-    thunks = [make_env(TASKS[args.task], args.control_mode, seed + i) for i in range(n)]
+    thunks = [make_env(TASK_IDS[args.task], args.control_mode, seed + i) for i in range(n)]
     return SubprocVecEnv(thunks) if n > 1 else DummyVecEnv(thunks)
 
 

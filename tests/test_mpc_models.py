@@ -21,7 +21,7 @@ TRUNK = MODEL.body("trunk").id
 
 
 def zyx(R):
-    return np.array([np.arctan2(R[2, 1], R[2, 2]), -np.arcsin(R[2, 0]), np.arctan2(R[1, 0], R[0, 0])])
+    return np.array(robot.euler_zyx(R))
 
 
 def random_states(n, seed=0):
@@ -102,3 +102,20 @@ def test_skid_steer_eq8_inverts_eq22():
     s = np.full(4, 0.05)
     vx, _, wz = skid_steer_velocity(w, s, r, PARAMS.track_width)
     assert (10.0 * r - vx) / vx == pytest.approx(0.05) and wz == pytest.approx(0.0)
+
+
+def test_mpc_tire_matches_the_simulators_steady_state():
+    from legowheel_gym.tire import TireParams, tire_step
+    from mpc_expert.models.tire import tire_residuals
+
+    p = TireParams()
+    r = PARAMS.wheel_radius
+    for vx, slip, vy in ((1.0, 0.01, 0.0), (2.0, -0.02, 0.03), (1.5, 0.0, -0.02)):
+        w = vx * (1 + slip) / r  # the simulator's slip: (w r - V) / V
+        s = a = 0.0
+        for _ in range(5000):
+            fx, fy, s, a = tire_step(vx, vx - w * r, vy, 60.0, s, a, p, 0.002)
+        res = [float(v) for v in tire_residuals(p, fx, fy, vx, vy, w, r)]
+        # the MPC smooths |V| to sqrt(V^2 + 0.1^2): equal to the simulator up to (0.1/V)^2
+        scale = p.cx_N * max(abs(slip), abs(vy)) * vx
+        assert abs(res[0]) < 0.01 * scale and abs(res[1]) < 0.01 * scale

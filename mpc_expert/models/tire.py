@@ -13,7 +13,7 @@ import casadi as ca
 
 from legowheel_gym.tire import TireParams
 
-__all__ = ["tire_speed", "slip", "tire_forces"]
+__all__ = ["tire_speed", "tire_residuals"]
 
 
 def tire_speed(params: TireParams, v_forward):
@@ -21,13 +21,17 @@ def tire_speed(params: TireParams, v_forward):
     return ca.sqrt(v_forward**2 + params.low_speed_m_s**2)
 
 
-def slip(params: TireParams, v_forward, v_lateral, wheel_speed, radius):
-    """Regularised slip ratio ``s`` and slip angle ``alpha`` (Eq. 7's arguments)."""
-    speed = tire_speed(params, v_forward)
-    return (wheel_speed * radius - v_forward) / speed, -v_lateral / speed
+def tire_residuals(params: TireParams, fx, fy, v_forward, v_lateral, wheel_speed, radius, fmax=None):
+    """Eq. (7) as two equality residuals, multiplied through by the slip denominator (N m/s).
 
-
-def tire_forces(params: TireParams, v_forward, v_lateral, wheel_speed, radius):
-    """Eq. (7): longitudinal and lateral tire force in the wheel heading frame, N."""
-    s, alpha = slip(params, v_forward, v_lateral, wheel_speed, radius)
-    return params.cx_N * s, params.cy_N_per_rad * alpha
+    ``F_x sqrt(V^2 + v_low^2) = C_x (w r - V_x)`` and ``F_y sqrt(...) = -C_y V_y``, i.e.
+    ``F_x = C_x s``, ``F_y = C_y alpha`` with the smoothed slips. With ``fmax`` (``mu F_z``) the
+    combined force saturates along the slip direction: the denominator gains
+    ``|C v_slip|^2 / fmax^2`` and ``F = C s / sqrt(1 + |C s|^2 / fmax^2)``.
+    """
+    slip_x, slip_y = wheel_speed * radius - v_forward, -v_lateral  # slip velocities
+    den2 = tire_speed(params, v_forward) ** 2
+    if fmax is not None:
+        den2 = den2 + ((params.cx_N * slip_x) ** 2 + (params.cy_N_per_rad * slip_y) ** 2) / fmax**2
+    den = ca.sqrt(den2)
+    return fx * den - params.cx_N * slip_x, fy * den - params.cy_N_per_rad * slip_y
