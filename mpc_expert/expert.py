@@ -15,14 +15,29 @@ MPC runs every fifth step), and returns actions in the environment's action mode
 At control rates below 500 Hz the WBC runs once per step and its torques are held for the
 step (zero-order hold): the feedback bandwidth drops with the rate (see ``degraded``).
 
-Commands: on ``LegoWheel-Flat-v0`` the environment's own command; on the goal tasks, velocity
-mode towards the goal at the task's target speed (trajectory mode is the next issue).
+Modes (``mode="auto"`` picks by terrain):
+
+* ``"velocity"`` (flat, slope): on ``LegoWheel-Flat-v0`` the environment's own command; on the
+  goal tasks, velocity mode towards the goal at the task's target speed.
+* ``"trajectory"`` (trench, stairs): at construction the planner (:mod:`mpc_expert.planner`)
+  plans the crossing of the environment's terrain (cached by terrain parameters; a terrain it
+  cannot handle raises :class:`~mpc_expert.planner.PlanInfeasible` with the reason). Each
+  episode: velocity mode at the plan's speed, heading aligned with +x, until the front wheels
+  reach the plan's start; then the MPC tracks the plan (its states, inputs, mode schedule and
+  wheel heights replace Eqs. 19-22) and the WBC steps the swinging wheels along the planned
+  paths; when the plan ends, velocity mode towards the goal. ``phase`` says which part runs.
+  With ``mode="trajectory"`` an infeasible plan raises; with ``"auto"`` it warns, keeps the
+  reason in ``plan_error`` and drives in velocity mode (the plan is never executed). In this
+  mode the WBC tracks the offline plan's pose, posture and wheel paths, the MPC supplies the
+  contact forces and wheel torques (tracking the MPC's own predicted pose instead let the
+  trunk pitch 0.2-0.4 rad nose-down while the legs reconfigured).
 """
 
 from __future__ import annotations
 
 import math
 import time
+import warnings
 from typing import Any
 
 import numpy as np
@@ -30,7 +45,9 @@ import numpy as np
 from legowheel_gym.base import LegoWheelEnv
 from mpc_expert.modes import ModeSchedule
 from mpc_expert.mpc import LegoWheelMPC, state_from_mujoco
+from mpc_expert.planner import PlanInfeasible, PlanOptions, PlanReference, plan_for_terrain
 from mpc_expert.problem import LegoWheelOCP
+from mpc_expert.reference import VelocityReference
 from mpc_expert.wbc import WbcTarget, WholeBodyController
 
 __all__ = ["MPCExpert"]
@@ -44,11 +61,14 @@ class MPCExpert:
         mpc_rate: MPC calls per second of simulated time (paper: 100).
         schedule: contact-mode schedule (default all-stance driving).
         heading_gain: yaw-rate command per rad of bearing error on the goal tasks.
+        mode: ``"auto"``, ``"velocity"`` or ``"trajectory"`` (see the module docstring).
+        plan_options: planner settings for trajectory mode (default: the task's target speed).
     """
 
     def __init__(self, env: Any, mpc_rate: float = 100.0, schedule: ModeSchedule | None = None,
                  heading_gain: float = 1.0, ocp: LegoWheelOCP | None = None,
-                 measured_lateral_force: bool = False) -> None:
+                 measured_lateral_force: bool = False, mode: str = "auto",
+                 plan_options: PlanOptions | None = None) -> None:
         u: LegoWheelEnv = env.unwrapped
         if not isinstance(u, LegoWheelEnv):
             raise TypeError(f"MPCExpert needs a LegoWheel environment, got {type(u).__name__}")
@@ -62,21 +82,72 @@ class MPCExpert:
         self.mpc_period = 1.0 / mpc_rate
         self.heading_gain = heading_gain
         self.measured_lateral_force = measured_lateral_force
+        self.track_plan_in_wbc = True
         self.degraded = u.control_mode == "torque" and u.control_freq < 500
         self.mpc_rate_effective = min(mpc_rate, u.control_freq)
         self.timing = {"mpc_s": [], "wbc_s": []}
+        auto = mode == "auto"
+        if auto:
+            mode = "trajectory" if u.terrain.name in ("trench", "stairs") else "velocity"
+        if mode not in ("velocity", "trajectory"):
+            raise ValueError(f"mode must be 'auto', 'velocity' or 'trajectory', got {mode!r}")
+        self.mode = mode
+        self.plan = None
+        self.plan_error: str | None = None
+        if mode == "trajectory":
+            if plan_options is None:
+                plan_options = PlanOptions(speed=float(getattr(u, "target_speed", PlanOptions.speed)))
+            self.plan_options = plan_options
+            try:
+                self.plan = plan_for_terrain(u.terrain, plan_options)  # checked before it is ever tracked
+            except PlanInfeasible as err:
+                if not auto:
+                    raise
+                # auto mode: say so loudly and drive in velocity mode; the plan is never executed
+                self.plan_error = str(err)
+                warnings.warn(f"MPCExpert: no feasible plan for {u.terrain!r}: {err}; using velocity mode",
+                              stacklevel=2)
+                self.mode = "velocity"
+        self._user_schedule = self.mpc.schedule
+        self._velocity_reference = self.mpc.reference
         self.reset()
 
     def reset(self) -> None:
         """Forget the plan and the warm start (call at every episode start)."""
         self.mpc.reset()
+        self.mpc.reference = self._velocity_reference
+        self.mpc.schedule = self._user_schedule
         self._next_mpc = -1.0
         self._plan_t = 0.0
         self._ground = None
+        self._plan_ref: PlanReference | None = None
+        self.phase = "approach" if self.mode == "trajectory" else "velocity"
+
+    def _update_phase(self, t: float) -> None:
+        """Trajectory mode: hand over to the plan at its start point, back to velocity mode after."""
+        u = self.env
+        if self.phase == "approach":
+            front_x = float(u.wheel_positions()[:2, 0].mean())
+            if front_x >= self.plan.start_front_x:
+                # re-plan for the heading actually reached (cached per 5 mrad): the edges run along
+                # y, so with a yaw each wheel meets them at its own distance
+                self.plan = plan_for_terrain(u.terrain, self.plan_options, yaw=float(u.roll_pitch_yaw()[2]))
+                t0 = t - (front_x - self.plan.start_front_x) / max(self.plan.options.speed, 1e-3)
+                com_y = float(u.data.subtree_com[u.trunk_id][1])
+                self._plan_ref = PlanReference(self.plan, t0, y_offset=com_y - float(self.plan.x_ref[0, 7]))
+                self.mpc.reference = self._plan_ref
+                self.mpc.schedule = self._plan_ref.schedule()
+                self.phase = "plan"
+        elif self.phase == "plan" and t >= self._plan_ref.t_end:
+            self.mpc.reference = self._velocity_reference
+            self.mpc.schedule = ModeSchedule.stance()
+            self.phase = "velocity"
 
     # -- command -----------------------------------------------------------------------------
     def _command(self) -> tuple[float, float]:
         u = self.env
+        if self.phase == "approach":  # drive straight at the plan's speed, heading along +x
+            return float(self.plan.options.speed), float(-self.heading_gain * u.roll_pitch_yaw()[2])
         cmd = u.command_vector()
         if cmd.size == 2:
             return float(cmd[0]), float(cmd[1])
@@ -90,9 +161,12 @@ class MPCExpert:
         u = self.env
         m, d = u.model, u.data
         t = u._steps * u.dt
+        if self.mode == "trajectory":
+            self._update_phase(t)
         if t >= self._next_mpc - 1e-9:
             start = time.perf_counter()
-            self.mpc.set_command(*self._command())
+            if isinstance(self.mpc.reference, VelocityReference):
+                self.mpc.set_command(*self._command())
             x = state_from_mujoco(m, d)
             self.mpc.solve(x, t)
             self._plan_t = t
@@ -105,6 +179,9 @@ class MPCExpert:
         xs = plan.state_at(tp)
         us = plan.input_at(tp)
         start = time.perf_counter()
+        if self.phase == "plan" and self.track_plan_in_wbc:
+            # the WBC tracks the offline plan's pose and posture; the MPC supplies forces and torques
+            xs = self._plan_ref(np.array([tp]), xs, None)[0][0]
         target = self._wbc_target(xs, us, tp)
         q, v = self.wbc.robot.from_mujoco(m, d)
         tau = self.wbc.compute(q, v, target, u.tire_params.mu)
@@ -137,13 +214,19 @@ class MPCExpert:
         if self._ground is None:
             self._ground = float(np.min(u.wheel_positions()[:, 2])) - P.wheel_radius
         sched = self.mpc.schedule
-        swing_z = np.array([self._ground + P.wheel_radius + sched.swing_height(t, i) for i in range(4)])
-        swing_vz = np.array([sched.swing_velocity(t, i) for i in range(4)])
+        swing_x = swing_vx = None
+        if self.phase == "plan":  # the planned wheel paths (world)
+            pos, vel = self._plan_ref.wheels_at(t)
+            swing_x, swing_vx, swing_z, swing_vz = pos[0], vel[0], pos[2], vel[2]
+        else:
+            swing_z = np.array([self._ground + P.wheel_radius + sched.swing_height(t, i) for i in range(4)])
+            swing_vz = np.array([sched.swing_velocity(t, i) for i in range(4)])
         return WbcTarget(
             base_pos=xs[6:9] - com_offset, base_vel=xs[0:3], base_acc=base_acc,
             base_rpy=xs[9:12], base_omega=xs[3:6], base_omega_dot=np.zeros(3),
             q=xs[12:20], qd=us[12:20], wheel_speed=xs[20:24], wheel_acc=us[20:24],
             forces=lam, wheel_torque=us[24:28], stance=stance, swing_z=swing_z, swing_vz=swing_vz,
+            swing_x=swing_x, swing_vx=swing_vx,
             lateral_force=u.tires.fy if self.measured_lateral_force else None,
             contact_normals=u.tires.contact_normal)
 

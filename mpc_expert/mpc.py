@@ -113,7 +113,7 @@ class LegoWheelMPC:
         if not self.solver.has_solution:
             iterations = max(iterations, cold_start_iterations)
         normal = None
-        if self.ground == "plane":
+        if self.ground == "plane" and not hasattr(self.reference, "wheel_heights"):
             normal, plane = self.estimate_ground_plane(x)
             if hasattr(self.reference, "ground_plane"):
                 self.reference.ground_plane = plane

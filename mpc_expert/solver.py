@@ -221,7 +221,10 @@ class SqpSolver:
         xr, ur_full = reference(times, x0, schedule)
         ur = ur_full[:N]
         stance = schedule.flags_array(times[:N])
-        vz_ref = self.wheel_height_reference(times[:N], x0, schedule, ground_height, ground_normal)
+        if hasattr(reference, "wheel_heights"):  # trajectory mode: the plan's wheel heights
+            vz_ref = reference.wheel_heights(times[:N], ocp.dt)
+        else:
+            vz_ref = self.wheel_height_reference(times[:N], x0, schedule, ground_height, ground_normal)
         rows = [ocp.active_rows(s, first_node=(k == 0)) for k, s in enumerate(stance)]
         eq_mask = np.zeros((ocp.n_eq_leg * 4, N))
         for k, r in enumerate(rows):

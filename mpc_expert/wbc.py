@@ -13,7 +13,8 @@ for a wheel in the air, ``f = 0``; friction pyramids in the wheel heading frame
 ``|f_x|, |f_y| <= mu f_z``, ``f_z >= 0``; torque limits ``|tau| <= 33.5 N m``.
 
 Weighted tasks (least squares, weights in :class:`WbcWeights`): base linear and angular
-acceleration from the MPC plan with PD feedback (1), swing-wheel vertical tracking (100),
+acceleration from the MPC plan with PD feedback (1), swing-wheel vertical (and in trajectory mode forward) tracking (100), in trajectory mode
+the planned x of the rolling wheels (10),
 leg joint tracking (0.01: a regulariser; with weight 1 it overrode the base task and the trunk
 sank 10 cm while accelerating to 1 m/s), wheel speed tracking (1), contact forces towards the
 MPC's (0.01), torque regularisation (1e-4). Weighted rather than hierarchical: one QP per tick, as in
@@ -54,6 +55,9 @@ class WbcWeights:
     kd_wheel: float = 20.0
     kp_swing: float = 400.0
     kd_swing: float = 40.0
+    stance_x: float = 1.0
+    kp_stance_x: float = 100.0
+    kd_stance_x: float = 20.0
 
 
 @dataclass
@@ -69,6 +73,9 @@ class WbcTarget:
         wheel_torque: desired wheel torques (4).
         stance: contact flags (4 bools).
         swing_z, swing_vz: desired wheel-centre height and vertical speed of swing legs (4).
+        swing_x, swing_vx: desired wheel-centre x (world) and its speed, or None (velocity mode:
+            only swing heights are tracked). In trajectory mode: the planned paths; swinging
+            wheels track them with the swing weight, rolling ones with ``stance_x``.
         contact_normals: (4, 3) unit contact normals (world) of the wheels, or None for
             vertical ones (flat ground). The contact rows and friction pyramids use them.
         lateral_force: the tire's current lateral force per wheel (N, heading frame), or None.
@@ -93,6 +100,8 @@ class WbcTarget:
     swing_vz: np.ndarray
     lateral_force: np.ndarray | None = None
     contact_normals: np.ndarray | None = None
+    swing_x: np.ndarray | None = None
+    swing_vx: np.ndarray | None = None
 
 
 def _rpy_matrix(rpy: np.ndarray) -> np.ndarray:
@@ -301,6 +310,19 @@ class WholeBodyController:
         for k, dof in enumerate(self.robot.wheel_v):
             Jw[k, dof] = 1.0
         task(Jw, t.wheel_acc + w.kd_wheel * (t.wheel_speed - v[self.robot.wheel_v]), w.wheels)
+        # trajectory mode: wheel centres in contact roll to their planned x (the plan's stops
+        # and wheelbase changes; nothing else holds a rolling wheel to a place)
+        if t.swing_x is not None:
+            for i in range(4):
+                if t.stance[i]:
+                    fid = self.robot.wheel_frames[i]
+                    x = rd.oMf[fid].translation[0]
+                    Jx = pin.getFrameJacobian(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)[0]
+                    dJx = pin.getFrameJacobianTimeVariation(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)[0]
+                    row = np.zeros((1, n))
+                    row[0, iq] = Jx
+                    ax = w.kp_stance_x * (t.swing_x[i] - x) + w.kd_stance_x * (t.swing_vx[i] - Jx @ v)
+                    task(row, np.array([ax - dJx @ v]), w.stance_x)
         # swing wheels: vertical tracking of the wheel centre
         for i in range(4):
             if not t.stance[i]:
@@ -312,6 +334,14 @@ class WholeBodyController:
                 row[0, iq] = J
                 az = w.kp_swing * (t.swing_z[i] - z) + w.kd_swing * (t.swing_vz[i] - J @ v)
                 task(row, np.array([az - dJ @ v]), w.swing)
+                if t.swing_x is not None:
+                    x = rd.oMf[fid].translation[0]
+                    Jx = pin.getFrameJacobian(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)[0]
+                    dJx = pin.getFrameJacobianTimeVariation(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)[0]
+                    row = np.zeros((1, n))
+                    row[0, iq] = Jx
+                    ax = w.kp_swing * (t.swing_x[i] - x) + w.kd_swing * (t.swing_vx[i] - Jx @ v)
+                    task(row, np.array([ax - dJx @ v]), w.swing)
         # contact forces and torques
         Jf = np.zeros((12, n))
         Jf[:, if_] = np.eye(12)

@@ -1,0 +1,632 @@
+"""Trajectory mode: offline plans over trench and stairs (paper Sections 3.3-3.4, Figs. 5 and 7).
+
+The planner reads the terrain through the same exact height function the environment uses
+(``terrain.height(x, y)``), along the driving direction (+x). It works in two stages:
+
+1. **Contact schedule and wheel paths (heuristic, kinematic).** The height profile is cut into
+   flat segments at its jumps. A wheel can stand on a segment between margins (``edge_margin_m``
+   from a drop, a wheel radius more from a rise); a segment too short for that (the trench
+   floor) is no foothold. The vehicle drives in stance (trapezoidal speed profile, every wheel
+   rolling) until some wheel reaches the end of its foothold; there it stops and lifts the
+   blocked wheels one at a time (front before hind, left before right) to the start of their
+   next foothold: a swing of ``swing_time_s`` (apex ``clearance_m`` above the higher side), after
+   a preparation in which the body is lowered to ``step_hip_height_m`` (a lower hip gives a
+   longer reach: the paper's "lowered its CoM during the step-preparation phase") and shifted
+   ``com_shift_m`` away from the lifting leg, so the CoM sits inside the three-wheel support.
+   After each block the body rises back while driving on.
+2. **Full state.** At every plan node the trunk pose follows from the wheels (x at the mean of
+   the wheel positions less the hip offsets, pitch from the front/rear height difference, z a
+   hip height above the wheels); leg angles by planar two-link inverse kinematics; CoM position
+   and velocity, Euler rates, joint and wheel speeds by the models of the MPC
+   (:mod:`mpc_expert.models`); contact forces share the weight among the stance wheels. This is
+   the full-state reference ``x_ref(t)``, ``u_ref(t)`` with the mode schedule and each wheel's
+   planned centre height, which the MPC tracks (Eqs. 19-21 replaced by the plan).
+
+**Feasibility.** :meth:`TerrainPlan.check` (run by :func:`plan_for_terrain`) checks every node:
+leg reach and joint limits, stance wheels on their footholds, swing wheels clear of the
+terrain (sphere against the height profile), the trunk box clear of the terrain, the CoM inside
+the support polygon of the stance wheels. A terrain the plan cannot handle raises
+:class:`PlanInfeasible` with the first violated check, the leg and the time.
+
+Plans are cached by terrain parameters and options (:func:`plan_for_terrain`), so repeated
+episodes on the same terrain do not re-plan.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+from dataclasses import asdict, dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from mpc_expert.models.kinematics import com_base
+from mpc_expert.modes import ModeSchedule, SwingProfile, mode_number
+from mpc_expert.params import VehicleParams, vehicle_params
+from mpc_expert.problem import NU, NX
+from mpc_expert.reference import input_reference
+
+__all__ = ["PlanOptions", "PlanInfeasible", "Foothold", "TerrainPlan", "PlanReference", "footholds",
+           "plan_crossing", "plan_for_terrain"]
+
+_FRONT = (0, 1)
+_TRUNK_HALF = (0.22, 0.12, 0.05)  # trunk box half-sizes (assets/legowheel.xml)
+
+
+class PlanInfeasible(ValueError):
+    """The planner cannot produce a feasible plan for this terrain; the message says why."""
+
+
+@dataclass(frozen=True)
+class PlanOptions:
+    """Settings of the trench/stairs planner (SI units).
+
+    Attributes:
+        speed: driving speed between stops (the task's target speed).
+        accel: acceleration and deceleration of the drive phases.
+        lead_in_m: the plan starts at ``speed`` with the front wheels this far before the first stop.
+        edge_margin_m: closest a stance wheel centre comes to an edge it must not roll over.
+        landing_extra_m: a swing lands this far past the start of the next foothold.
+        swing_time_s, prep_time_s, settle_time_s: per swing: its duration, the body preparation
+            before it and the pause after touch-down.
+        clearance_m: swing apex above the higher side of the edge.
+        nominal_hip_height_m: hip above wheel centre while driving (standing posture 0.2476).
+        step_hip_height_m: hip above wheel centre while stepping (lowered for reach).
+        crouch_m: while a pair steps, the other pair stands this much nearer to it than nominal
+            (the CoM then lies further inside the three-wheel support).
+        swing_x_window: the part of the swing (phase 0..1) in which the wheel moves forward
+            (it rises over 0..0.35 and comes down over 0.65..1).
+        swing_back_fraction: a stepping wheel starts this fraction of its step behind its hip
+            (front pair, rear pair: the CoM shift moves the hips back for a front step, ahead for a rear one).
+        max_wheelbase_change_m: how far the other pair's stop may move to fit its foothold.
+        com_shift_fraction: before a swing the CoM moves this fraction of the way from the
+            wheels' mean x to the mean x of the three that stay (front pair, rear pair).
+        pitch_fraction: trunk pitch as a fraction of the front/rear foothold slope.
+        dt: node spacing of the plan (s).
+        max_reach_fraction: longest hip-wheel distance allowed, as a fraction of thigh + shank.
+        min_support_margin_m: least distance of the CoM inside the support polygon.
+        min_clearance_m: least swing and trunk clearance above the terrain.
+    """
+
+    speed: float = 0.3
+    accel: float = 0.4
+    lead_in_m: float = 0.3
+    edge_margin_m: float = 0.02
+    landing_extra_m: float = 0.005
+    swing_time_s: float = 0.8
+    prep_time_s: float = 0.5
+    settle_time_s: float = 0.4
+    clearance_m: float = 0.04
+    nominal_hip_height_m: float = 0.2476
+    step_hip_height_m: float = 0.19
+    crouch_m: float = 0.08
+    swing_back_fraction: tuple = (0.3, 0.0)
+    swing_x_window: tuple = (0.15, 0.8)
+    max_wheelbase_change_m: float = 0.1
+    com_shift_fraction: tuple = (0.6, 0.8)
+    pitch_fraction: float = 1.0
+    dt: float = 0.02
+    max_reach_fraction: float = 0.97
+    min_support_margin_m: float = 0.005
+    min_clearance_m: float = 0.01
+
+    def __post_init__(self) -> None:
+        for name in ("speed", "accel", "swing_time_s", "dt", "nominal_hip_height_m", "step_hip_height_m"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"PlanOptions.{name} must be > 0, got {getattr(self, name)!r}")
+
+
+@dataclass(frozen=True)
+class Foothold:
+    """A flat stretch ``[x0, x1]`` of the profile at ``height`` where a wheel centre may stand."""
+
+    x0: float
+    x1: float
+    height: float
+
+
+def footholds(terrain, params: VehicleParams, options: PlanOptions, x_start: float, x_end: float,
+              resolution: float = 0.001, jump: float = 0.005) -> list[Foothold]:
+    """The footholds along the centre line between ``x_start`` and ``x_end`` (see the module
+    docstring); segments too short to stand on are left out."""
+    xs = np.arange(x_start, x_end + resolution, resolution)
+    h = np.asarray(terrain.height(xs, np.zeros_like(xs)), dtype=float)
+    cuts = np.flatnonzero(np.abs(np.diff(h)) > jump) + 1
+    bounds = [0, *cuts.tolist(), len(xs)]
+    segs = [(xs[a], xs[b - 1], float(np.median(h[a:b]))) for a, b in zip(bounds, bounds[1:])]
+    r, m = params.wheel_radius, options.edge_margin_m
+    out = []
+    for k, (a, b, z) in enumerate(segs):
+        # a drop behind or ahead: the contact point (under the centre) must stay on the segment;
+        # a rise: the sphere must also stay clear of the riser face
+        lo = a if k == 0 else a + (m if segs[k - 1][2] < z else r + m)
+        hi = b if k == len(segs) - 1 else b - (m if segs[k + 1][2] < z else r + m)
+        if hi - lo > 1e-3:
+            out.append(Foothold(float(lo), float(hi), z))
+    return out
+
+
+def _smooth(s):
+    s = np.clip(s, 0.0, 1.0)
+    return s * s * (3 - 2 * s)
+
+
+def _leg_ik(dx: np.ndarray, dz: np.ndarray, l1: float, l2: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Planar IK: hip-to-wheel vector (dx, dz) in the trunk frame -> (hfe, kfe, distance).
+
+    ``wheel = -l1 sin(q1) - l2 sin(q1 + q2)``, ``z = -l1 cos(q1) - l2 cos(q1 + q2)``, knee bent
+    backwards (kfe < 0) as in the standing posture."""
+    d = np.hypot(dx, dz)
+    c2 = np.clip((d**2 - l1**2 - l2**2) / (2 * l1 * l2), -1.0, 1.0)
+    q2 = -np.arccos(c2)
+    # angle of the hip-wheel line from straight down, then the thigh angle
+    phi = np.arctan2(-dx, -dz)
+    beta = np.arctan2(l2 * np.sin(-q2), l1 + l2 * np.cos(q2))
+    q1 = phi + beta
+    return q1, q2, d
+
+
+@dataclass
+class TerrainPlan:
+    """A full-state plan over a terrain feature; see the module docstring.
+
+    Attributes:
+        times: node times (T,), from 0.
+        x_ref, u_ref: states (T, 24) and inputs (T, 28) in the MPC's layout (Eqs. 15-16).
+        stance: contact flags (T, 4).
+        wheels: planned wheel centres (T, 3, 4), world; ``wheel_vel`` their velocities.
+        schedule: the mode schedule (times from 0).
+        support_heights: terrain height under each wheel's foothold (T, 4).
+        terrain: the terrain's parameters; ``options``: the planner's; ``planning_time_s``.
+        checks: name -> worst value of each feasibility check (filled by :meth:`check`).
+    """
+
+    times: np.ndarray
+    x_ref: np.ndarray
+    u_ref: np.ndarray
+    stance: np.ndarray
+    wheels: np.ndarray
+    wheel_vel: np.ndarray
+    schedule: ModeSchedule
+    support_heights: np.ndarray
+    terrain: dict
+    options: PlanOptions
+    planning_time_s: float = 0.0
+    checks: dict = field(default_factory=dict)
+
+    @property
+    def duration(self) -> float:
+        return float(self.times[-1])
+
+    @property
+    def start_front_x(self) -> float:
+        """Mean x of the front wheel centres at the plan start (the hand-over point)."""
+        return float(self.wheels[0, 0, list(_FRONT)].mean())
+
+    def wheels_at(self, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+        """Planned wheel centres and velocities at time(s) ``t`` (plan time), (…, 3, 4)."""
+        t = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), self.times[0], self.times[-1])
+        k = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.times) - 2)
+        w = ((t - self.times[k]) / (self.times[k + 1] - self.times[k]))[:, None, None]
+        pos = self.wheels[k] * (1 - w) + self.wheels[k + 1] * w
+        vel = self.wheel_vel[k] * (1 - w) + self.wheel_vel[k + 1] * w
+        return pos, vel
+
+    # -- feasibility -------------------------------------------------------------------------
+    def check(self, terrain, params: VehicleParams) -> dict:
+        """Run the feasibility checks; raise :class:`PlanInfeasible` on the first failure."""
+        o = self.options
+        r = params.wheel_radius
+        l1 = float(np.linalg.norm(params.legs[0].knee))
+        l2 = float(np.linalg.norm(params.legs[0].wheel[[0, 2]]))
+        q = self.x_ref[:, 12:20]
+        lo, hi = params.joint_lower, params.joint_upper
+        checks = {}
+        # joint limits (IK clipped to reach shows up here and in the reach check)
+        margin = np.minimum(q - lo, hi - q)
+        k, j = np.unravel_index(np.argmin(margin), margin.shape)
+        checks["joint_limit_margin_rad"] = float(margin[k, j])
+        if margin[k, j] < 0:
+            raise PlanInfeasible(f"joint {j} ({'HFE' if j % 2 == 0 else 'KFE'} of leg {j // 2}) leaves its "
+                                 f"limits by {-margin[k, j]:.3f} rad at t = {self.times[k]:.2f} s")
+        reach = self._reach
+        kk, i = np.unravel_index(np.argmax(reach), reach.shape)
+        checks["max_reach_m"] = float(reach[kk, i])
+        if reach[kk, i] > o.max_reach_fraction * (l1 + l2):
+            raise PlanInfeasible(
+                f"leg {i} would have to reach {reach[kk, i]:.3f} m from its hip at t = {self.times[kk]:.2f} s; "
+                f"the leg reaches {o.max_reach_fraction * (l1 + l2):.3f} m ({o.max_reach_fraction:.0%} of "
+                f"thigh + shank): the terrain feature is beyond what the kinematics allow")
+        # stance wheels on their footholds, at foothold height
+        zs = self.wheels[:, 2, :]
+        hs = np.asarray(terrain.height(self.wheels[:, 0, :], self.wheels[:, 1, :]))
+        off = np.where(self.stance > 0, np.abs(hs - self.support_heights), 0.0)
+        checks["stance_off_foothold_m"] = float(off.max())
+        if off.max() > 1e-3:
+            kk, i = np.unravel_index(np.argmax(off), off.shape)
+            raise PlanInfeasible(f"stance wheel {i} is off its foothold at t = {self.times[kk]:.2f} s "
+                                 f"(terrain {hs[kk, i]:.3f} m, planned {self.support_heights[kk, i]:.3f} m)")
+        # swing wheels clear of the terrain (sphere vs the height profile with its risers): no
+        # penetration anywhere, and ``min_clearance_m`` while over the edge (off both footholds)
+        prof_x = np.arange(self.wheels[:, 0].min() - 0.3, self.wheels[:, 0].max() + 0.3, 0.002)
+        prof_z = np.asarray(terrain.height(prof_x, np.zeros_like(prof_x)))
+        clear = np.full(zs.shape, np.inf)
+        for i in range(4):
+            swing = np.flatnonzero(self.stance[:, i] == 0)
+            if not len(swing):
+                continue
+            wx, wz = self.wheels[swing, 0, i], zs[swing, i]
+            dxs = np.abs(prof_x[None, :] - wx[:, None])
+            dzs = np.maximum(wz[:, None] - prof_z[None, :], 0.0)
+            dist = np.where(dxs <= r + 0.05, np.hypot(dxs, dzs), np.inf).min(axis=1)
+            over_edge = np.abs(np.asarray(terrain.height(wx, 0 * wx)) - self.support_heights[swing, i]) > 1e-3
+            over_edge |= np.abs(wz - r - self.support_heights[swing, i]) > o.clearance_m / 2
+            need = np.where(over_edge, o.min_clearance_m, -1e-3)
+            clear[swing, i] = dist - r - need
+        checks["min_swing_clearance_m"] = float(clear.min()) if np.isfinite(clear).any() else float("inf")
+        if clear.min() < 0:
+            kk, i = np.unravel_index(np.argmin(clear), clear.shape)
+            raise PlanInfeasible(f"swing wheel {i} comes within {clear[kk, i] + o.min_clearance_m:.3f} m of the "
+                                 f"terrain at t = {self.times[kk]:.2f} s (needs {o.min_clearance_m} m)")
+        # trunk box bottom corners above the terrain
+        corners = self._trunk_corners
+        hz = np.asarray(terrain.height(corners[..., 0], corners[..., 1]))
+        tc = (corners[..., 2] - hz).min()
+        checks["min_trunk_clearance_m"] = float(tc)
+        if tc < o.min_clearance_m:
+            kk = int(np.argmin((corners[..., 2] - hz).min(axis=1)))
+            raise PlanInfeasible(f"the trunk comes within {tc:.3f} m of the terrain at t = {self.times[kk]:.2f} s")
+        # static support: CoM inside the polygon of the stance wheels
+        sm = self._support_margin()
+        checks["min_support_margin_m"] = float(sm.min())
+        if sm.min() < o.min_support_margin_m:
+            kk = int(np.argmin(sm))
+            raise PlanInfeasible(f"the CoM is {sm[kk]:.3f} m inside the support polygon at t = {self.times[kk]:.2f} s "
+                                 f"(stance {self.stance[kk].astype(int).tolist()}; needs {o.min_support_margin_m} m)")
+        self.checks = checks
+        return checks
+
+    def _support_margin(self) -> np.ndarray:
+        out = np.empty(len(self.times))
+        order = [0, 1, 3, 2]  # LF RF RH LH: the polygon's corners in order
+        for k in range(len(self.times)):
+            pts = [self.wheels[k, :2, i] for i in order if self.stance[k, i] > 0]
+            c = self.x_ref[k, 6:8]
+            if len(pts) < 3:
+                out[k] = -np.inf
+                continue
+            pts = np.array(pts)
+            signed = []
+            area = 0.0
+            for a, b in zip(pts, np.roll(pts, -1, axis=0)):
+                area += a[0] * b[1] - a[1] * b[0]
+            for a, b in zip(pts, np.roll(pts, -1, axis=0)):
+                e = b - a
+                n = np.array([e[1], -e[0]]) / np.linalg.norm(e)  # inward for a clockwise polygon
+                signed.append((c - a) @ n if area < 0 else -(c - a) @ n)
+            out[k] = min(signed)
+        return out
+
+
+def _trapezoid(distance: float, v0: float, vmax: float, accel: float, dt: float) -> np.ndarray:
+    """Positions (from 0) at spacing ``dt`` of a drive over ``distance`` starting at ``v0`` and
+    ending at rest: cruise at ``vmax``, brake at ``accel``."""
+    if distance <= 1e-6:
+        return np.zeros(1)
+    # time-optimal bang-cruise-bang profile, sampled by integrating
+    s, v, out = 0.0, v0, [0.0]
+    while s < distance - 1e-6:
+        brake = v * v / (2 * accel)
+        if distance - s <= brake + 1e-9:
+            v = max(v - accel * dt, 0.02)
+        else:
+            v = min(v + accel * dt, vmax)
+        s = min(s + v * dt, distance)
+        out.append(s)
+        if len(out) > 100000:
+            raise PlanInfeasible("drive phase does not terminate")
+    return np.array(out)
+
+
+def plan_crossing(terrain, params: VehicleParams | None = None, options: PlanOptions | None = None,
+                  x_goal: float | None = None, yaw: float = 0.0) -> TerrainPlan:
+    """Plan the crossing of ``terrain``'s feature along +x (no cache; see :func:`plan_for_terrain`).
+
+    The plan starts driving at ``options.speed`` along the heading ``yaw`` (rad; the edges run
+    along y, so with a yaw each wheel meets an edge at its own distance: the plan works in the
+    heading frame with per-wheel footholds), centred on y = 0, the front wheels ``lead_in_m``
+    before their first stop, and ends at rest with the rear wheels past ``x_goal`` (default the
+    feature end plus a wheelbase and 0.3 m).
+    """
+    start = time.perf_counter()
+    P = params or vehicle_params()
+    o = options or PlanOptions()
+    r = P.wheel_radius
+    if not abs(yaw) < 0.5:
+        raise PlanInfeasible(f"heading {yaw:.2f} rad is too far from the crossing direction (+x)")
+    hip_x = np.array([leg.hip[0] for leg in P.legs])
+    hip_y = np.array([leg.hip[1] + leg.wheel[1] for leg in P.legs])  # wheel-centre y in the trunk frame
+    wheelbase = float(hip_x[0] - hip_x[2])
+    x_feat = float(terrain.feature_end_x)
+    x_goal = x_feat + wheelbase + 0.3 if x_goal is None else float(x_goal)
+    base_holds = footholds(terrain, P, o, x_start=-5.0, x_end=x_goal + wheelbase + 0.05)
+    if len(base_holds) < 2:
+        raise PlanInfeasible("the terrain has no edge to step over: trajectory mode is for trench and stairs")
+    # heading-frame coordinate s of a world line x = X for the wheel at lateral offset l
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    to_s = lambda X, i: (X + hip_y[i] * sy) / cy  # noqa: E731
+    holds = [[Foothold(to_s(f.x0, i), to_s(f.x1, i), f.height) for f in base_holds] for i in range(4)]
+    last = len(base_holds) - 1
+    front0 = min(holds[0][0].x1, holds[1][0].x1) - o.lead_in_m
+    wx = np.array([front0, front0, front0 - wheelbase, front0 - wheelbase])
+    seg = [0, 0, 0, 0]
+    # node arrays: wheel s, wheel z, foothold height under each wheel, stance, CoM s target, hip height
+    W_x, W_z, G_z, ST, CX, HH = [], [], [], [], [], []
+    events: list[tuple[float, int]] = []
+    steps: list[float] = []
+    hip_h = o.nominal_hip_height_m
+    cx = float(wx.mean())
+
+    def push(wxk, wzk, gzk, st, cxk, hh):
+        W_x.append(np.array(wxk, dtype=float))
+        W_z.append(np.array(wzk, dtype=float))
+        G_z.append(np.array(gzk, dtype=float))
+        ST.append(np.array(st, dtype=float))
+        CX.append(float(cxk))
+        HH.append(float(hh))
+
+    def ground():
+        return np.array([holds[i][seg[i]].height for i in range(4)])
+
+    v_start = o.speed
+    all_stance = [1, 1, 1, 1]
+    while True:
+        if all(k == last for k in seg):  # on the goal foothold: drive on, back to the nominal posture
+            sg = to_s(x_goal, 2)
+            target, block = np.array([sg + wheelbase] * 2 + [sg] * 2), []
+        else:
+            # the stepping pair stops at its edges (each wheel at its own), ``swing_back_fraction``
+            # of the step behind the hips (the knees point backwards: reach is longer ahead of the
+            # hip than behind it); the other pair ``crouch_m`` nearer to it than nominal, clamped
+            # into its footholds (up to ``max_wheelbase_change_m``); front pair first
+            target = None
+            cands = []
+            if seg[0] < last and seg[0] == seg[1]:
+                cands.append(([0, 1], [2, 3], -1.0, o.swing_back_fraction[0]))
+            if seg[2] < min(seg[0], seg[1]) and seg[2] == seg[3]:
+                cands.append(([2, 3], [0, 1], 1.0, o.swing_back_fraction[1]))
+            for blk, oth, sign, back in cands:
+                tgt = np.zeros(4)
+                ok = True
+                for i, j in zip(blk, oth):
+                    edge = holds[i][seg[i]].x1
+                    d = holds[i][seg[i] + 1].x0 + o.landing_extra_m - edge
+                    want = edge + sign * (wheelbase + sign * back * d - o.crouch_m)
+                    h = holds[j][seg[j]]
+                    other = min(max(want, h.x0), h.x1)
+                    ok &= abs(other - want) <= o.max_wheelbase_change_m
+                    tgt[i], tgt[j] = edge, other
+                if ok and np.all(tgt >= wx - 1e-9):
+                    target, block = tgt, blk
+                    break
+            if target is None:
+                raise PlanInfeasible(
+                    f"no stop fits the footholds with the front wheels at s = {wx[0]:.3f} m and the rear at "
+                    f"{wx[2]:.3f} m: the terrain's spacing does not suit the vehicle's wheelbase")
+        travel = target - wx
+        prof = _trapezoid(float(travel.max()), v_start, o.speed, o.accel, o.dt)
+        prof = prof / max(prof[-1], 1e-9)
+        n = len(prof)
+        hh0, cx0 = hip_h, cx - float(wx.mean())
+        for k in range(1 if W_x else 0, n):
+            a = _smooth(k / max(n - 1, 1) * 2.0)  # posture back to nominal over the first half
+            hip_h = hh0 + (o.nominal_hip_height_m - hh0) * a
+            wxk = wx + travel * prof[k]
+            cx = float(wxk.mean()) + cx0 * (1 - a)
+            push(wxk, r + ground(), ground(), all_stance, cx, hip_h)
+        wx = target.copy()
+        v_start = 0.0
+        if not block:
+            break
+        for i in block:
+            nxt = seg[i] + 1
+            land = holds[i][nxt].x0 + o.landing_extra_m
+            if land > holds[i][nxt].x1:
+                raise PlanInfeasible(f"the foothold after s = {wx[i]:.3f} m is too short to land on")
+            # preparation: lower the body, move the CoM towards the centroid of the other three
+            others = [j for j in range(4) if j != i]
+            frac = o.com_shift_fraction[0 if i in _FRONT else 1]
+            cx_target = float(wx.mean() + frac * (wx[others].mean() - wx.mean()))
+            n_prep = max(int(round(o.prep_time_s / o.dt)), 1)
+            h0, c0 = hip_h, cx
+            for k in range(1, n_prep + 1):
+                a = _smooth(k / n_prep)
+                push(wx, r + ground(), ground(), all_stance, c0 + (cx_target - c0) * a,
+                     h0 + (o.step_hip_height_m - h0) * a)
+            hip_h, cx = o.step_hip_height_m, cx_target
+            # the swing: x smooth, z up to the apex and down (Eq. 40 generalised to a height change)
+            g0, g1 = holds[i][seg[i]].height, holds[i][nxt].height
+            z0, z1 = r + g0, r + g1
+            apex = max(z0, z1) + o.clearance_m
+            t_swing = (len(W_x) - 1) * o.dt  # the last node before the lift (s = 0)
+            n_sw = max(int(round(o.swing_time_s / o.dt)), 2)
+            st = [1, 1, 1, 1]
+            st[i] = 0
+            x_from = wx[i]
+            w0, w1 = o.swing_x_window
+            for k in range(1, n_sw + 1):
+                sk = k / n_sw
+                wxk = wx.copy()
+                wzk = r + ground()
+                gzk = ground()
+                wxk[i] = x_from + (land - x_from) * _smooth((sk - w0) / (w1 - w0))
+                if sk <= 0.5:
+                    wzk[i] = z0 + (apex - z0) * _smooth(sk / 0.35)
+                else:
+                    wzk[i] = apex + (z1 - apex) * _smooth((sk - 0.65) / 0.35)
+                gzk[i] = g0 + (g1 - g0) * _smooth(sk)
+                push(wxk, wzk, gzk, st if k < n_sw else all_stance, cx, hip_h)
+            events += [(t_swing, mode_number(st)), (t_swing + n_sw * o.dt, 15)]
+            steps.append(land - x_from)
+            wx[i] = land
+            seg[i] = nxt
+            n_settle = max(int(round(o.settle_time_s / o.dt)), 1)
+            for _ in range(n_settle):
+                push(wx, r + ground(), ground(), all_stance, cx, hip_h)
+
+    W_x, W_z, G_z, ST = (np.array(a) for a in (W_x, W_z, G_z, ST))
+    CX, HH = np.array(CX), np.array(HH)
+    T = len(W_x)
+    times = np.arange(T) * o.dt
+
+    # trunk pose from the wheels (no HAA: the wheel centres' y is fixed in the trunk frame)
+    front_g = G_z[:, list(_FRONT)].mean(axis=1)
+    rear_g = G_z[:, [2, 3]].mean(axis=1)
+    pitch = o.pitch_fraction * np.arctan2(rear_g - front_g, wheelbase)  # ZYX pitch > 0: nose down
+    cp, sp = np.cos(pitch), np.sin(pitch)
+    base_z = (G_z + r).mean(axis=1) + HH  # mean hip height above the wheel centres (mean hip x = 0)
+    l1 = float(np.linalg.norm(P.legs[0].knee))
+    l2 = float(np.linalg.norm(P.legs[0].wheel[[0, 2]]))
+    qs = ca.SX.sym("q", 8)
+    com_f = ca.Function("com", [qs], [com_base(P, qs)]).map(T)
+    base_x = CX.copy()
+    for _ in range(4):  # the base where the whole-body CoM is at its target x
+        q = np.zeros((T, 8))
+        reach = np.zeros((T, 4))
+        for i in range(4):
+            dxw = W_x[:, i] - base_x
+            dzw = W_z[:, i] - base_z
+            bx = cp * dxw - sp * dzw  # world offset base -> wheel centre, in the trunk frame
+            bz = sp * dxw + cp * dzw
+            q1, q2, d = _leg_ik(bx - hip_x[i], bz - P.legs[i].hip[2], l1, l2)
+            q[:, 2 * i], q[:, 2 * i + 1], reach[:, i] = q1, q2, d
+        c_b = np.array(com_f(q.T)).T  # (T, 3), trunk frame
+        com_x = base_x + cp * c_b[:, 0] + sp * c_b[:, 2]
+        base_x = base_x + (CX - com_x)
+    # CoM and the state vector, in the heading frame (s, l, z), then rotated into the world
+    rot = lambda s_, l_: (cy * s_ - sy * l_, sy * s_ + cy * l_)  # noqa: E731
+    com_s = base_x + cp * c_b[:, 0] + sp * c_b[:, 2]
+    com_z = base_z - sp * c_b[:, 0] + cp * c_b[:, 2]
+    com = np.column_stack([*rot(com_s, c_b[:, 1]), com_z])
+    grad = lambda a: np.gradient(a, o.dt, axis=0)  # noqa: E731
+    x = np.zeros((T, NX))
+    x[:, 0:3] = grad(com)
+    pitch_rate = grad(pitch)
+    x[:, 3:5] = np.column_stack(rot(np.zeros(T), pitch_rate))  # about the heading frame's y axis
+    x[:, 6:9] = com
+    x[:, 10] = pitch
+    x[:, 11] = yaw
+    x[:, 12:20] = q
+    x[:, 20:24] = np.where(ST > 0, grad(W_x) / r, 0.0)
+    u = input_reference(P, ST)
+    u[:, 12:20] = grad(q)
+    u[:, 20:24] = grad(x[:, 20:24])
+    wx_w, wy_w = rot(W_x, np.broadcast_to(hip_y, W_x.shape))
+    wheels = np.stack([wx_w, wy_w, W_z], axis=1)  # (T, 3, 4)
+    schedule = _schedule_from(events)
+    plan = TerrainPlan(times=times, x_ref=x, u_ref=u, stance=ST, wheels=wheels, wheel_vel=grad(wheels),
+                       schedule=schedule, support_heights=G_z, terrain=terrain.as_dict(), options=o)
+    plan._reach = reach
+    # trunk corners (bottom face) for the clearance check
+    hx, hy, hz = _TRUNK_HALF
+    corners = []
+    for cx_ in (-hx, hx):
+        for cy_ in (-hy, hy):
+            cs = base_x + cp * cx_ + sp * (-hz)
+            corners.append(np.column_stack([*rot(cs, np.full(T, cy_)), base_z - sp * cx_ + cp * (-hz)]))
+    plan._trunk_corners = np.stack(corners, axis=1)
+    try:
+        plan.check(terrain, P)
+    except PlanInfeasible as err:
+        raise PlanInfeasible(f"{err} (the plan's longest step is {max(steps, default=0.0):.3f} m; "
+                             f"{terrain!r})") from None
+    plan.planning_time_s = time.perf_counter() - start
+    return plan
+
+
+def _schedule_from(events: list[tuple[float, int]]) -> ModeSchedule:
+    times, modes = [], [15]
+    for t, m in events:
+        if times and abs(t - times[-1]) < 1e-9:
+            modes[-1] = m
+            continue
+        if m == modes[-1]:
+            continue
+        times.append(float(t))
+        modes.append(int(m))
+    return ModeSchedule(times, modes, SwingProfile(0.0))
+
+
+@functools.lru_cache(maxsize=256)
+def _cached(terrain_key: tuple, options: PlanOptions, x_goal: float | None, yaw: float):
+    from legowheel_gym import terrain as terrains
+
+    params = dict(terrain_key)
+    kind = params.pop("type")
+    cls = {"trench": terrains.Trench, "stairs": terrains.Stairs}.get(kind)
+    if cls is None:
+        raise PlanInfeasible(f"trajectory mode plans trench and stairs terrains, not {kind!r}")
+    return plan_crossing(cls(**params), options=options, x_goal=x_goal, yaw=yaw)
+
+
+def plan_for_terrain(terrain, options: PlanOptions | None = None, x_goal: float | None = None,
+                     yaw: float = 0.0, yaw_resolution: float = 0.005) -> TerrainPlan:
+    """The plan for ``terrain`` (a :class:`legowheel_gym.terrain.Trench` or ``Stairs``) from heading
+    ``yaw`` (rounded to ``yaw_resolution``), cached by the terrain's parameters, the options and
+    the rounded heading: repeated episodes on the same terrain do not re-plan."""
+    key = tuple(sorted(terrain.as_dict().items()))
+    yaw_q = round(float(yaw) / yaw_resolution) * yaw_resolution
+    return _cached(key, options or PlanOptions(), x_goal, round(yaw_q, 6))
+
+
+class PlanReference:
+    """A :class:`TerrainPlan` as the MPC's reference (trajectory mode), started at time ``t0`` of
+    the controller's clock and shifted sideways by ``y_offset`` (the terrains are uniform in y).
+
+    Besides ``(x_ref, u_ref)`` it gives the per-leg wheel-centre heights of the plan for the MPC's
+    normal-velocity rows (``wheel_heights``): a swinging wheel follows the planned path, one in
+    contact stays on its foothold (stairs: each wheel on its own tread).
+    """
+
+    def __init__(self, plan: TerrainPlan, t0: float, y_offset: float = 0.0) -> None:
+        self.plan = plan
+        self.t0 = float(t0)
+        self.y_offset = float(y_offset)
+
+    @property
+    def t_end(self) -> float:
+        return self.t0 + self.plan.duration
+
+    def __call__(self, times, x0, schedule):
+        from mpc_expert.solver import _interp_rows
+
+        tp = np.asarray(times, dtype=float) - self.t0
+        xr = _interp_rows(tp, self.plan.times, self.plan.x_ref)
+        ur = _interp_rows(tp, self.plan.times, self.plan.u_ref)
+        xr[:, 7] += self.y_offset
+        return xr, ur
+
+    def wheel_heights(self, times: np.ndarray, dt: float) -> np.ndarray:
+        """Per node ``[v_ref (4), d_ref (4), n (3)]`` (vertical normal) from the planned wheel heights."""
+        tp = np.asarray(times, dtype=float) - self.t0
+        z0 = self.plan.wheels_at(tp)[0][:, 2, :]
+        z1 = self.plan.wheels_at(tp + dt)[0][:, 2, :]
+        out = np.zeros((len(tp), 11))
+        out[:, 0:4] = (z1 - z0) / dt
+        out[:, 4:8] = z0
+        out[:, 10] = 1.0
+        return out
+
+    def schedule(self) -> ModeSchedule:
+        """The plan's mode schedule on the controller's clock."""
+        s = self.plan.schedule
+        return ModeSchedule([t + self.t0 for t in s.event_times], list(s.modes), s.swing)
+
+    def wheels_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Planned wheel centres (3, 4) and velocities at controller time ``t``."""
+        pos, vel = self.plan.wheels_at(t - self.t0)
+        pos = pos[0].copy()
+        pos[1] += self.y_offset
+        return pos, vel[0]

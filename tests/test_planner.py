@@ -1,0 +1,116 @@
+"""Trajectory mode: the trench/stairs planner, its feasibility checks, and the expert's hand-over."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import legowheel_gym  # noqa: F401  (registers the environments)
+from legowheel_gym.terrain import Flat, Stairs, Trench
+from mpc_expert.modes import contact_flags
+from mpc_expert.params import vehicle_params
+from mpc_expert.planner import (PlanInfeasible, PlanOptions, PlanReference, footholds, plan_crossing,
+                                plan_for_terrain)
+from mpc_expert.problem import LegoWheelOCP
+
+
+@pytest.fixture(scope="module")
+def trench_plan():
+    return plan_crossing(Trench())
+
+
+def test_footholds_leave_out_the_trench_floor_and_keep_margins():
+    P, o = vehicle_params(), PlanOptions()
+    t = Trench()
+    holds = footholds(t, P, o, -1.0, 3.0)
+    assert len(holds) == 2  # near side and far side; the 0.15 m floor is too short for a wheel
+    assert holds[0].x1 == pytest.approx(t.start_x_m - o.edge_margin_m, abs=2e-3)
+    assert holds[1].x0 == pytest.approx(t.start_x_m + t.length_m + o.edge_margin_m, abs=2e-3)
+    s = Stairs()
+    treads = footholds(s, P, o, -1.0, s.landing_start_x + 1.0)
+    # before a riser the wheel keeps a radius plus the margin from the face
+    assert treads[0].x1 == pytest.approx(s.start_x_m - P.wheel_radius - o.edge_margin_m, abs=2e-3)
+    assert [f.height for f in treads] == pytest.approx([k * s.rise_m for k in range(s.num_steps + 1)])
+
+
+def test_trench_plan_steps_each_wheel_over_once_and_passes_its_checks(trench_plan):
+    plan = trench_plan
+    lifted = [m for m in plan.schedule.modes if m != 15]
+    # one single-wheel swing per leg, front pair first
+    assert [next(i for i, f in enumerate(contact_flags(m)) if not f) for m in lifted] == [0, 1, 2, 3]
+    assert plan.checks["min_support_margin_m"] >= plan.options.min_support_margin_m
+    assert plan.checks["joint_limit_margin_rad"] >= 0
+    t = Trench()
+    far = t.start_x_m + t.length_m
+    assert np.all(plan.wheels[-1, 0] > far)  # every wheel ends past the trench
+    # no wheel in contact is ever over the trench
+    over = (plan.wheels[:, 0] > t.start_x_m) & (plan.wheels[:, 0] < far)
+    assert not np.any(over & (plan.stance > 0))
+
+
+def test_plan_states_agree_with_the_mpc_kinematics(trench_plan):
+    ocp = LegoWheelOCP(num_nodes=2)
+    for k in range(0, len(trench_plan.times), 37):
+        centres = np.asarray(ocp.wheel_centres(trench_plan.x_ref[k]))
+        np.testing.assert_allclose(centres, trench_plan.wheels[k], atol=3e-3)
+
+
+def test_yawed_start_is_planned_per_wheel():
+    plan = plan_crossing(Trench(), yaw=0.05)
+    assert plan.x_ref[0, 11] == pytest.approx(0.05)
+    # with a yaw the front wheels meet the edge at different distances along the heading: each
+    # stops at its own, the edge margin short of the edge in the world
+    stop = int(np.argmax(plan.stance[:, 0] == 0))  # first LF lift
+    x_edge = Trench().start_x_m
+    assert plan.wheels[stop, 0, :2] == pytest.approx(x_edge - plan.options.edge_margin_m, abs=3e-3)
+
+
+def test_terrains_the_planner_cannot_handle_fail_with_a_reason():
+    with pytest.raises(PlanInfeasible, match="no edge"):
+        plan_crossing(Flat())
+    with pytest.raises(PlanInfeasible, match="longest step"):
+        plan_crossing(Trench(length_m=0.30))
+
+
+def test_plans_are_cached_by_terrain_parameters():
+    a = plan_for_terrain(Trench())
+    b = plan_for_terrain(Trench())
+    c = plan_for_terrain(Trench(length_m=0.12))
+    assert a is b and a is not c
+    assert a.planning_time_s > 0
+
+
+def test_plan_reference_feeds_the_planned_wheel_heights(trench_plan):
+    ref = PlanReference(trench_plan, t0=2.0, y_offset=0.1)
+    lift = trench_plan.schedule.event_times[0] + 2.0
+    times = lift + np.arange(25) * 0.04
+    h = ref.wheel_heights(times, 0.04)
+    assert h[:, 4].max() > vehicle_params().wheel_radius + 0.03  # LF rises
+    np.testing.assert_allclose(h[:, 5:8], vehicle_params().wheel_radius, atol=1e-6)  # others stay down
+    xr, _ = ref(times, None, None)
+    np.testing.assert_allclose(xr[:, 7], trench_plan.x_ref[0, 7] + 0.1, atol=0.02)
+
+
+def test_expert_picks_trajectory_mode_and_hands_over_to_the_plan():
+    from mpc_expert.expert import MPCExpert
+
+    env = gym.make("LegoWheel-Trench-v0", control_mode="torque", control_freq=500)
+    obs, _ = env.reset(seed=0)
+    expert = MPCExpert(env)
+    assert expert.mode == "trajectory" and expert.phase == "approach"
+    for _ in range(1000):  # 2 s: the front wheels pass the plan's start point at 0.3 m/s
+        action, _ = expert.predict(obs)
+        obs, _, terminated, _, _ = env.step(action)
+        assert not terminated
+        if expert.phase == "plan":
+            break
+    assert expert.phase == "plan"
+    assert np.isfinite(expert.mpc.plan.u).all()
+    # an explicit trajectory mode on a terrain it cannot plan raises; auto mode warns and drives
+    stairs = gym.make("LegoWheel-Stairs-v0", control_mode="torque", control_freq=500)
+    with pytest.raises(PlanInfeasible):
+        MPCExpert(stairs, mode="trajectory")
+    with pytest.warns(UserWarning, match="velocity mode"):
+        fallback = MPCExpert(stairs)
+    assert fallback.mode == "velocity" and fallback.plan_error
+    with pytest.raises(ValueError, match="mode"):
+        MPCExpert(env, mode="walk")
