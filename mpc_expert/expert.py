@@ -83,6 +83,7 @@ class MPCExpert:
         self.heading_gain = heading_gain
         self.measured_lateral_force = measured_lateral_force
         self.track_plan_in_wbc = True
+        self.wheel_position_gain = 3.0  # 1/s
         self.degraded = u.control_mode == "torque" and u.control_freq < 500
         self.mpc_rate_effective = min(mpc_rate, u.control_freq)
         self.timing = {"mpc_s": [], "wbc_s": []}
@@ -96,7 +97,7 @@ class MPCExpert:
         self.plan_error: str | None = None
         if mode == "trajectory":
             if plan_options is None:
-                plan_options = PlanOptions(speed=float(getattr(u, "target_speed", PlanOptions.speed)))
+                plan_options = PlanOptions.for_terrain(u.terrain, speed=float(getattr(u, "target_speed", PlanOptions.speed)))
             self.plan_options = plan_options
             try:
                 self.plan = plan_for_terrain(u.terrain, plan_options)  # checked before it is ever tracked
@@ -182,6 +183,12 @@ class MPCExpert:
         if self.phase == "plan" and self.track_plan_in_wbc:
             # the WBC tracks the offline plan's pose and posture; the MPC supplies forces and torques
             xs = self._plan_ref(np.array([tp]), xs, None)[0][0]
+            # rolling wheels: the planned speed plus a correction of the wheel's position error
+            # (the WBC's wheel-speed task outweighs a wheel-position task by 1 / r^2)
+            pos, _ = self._plan_ref.wheels_at(tp)
+            heading = np.array([math.cos(xs[11]), math.sin(xs[11])])
+            err = heading @ (pos[:2] - self.env.wheel_positions()[:, :2].T)
+            xs[20:24] += self.wheel_position_gain * err / self.mpc.ocp.params.wheel_radius
         target = self._wbc_target(xs, us, tp)
         q, v = self.wbc.robot.from_mujoco(m, d)
         tau = self.wbc.compute(q, v, target, u.tire_params.mu)

@@ -78,6 +78,7 @@ class PlanOptions:
             (the CoM then lies further inside the three-wheel support).
         swing_x_window: the part of the swing (phase 0..1) in which the wheel moves forward
             (it rises over 0..0.35 and comes down over 0.65..1).
+        both_pairs_order: the swing order when both pairs stop at edges at once (stairs).
         swing_back_fraction: a stepping wheel starts this fraction of its step behind its hip
             (front pair, rear pair: the CoM shift moves the hips back for a front step, ahead for a rear one).
         max_wheelbase_change_m: how far the other pair's stop may move to fit its foothold.
@@ -88,6 +89,8 @@ class PlanOptions:
         max_reach_fraction: longest hip-wheel distance allowed, as a fraction of thigh + shank.
         min_support_margin_m: least distance of the CoM inside the support polygon.
         min_clearance_m: least swing and trunk clearance above the terrain.
+        joint_margin_rad, max_body_shift_m: body placement: where a joint comes within this
+            margin of its limit, the base is shifted (up to this far) to restore it.
     """
 
     speed: float = 0.3
@@ -104,6 +107,7 @@ class PlanOptions:
     crouch_m: float = 0.08
     swing_back_fraction: tuple = (0.3, 0.0)
     swing_x_window: tuple = (0.15, 0.8)
+    both_pairs_order: tuple = (2, 3, 0, 1)
     max_wheelbase_change_m: float = 0.1
     com_shift_fraction: tuple = (0.6, 0.8)
     pitch_fraction: float = 1.0
@@ -111,6 +115,21 @@ class PlanOptions:
     max_reach_fraction: float = 0.97
     min_support_margin_m: float = 0.005
     min_clearance_m: float = 0.01
+    joint_margin_rad: float = 0.05
+    max_body_shift_m: float = 0.08
+
+    @classmethod
+    def for_terrain(cls, terrain, **overrides) -> "PlanOptions":
+        """Defaults per terrain type: the trench's as above; stairs with quicker swings (16 of
+        them must fit the 30 s episode), a higher stepping hip (the upper tread is closer), a
+        level trunk (pitching nose-up sweeps the knee-back legs towards their HFE limit) and the
+        rear pair first when both pairs stop at their risers."""
+        if getattr(terrain, "name", None) == "stairs":
+            base = dict(prep_time_s=0.3, swing_time_s=0.6, settle_time_s=0.2, step_hip_height_m=0.21,
+                        pitch_fraction=0.0, both_pairs_order=(2, 3, 0, 1))
+            base.update(overrides)
+            overrides = base
+        return cls(**overrides)
 
     def __post_init__(self) -> None:
         for name in ("speed", "accel", "swing_time_s", "dt", "nominal_hip_height_m", "step_hip_height_m"):
@@ -261,15 +280,22 @@ class TerrainPlan:
             dxs = np.abs(prof_x[None, :] - wx[:, None])
             dzs = np.maximum(wz[:, None] - prof_z[None, :], 0.0)
             dist = np.where(dxs <= r + 0.05, np.hypot(dxs, dzs), np.inf).min(axis=1)
-            over_edge = np.abs(np.asarray(terrain.height(wx, 0 * wx)) - self.support_heights[swing, i]) > 1e-3
-            over_edge |= np.abs(wz - r - self.support_heights[swing, i]) > o.clearance_m / 2
+            # each swing's lift-off and landing heights
+            runs = np.split(swing, np.flatnonzero(np.diff(swing) > 1) + 1)
+            g_from = np.concatenate([np.full(len(rn), self.support_heights[max(rn[0] - 1, 0), i]) for rn in runs])
+            g_to = np.concatenate([np.full(len(rn), self.support_heights[min(rn[-1] + 1, len(zs) - 1), i])
+                                   for rn in runs])
+            h_under = np.asarray(terrain.height(wx, 0 * wx))
+            over_edge = (np.abs(h_under - g_from) > 1e-3) & (np.abs(h_under - g_to) > 1e-3)
+            over_edge |= wz - r - np.maximum(g_from, g_to) > o.clearance_m / 2
             need = np.where(over_edge, o.min_clearance_m, -1e-3)
             clear[swing, i] = dist - r - need
         checks["min_swing_clearance_m"] = float(clear.min()) if np.isfinite(clear).any() else float("inf")
         if clear.min() < 0:
             kk, i = np.unravel_index(np.argmin(clear), clear.shape)
-            raise PlanInfeasible(f"swing wheel {i} comes within {clear[kk, i] + o.min_clearance_m:.3f} m of the "
-                                 f"terrain at t = {self.times[kk]:.2f} s (needs {o.min_clearance_m} m)")
+            raise PlanInfeasible(f"swing wheel {i} misses its clearance from the terrain by {-clear[kk, i]:.3f} m "
+                                 f"at t = {self.times[kk]:.2f} s (needs {o.min_clearance_m} m over an edge, no "
+                                 f"contact elsewhere)")
         # trunk box bottom corners above the terrain
         corners = self._trunk_corners
         hz = np.asarray(terrain.height(corners[..., 0], corners[..., 1]))
@@ -310,6 +336,70 @@ class TerrainPlan:
         return out
 
 
+def _margin_2d(ws: np.ndarray, wl: np.ndarray, stance: np.ndarray, c: np.ndarray) -> float:
+    """Least distance of ``c`` inside the polygon of the stance wheels at (ws, wl) (4 each)."""
+    pts = np.array([(ws[i], wl[i]) for i in (0, 1, 3, 2) if stance[i] > 0])  # LF RF RH LH
+    if len(pts) < 3:
+        return -np.inf
+    area = sum(a[0] * b[1] - a[1] * b[0] for a, b in zip(pts, np.roll(pts, -1, axis=0)))
+    out = np.inf
+    for a, b in zip(pts, np.roll(pts, -1, axis=0)):
+        e = b - a
+        n = np.array([e[1], -e[0]]) / np.linalg.norm(e)  # inward for a clockwise polygon
+        out = min(out, (c - a) @ n if area < 0 else -(c - a) @ n)
+    return float(out)
+
+
+def _place_body(legs_at, base_x, W_x, hip_y, ST, lo, hi, max_reach, o) -> np.ndarray:
+    """Body placement: where the heuristic base position leaves a joint within
+    ``o.joint_margin_rad`` of its limit or a leg beyond its reach, shift the base along the heading
+    (a grid search per node for the smallest shift that restores the margins and keeps the CoM in
+    the support polygon), held over each such stretch and blended in and out over
+    ``o.prep_time_s``. Returns the shift per node (zero where nothing is needed)."""
+    T = len(base_x)
+
+    def margins(bx_):
+        q_, reach_, cb, com_s = legs_at(bx_)
+        jm = np.minimum(q_ - lo, hi - q_).min(axis=1)
+        rm = max_reach - reach_.max(axis=1)
+        return jm, rm, com_s, cb[:, 1]
+
+    jm, rm, _, _ = margins(base_x)
+    bad = (jm < o.joint_margin_rad) | (rm < 0)
+    if not bad.any():
+        return np.zeros(T)
+    grid = np.linspace(-o.max_body_shift_m, o.max_body_shift_m, 33)
+    cand = [margins(base_x + d) for d in grid]
+    best = np.zeros(T)
+    for k in np.flatnonzero(bad):
+        scores = []
+        for d, (jm_d, rm_d, cs_d, cl_d) in zip(grid, cand):
+            sm = _margin_2d(W_x[k], hip_y, ST[k], np.array([cs_d[k], cl_d[k]]))
+            feasible = jm_d[k] >= o.joint_margin_rad and rm_d[k] >= 0 and sm >= o.min_support_margin_m
+            worst = min(jm_d[k] / o.joint_margin_rad, rm_d[k] / 0.01, sm / 0.01 if np.isfinite(sm) else 1.0)
+            scores.append((0 if feasible else 1, abs(d) if feasible else -worst, d))
+        best[k] = min(scores)[2]
+    # hold the shift over each contiguous stretch (its largest magnitude), blend in and out
+    shift = np.zeros(T)
+    n_blend = max(int(round(o.prep_time_s / o.dt)), 1)
+    idx = np.flatnonzero(bad)
+    runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+    for run in runs:
+        v = best[run][np.argmax(np.abs(best[run]))]
+        prof = np.zeros(T)
+        prof[run[0]:run[-1] + 1] = 1.0
+        for j in range(1, n_blend + 1):
+            a = 1.0 - j / (n_blend + 1)
+            ramp = a * a * (3 - 2 * a)
+            if run[0] - j >= 0:
+                prof[run[0] - j] = max(prof[run[0] - j], ramp)
+            if run[-1] + j < T:
+                prof[run[-1] + j] = max(prof[run[-1] + j], ramp)
+        take = np.abs(v * prof) > np.abs(shift)
+        shift[take] = (v * prof)[take]
+    return shift
+
+
 def _trapezoid(distance: float, v0: float, vmax: float, accel: float, dt: float) -> np.ndarray:
     """Positions (from 0) at spacing ``dt`` of a drive over ``distance`` starting at ``v0`` and
     ending at rest: cruise at ``vmax``, brake at ``accel``."""
@@ -342,7 +432,7 @@ def plan_crossing(terrain, params: VehicleParams | None = None, options: PlanOpt
     """
     start = time.perf_counter()
     P = params or vehicle_params()
-    o = options or PlanOptions()
+    o = options or PlanOptions.for_terrain(terrain)
     r = P.wheel_radius
     if not abs(yaw) < 0.5:
         raise PlanInfeasible(f"heading {yaw:.2f} rad is too far from the crossing direction (+x)")
@@ -393,11 +483,20 @@ def plan_crossing(terrain, params: VehicleParams | None = None, options: PlanOpt
             # into its footholds (up to ``max_wheelbase_change_m``); front pair first
             target = None
             cands = []
-            if seg[0] < last and seg[0] == seg[1]:
+            # both pairs at their edges at once (stairs whose run is near the wheelbase: the front
+            # climbs a step while the rear climbs the one below)
+            if seg[2] < seg[0] < last and seg[0] == seg[1] and seg[2] == seg[3]:
+                tgt = np.array([holds[i][seg[i]].x1 for i in range(4)])
+                wb = float(tgt[[0, 1]].mean() - tgt[[2, 3]].mean())
+                if abs(wb - wheelbase) <= o.max_wheelbase_change_m and np.all(tgt >= wx - 1e-9):
+                    target, block = tgt, list(o.both_pairs_order)
+            if target is None and seg[0] < last and seg[0] == seg[1]:
                 cands.append(([0, 1], [2, 3], -1.0, o.swing_back_fraction[0]))
-            if seg[2] < min(seg[0], seg[1]) and seg[2] == seg[3]:
+            if target is None and seg[2] < min(seg[0], seg[1]) and seg[2] == seg[3]:
                 cands.append(([2, 3], [0, 1], 1.0, o.swing_back_fraction[1]))
             for blk, oth, sign, back in cands:
+                if target is not None:
+                    break
                 tgt = np.zeros(4)
                 ok = True
                 for i, j in zip(blk, oth):
@@ -410,7 +509,6 @@ def plan_crossing(terrain, params: VehicleParams | None = None, options: PlanOpt
                     tgt[i], tgt[j] = edge, other
                 if ok and np.all(tgt >= wx - 1e-9):
                     target, block = tgt, blk
-                    break
             if target is None:
                 raise PlanInfeasible(
                     f"no stop fits the footholds with the front wheels at s = {wx[0]:.3f} m and the rear at "
@@ -430,6 +528,10 @@ def plan_crossing(terrain, params: VehicleParams | None = None, options: PlanOpt
         v_start = 0.0
         if not block:
             break
+        # the body's anchor during the block: the mean wheel position as it goes (one pair), or
+        # where the block started (both pairs: otherwise the body follows the wheels that have
+        # stepped and the last wheel is left far behind its hip, past the HFE limit)
+        m0 = float(wx.mean())
         for i in block:
             nxt = seg[i] + 1
             land = holds[i][nxt].x0 + o.landing_extra_m
@@ -438,7 +540,8 @@ def plan_crossing(terrain, params: VehicleParams | None = None, options: PlanOpt
             # preparation: lower the body, move the CoM towards the centroid of the other three
             others = [j for j in range(4) if j != i]
             frac = o.com_shift_fraction[0 if i in _FRONT else 1]
-            cx_target = float(wx.mean() + frac * (wx[others].mean() - wx.mean()))
+            anchor = m0 if len(block) == 4 else float(wx.mean())
+            cx_target = float(anchor + frac * (wx[others].mean() - anchor))
             n_prep = max(int(round(o.prep_time_s / o.dt)), 1)
             h0, c0 = hip_h, cx
             for k in range(1, n_prep + 1):
@@ -491,20 +594,29 @@ def plan_crossing(terrain, params: VehicleParams | None = None, options: PlanOpt
     l2 = float(np.linalg.norm(P.legs[0].wheel[[0, 2]]))
     qs = ca.SX.sym("q", 8)
     com_f = ca.Function("com", [qs], [com_base(P, qs)]).map(T)
-    base_x = CX.copy()
-    for _ in range(4):  # the base where the whole-body CoM is at its target x
-        q = np.zeros((T, 8))
-        reach = np.zeros((T, 4))
+    lo, hi = P.joint_lower, P.joint_upper
+    max_reach = o.max_reach_fraction * (l1 + l2)
+
+    def legs_at(bx_: np.ndarray):
+        """IK of all legs for base positions ``bx_`` (T,): joints, reach, CoM s."""
+        q_ = np.zeros((T, 8))
+        reach_ = np.zeros((T, 4))
         for i in range(4):
-            dxw = W_x[:, i] - base_x
+            dxw = W_x[:, i] - bx_
             dzw = W_z[:, i] - base_z
             bx = cp * dxw - sp * dzw  # world offset base -> wheel centre, in the trunk frame
             bz = sp * dxw + cp * dzw
             q1, q2, d = _leg_ik(bx - hip_x[i], bz - P.legs[i].hip[2], l1, l2)
-            q[:, 2 * i], q[:, 2 * i + 1], reach[:, i] = q1, q2, d
-        c_b = np.array(com_f(q.T)).T  # (T, 3), trunk frame
-        com_x = base_x + cp * c_b[:, 0] + sp * c_b[:, 2]
+            q_[:, 2 * i], q_[:, 2 * i + 1], reach_[:, i] = q1, q2, d
+        cb = np.array(com_f(q_.T)).T  # (T, 3), trunk frame
+        return q_, reach_, cb, bx_ + cp * cb[:, 0] + sp * cb[:, 2]
+
+    base_x = CX.copy()
+    for _ in range(4):  # the base where the whole-body CoM is at its target x
+        q, reach, c_b, com_x = legs_at(base_x)
         base_x = base_x + (CX - com_x)
+    base_x = base_x + _place_body(legs_at, base_x, W_x, hip_y, ST, lo, hi, max_reach, o)
+    q, reach, c_b, com_x = legs_at(base_x)
     # CoM and the state vector, in the heading frame (s, l, z), then rotated into the world
     rot = lambda s_, l_: (cy * s_ - sy * l_, sy * s_ + cy * l_)  # noqa: E731
     com_s = base_x + cp * c_b[:, 0] + sp * c_b[:, 2]
@@ -578,7 +690,7 @@ def plan_for_terrain(terrain, options: PlanOptions | None = None, x_goal: float 
     the rounded heading: repeated episodes on the same terrain do not re-plan."""
     key = tuple(sorted(terrain.as_dict().items()))
     yaw_q = round(float(yaw) / yaw_resolution) * yaw_resolution
-    return _cached(key, options or PlanOptions(), x_goal, round(yaw_q, 6))
+    return _cached(key, options or PlanOptions.for_terrain(terrain), x_goal, round(yaw_q, 6))
 
 
 class PlanReference:

@@ -5,10 +5,14 @@ statuses), ``tracking.png`` and, with ``--video``, ``rollout.mp4``.
 
     python scripts/run_expert.py --task flat [--schedule steps|fig4] [--seconds 12] [--seed 0] [--video]
     python scripts/run_expert.py --seeds 10 --out docs/expert_flat_steps   # seeds 0..9, summary.md
+    python scripts/run_expert.py --task trench --seeds 20 --workers 2 --out docs/expert_trench
 
-Only ``flat`` is supported so far (the expert does not turn yet, see the README); the
-schedules: ``steps`` (0 -> 1 -> 0.5 -> 0 m/s, straight) and ``fig4`` (random piecewise forward
-speeds, as in the paper's Fig. 4, straight).
+``flat``: the schedules ``steps`` (0 -> 1 -> 0.5 -> 0 m/s, straight) and ``fig4`` (random
+piecewise forward speeds, as in the paper's Fig. 4, straight). ``slope``, ``trench``, ``stairs``:
+one episode of the registered task (its time limit, default start jitter) with the expert in the
+mode it picks (trajectory mode on trench and stairs); the metrics add success, entrapment,
+tipping and, in trajectory mode, the CoM and wheel-centre errors against the plan, and
+``side_view.png`` shows planned against tracked CoM and wheel paths (the paper's Figs. 5 and 7).
 """
 
 from __future__ import annotations
@@ -27,9 +31,12 @@ import matplotlib  # noqa: E402
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from concurrent.futures import ProcessPoolExecutor  # noqa: E402
+
 from tqdm import tqdm  # noqa: E402
 
 import legowheel_gym  # noqa: E402,F401
+from legowheel_gym import TASK_IDS  # noqa: E402
 from mpc_expert.expert import MPCExpert  # noqa: E402
 
 
@@ -135,16 +142,138 @@ def rollout(args, seed: int, out: Path, video: bool) -> dict:
     return metrics
 
 
+def rollout_goal(args, seed: int, out: Path, video: bool) -> dict:
+    """One episode of an obstacle task with the expert; metrics, side view, optional video."""
+    out.mkdir(parents=True, exist_ok=True)
+    env = gym.make(TASK_IDS[args.task], control_mode="torque", control_freq=500,
+                   render_mode="rgb_array" if video else None, width=480, height=360)
+    u = env.unwrapped
+    obs, _ = env.reset(seed=seed)
+    expert = MPCExpert(env)
+    log = {k: [] for k in ("t", "com", "wheels", "phase", "roll", "pitch", "com_ref", "wheels_ref")}
+    frames, start = [], time.perf_counter()
+    n = env.spec.max_episode_steps or 10**6
+    terminated = truncated = False
+    t_success = None
+    for k in tqdm(range(n), desc=f"expert {args.task} seed {seed}", unit="step", mininterval=2.0):
+        action, _ = expert.predict(obs)
+        obs, _, terminated, truncated, info = env.step(action)
+        t = (k + 1) * u.dt
+        if info["success"] and t_success is None:
+            t_success = t
+        log["t"].append(t)
+        log["com"].append(u.data.subtree_com[u.trunk_id].copy())
+        log["wheels"].append(u.wheel_positions().T.copy())
+        log["phase"].append(expert.phase)
+        log["roll"].append(info["roll"])
+        log["pitch"].append(info["pitch"])
+        if expert.phase == "plan":
+            ref = expert._plan_ref
+            log["com_ref"].append(ref(np.array([t]), None, None)[0][0, 6:9])
+            log["wheels_ref"].append(ref.wheels_at(t)[0])
+        else:
+            log["com_ref"].append(np.full(3, np.nan))
+            log["wheels_ref"].append(np.full((3, 4), np.nan))
+        if video and k % 20 == 0:
+            frames.append(env.render())
+        if terminated or truncated:
+            break
+    wall = time.perf_counter() - start
+    t = np.array(log["t"])
+    com, com_ref = np.array(log["com"]), np.array(log["com_ref"])
+    wheels, wheels_ref = np.array(log["wheels"]), np.array(log["wheels_ref"])
+    in_plan = np.array([p == "plan" for p in log["phase"]])
+    metrics = {
+        "task": TASK_IDS[args.task], "seed": seed, "mode": expert.mode, "plan_error": expert.plan_error,
+        "success": bool(info["success"]), "time_to_success_s": t_success,
+        "terminated": bool(terminated), "diverged": bool(info.get("diverged", False)),
+        "entrapped": bool(info.get("entrapped", False)), "max_abs_roll_rad": float(np.max(np.abs(log["roll"]))),
+        "simulated_s": float(t[-1]), "wall_s": wall, "real_time_factor": float(t[-1] / wall),
+        "energy_J": float(info["energy_J"]), **expert.stats(),
+    }
+    if expert.plan is not None:
+        metrics["plan_duration_s"] = expert.plan.duration
+        metrics["planning_time_s"] = expert.plan.planning_time_s
+        metrics["plan_checks"] = expert.plan.checks
+    if in_plan.any():
+        e_com = np.linalg.norm(com[in_plan] - com_ref[in_plan], axis=1)
+        e_w = np.linalg.norm(wheels[in_plan] - wheels_ref[in_plan], axis=1)  # (T, 4)
+        metrics.update({"com_rms_error_m": float(np.sqrt(np.mean(e_com**2))), "com_max_error_m": float(e_com.max()),
+                        "wheel_rms_error_m": float(np.sqrt(np.mean(e_w**2))), "wheel_max_error_m": float(e_w.max())})
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    fig, ax = plt.subplots(2, 1, figsize=(10, 7))
+    xs = np.linspace(min(wheels[:, 0].min(), 0) - 0.2, wheels[:, 0].max() + 0.3, 1500)
+    ax[0].fill_between(xs, np.asarray(u.terrain.height(xs, 0 * xs)), -0.25, color="0.85", step="mid", label="terrain")
+    colors = ["tab:blue", "tab:orange", "tab:green", "tab:red"]
+    for i, leg in enumerate(("LF", "RF", "LH", "RH")):
+        ax[0].plot(wheels[:, 0, i], wheels[:, 2, i], color=colors[i], lw=1.2, label=f"{leg} wheel")
+        ax[0].plot(wheels_ref[:, 0, i], wheels_ref[:, 2, i], "--", color=colors[i], lw=0.8)
+    ax[0].plot(com[:, 0], com[:, 2], "k", lw=1.5, label="CoM")
+    ax[0].plot(com_ref[:, 0], com_ref[:, 2], "k--", lw=0.8, label="plan (dashed)")
+    ax[0].set_xlabel("x (m)")
+    ax[0].set_ylabel("z (m)")
+    ax[0].set_aspect("equal")
+    ax[0].legend(loc="upper left", fontsize=7, ncol=3)
+    ax[1].plot(t, log["roll"], label="roll")
+    ax[1].plot(t, log["pitch"], label="pitch")
+    ax[1].set_xlabel("time (s)")
+    ax[1].set_ylabel("rad")
+    ax[1].legend()
+    fig.suptitle(f"MPC expert ({expert.mode} mode), {TASK_IDS[args.task]}, seed {seed}: "
+                 f"{'success' if metrics['success'] else 'failure'}")
+    fig.tight_layout()
+    fig.savefig(out / "side_view.png", dpi=100)
+    plt.close(fig)
+    if frames:
+        import imageio.v2 as imageio
+
+        imageio.mimsave(out / "rollout.mp4", frames, fps=25, macro_block_size=8)
+    env.close()
+    return metrics
+
+
+def _goal_job(job):
+    args, seed, out = job
+    return rollout_goal(args, seed, out, video=False)
+
+
+def goal_summary(args, rows: list[dict]) -> list[str]:
+    ok = sum(r["success"] for r in rows)
+    lines = [f"# MPC expert, {TASK_IDS[args.task]}, {len(rows)} seeds: {ok}/{len(rows)} successes", "",
+             f"Command: `python scripts/run_expert.py --task {args.task} --seeds {args.seeds} "
+             f"--workers {args.workers} --out {args.out}`", "",
+             "| seed | mode | success | terminated | entrapped | max abs roll (rad) | CoM RMS / max err (m) "
+             "| wheel RMS / max err (m) | real-time factor | WBC failures |", "|---" * 10 + "|"]
+    for r in rows:
+        ce = f"{r['com_rms_error_m']:.3f} / {r['com_max_error_m']:.3f}" if "com_rms_error_m" in r else "-"
+        we = f"{r['wheel_rms_error_m']:.3f} / {r['wheel_max_error_m']:.3f}" if "wheel_rms_error_m" in r else "-"
+        lines.append(f"| {r['seed']} | {r['mode']} | {r['success']} | {r['terminated']} | {r['entrapped']} | "
+                     f"{r['max_abs_roll_rad']:.3f} | {ce} | {we} | {r['real_time_factor']:.2f} | {r['wbc_failures']} |")
+    return lines
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--task", choices=["flat"], default="flat")
+    parser.add_argument("--task", choices=sorted(TASK_IDS), default="flat")
     parser.add_argument("--schedule", choices=["steps", "fig4"], default="steps")
     parser.add_argument("--seconds", type=float, default=12.0)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--seeds", type=int, default=0, help="run seeds 0..N-1 and write summary.md")
     parser.add_argument("--video", action="store_true")
     parser.add_argument("--out", type=Path, default=Path("runs/expert"))
+    parser.add_argument("--workers", type=int, default=1, help="parallel episodes (obstacle tasks)")
     args = parser.parse_args()
+    if args.task != "flat":
+        if not args.seeds:
+            print(json.dumps(rollout_goal(args, args.seed, args.out, args.video), indent=2))
+            return
+        jobs = [(args, s, args.out / f"seed_{s}") for s in range(args.seeds)]
+        with ProcessPoolExecutor(max_workers=max(args.workers, 1)) as pool:
+            rows = list(pool.map(_goal_job, jobs))
+        lines = goal_summary(args, rows)
+        (args.out / "summary.md").write_text("\n".join(lines) + "\n")
+        print("\n".join(lines))
+        return
     if not args.seeds:
         print(json.dumps(rollout(args, args.seed, args.out, args.video), indent=2))
         return

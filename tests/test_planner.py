@@ -71,6 +71,17 @@ def test_terrains_the_planner_cannot_handle_fail_with_a_reason():
         plan_crossing(Trench(length_m=0.30))
 
 
+def test_default_stairs_are_planned_with_both_pairs_stepping_at_each_riser():
+    plan = plan_crossing(Stairs())
+    s = Stairs()
+    lifted = [m for m in plan.schedule.modes if m != 15]
+    assert len(lifted) == 4 * s.num_steps  # every wheel climbs every step once
+    # each wheel ends on the landing at landing height
+    assert np.all(plan.wheels[-1, 0] > s.landing_start_x)
+    np.testing.assert_allclose(plan.wheels[-1, 2], s.top_height_m + vehicle_params().wheel_radius, atol=1e-6)
+    assert plan.checks["min_support_margin_m"] >= plan.options.min_support_margin_m
+
+
 def test_plans_are_cached_by_terrain_parameters():
     a = plan_for_terrain(Trench())
     b = plan_for_terrain(Trench())
@@ -106,11 +117,11 @@ def test_expert_picks_trajectory_mode_and_hands_over_to_the_plan():
     assert expert.phase == "plan"
     assert np.isfinite(expert.mpc.plan.u).all()
     # an explicit trajectory mode on a terrain it cannot plan raises; auto mode warns and drives
-    stairs = gym.make("LegoWheel-Stairs-v0", control_mode="torque", control_freq=500)
+    long_trench = gym.make("LegoWheel-Trench-v0", control_mode="torque", control_freq=500, length_m=0.3)
     with pytest.raises(PlanInfeasible):
-        MPCExpert(stairs, mode="trajectory")
+        MPCExpert(long_trench, mode="trajectory")
     with pytest.warns(UserWarning, match="velocity mode"):
-        fallback = MPCExpert(stairs)
+        fallback = MPCExpert(long_trench)
     assert fallback.mode == "velocity" and fallback.plan_error
     with pytest.raises(ValueError, match="mode"):
         MPCExpert(env, mode="walk")
