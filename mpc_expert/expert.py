@@ -18,7 +18,8 @@ step (zero-order hold): the feedback bandwidth drops with the rate (see ``degrad
 Modes (``mode="auto"`` picks by terrain):
 
 * ``"velocity"`` (flat, slope): on ``LegoWheel-Flat-v0`` the environment's own command; on the
-  goal tasks, velocity mode towards the goal at the task's target speed.
+  goal tasks, velocity mode towards the goal at the task's target speed, slowing down over the
+  last ``goal_slowdown_m`` and stopping at the goal (the episode runs on to its time limit).
 * ``"trajectory"`` (trench, stairs): at construction the planner (:mod:`mpc_expert.planner`)
   plans the crossing of the environment's terrain (cached by terrain parameters; a terrain it
   cannot handle raises :class:`~mpc_expert.planner.PlanInfeasible` with the reason). Each
@@ -83,7 +84,8 @@ class MPCExpert:
         self.heading_gain = heading_gain
         self.measured_lateral_force = measured_lateral_force
         self.track_plan_in_wbc = True
-        self.wheel_position_gain = 3.0  # 1/s
+        self.wheel_position_gain = 6.0  # 1/s (3/s: 12/20 stair climbs, the rest tipped)
+        self.goal_slowdown_m = 1.0
         self.degraded = u.control_mode == "torque" and u.control_freq < 500
         self.mpc_rate_effective = min(mpc_rate, u.control_freq)
         self.timing = {"mpc_s": [], "wbc_s": []}
@@ -153,7 +155,10 @@ class MPCExpert:
         if cmd.size == 2:
             return float(cmd[0]), float(cmd[1])
         dx, dy, speed = cmd
-        return float(speed), float(self.heading_gain * np.arctan2(dy, max(dx, 1e-3)))
+        if dx <= 0.0:  # at or past the goal: stop there (the episode runs on to its time limit)
+            return 0.0, 0.0
+        # slow down over the last metre (the stairs' landing ends 1.2 m past the goal)
+        return float(speed * min(1.0, dx / self.goal_slowdown_m)), float(self.heading_gain * np.arctan2(dy, dx))
 
     # -- policy ------------------------------------------------------------------------------
     def predict(self, obs: Any = None, state: Any = None, episode_start: Any = None,

@@ -120,13 +120,15 @@ class PlanOptions:
 
     @classmethod
     def for_terrain(cls, terrain, **overrides) -> "PlanOptions":
-        """Defaults per terrain type: the trench's as above; stairs with quicker swings (16 of
-        them must fit the 30 s episode), a higher stepping hip (the upper tread is closer), a
-        level trunk (pitching nose-up sweeps the knee-back legs towards their HFE limit) and the
-        rear pair first when both pairs stop at their risers."""
+        """Defaults per terrain type: the trench's as above; stairs with shorter pauses (16
+        swings), a higher stepping hip (the upper tread is closer), a level trunk (pitching
+        nose-up sweeps the knee-back legs towards their HFE limit), the rear pair first when both
+        pairs stop at their risers, and the wheel rising higher and earlier before it moves over
+        the riser nose (with 0.6 s swings and forward motion from 15 % of the swing, the
+        tracked wheel lagged 4 cm below the plan and struck the nose)."""
         if getattr(terrain, "name", None) == "stairs":
-            base = dict(prep_time_s=0.3, swing_time_s=0.6, settle_time_s=0.2, step_hip_height_m=0.21,
-                        pitch_fraction=0.0, both_pairs_order=(2, 3, 0, 1))
+            base = dict(prep_time_s=0.3, settle_time_s=0.2, step_hip_height_m=0.21, pitch_fraction=0.0,
+                        both_pairs_order=(2, 3, 0, 1), clearance_m=0.05, swing_x_window=(0.3, 0.85))
             base.update(overrides)
             overrides = base
         return cls(**overrides)

@@ -145,8 +145,9 @@ def rollout(args, seed: int, out: Path, video: bool) -> dict:
 def rollout_goal(args, seed: int, out: Path, video: bool) -> dict:
     """One episode of an obstacle task with the expert; metrics, side view, optional video."""
     out.mkdir(parents=True, exist_ok=True)
+    extra = {"episode_duration_s": args.episode_seconds} if args.episode_seconds else {}
     env = gym.make(TASK_IDS[args.task], control_mode="torque", control_freq=500,
-                   render_mode="rgb_array" if video else None, width=480, height=360)
+                   render_mode="rgb_array" if video else None, width=480, height=360, **extra)
     u = env.unwrapped
     obs, _ = env.reset(seed=seed)
     expert = MPCExpert(env)
@@ -201,9 +202,11 @@ def rollout_goal(args, seed: int, out: Path, video: bool) -> dict:
         metrics.update({"com_rms_error_m": float(np.sqrt(np.mean(e_com**2))), "com_max_error_m": float(e_com.max()),
                         "wheel_rms_error_m": float(np.sqrt(np.mean(e_w**2))), "wheel_max_error_m": float(e_w.max())})
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
-    fig, ax = plt.subplots(2, 1, figsize=(10, 7))
-    xs = np.linspace(min(wheels[:, 0].min(), 0) - 0.2, wheels[:, 0].max() + 0.3, 1500)
-    ax[0].fill_between(xs, np.asarray(u.terrain.height(xs, 0 * xs)), -0.25, color="0.85", step="mid", label="terrain")
+    fig, ax = plt.subplots(2, 1, figsize=(11, 7), gridspec_kw={"height_ratios": [3, 2]})
+    x_lo = float(getattr(u.terrain, "start_x_m", 0.0)) - 0.7
+    x_hi = float(u.terrain.feature_end_x) + 0.9
+    xs = np.linspace(x_lo, x_hi, 2000)
+    ax[0].fill_between(xs, np.asarray(u.terrain.height(xs, 0 * xs)), -0.5, color="0.85", step="mid", label="terrain")
     colors = ["tab:blue", "tab:orange", "tab:green", "tab:red"]
     for i, leg in enumerate(("LF", "RF", "LH", "RH")):
         ax[0].plot(wheels[:, 0, i], wheels[:, 2, i], color=colors[i], lw=1.2, label=f"{leg} wheel")
@@ -212,6 +215,9 @@ def rollout_goal(args, seed: int, out: Path, video: bool) -> dict:
     ax[0].plot(com_ref[:, 0], com_ref[:, 2], "k--", lw=0.8, label="plan (dashed)")
     ax[0].set_xlabel("x (m)")
     ax[0].set_ylabel("z (m)")
+    ax[0].set_xlim(x_lo, x_hi)
+    ground = np.asarray(u.terrain.height(xs, 0 * xs))
+    ax[0].set_ylim(float(ground.min()) - 0.03, float(np.nanmax(com[:, 2])) + 0.08)
     ax[0].set_aspect("equal")
     ax[0].legend(loc="upper left", fontsize=7, ncol=3)
     ax[1].plot(t, log["roll"], label="roll")
@@ -262,6 +268,8 @@ def main() -> None:
     parser.add_argument("--video", action="store_true")
     parser.add_argument("--out", type=Path, default=Path("runs/expert"))
     parser.add_argument("--workers", type=int, default=1, help="parallel episodes (obstacle tasks)")
+    parser.add_argument("--episode-seconds", type=float, default=None,
+                        help="obstacle tasks: episode length (default: the task's time limit)")
     args = parser.parse_args()
     if args.task != "flat":
         if not args.seeds:

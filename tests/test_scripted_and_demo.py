@@ -59,3 +59,15 @@ def test_make_demo_script_runs_the_expert_and_writes_its_outputs(tmp_path):
     assert not metrics["terminated"] and metrics["wbc_failures"] == 0
     assert (out / "tracking.png").stat().st_size > 10_000
     assert (out / "rollout.mp4").stat().st_size > 5_000
+
+
+def test_run_expert_on_the_trench_writes_metrics_against_the_plan(tmp_path):
+    out = tmp_path / "trench"
+    # 2.5 s: the approach and the first second of the plan (hand-over at about 1.5 s)
+    subprocess.run([sys.executable, str(ROOT / "scripts" / "run_expert.py"), "--task", "trench", "--out", str(out),
+                    "--episode-seconds", "2.5"], check=True, capture_output=True, timeout=300)
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["mode"] == "trajectory" and not metrics["terminated"]
+    assert metrics["plan_checks"]["min_support_margin_m"] > 0
+    assert metrics["com_rms_error_m"] < 0.02  # tracking the plan from the hand-over on
+    assert (out / "side_view.png").stat().st_size > 10_000

@@ -8,7 +8,8 @@ Success: every wheel centre is on the landing (past its edge by a wheel radius, 
 height). Reward, command and the other arguments: see :mod:`legowheel_gym.tasks.goal` and
 :class:`legowheel_gym.base.LegoWheelEnv`.
 
-Version history: v0, first release.
+Version history: v0, first release (time limit 40 s: the expert stops at every riser and lifts
+each wheel, 16 swings in all; 30 s did not fit).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ __all__ = ["StairsEnv"]
 class StairsEnv(GoalTaskEnv):
     """The flight of steps; see the module docstring."""
 
-    default_episode_duration_s = 30.0
+    default_episode_duration_s = 40.0
     default_height_scan = True
 
     def __init__(
