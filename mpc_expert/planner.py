@@ -21,6 +21,12 @@ The planner reads the terrain through the same exact height function the environ
    (:mod:`mpc_expert.models`); contact forces share the weight among the stance wheels. This is
    the full-state reference ``x_ref(t)``, ``u_ref(t)`` with the mode schedule and each wheel's
    planned centre height, which the MPC tracks (Eqs. 19-21 replaced by the plan).
+3. **Dynamics.** The whole plan as one multiple-shooting NLP over the MPC's own models and
+   constraints (the contact schedule from stage 1, the full state of stage 2 as reference and
+   initial guess), solved offline by the project's SQP: a certificate that the motion is
+   consistent with the rigid-body dynamics, the tire equalities, friction cones and limits
+   (``plan.checks["nlp_*"]``; the solution is ``plan.nlp``). The MPC tracks the stage-2
+   reference, the one validated in closed loop.
 
 **Feasibility.** :meth:`TerrainPlan.check` (run by :func:`plan_for_terrain`) checks every node:
 leg reach and joint limits, stance wheels on their footholds, swing wheels clear of the
@@ -89,6 +95,11 @@ class PlanOptions:
         max_reach_fraction: longest hip-wheel distance allowed, as a fraction of thigh + shank.
         min_support_margin_m: least distance of the CoM inside the support polygon.
         min_clearance_m: least swing and trunk clearance above the terrain.
+        optimise, nlp_dt, nlp_iterations, nlp_tolerance, nlp_inequality_tolerance: stage 3,
+            the dynamics NLP over the whole plan (see :func:`_optimise`): node spacing, SQP
+            iterations, the largest equality/dynamics violation accepted, and how far below zero
+            an inequality may end (they are relaxed barriers, soft as in the MPC; units of the
+            constraint: N, N m, rad).
         joint_margin_rad, max_body_shift_m: body placement: where a joint comes within this
             margin of its limit, the base is shifted (up to this far) to restore it.
     """
@@ -117,6 +128,11 @@ class PlanOptions:
     min_clearance_m: float = 0.01
     joint_margin_rad: float = 0.05
     max_body_shift_m: float = 0.08
+    optimise: bool = True
+    nlp_dt: float = 0.04
+    nlp_iterations: int = 40
+    nlp_tolerance: float = 1e-3
+    nlp_inequality_tolerance: float = 0.05
 
     @classmethod
     def for_terrain(cls, terrain, **overrides) -> "PlanOptions":
@@ -656,8 +672,54 @@ def plan_crossing(terrain, params: VehicleParams | None = None, options: PlanOpt
     except PlanInfeasible as err:
         raise PlanInfeasible(f"{err} (the plan's longest step is {max(steps, default=0.0):.3f} m; "
                              f"{terrain!r})") from None
+    if o.optimise:
+        _optimise(plan, P)
     plan.planning_time_s = time.perf_counter() - start
     return plan
+
+
+def _optimise(plan: "TerrainPlan", P: VehicleParams) -> None:
+    """Stage 3, the dynamics: the whole plan as one multiple-shooting NLP over the MPC's own
+    models and constraints (:class:`~mpc_expert.problem.LegoWheelOCP` at ``nlp_dt`` spacing,
+    the plan's contact schedule and wheel heights, the kinematic plan as reference and initial
+    guess), solved by the project's SQP (:class:`~mpc_expert.solver.SqpSolver`) offline. Its
+    result certifies that the plan can be carried out under the rigid-body dynamics, the tire
+    equalities, the friction cones and the torque and joint limits; a plan it cannot make
+    consistent raises :class:`PlanInfeasible`. The solution is kept as ``plan.nlp``."""
+    from mpc_expert.problem import LegoWheelOCP
+    from mpc_expert.solver import SqpSolver
+
+    o = plan.options
+    start = time.perf_counter()
+    N = max(int(round(plan.duration / o.nlp_dt)), 2)
+    ocp = LegoWheelOCP(params=P, horizon_s=N * o.nlp_dt, num_nodes=N)
+    solver = SqpSolver(ocp, tolerance=o.nlp_tolerance)  # stops once steps and violation are small
+    ref = PlanReference(plan, t0=0.0)
+    times = np.arange(N + 1) * ocp.dt
+    xr, ur = ref(times, None, None)
+    solver.x[:] = xr
+    solver.u[:] = ur[:N]
+    solver.has_solution = True
+    sol = solver.solve(xr[0], 0.0, ref, plan.schedule, max_iterations=o.nlp_iterations)
+    violation = sol.max_constraint_violation
+    plan.nlp = sol
+    plan.checks.update({"nlp_max_violation": float(violation), "nlp_min_inequality": float(sol.min_inequality),
+                        "nlp_iterations": int(sol.iterations), "nlp_time_s": time.perf_counter() - start,
+                        "nlp_max_state_deviation": float(np.abs(sol.x - xr).max())})
+    if not np.isfinite(violation) or violation > o.nlp_tolerance:
+        raise PlanInfeasible(f"the dynamics NLP over the plan ends with constraint violation {violation:.2e} "
+                             f"(> {o.nlp_tolerance:g}) after {sol.iterations} iterations ({sol.status}): the "
+                             f"plan's motion is not consistent with the dynamics, tires and limits")
+    if sol.min_inequality < -o.nlp_inequality_tolerance:
+        _, _, h = solver._evaluate(sol.x, sol.u, ref.wheel_heights(times[:N], ocp.dt), derivatives=False)
+        mask = np.stack([ocp.ineq_mask(st) for st in sol.stance], axis=1)
+        row, k = np.unravel_index(np.argmin(np.where(mask, h, np.inf)), h.shape)
+        legs = ("LF", "RF", "LH", "RH")
+        joints = [f"{leg} {j}" for leg in legs for j in ("HFE", "KFE")]
+        names = ([f"{leg} friction cone" for leg in legs] + [f"{leg} wheel torque" for leg in legs] * 2
+                 + [f"{j} lower limit" for j in joints] + [f"{j} upper limit" for j in joints])
+        raise PlanInfeasible(f"the dynamics NLP over the plan violates the {names[row]} by {-h[row, k]:.3g} at "
+                             f"t = {times[k]:.2f} s (accepted: {o.nlp_inequality_tolerance:g})")
 
 
 def _schedule_from(events: list[tuple[float, int]]) -> ModeSchedule:

@@ -47,6 +47,17 @@ def test_trench_plan_steps_each_wheel_over_once_and_passes_its_checks(trench_pla
     assert not np.any(over & (plan.stance > 0))
 
 
+def test_dynamics_nlp_certifies_the_plan_and_rejects_a_too_fast_one(trench_plan):
+    c = trench_plan.checks
+    assert c["nlp_max_violation"] < trench_plan.options.nlp_tolerance
+    assert c["nlp_min_inequality"] > -trench_plan.options.nlp_inequality_tolerance
+    n = len(trench_plan.nlp.u)
+    assert trench_plan.nlp.x.shape == (n + 1, 24)
+    # braking at 8 m/s^2 on mu = 0.5 cannot be done: the NLP says which cone and when
+    with pytest.raises(PlanInfeasible, match="friction cone"):
+        plan_crossing(Trench(), options=PlanOptions(accel=8.0, speed=1.0))
+
+
 def test_plan_states_agree_with_the_mpc_kinematics(trench_plan):
     ocp = LegoWheelOCP(num_nodes=2)
     for k in range(0, len(trench_plan.times), 37):
@@ -55,7 +66,7 @@ def test_plan_states_agree_with_the_mpc_kinematics(trench_plan):
 
 
 def test_yawed_start_is_planned_per_wheel():
-    plan = plan_crossing(Trench(), yaw=0.05)
+    plan = plan_crossing(Trench(), options=PlanOptions(optimise=False), yaw=0.05)
     assert plan.x_ref[0, 11] == pytest.approx(0.05)
     # with a yaw the front wheels meet the edge at different distances along the heading: each
     # stops at its own, the edge margin short of the edge in the world
@@ -85,7 +96,7 @@ def test_default_stairs_are_planned_with_both_pairs_stepping_at_each_riser():
 def test_plans_are_cached_by_terrain_parameters():
     a = plan_for_terrain(Trench())
     b = plan_for_terrain(Trench())
-    c = plan_for_terrain(Trench(length_m=0.12))
+    c = plan_for_terrain(Trench(length_m=0.12), PlanOptions(optimise=False))
     assert a is b and a is not c
     assert a.planning_time_s > 0
 
