@@ -97,6 +97,7 @@ class MPCExpert:
         self.mode = mode
         self.plan = None
         self.plan_error: str | None = None
+        self.replan_failures = 0
         if mode == "trajectory":
             if plan_options is None:
                 plan_options = PlanOptions.for_terrain(u.terrain, speed=float(getattr(u, "target_speed", PlanOptions.speed)))
@@ -111,6 +112,7 @@ class MPCExpert:
                 warnings.warn(f"MPCExpert: no feasible plan for {u.terrain!r}: {err}; using velocity mode",
                               stacklevel=2)
                 self.mode = "velocity"
+        self._base_plan = self.plan
         self._user_schedule = self.mpc.schedule
         self._velocity_reference = self.mpc.reference
         self.reset()
@@ -124,6 +126,8 @@ class MPCExpert:
         self._plan_t = 0.0
         self._ground = None
         self._plan_ref: PlanReference | None = None
+        if self.plan is not None:
+            self.plan = self._base_plan
         self.phase = "approach" if self.mode == "trajectory" else "velocity"
 
     def _update_phase(self, t: float) -> None:
@@ -134,7 +138,13 @@ class MPCExpert:
             if front_x >= self.plan.start_front_x:
                 # re-plan for the heading actually reached (cached per 5 mrad): the edges run along
                 # y, so with a yaw each wheel meets them at its own distance
-                self.plan = plan_for_terrain(u.terrain, self.plan_options, yaw=float(u.roll_pitch_yaw()[2]))
+                try:
+                    self.plan = plan_for_terrain(u.terrain, self.plan_options, yaw=float(u.roll_pitch_yaw()[2]))
+                except PlanInfeasible as err:  # keep the straight-ahead plan checked at construction
+                    self.replan_failures += 1
+                    warnings.warn(f"MPCExpert: re-planning for the heading reached failed ({err}); "
+                                  "tracking the straight-ahead plan", stacklevel=2)
+                    self.plan = self._base_plan
                 t0 = t - (front_x - self.plan.start_front_x) / max(self.plan.options.speed, 1e-3)
                 com_y = float(u.data.subtree_com[u.trunk_id][1])
                 self._plan_ref = PlanReference(self.plan, t0, y_offset=com_y - float(self.plan.x_ref[0, 7]))
@@ -248,4 +258,5 @@ class MPCExpert:
         med = lambda v: float(np.median(v) * 1e3) if v else float("nan")  # noqa: E731
         return {"mpc_median_ms": med(self.timing["mpc_s"]), "wbc_median_ms": med(self.timing["wbc_s"]),
                 "mpc_calls": len(self.timing["mpc_s"]), "wbc_calls": len(self.timing["wbc_s"]),
-                "mpc_status": dict(self.mpc.status_counts), "wbc_failures": self.wbc.failures}
+                "mpc_status": dict(self.mpc.status_counts), "wbc_failures": self.wbc.failures,
+                "replan_failures": self.replan_failures}

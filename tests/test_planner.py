@@ -53,9 +53,12 @@ def test_dynamics_nlp_certifies_the_plan_and_rejects_a_too_fast_one(trench_plan)
     assert c["nlp_min_inequality"] > -trench_plan.options.nlp_inequality_tolerance
     n = len(trench_plan.nlp.u)
     assert trench_plan.nlp.x.shape == (n + 1, 24)
+    assert c["nlp_certified"] and c["nlp_problem"] is None
     # braking at 8 m/s^2 on mu = 0.5 cannot be done: the NLP says which cone and when
+    fast = PlanOptions(accel=8.0, speed=1.0)
+    assert not plan_crossing(Trench(), options=fast).checks["nlp_certified"]
     with pytest.raises(PlanInfeasible, match="friction cone"):
-        plan_crossing(Trench(), options=PlanOptions(accel=8.0, speed=1.0))
+        plan_crossing(Trench(), options=PlanOptions(accel=8.0, speed=1.0, require_dynamics_certificate=True))
 
 
 def test_plan_states_agree_with_the_mpc_kinematics(trench_plan):
