@@ -33,6 +33,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 from stable_baselines3 import PPO
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 __all__ = ["ExpertDataset", "rollout_episodes", "collect", "behaviour_cloning", "dagger", "new_student"]
@@ -201,18 +202,49 @@ def collect(env_id: str, env_kwargs: dict[str, Any], seeds: list[int], workers: 
     return data
 
 
-def new_student(env_id: str, env_kwargs: dict[str, Any], seed: int = 0, **ppo_kwargs: Any) -> PPO:
-    """A fresh PPO model (MLP policy) for the environment, to be trained by BC."""
+class NormalizedObservations(BaseFeaturesExtractor):
+    """Flatten and standardise observations with fixed statistics (the expert data's mean and
+    standard deviation), stored in the model as buffers: BC on raw observations weighs the
+    height scan (metres) and joint speeds (rad/s) very differently. ``PPO.load`` restores them."""
+
+    def __init__(self, observation_space, mean: list[float] | None = None, std: list[float] | None = None) -> None:
+        n = int(np.prod(observation_space.shape))
+        super().__init__(observation_space, features_dim=n)
+        m = torch.zeros(n) if mean is None else torch.as_tensor(np.asarray(mean, dtype=np.float32))
+        sd = torch.ones(n) if std is None else torch.as_tensor(np.asarray(std, dtype=np.float32))
+        self.register_buffer("mean", m)
+        self.register_buffer("std", torch.clamp(sd, min=1e-3))
+
+    def forward(self, observations: torch.Tensor) -> torch.Tensor:
+        return (observations.flatten(1) - self.mean) / self.std
+
+
+def new_student(env_id: str, env_kwargs: dict[str, Any], seed: int = 0, data: "ExpertDataset | None" = None,
+                net_arch: list[int] | None = None, **ppo_kwargs: Any) -> PPO:
+    """A fresh PPO model (MLP policy) for the environment, to be trained by BC. With ``data``,
+    its observations are standardised by the data's statistics (:class:`NormalizedObservations`);
+    ``net_arch``: hidden layers of the policy and value networks (SB3 default 64, 64)."""
     venv = DummyVecEnv([lambda: gym.make(env_id, **env_kwargs)])
-    return PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **ppo_kwargs)
+    policy_kwargs = dict(ppo_kwargs.pop("policy_kwargs", {}))
+    if data is not None:
+        policy_kwargs.update(features_extractor_class=NormalizedObservations,
+                             features_extractor_kwargs={"mean": data.obs.mean(axis=0).tolist(),
+                                                        "std": data.obs.std(axis=0).tolist()})
+    if net_arch is not None:
+        policy_kwargs["net_arch"] = list(net_arch)
+    return PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, policy_kwargs=policy_kwargs or None,
+               **ppo_kwargs)
 
 
 def behaviour_cloning(data: ExpertDataset, model: PPO | None = None, epochs: int = 20, batch_size: int = 256,
-                      lr: float = 1e-3, seed: int = 0) -> PPO:
-    """Fit the policy of ``model`` (default :func:`new_student`) to the expert's actions by
-    maximum likelihood; returns the model (an ordinary PPO)."""
+                      lr: float = 1e-3, seed: int = 0, normalize: bool = False,
+                      net_arch: list[int] | None = None) -> PPO:
+    """Fit the policy of ``model`` (default :func:`new_student`, with observations standardised
+    by the data when ``normalize``) to the expert's actions by maximum likelihood; returns the
+    model (an ordinary PPO)."""
     if model is None:
-        model = new_student(data.env_id, data.env_kwargs, seed=seed)
+        model = new_student(data.env_id, data.env_kwargs, seed=seed, data=data if normalize else None,
+                            net_arch=net_arch)
     data.check_compatible(model.env)
     policy = model.policy
     policy.set_training_mode(True)
@@ -238,10 +270,12 @@ def behaviour_cloning(data: ExpertDataset, model: PPO | None = None, epochs: int
 
 def dagger(data: ExpertDataset, iterations: int = 3, episodes_per_iteration: int = 4, beta0: float = 0.5,
            beta_decay: float = 0.5, workers: int = 2, seed: int = 0, bc_epochs: int = 20,
-           model: PPO | None = None, backend: str = "process") -> tuple[PPO, ExpertDataset]:
+           model: PPO | None = None, backend: str = "process", normalize: bool = False,
+           net_arch: list[int] | None = None) -> tuple[PPO, ExpertDataset]:
     """DAgger from an initial dataset: BC, then ``iterations`` rounds of mixture rollouts with
     ``beta = beta0 * beta_decay**k``, expert labels on every visited state, aggregation, re-fit."""
-    model = behaviour_cloning(data, model=model, epochs=bc_epochs, seed=seed)
+    model = behaviour_cloning(data, model=model, epochs=bc_epochs, seed=seed, normalize=normalize,
+                              net_arch=net_arch)
     next_seed = max(data.meta.get("seeds", [seed]) or [seed]) + 1
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(iterations):

@@ -23,7 +23,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import torch  # noqa: E402
 
 from legowheel_gym import TASK_IDS, standard_control_freq  # noqa: E402
-from mpc_expert.distill import behaviour_cloning, collect, dagger  # noqa: E402
+from mpc_expert.distill import ExpertDataset, behaviour_cloning, collect, dagger  # noqa: E402
 
 
 
@@ -41,6 +41,11 @@ def main() -> None:
     parser.add_argument("--episode-seconds", type=float, default=None)
     parser.add_argument("--env-kwargs", type=json.loads, default={},
                         help='extra environment keywords as JSON, e.g. \'{"wz_range": [0, 0]}\'')
+    parser.add_argument("--normalize", action="store_true",
+                        help="standardise observations by the expert data's statistics (stored in the model)")
+    parser.add_argument("--net-arch", type=int, nargs="+", default=None, help="hidden layers, e.g. 256 256")
+    parser.add_argument("--init-dataset", type=Path, default=None,
+                        help="start from a saved expert dataset instead of collecting --episodes")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
@@ -54,17 +59,24 @@ def main() -> None:
     env_kwargs.update(args.env_kwargs)
 
     start = time.perf_counter()
-    seeds = list(range(args.seed, args.seed + args.episodes))
-    data = collect(TASK_IDS[args.task], env_kwargs, seeds, workers=args.workers, backend=args.backend)
-    data.save(out / "dataset_expert.npz")
-    print(f"expert: {data.num_episodes} episodes, {len(data)} transitions in {time.perf_counter() - start:.0f} s")
+    if args.init_dataset is not None:
+        data = ExpertDataset.load(args.init_dataset)
+        if data.env_id != TASK_IDS[args.task]:
+            raise SystemExit(f"{args.init_dataset} is for {data.env_id}, not {TASK_IDS[args.task]}")
+        print(f"loaded {args.init_dataset}: {data.num_episodes} episodes, {len(data)} transitions")
+    else:
+        seeds = list(range(args.seed, args.seed + args.episodes))
+        data = collect(TASK_IDS[args.task], env_kwargs, seeds, workers=args.workers, backend=args.backend)
+        data.save(out / "dataset_expert.npz")
+        print(f"expert: {data.num_episodes} episodes, {len(data)} transitions in {time.perf_counter() - start:.0f} s")
     if args.dagger_iters > 0:
         model, data = dagger(data, iterations=args.dagger_iters, episodes_per_iteration=args.dagger_episodes,
                              beta0=args.beta0, workers=args.workers, seed=args.seed, bc_epochs=args.bc_epochs,
-                             backend=args.backend)
+                             backend=args.backend, normalize=args.normalize, net_arch=args.net_arch)
         data.save(out / "dataset_dagger.npz")
     else:
-        model = behaviour_cloning(data, epochs=args.bc_epochs, seed=args.seed)
+        model = behaviour_cloning(data, epochs=args.bc_epochs, seed=args.seed, normalize=args.normalize,
+                                  net_arch=args.net_arch)
     model.save(out / "model.zip")
     print(f"saved {out / 'model.zip'} ({len(data)} transitions, {time.perf_counter() - start:.0f} s)")
 

@@ -49,6 +49,7 @@ class Args:
     seed: int = 0
     n_envs: int = 2
     control_mode: str = "pd"
+    control_freq: float = 0.0  # Hz; 0: the standard rate of the control mode
     out: str = ""
     checkpoint_freq: int = 100_000
     eval_freq: int = 50_000
@@ -90,8 +91,8 @@ class SaveStatistics(BaseCallback):
         return True
 
 
-def make_env(env_id: str, control_mode: str, seed: int):
-    freq = standard_control_freq(control_mode)
+def make_env(env_id: str, control_mode: str, seed: int, control_freq: float = 0.0):
+    freq = control_freq or standard_control_freq(control_mode)
 
     def thunk():
         env = Monitor(gym.make(env_id, control_mode=control_mode, control_freq=freq))
@@ -102,7 +103,7 @@ def make_env(env_id: str, control_mode: str, seed: int):
 
 
 def vec_env(args: Args, n: int, seed: int):
-    thunks = [make_env(TASK_IDS[args.task], args.control_mode, seed + i) for i in range(n)]
+    thunks = [make_env(TASK_IDS[args.task], args.control_mode, seed + i, args.control_freq) for i in range(n)]
     return SubprocVecEnv(thunks) if n > 1 else DummyVecEnv(thunks)
 
 

@@ -106,3 +106,18 @@ def test_compare_runs_policies_and_writes_its_table(tmp_path, data):
 def test_dataset_rejects_another_control_mode(data):
     with pytest.raises(ValueError, match="control_mode"):
         data.check_compatible(gym.make(ENV_ID, control_mode="torque"))
+
+
+def test_bc_with_standardised_observations_keeps_the_statistics_in_the_model(data, tmp_path):
+    model = behaviour_cloning(data, epochs=5, batch_size=32, normalize=True, net_arch=[32, 32])
+    ext = model.policy.features_extractor
+    np.testing.assert_allclose(ext.mean.numpy(), data.obs.mean(axis=0), rtol=1e-5, atol=1e-6)
+    model.save(tmp_path / "norm.zip")
+    loaded = PPO.load(tmp_path / "norm.zip", device="cpu")
+    np.testing.assert_allclose(loaded.policy.features_extractor.std.numpy(), ext.std.numpy())
+    a, _ = model.predict(data.obs[:4], deterministic=True)
+    b, _ = loaded.predict(data.obs[:4], deterministic=True)
+    np.testing.assert_allclose(a, b, atol=1e-6)
+    # a plain model on the same data is not standardised: the statistics make the difference
+    plain = behaviour_cloning(data, epochs=1, batch_size=32)
+    assert not hasattr(plain.policy.features_extractor, "mean")
