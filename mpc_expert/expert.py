@@ -86,6 +86,7 @@ class MPCExpert:
         self.track_plan_in_wbc = True
         self.wheel_position_gain = 6.0  # 1/s (3/s: 12/20 stair climbs, the rest tipped)
         self.goal_slowdown_m = 1.0
+        self.track_reference_attitude = False  # experimental, see the README (slope roll)
         self.degraded = u.control_mode == "torque" and u.control_freq < 500
         self.mpc_rate_effective = min(mpc_rate, u.control_freq)
         self.timing = {"mpc_s": [], "wbc_s": []}
@@ -126,6 +127,7 @@ class MPCExpert:
         self._plan_t = 0.0
         self._ground = None
         self._plan_ref: PlanReference | None = None
+        self._attitude_ref = None
         if self.plan is not None:
             self.plan = self._base_plan
         self.phase = "approach" if self.mode == "trajectory" else "velocity"
@@ -185,6 +187,10 @@ class MPCExpert:
                 self.mpc.set_command(*self._command())
             x = state_from_mujoco(m, d)
             self.mpc.solve(x, t)
+            if isinstance(self.mpc.reference, VelocityReference):
+                # the reference attitude (level on flat ground, parallel to the estimated ground plane)
+                xr, _ = self.mpc.reference(np.array([t, t + self.mpc.ocp.dt]), x, self.mpc.schedule)
+                self._attitude_ref = xr[0, 9:11].copy()
             self._plan_t = t
             # next call on the fixed grid k * period (no drift when period is not a whole
             # number of control steps); below mpc_rate of control, that is every step
@@ -204,6 +210,12 @@ class MPCExpert:
             heading = np.array([math.cos(xs[11]), math.sin(xs[11])])
             err = heading @ (pos[:2] - self.env.wheel_positions()[:, :2].T)
             xs[20:24] += self.wheel_position_gain * err / self.mpc.ocp.params.wheel_radius
+        elif self.track_reference_attitude and self._attitude_ref is not None:
+            # velocity mode on the obstacle tasks: the WBC levels the trunk to the reference
+            # roll and pitch instead of the MPC's prediction, which follows the measured drift
+            xs = xs.copy()
+            xs[9:11] = self._attitude_ref
+            xs[3:5] = 0.0
         target = self._wbc_target(xs, us, tp)
         q, v = self.wbc.robot.from_mujoco(m, d)
         tau = self.wbc.compute(q, v, target, u.tire_params.mu)
