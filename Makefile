@@ -1,5 +1,5 @@
 # The two commands of the README:
-#   make demo   set everything up (.venv) and run the main job (the MPC expert drives: MP4, plot, metrics)
+#   make demo   set everything up (.venv) and run the main job (the MPC expert crosses the trench: MP4, side view, metrics)
 #   make test   set everything up (.venv) and run the whole test suite
 PYTHON ?= python3
 VENV   ?= .venv
@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/python scripts/run_expert.py --video --out runs/demo
+	$(VENV)/bin/python scripts/run_expert.py --task trench --video --out runs/demo
 
 test: $(STAMP)
 	$(VENV)/bin/python -m pytest -q

@@ -87,6 +87,7 @@ class MPCExpert:
         self.wheel_position_gain = 6.0  # 1/s (3/s: 12/20 stair climbs, the rest tipped)
         self.goal_slowdown_m = 1.0
         self.track_reference_attitude = False  # experimental, see the README (slope roll)
+        self.track_velocity_reference = False  # experimental, see the README (turning)
         self.degraded = u.control_mode == "torque" and u.control_freq < 500
         self.mpc_rate_effective = min(mpc_rate, u.control_freq)
         self.timing = {"mpc_s": [], "wbc_s": []}
@@ -128,6 +129,7 @@ class MPCExpert:
         self._ground = None
         self._plan_ref: PlanReference | None = None
         self._attitude_ref = None
+        self._velocity_ref_state = None
         if self.plan is not None:
             self.plan = self._base_plan
         self.phase = "approach" if self.mode == "trajectory" else "velocity"
@@ -191,6 +193,7 @@ class MPCExpert:
                 # the reference attitude (level on flat ground, parallel to the estimated ground plane)
                 xr, _ = self.mpc.reference(np.array([t, t + self.mpc.ocp.dt]), x, self.mpc.schedule)
                 self._attitude_ref = xr[0, 9:11].copy()
+                self._velocity_ref_state = (t, xr[0].copy())
             self._plan_t = t
             # next call on the fixed grid k * period (no drift when period is not a whole
             # number of control steps); below mpc_rate of control, that is every step
@@ -210,6 +213,15 @@ class MPCExpert:
             heading = np.array([math.cos(xs[11]), math.sin(xs[11])])
             err = heading @ (pos[:2] - self.env.wheel_positions()[:, :2].T)
             xs[20:24] += self.wheel_position_gain * err / self.mpc.ocp.params.wheel_radius
+        elif self.track_velocity_reference and self._velocity_ref_state is not None:
+            # experimental: the WBC tracks the velocity reference's height, attitude, yaw (rate)
+            # and Eq. (22) wheel speeds; the MPC supplies forces and torques
+            t_ref, xr = self._velocity_ref_state
+            xs = xs.copy()
+            xs[8:11] = xr[8:11]
+            xs[11] = xr[11] + xr[5] * (tp - t_ref)
+            xs[2:6] = xr[2:6]
+            xs[20:24] = xr[20:24]
         elif self.track_reference_attitude and self._attitude_ref is not None:
             # velocity mode on the obstacle tasks: the WBC levels the trunk to the reference
             # roll and pitch instead of the MPC's prediction, which follows the measured drift
