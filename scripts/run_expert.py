@@ -145,7 +145,9 @@ def rollout(args, seed: int, out: Path, video: bool) -> dict:
 def rollout_goal(args, seed: int, out: Path, video: bool) -> dict:
     """One episode of an obstacle task with the expert; metrics, side view, optional video."""
     out.mkdir(parents=True, exist_ok=True)
-    extra = {"episode_duration_s": args.episode_seconds} if args.episode_seconds else {}
+    extra = dict(args.env_kwargs)
+    if args.episode_seconds:
+        extra["episode_duration_s"] = args.episode_seconds
     env = gym.make(TASK_IDS[args.task], control_mode="torque", control_freq=500,
                    render_mode="rgb_array" if video else None, width=480, height=360, **extra)
     u = env.unwrapped
@@ -247,7 +249,8 @@ def goal_summary(args, rows: list[dict]) -> list[str]:
     ok = sum(r["success"] for r in rows)
     lines = [f"# MPC expert, {TASK_IDS[args.task]}, {len(rows)} seeds: {ok}/{len(rows)} successes", "",
              f"Command: `python scripts/run_expert.py --task {args.task} --seeds {args.seeds} "
-             f"--workers {args.workers} --out {args.out}`", "",
+             f"--workers {args.workers} --out {args.out}"
+             + (f" --env-kwargs '{json.dumps(args.env_kwargs)}'" if args.env_kwargs else "") + "`", "",
              "| seed | mode | success | terminated | entrapped | max abs roll (rad) | CoM RMS / max err (m) "
              "| wheel RMS / max err (m) | real-time factor | WBC failures |", "|---" * 10 + "|"]
     for r in rows:
@@ -270,6 +273,8 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=1, help="parallel episodes (obstacle tasks)")
     parser.add_argument("--episode-seconds", type=float, default=None,
                         help="obstacle tasks: episode length (default: the task's time limit)")
+    parser.add_argument("--env-kwargs", type=json.loads, default={},
+                        help='obstacle tasks: environment keywords as JSON, e.g. \'{"length_m": 0.12}\'')
     args = parser.parse_args()
     if args.task != "flat":
         if not args.seeds:
