@@ -142,12 +142,18 @@ class MPCExpert:
             if front_x >= self.plan.start_front_x:
                 # re-plan for the heading actually reached (cached per 5 mrad): the edges run along
                 # y, so with a yaw each wheel meets them at its own distance
-                try:
-                    self.plan = plan_for_terrain(u.terrain, self.plan_options, yaw=float(u.roll_pitch_yaw()[2]))
-                except PlanInfeasible as err:  # keep the straight-ahead plan checked at construction
+                yaw = float(u.roll_pitch_yaw()[2])
+                self.plan, errors = None, []
+                for dyaw in (0.0, 0.005, -0.005, 0.01, -0.01, 0.02, -0.02):  # nearest headings first
+                    try:
+                        self.plan = plan_for_terrain(u.terrain, self.plan_options, yaw=yaw + dyaw)
+                        break
+                    except PlanInfeasible as err:
+                        errors.append(str(err))
+                if self.plan is None:  # keep the straight-ahead plan checked at construction
                     self.replan_failures += 1
-                    warnings.warn(f"MPCExpert: re-planning for the heading reached failed ({err}); "
-                                  "tracking the straight-ahead plan", stacklevel=2)
+                    warnings.warn(f"MPCExpert: re-planning for the heading reached ({yaw:.3f} rad) failed "
+                                  f"({errors[0]}); tracking the straight-ahead plan", stacklevel=2)
                     self.plan = self._base_plan
                 t0 = t - (front_x - self.plan.start_front_x) / max(self.plan.options.speed, 1e-3)
                 com_y = float(u.data.subtree_com[u.trunk_id][1])
