@@ -43,7 +43,7 @@ from __future__ import annotations
 import functools
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -51,7 +51,7 @@ import numpy as np
 from mpc_expert.models.kinematics import com_base
 from mpc_expert.modes import ModeSchedule, SwingProfile, mode_number
 from mpc_expert.params import VehicleParams, vehicle_params
-from mpc_expert.problem import NU, NX
+from mpc_expert.problem import NX
 from mpc_expert.reference import input_reference
 
 __all__ = ["PlanOptions", "PlanInfeasible", "Foothold", "TerrainPlan", "PlanReference", "footholds",
@@ -221,7 +221,9 @@ class TerrainPlan:
         schedule: the mode schedule (times from 0).
         support_heights: terrain height under each wheel's foothold (T, 4).
         terrain: the terrain's parameters; ``options``: the planner's; ``planning_time_s``.
-        checks: name -> worst value of each feasibility check (filled by :meth:`check`).
+        checks: name -> worst value of each feasibility check (filled by :meth:`check`, and
+            by the dynamics NLP: ``nlp_*``).
+        nlp: the dynamics NLP's solution (:class:`~mpc_expert.solver.Plan`) or None.
     """
 
     times: np.ndarray
@@ -236,6 +238,9 @@ class TerrainPlan:
     options: PlanOptions
     planning_time_s: float = 0.0
     checks: dict = field(default_factory=dict)
+    nlp: object = None  # the dynamics NLP's solution (a solver Plan), when optimised
+    _reach: np.ndarray | None = field(default=None, repr=False)  # hip-wheel distances (T, 4)
+    _trunk_corners: np.ndarray | None = field(default=None, repr=False)  # trunk bottom corners (T, 4, 3)
 
     @property
     def duration(self) -> float:
