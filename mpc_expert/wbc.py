@@ -310,38 +310,27 @@ class WholeBodyController:
         for k, dof in enumerate(self.robot.wheel_v):
             Jw[k, dof] = 1.0
         task(Jw, t.wheel_acc + w.kd_wheel * (t.wheel_speed - v[self.robot.wheel_v]), w.wheels)
-        # trajectory mode: wheel centres in contact roll to their planned x (the plan's stops
-        # and wheelbase changes; nothing else holds a rolling wheel to a place)
-        if t.swing_x is not None:
-            for i in range(4):
-                if t.stance[i]:
-                    fid = self.robot.wheel_frames[i]
-                    x = rd.oMf[fid].translation[0]
-                    Jx = pin.getFrameJacobian(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)[0]
-                    dJx = pin.getFrameJacobianTimeVariation(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)[0]
-                    row = np.zeros((1, n))
-                    row[0, iq] = Jx
-                    ax = w.kp_stance_x * (t.swing_x[i] - x) + w.kd_stance_x * (t.swing_vx[i] - Jx @ v)
-                    task(row, np.array([ax - dJx @ v]), w.stance_x)
-        # swing wheels: vertical tracking of the wheel centre
+        def wheel_axis_task(i, axis, pos, vel, kp, kd, weight):
+            """Wheel centre ``i`` along world ``axis`` towards ``pos`` / ``vel`` (PD on accelerations)."""
+            fid = self.robot.wheel_frames[i]
+            J = pin.getFrameJacobian(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)[axis]
+            dJ = pin.getFrameJacobianTimeVariation(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)[axis]
+            row = np.zeros((1, n))
+            row[0, iq] = J
+            acc = kp * (pos - rd.oMf[fid].translation[axis]) + kd * (vel - J @ v)
+            task(row, np.array([acc - dJ @ v]), weight)
+
         for i in range(4):
-            if not t.stance[i]:
-                fid = self.robot.wheel_frames[i]
-                z = rd.oMf[fid].translation[2]
-                J = pin.getFrameJacobian(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)[2]
-                dJ = pin.getFrameJacobianTimeVariation(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)[2]
-                row = np.zeros((1, n))
-                row[0, iq] = J
-                az = w.kp_swing * (t.swing_z[i] - z) + w.kd_swing * (t.swing_vz[i] - J @ v)
-                task(row, np.array([az - dJ @ v]), w.swing)
+            if t.stance[i]:
+                # trajectory mode: a wheel in contact rolls to its planned x (the plan's stops and
+                # wheelbase changes; nothing else holds a rolling wheel to a place)
                 if t.swing_x is not None:
-                    x = rd.oMf[fid].translation[0]
-                    Jx = pin.getFrameJacobian(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)[0]
-                    dJx = pin.getFrameJacobianTimeVariation(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)[0]
-                    row = np.zeros((1, n))
-                    row[0, iq] = Jx
-                    ax = w.kp_swing * (t.swing_x[i] - x) + w.kd_swing * (t.swing_vx[i] - Jx @ v)
-                    task(row, np.array([ax - dJx @ v]), w.swing)
+                    wheel_axis_task(i, 0, t.swing_x[i], t.swing_vx[i], w.kp_stance_x, w.kd_stance_x, w.stance_x)
+                continue
+            # swing wheels: the centre's height (and in trajectory mode its x) on the swing path
+            wheel_axis_task(i, 2, t.swing_z[i], t.swing_vz[i], w.kp_swing, w.kd_swing, w.swing)
+            if t.swing_x is not None:
+                wheel_axis_task(i, 0, t.swing_x[i], t.swing_vx[i], w.kp_swing, w.kd_swing, w.swing)
         # contact forces and torques
         Jf = np.zeros((12, n))
         Jf[:, if_] = np.eye(12)

@@ -131,15 +131,20 @@ def rollout(args, seed: int, out: Path, video: bool) -> dict:
     ax[2].set_ylabel("pitch (rad)")
     ax[2].set_xlabel("time (s)")
     fig.suptitle("MPC expert (MPC 100 Hz + WBC 500 Hz), LegoWheel-Flat-v0, mu = 0.5")
+    save_outputs(out, fig, "tracking.png", frames)
+    env.close()
+    return metrics
+
+
+def save_outputs(out: Path, fig, figure_name: str, frames: list) -> None:
+    """Write the figure and, when frames were rendered, the MP4 (25 fps)."""
     fig.tight_layout()
-    fig.savefig(out / "tracking.png", dpi=100)
+    fig.savefig(out / figure_name, dpi=100)
     plt.close(fig)
     if frames:
         import imageio.v2 as imageio
 
         imageio.mimsave(out / "rollout.mp4", frames, fps=25, macro_block_size=8)
-    env.close()
-    return metrics
 
 
 def rollout_goal(args, seed: int, out: Path, video: bool) -> dict:
@@ -229,13 +234,7 @@ def rollout_goal(args, seed: int, out: Path, video: bool) -> dict:
     ax[1].legend()
     fig.suptitle(f"MPC expert ({expert.mode} mode), {TASK_IDS[args.task]}, seed {seed}: "
                  f"{'success' if metrics['success'] else 'failure'}")
-    fig.tight_layout()
-    fig.savefig(out / "side_view.png", dpi=100)
-    plt.close(fig)
-    if frames:
-        import imageio.v2 as imageio
-
-        imageio.mimsave(out / "rollout.mp4", frames, fps=25, macro_block_size=8)
+    save_outputs(out, fig, "side_view.png", frames)
     env.close()
     return metrics
 
