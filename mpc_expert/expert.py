@@ -128,10 +128,8 @@ class MPCExpert:
         self._plan_t = 0.0
         self._ground = None
         self._plan_ref: PlanReference | None = None
-        self._attitude_ref = None
-        self._velocity_ref_state = None
-        if self.plan is not None:
-            self.plan = self._base_plan
+        self._velocity_ref_state = None  # (time, reference state) of the last MPC call
+        self.plan = self._base_plan
         self.phase = "approach" if self.mode == "trajectory" else "velocity"
 
     def _update_phase(self, t: float) -> None:
@@ -195,10 +193,11 @@ class MPCExpert:
                 self.mpc.set_command(*self._command())
             x = state_from_mujoco(m, d)
             self.mpc.solve(x, t)
-            if isinstance(self.mpc.reference, VelocityReference):
-                # the reference attitude (level on flat ground, parallel to the estimated ground plane)
+            if (self.track_velocity_reference or self.track_reference_attitude) and \
+                    isinstance(self.mpc.reference, VelocityReference):
+                # the reference at this call (attitude level on flat ground, parallel to the
+                # estimated ground plane), for the experimental WBC targets below
                 xr, _ = self.mpc.reference(np.array([t, t + self.mpc.ocp.dt]), x, self.mpc.schedule)
-                self._attitude_ref = xr[0, 9:11].copy()
                 self._velocity_ref_state = (t, xr[0].copy())
             self._plan_t = t
             # next call on the fixed grid k * period (no drift when period is not a whole
@@ -210,12 +209,13 @@ class MPCExpert:
         xs = plan.state_at(tp)
         us = plan.input_at(tp)
         start = time.perf_counter()
+        wheels = self._plan_ref.wheels_at(tp) if self.phase == "plan" else None  # planned wheel paths
         if self.phase == "plan" and self.track_plan_in_wbc:
             # the WBC tracks the offline plan's pose and posture; the MPC supplies forces and torques
             xs = self._plan_ref(np.array([tp]), xs, None)[0][0]
             # rolling wheels: the planned speed plus a correction of the wheel's position error
             # (the WBC's wheel-speed task outweighs a wheel-position task by 1 / r^2)
-            pos, _ = self._plan_ref.wheels_at(tp)
+            pos = wheels[0]
             heading = np.array([math.cos(xs[11]), math.sin(xs[11])])
             err = heading @ (pos[:2] - self.env.wheel_positions()[:, :2].T)
             xs[20:24] += self.wheel_position_gain * err / self.mpc.ocp.params.wheel_radius
@@ -228,13 +228,13 @@ class MPCExpert:
             xs[11] = xr[11] + xr[5] * (tp - t_ref)
             xs[2:6] = xr[2:6]
             xs[20:24] = xr[20:24]
-        elif self.track_reference_attitude and self._attitude_ref is not None:
+        elif self.track_reference_attitude and self._velocity_ref_state is not None:
             # velocity mode on the obstacle tasks: the WBC levels the trunk to the reference
             # roll and pitch instead of the MPC's prediction, which follows the measured drift
             xs = xs.copy()
-            xs[9:11] = self._attitude_ref
+            xs[9:11] = self._velocity_ref_state[1][9:11]
             xs[3:5] = 0.0
-        target = self._wbc_target(xs, us, tp)
+        target = self._wbc_target(xs, us, tp, wheels)
         q, v = self.wbc.robot.from_mujoco(m, d)
         tau = self.wbc.compute(q, v, target, u.tire_params.mu)
         self.timing["wbc_s"].append(time.perf_counter() - start)
@@ -256,7 +256,8 @@ class MPCExpert:
         a[8:] = (w + tau[8:] / u.kd_wheel) / u.max_wheel_speed
         return np.clip(a, -1.0, 1.0).astype(np.float32)
 
-    def _wbc_target(self, xs: np.ndarray, us: np.ndarray, t: float) -> WbcTarget:
+    def _wbc_target(self, xs: np.ndarray, us: np.ndarray, t: float,
+                    wheels: tuple[np.ndarray, np.ndarray] | None = None) -> WbcTarget:
         u, d, P = self.env, self.env.data, self.mpc.ocp.params
         trunk = u.trunk_id
         com_offset = d.subtree_com[trunk] - d.xpos[trunk]
@@ -267,8 +268,8 @@ class MPCExpert:
             self._ground = float(np.min(u.wheel_positions()[:, 2])) - P.wheel_radius
         sched = self.mpc.schedule
         swing_x = swing_vx = None
-        if self.phase == "plan":  # the planned wheel paths (world)
-            pos, vel = self._plan_ref.wheels_at(t)
+        if wheels is not None:  # trajectory mode: the planned wheel paths (world)
+            pos, vel = wheels
             swing_x, swing_vx, swing_z, swing_vz = pos[0], vel[0], pos[2], vel[2]
         else:
             swing_z = np.array([self._ground + P.wheel_radius + sched.swing_height(t, i) for i in range(4)])

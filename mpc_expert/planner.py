@@ -342,26 +342,9 @@ class TerrainPlan:
         return checks
 
     def _support_margin(self) -> np.ndarray:
-        out = np.empty(len(self.times))
-        order = [0, 1, 3, 2]  # LF RF RH LH: the polygon's corners in order
-        for k in range(len(self.times)):
-            pts = [self.wheels[k, :2, i] for i in order if self.stance[k, i] > 0]
-            c = self.x_ref[k, 6:8]
-            if len(pts) < 3:
-                out[k] = -np.inf
-                continue
-            pts = np.array(pts)
-            signed = []
-            area = 0.0
-            for a, b in zip(pts, np.roll(pts, -1, axis=0)):
-                area += a[0] * b[1] - a[1] * b[0]
-            for a, b in zip(pts, np.roll(pts, -1, axis=0)):
-                e = b - a
-                n = np.array([e[1], -e[0]]) / np.linalg.norm(e)  # inward for a clockwise polygon
-                signed.append((c - a) @ n if area < 0 else -(c - a) @ n)
-            out[k] = min(signed)
-        return out
-
+        """CoM distance inside the stance wheels' polygon at every node (see :func:`_margin_2d`)."""
+        return np.array([_margin_2d(self.wheels[k, 0], self.wheels[k, 1], self.stance[k], self.x_ref[k, 6:8])
+                         for k in range(len(self.times))])
 
 def _margin_2d(ws: np.ndarray, wl: np.ndarray, stance: np.ndarray, c: np.ndarray) -> float:
     """Least distance of ``c`` inside the polygon of the stance wheels at (ws, wl) (4 each)."""

@@ -8,20 +8,26 @@ import legowheel_gym  # noqa: F401
 from mpc_expert.expert import MPCExpert
 
 
+def drive(env, expert, obs, steps):
+    """Run the expert for ``steps``; every action in range, no termination. Returns vx and trunk z."""
+    vx, z = [], []
+    for _ in range(steps):
+        action, _ = expert.predict(obs, deterministic=True)
+        assert action.shape == env.action_space.shape and np.all(np.abs(action) <= 1.0)
+        obs, _, terminated, _, info = env.step(action)
+        assert not terminated
+        vx.append(info["vx"])
+        z.append(env.unwrapped.data.qpos[2])
+    return vx, z
+
+
 def test_expert_velocity_step_settles_within_5_percent():
     env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0)
     u = env.unwrapped
     obs, _ = env.reset(seed=3)
     u.set_command(1.0, 0.0)
     expert = MPCExpert(env)
-    vx, z = [], []
-    for _ in range(1000):  # 2 s
-        action, _ = expert.predict(obs, deterministic=True)
-        assert action.shape == (12,) and np.all(np.abs(action) <= 1.0)
-        obs, _, terminated, _, info = env.step(action)
-        assert not terminated
-        vx.append(info["vx"])
-        z.append(u.data.qpos[2])
+    vx, z = drive(env, expert, obs, 1000)  # 2 s
     # settled: the last second within 5 % of the 1 m/s step; the trunk holds its height
     assert np.all(np.abs(np.array(vx[500:]) - 1.0) < 0.05)
     assert np.ptp(z) < 0.01
@@ -38,14 +44,7 @@ def test_expert_in_pd_mode_at_50_hz_tracks_speed():
     u.set_command(1.0, 0.0)
     expert = MPCExpert(env)
     assert not expert.degraded
-    vx, z = [], []
-    for _ in range(100):  # 2 s
-        action, _ = expert.predict(obs)
-        assert np.all(np.abs(action) <= 1.0)
-        obs, _, terminated, _, info = env.step(action)
-        assert not terminated
-        vx.append(info["vx"])
-        z.append(u.data.qpos[2])
+    vx, z = drive(env, expert, obs, 100)  # 2 s
     assert np.all(np.abs(np.array(vx[50:]) - 1.0) < 0.05)
     assert np.ptp(z) < 0.02
 
