@@ -12,6 +12,22 @@ MPC runs every fifth step), and returns actions in the environment's action mode
   targets (joint angles and wheel speeds of the plan) let the legs sag under the PD's
   steady-state error, and the trunk sank 14 cm.
 
+Wheel contact (``wheel_contact``, ``"auto"`` picks by task):
+
+* ``"rolling"`` (goal tasks: slope, trench, stairs): the WBC's wheels roll without slipping
+  along their heading (hard rows), the lateral force is free; the MPC's plan is tracked.
+* ``"slip"`` (``LegoWheel-Flat-v0``, whose commands turn): skid steering slides the wheels, and
+  the MPC's linear tire (Eq. 7 with the friction cone apart) cannot plan a slide: its plan turned
+  0.00 rad/s for 0.3 commanded, and tracking it made the WBC shuffle the legs instead of turning.
+  So the WBC's tangential contact forces are pinned to the tires' current ones (it chooses normal
+  forces, accelerations and torques around them), and it tracks the velocity reference itself:
+  height, level attitude, yaw and yaw rate, the standing posture (joint weight 1: nothing else
+  holds the legs when the wheels slide) and Eq. (22)'s wheel speeds with the turning and forward
+  parts divided by Eq. (8)'s ``1 - s``, adapted online until the measured yaw rate and speed meet
+  the command (about 0.52 for the turn at 2.5 rad/s on mu = 0.6). The MPC still runs at its rate and supplies the normal
+  forces and the vertical feed-forward; its joint-velocity and wheel-acceleration plan is not
+  used (tracked, it drove a 1.5 Hz surge of +-0.1 m/s at 0.5 m/s).
+
 At control rates below 500 Hz the WBC runs once per step and its torques are held for the
 step (zero-order hold): the feedback bandwidth drops with the rate (see ``degraded``).
 
@@ -49,7 +65,7 @@ from mpc_expert.mpc import LegoWheelMPC, state_from_mujoco
 from mpc_expert.planner import PlanInfeasible, PlanOptions, PlanReference, plan_for_terrain
 from mpc_expert.problem import LegoWheelOCP
 from mpc_expert.reference import VelocityReference
-from mpc_expert.wbc import WbcTarget, WholeBodyController
+from mpc_expert.wbc import WbcTarget, WbcWeights, WholeBodyController
 
 __all__ = ["MPCExpert"]
 
@@ -64,12 +80,15 @@ class MPCExpert:
         heading_gain: yaw-rate command per rad of bearing error on the goal tasks.
         mode: ``"auto"``, ``"velocity"`` or ``"trajectory"`` (see the module docstring).
         plan_options: planner settings for trajectory mode (default: the task's target speed).
+        wheel_contact: ``"auto"``, ``"rolling"`` or ``"slip"`` (see the module docstring);
+            ``"auto"`` is ``"slip"`` on ``LegoWheel-Flat-v0`` (its commands turn), ``"rolling"``
+            on the goal tasks.
     """
 
     def __init__(self, env: Any, mpc_rate: float = 100.0, schedule: ModeSchedule | None = None,
                  heading_gain: float = 1.0, ocp: LegoWheelOCP | None = None,
-                 measured_lateral_force: bool = False, mode: str = "auto",
-                 plan_options: PlanOptions | None = None) -> None:
+                 mode: str = "auto", plan_options: PlanOptions | None = None,
+                 wheel_contact: str = "auto") -> None:
         u: LegoWheelEnv = env.unwrapped
         if not isinstance(u, LegoWheelEnv):
             raise TypeError(f"MPCExpert needs a LegoWheel environment, got {type(u).__name__}")
@@ -77,17 +96,26 @@ class MPCExpert:
             raise ValueError(f"MPCExpert models the LegoWheel (no HAA joints); vehicle={u.vehicle!r} needs "
                              "the conventional contact-point controller, which is not built yet")
         self.env = u
+        if wheel_contact == "auto":
+            wheel_contact = "slip" if u.command_size == 2 else "rolling"
+        if wheel_contact not in ("rolling", "slip"):
+            raise ValueError(f"wheel_contact must be 'auto', 'rolling' or 'slip', got {wheel_contact!r}")
+        self.wheel_contact = wheel_contact
+        slip = wheel_contact == "slip"
         # on the obstacle tasks the ground is estimated as a plane through the wheels (the slope)
         self.mpc = LegoWheelMPC(ocp, schedule=schedule, ground="flat" if u.command_size == 2 else "plane")
-        self.wbc = WholeBodyController(wheel_radius=u.info.wheel_radius_m, torque_limit=u.info.torque_limit_Nm)
+        # with sliding wheels nothing but the joint task holds the legs' posture (weight 0.1: the
+        # trunk rolled 0.025 rad in a spot turn; 0.01: the legs splayed and it sank 8 cm)
+        weights = WbcWeights(joints=1.0) if slip else None
+        self.wbc = WholeBodyController(weights=weights, wheel_radius=u.info.wheel_radius_m,
+                                       torque_limit=u.info.torque_limit_Nm)
         self.mpc_period = 1.0 / mpc_rate
         self.heading_gain = heading_gain
-        self.measured_lateral_force = measured_lateral_force
         self.track_plan_in_wbc = True
         self.wheel_position_gain = 6.0  # 1/s (3/s: 12/20 stair climbs, the rest tipped)
         self.goal_slowdown_m = 1.0
         self.track_reference_attitude = False  # experimental, see the README (slope roll)
-        self.track_velocity_reference = False  # experimental, see the README (turning)
+        self.slip_time_constant = 0.3  # s, of the (1 - s) adaptation (wheel_contact="slip")
         self.degraded = u.control_mode == "torque" and u.control_freq < 500
         self.mpc_rate_effective = min(mpc_rate, u.control_freq)
         self.timing = {"mpc_s": [], "wbc_s": []}
@@ -122,6 +150,7 @@ class MPCExpert:
     def reset(self) -> None:
         """Forget the plan and the warm start (call at every episode start)."""
         self.mpc.reset()
+        self._velocity_reference.turn_efficiency = self._velocity_reference.drive_efficiency = 1.0
         self.mpc.reference = self._velocity_reference
         self.mpc.schedule = self._user_schedule
         self._next_mpc = -1.0
@@ -192,11 +221,13 @@ class MPCExpert:
             if isinstance(self.mpc.reference, VelocityReference):
                 self.mpc.set_command(*self._command())
             x = state_from_mujoco(m, d)
+            slip = self.wheel_contact == "slip"
+            if slip and isinstance(self.mpc.reference, VelocityReference):
+                self._adapt_slip(x)
             self.mpc.solve(x, t)
-            if (self.track_velocity_reference or self.track_reference_attitude) and \
-                    isinstance(self.mpc.reference, VelocityReference):
+            if (slip or self.track_reference_attitude) and isinstance(self.mpc.reference, VelocityReference):
                 # the reference at this call (attitude level on flat ground, parallel to the
-                # estimated ground plane), for the experimental WBC targets below
+                # estimated ground plane), for the WBC targets below
                 xr, _ = self.mpc.reference(np.array([t, t + self.mpc.ocp.dt]), x, self.mpc.schedule)
                 self._velocity_ref_state = (t, xr[0].copy())
             self._plan_t = t
@@ -219,15 +250,21 @@ class MPCExpert:
             heading = np.array([math.cos(xs[11]), math.sin(xs[11])])
             err = heading @ (pos[:2] - self.env.wheel_positions()[:, :2].T)
             xs[20:24] += self.wheel_position_gain * err / self.mpc.ocp.params.wheel_radius
-        elif self.track_velocity_reference and self._velocity_ref_state is not None:
-            # experimental: the WBC tracks the velocity reference's height, attitude, yaw (rate)
-            # and Eq. (22) wheel speeds; the MPC supplies forces and torques
+        elif self.wheel_contact == "slip" and self._velocity_ref_state is not None:
+            # sliding wheels: the WBC tracks the velocity reference's height, attitude, yaw (rate),
+            # posture and slip-compensated Eq. (22) wheel speeds; the MPC supplies the normal forces
+            # (the tangential ones are the tires')
             t_ref, xr = self._velocity_ref_state
             xs = xs.copy()
             xs[8:11] = xr[8:11]
             xs[11] = xr[11] + xr[5] * (tp - t_ref)
             xs[2:6] = xr[2:6]
+            xs[12:20] = xr[12:20]
             xs[20:24] = xr[20:24]
+            # and none of the MPC's joint-velocity and wheel-acceleration plan: tracked, they drove
+            # a 1.5 Hz surge of +-0.1 m/s at 0.5 m/s (the plan's tire cannot slide)
+            us = us.copy()
+            us[12:24] = 0.0
         elif self.track_reference_attitude and self._velocity_ref_state is not None:
             # velocity mode on the obstacle tasks: the WBC levels the trunk to the reference
             # roll and pitch instead of the MPC's prediction, which follows the measured drift
@@ -241,6 +278,33 @@ class MPCExpert:
         if u.control_mode == "pd":
             return self._pd_targets(tau), state
         return (tau / u.info.torque_limit_Nm).astype(np.float32), state
+
+    def _adapt_slip(self, x: np.ndarray) -> None:
+        """Eq. (8)'s ``1 - s``, adapted online so that the measured yaw rate and speed meet the command.
+
+        A skid-steer turn slides: with Eq. (22)'s no-slip wheel speeds the vehicle turns at about
+        half the command (measured: 1.03 rad/s for 2.5 with the scripted driver), and a fast turn
+        drags the forward speed down with it. The velocity reference divides the turning and the
+        forward part of Eq. (22) by ``turn_efficiency`` and ``drive_efficiency``; the inverse of
+        each integrates the relative error of its rate (gain ``1 / slip_time_constant``), within
+        [1, 5], held while its command is below 0.02 (rad/s, m/s); the forward one only while
+        turning (|wz| >= 0.2 rad/s), relaxing back to 1 otherwise.
+        """
+        ref = self._velocity_reference
+        yaw = float(x[11])
+        v_heading = math.cos(yaw) * float(x[0]) + math.sin(yaw) * float(x[1])
+        rate = self.mpc_period / self.slip_time_constant
+        turning = abs(ref.wz) >= 0.2
+        for attr, cmd, measured in (("turn_efficiency", ref.wz, float(x[5])), ("drive_efficiency", ref.vx, v_heading)):
+            gain = 1.0 / getattr(ref, attr)
+            if attr == "drive_efficiency" and not turning:
+                # driving straight the wheels barely slip: back to 1 (adapting there wound up
+                # during every acceleration and overshot: 0 -> 1 m/s settled in 0.80 s, not 0.29)
+                gain = 1.0 + (gain - 1.0) * (1.0 - rate)
+            elif abs(cmd) >= 0.02:
+                err = (cmd - measured) / max(abs(cmd), 0.1) * math.copysign(1.0, cmd)
+                gain = float(np.clip(gain + rate * err, 1.0, 5.0))
+            setattr(ref, attr, 1.0 / gain)
 
     def _pd_targets(self, tau: np.ndarray) -> np.ndarray:
         """PD targets whose PD torque, at this instant, is the WBC's ``tau``.
@@ -280,7 +344,7 @@ class MPCExpert:
             q=xs[12:20], qd=us[12:20], wheel_speed=xs[20:24], wheel_acc=us[20:24],
             forces=lam, wheel_torque=us[24:28], stance=stance, swing_z=swing_z, swing_vz=swing_vz,
             swing_x=swing_x, swing_vx=swing_vx,
-            lateral_force=u.tires.fy if self.measured_lateral_force else None,
+            tire_forces=np.stack([u.tires.fx, u.tires.fy], axis=1) if self.wheel_contact == "slip" else None,
             contact_normals=u.tires.contact_normal)
 
     # -- figures -----------------------------------------------------------------------------

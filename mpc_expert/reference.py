@@ -3,7 +3,9 @@
 A reference maps node times to ``(x_ref, u_ref)``. In velocity mode, from the current state
 and a command ``(vx, wz)``: the CoM moves at ``vx`` along the heading while the heading turns
 at ``wz`` (Eqs. 19-20, integrated node by node), height and attitude stay level at the
-standing values, joints at the standing posture (Eq. 21), wheel speeds from Eq. (22); the
+standing values, joints at the standing posture (Eq. 21), wheel speeds from Eq. (22) (its
+turning and forward parts divided by ``turn_efficiency`` and ``drive_efficiency``, Eq. 8's ``1 - s``
+of sliding wheels; 1 by default); the
 input reference shares the weight equally among the wheels in contact. Trajectory mode (the
 trench and stairs issue fills it) interpolates a full-state plan given at its own times.
 """
@@ -44,6 +46,10 @@ class VelocityReference:
         self.params = params
         self.com_height = float(com_height)
         self.ground_plane: tuple[float, float, float] | None = None  # z = a + b x + c y of the wheel centres
+        # Eq. (8)'s (1 - s) of the turning part: the share of the wheels' differential speed that
+        # becomes yaw rate (1 = Eq. 22's no-slip reference; a skid-steer turn slides, < 1)
+        self.turn_efficiency = 1.0
+        self.drive_efficiency = 1.0  # the same for the forward part (a sliding turn drags it too)
         self.set_command(vx, wz)
 
     def set_command(self, vx: float, wz: float) -> None:
@@ -80,7 +86,7 @@ class VelocityReference:
             xr[:, 10] = np.arctan2(nh_x, n[2])
             xr[:, 9] = -np.arctan2(nh_y, n[2])
         xr[:, X.q] = P.q_stand
-        xr[:, X.w] = wheel_speed_reference(self.vx, self.wz, P.wheel_radius, P.track_width)
+        xr[:, X.w] = wheel_speed_reference(self.vx / self.drive_efficiency, self.wz / self.turn_efficiency, P.wheel_radius, P.track_width)
         ur = input_reference(P, schedule.flags_array(np.asarray(times)))
         return xr, ur
 

@@ -9,6 +9,8 @@ Hard constraints: the floating-base equations of motion ``M qdd + h = S^T tau + 
 for a wheel in contact, zero acceleration of its contact point along the normal and along
 the rolling direction (the lateral row is left free: without HAA joints the 12 x 18 stance
 Jacobian has rank 11, and skid steering needs lateral slip, which the tire model supplies);
+with ``WbcTarget.tire_forces`` (sliding wheels, skid steering) both tangential components of a
+stance wheel are pinned to the tire's forces instead of the rolling row and the pyramid;
 for a wheel in the air, ``f = 0``; friction pyramids in the wheel heading frame
 ``|f_x|, |f_y| <= mu f_z``, ``f_z >= 0``; torque limits ``|tau| <= 33.5 N m``.
 
@@ -78,9 +80,13 @@ class WbcTarget:
             wheels track them with the swing weight, rolling ones with ``stance_x``.
         contact_normals: (4, 3) unit contact normals (world) of the wheels, or None for
             vertical ones (flat ground). The contact rows and friction pyramids use them.
-        lateral_force: the tire's current lateral force per wheel (N, heading frame), or None.
-            When given, a wheel in contact gets the equality ``f . e_y = lateral_force``: the
-            lateral force is what the tire delivers, not a free variable of the QP.
+        tire_forces: (4, 2) the tire's current longitudinal and lateral forces per wheel (N,
+            heading frame), or None. When given, a wheel in contact gets both tangential
+            components pinned to them instead of the rolling-acceleration row and the friction
+            pyramid (the tire already limits them to its cone): the wheels may slip, as skid
+            steering needs, and the QP chooses normal forces, accelerations and torques around
+            what the tires deliver. Wheel speeds then act through the tires' slip (the wheel-speed
+            task), not through a force the QP picks.
     """
 
     base_pos: np.ndarray
@@ -98,10 +104,10 @@ class WbcTarget:
     stance: np.ndarray
     swing_z: np.ndarray
     swing_vz: np.ndarray
-    lateral_force: np.ndarray | None = None
     contact_normals: np.ndarray | None = None
     swing_x: np.ndarray | None = None
     swing_vx: np.ndarray | None = None
+    tire_forces: np.ndarray | None = None
 
 
 def _rpy_matrix(rpy: np.ndarray) -> np.ndarray:
@@ -243,16 +249,18 @@ class WholeBodyController:
         b_rows.append(-h)
         for i in range(4):
             if t.stance[i]:
-                for d in (normals[i], exs[i]):
+                rows = (normals[i],) if t.tire_forces is not None else (normals[i], exs[i])
+                for d in rows:
                     row = np.zeros(n)
                     row[iq] = d @ Jc[i]
                     A_rows.append(row[None])
                     b_rows.append(np.array([-d @ dJv[i]]))
-                if t.lateral_force is not None:
-                    row = np.zeros(n)
-                    row[nv + 3 * i: nv + 3 * i + 3] = eys[i]
-                    A_rows.append(row[None])
-                    b_rows.append(np.array([t.lateral_force[i]]))
+                if t.tire_forces is not None:  # the tire's tangential forces, not the QP's
+                    row = np.zeros((2, n))
+                    row[0, nv + 3 * i: nv + 3 * i + 3] = exs[i]
+                    row[1, nv + 3 * i: nv + 3 * i + 3] = eys[i]
+                    A_rows.append(row)
+                    b_rows.append(np.asarray(t.tire_forces[i], dtype=float))
             else:
                 row = np.zeros((3, n))
                 row[:, nv + 3 * i: nv + 3 * i + 3] = np.eye(3)
@@ -271,6 +279,8 @@ class WholeBodyController:
             for k, (d, s) in enumerate(((exs[i], 1), (exs[i], -1), (eys[i], 1), (eys[i], -1))):
                 C[5 * i + k, base:base + 3] = s * d - mu * ni  # s f.d - mu f_n <= 0
             C[5 * i + 4, base:base + 3] = -ni  # -f_n <= 0
+            if t.tire_forces is not None and t.stance[i]:
+                up[5 * i: 5 * i + 4] = 1e20  # pinned tangential forces: the tire holds its cone
         C[20:, it] = np.eye(12)
         lo[20:], up[20:] = -self.torque_limit, self.torque_limit
 

@@ -6,6 +6,8 @@
   over a 4 s window after the speed settles: RMS and max HFE, KFE and wheel torque (the
   LegoWheel column of Table 2), plus the energy proxies: ∫Σ|τ| dt (the paper uses torque as the
   proxy) and ∫Σ|τ·ω| dt.
+* ``table3``: spot turn at 2.5 rad/s on μ = 0.6, 4 s window from 3 s after the command: the
+  same torque figures (the LegoWheel column of Table 3).
 * ``table1``: all legs in contact ("leg standing") at 0.3 m/s on μ = 0.5: roll and pitch
   variation (max − min over the window) and RMS HFE/KFE torque (the standing column of Table 1;
   the trot column needs the trot gait in closed loop, not yet working).
@@ -37,19 +39,22 @@ from mpc_expert.expert import MPCExpert  # noqa: E402
 
 PAPER_TABLE2 = {"RMS HFE torque (N·m)": 0.831, "max HFE torque (N·m)": 2.938, "RMS KFE torque (N·m)": 3.176,
                 "max KFE torque (N·m)": 8.027, "RMS wheel torque (N·m)": 3.088, "max wheel torque (N·m)": 8.533}
+PAPER_TABLE3 = {"RMS HFE torque (N·m)": 7.542, "max HFE torque (N·m)": 16.846, "RMS KFE torque (N·m)": 2.354,
+                "max KFE torque (N·m)": 7.946, "RMS wheel torque (N·m)": 2.506, "max wheel torque (N·m)": 8.269}
 PAPER_TABLE1 = {"roll variation (rad)": 0.0136, "pitch variation (rad)": 0.0132,
                 "RMS HFE torque (N·m)": 0.2731, "RMS KFE torque (N·m)": 3.3907}
 
 
-def drive(speed: float, friction: float, settle_s: float, window_s: float, seed: int = 0) -> dict[str, np.ndarray]:
-    """Drive straight at ``speed`` with the expert; log the window after ``settle_s``."""
+def drive(speed: float, friction: float, settle_s: float, window_s: float, seed: int = 0,
+          yaw_rate: float = 0.0) -> dict[str, np.ndarray]:
+    """Drive at ``speed`` (and ``yaw_rate``) with the expert; log the window after ``settle_s``."""
     env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0,
                    friction=friction, episode_duration_s=settle_s + window_s + 1)
     u = env.unwrapped
     obs, _ = env.reset(seed=seed)
-    u.set_command(speed, 0.0)
+    u.set_command(speed, yaw_rate)
     expert = MPCExpert(env)
-    log = {k: [] for k in ("t", "vx", "roll", "pitch", "tau", "omega")}
+    log = {k: [] for k in ("t", "vx", "wz", "z", "roll", "pitch", "tau", "omega")}
     for k in range(int((settle_s + window_s) * 500)):
         action, _ = expert.predict(obs)
         obs, _, terminated, _, info = env.step(action)
@@ -58,6 +63,8 @@ def drive(speed: float, friction: float, settle_s: float, window_s: float, seed:
         if k >= settle_s * 500:
             log["t"].append(k / 500)
             log["vx"].append(info["vx"])
+            log["wz"].append(info["wz"])
+            log["z"].append(float(u.data.qpos[2]))
             log["roll"].append(info["roll"])
             log["pitch"].append(info["pitch"])
             log["tau"].append(u.data.actuator_force.copy())
@@ -79,18 +86,26 @@ def write(out: Path, name: str, title: str, command: str, rows: list[tuple[str, 
     print("\n".join(lines))
 
 
-def table2(out: Path) -> None:
-    log = drive(1.0, 0.6, settle_s=3.0, window_s=4.0)
+def torque_rows(log: dict[str, np.ndarray], paper: dict[str, float]) -> list[tuple[str, float, float | None]]:
+    """RMS / max HFE, KFE and wheel torques beside the paper's, and both energy proxies."""
     tau, omega = log["tau"], log["omega"]
     hfe, kfe, wheel = tau[:, 0:8:2], tau[:, 1:8:2], tau[:, 8:12]
     dt = 1 / 500
     ours = {"RMS HFE torque (N·m)": rms(hfe), "max HFE torque (N·m)": float(np.abs(hfe).max()),
             "RMS KFE torque (N·m)": rms(kfe), "max KFE torque (N·m)": float(np.abs(kfe).max()),
             "RMS wheel torque (N·m)": rms(wheel), "max wheel torque (N·m)": float(np.abs(wheel).max())}
-    rows = [(k, v, PAPER_TABLE2[k]) for k, v in ours.items()]
-    rows += [("mean speed in the window (m/s)", float(log["vx"].mean()), None),
-             ("∫Σ|τ| dt over 4 s (N·m·s)", float(np.abs(tau).sum() * dt), None),
-             ("∫Σ|τ·ω| dt over 4 s (J)", float(np.abs(tau * omega).sum() * dt), None)]
+    rows = [(k, v, paper[k]) for k, v in ours.items()]
+    window = len(tau) * dt
+    return rows + [(f"∫Σ|τ| dt over {window:g} s (N·m·s, the paper's proxy)", float(np.abs(tau).sum() * dt), None),
+                   (f"∫Σ|τ·ω| dt over {window:g} s (J)", float(np.abs(tau * omega).sum() * dt), None)]
+
+
+def table2(out: Path) -> None:
+    log = drive(1.0, 0.6, settle_s=3.0, window_s=4.0)
+    tau = log["tau"]
+    hfe, kfe, wheel = tau[:, 0:8:2], tau[:, 1:8:2], tau[:, 8:12]
+    rows = torque_rows(log, PAPER_TABLE2)
+    rows.insert(6, ("mean speed in the window (m/s)", float(log["vx"].mean()), None))
     write(out, "table2_straight_line", "Table 2 (LegoWheel column): straight line at 1 m/s, μ = 0.6",
           "python scripts/reproduce_paper.py --only table2", rows,
           "Ours are well below the paper's: at constant speed on flat, rigid ground nothing in the "
@@ -109,6 +124,41 @@ def table2(out: Path) -> None:
     fig.suptitle("Straight line 1 m/s, μ = 0.6 (paper Fig. 10 / Table 2, LegoWheel)")
     fig.tight_layout()
     fig.savefig(out / "table2_straight_line.png", dpi=100)
+
+
+def table3(out: Path) -> None:
+    log = drive(0.0, 0.6, settle_s=3.0, window_s=4.0, yaw_rate=2.5)
+    tau = log["tau"]
+    hfe, kfe, wheel = tau[:, 0:8:2], tau[:, 1:8:2], tau[:, 8:12]
+    rows = torque_rows(log, PAPER_TABLE3)
+    rows[6:6] = [("mean yaw rate in the window (rad/s)", float(log["wz"].mean()), 2.5),
+                 ("yaw rate range in the window (rad/s)", float(np.ptp(log["wz"])), None),
+                 ("trunk height range in the window (m)", float(np.ptp(log["z"])), None)]
+    write(out, "table3_spot_turn", "Table 3 (LegoWheel column): spot turn at 2.5 rad/s, μ = 0.6",
+          "python scripts/reproduce_paper.py --only table3", rows,
+          "The expert in `wheel_contact=\"slip\"` (the default on the flat task): the WBC pins the "
+          "tangential contact forces to the tires' and drives Eq. (22)'s wheel speeds over the "
+          "adapted (1 - s) of Eq. (8) (see `mpc_expert/expert.py`); the window starts 3 s after the "
+          "command. Ours are below the paper's, the legs' most: the simulated leg carries the "
+          "skid's lateral forces in its rigid structure (no HAA, no compliance), so HFE and KFE see "
+          "only the weight and the wheels' reaction torques; the wheels need about μ F_z r along the "
+          "heading share of the slide (≈ 1-1.8 N·m). The paper's hardware HFE torque (7.5 N·m RMS) "
+          "is three times its straight-line value, which suggests the real legs twist or the "
+          "contact patch scrubs — a moment our point-contact tire does not produce. The HAA "
+          "robot's column (−43.22 % energy claim) needs the conventional controller (issue #7).")
+    fig, ax = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    ax[0].plot(log["t"], log["wz"])
+    ax[0].set_ylabel("yaw rate (rad/s)")
+    ax[1].plot(log["t"], hfe[:, 0], label="LF HFE")
+    ax[1].plot(log["t"], kfe[:, 0], label="LF KFE")
+    ax[1].legend()
+    ax[1].set_ylabel("torque (N·m)")
+    ax[2].plot(log["t"], wheel)
+    ax[2].set_ylabel("wheel torque (N·m)")
+    ax[2].set_xlabel("time (s)")
+    fig.suptitle("Spot turn 2.5 rad/s, μ = 0.6 (paper Fig. 11 / Table 3, LegoWheel)")
+    fig.tight_layout()
+    fig.savefig(out / "table3_spot_turn.png", dpi=100)
 
 
 def table1(out: Path) -> None:
@@ -206,7 +256,7 @@ def fig8(out: Path, seeds: int = 5) -> None:
     fig.savefig(out / "fig8_slope.png", dpi=100)
 
 
-EXPERIMENTS = {"table2": table2, "table1": table1, "fig8": fig8}
+EXPERIMENTS = {"table2": table2, "table3": table3, "table1": table1, "fig8": fig8}
 
 
 def main() -> None:

@@ -7,8 +7,9 @@ statuses), ``tracking.png`` and, with ``--video``, ``rollout.mp4``.
     python scripts/run_expert.py --seeds 10 --out docs/expert_flat_steps   # seeds 0..9, summary.md
     python scripts/run_expert.py --task trench --seeds 20 --workers 2 --out docs/expert_trench
 
-``flat``: the schedules ``steps`` (0 -> 1 -> 0.5 -> 0 m/s, straight) and ``fig4`` (random
-piecewise forward speeds, as in the paper's Fig. 4, straight). ``slope``, ``trench``, ``stairs``:
+``flat``: the schedules ``steps`` (0 -> 1 -> 0.5 -> 0 m/s, straight), ``spot`` (spot turn at
+2.5 rad/s from t = 1 s) and ``fig4`` (random piecewise (vx, wz) commands from the ranges of
+``LegoWheel-Flat-v0``, as in the paper's Fig. 4), on ``--friction`` (default 0.5). ``slope``, ``trench``, ``stairs``:
 one episode of the registered task (its time limit, default start jitter) with the expert in the
 mode it picks (trajectory mode on trench and stairs); the metrics add success, entrapment,
 tipping and, in trajectory mode, the CoM and wheel-centre errors against the plan, and
@@ -44,10 +45,12 @@ def schedule(kind: str, seconds: float, seed: int) -> list[tuple[float, float, f
     """(start time s, vx m/s, wz rad/s) segments."""
     if kind == "steps":
         return [(0.0, 0.0, 0.0), (1.0, 1.0, 0.0), (5.0, 0.5, 0.0), (9.0, 0.0, 0.0)]
+    if kind == "spot":  # spot turn at 2.5 rad/s from t = 1 s (Table 3's manoeuvre)
+        return [(0.0, 0.0, 0.0), (1.0, 0.0, 2.5)]
     rng = np.random.default_rng(seed)
     out, t = [(0.0, 0.0, 0.0)], 1.0
-    while t < seconds:
-        out.append((t, float(rng.uniform(-1.0, 1.0)), 0.0))
+    while t < seconds:  # fig4: random piecewise (vx, wz), the ranges of LegoWheel-Flat-v0
+        out.append((t, float(rng.uniform(-1.0, 1.0)), float(rng.uniform(-2.5, 2.5))))
         t += float(rng.uniform(1.5, 3.0))
     return out
 
@@ -80,13 +83,13 @@ def settling_time(t, v, v_cmd, t_step, t_next, tol=0.05):
 def rollout(args, seed: int, out: Path, video: bool) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0,
-                   episode_duration_s=args.seconds + 1, render_mode="rgb_array" if video else None,
-                   width=480, height=360)
+                   friction=args.friction, episode_duration_s=args.seconds + 1,
+                   render_mode="rgb_array" if video else None, width=480, height=360)
     u = env.unwrapped
     obs, _ = env.reset(seed=seed)
     segments = schedule(args.schedule, args.seconds, seed)
     expert = MPCExpert(env)
-    log = {k: [] for k in ("t", "vx_cmd", "vx", "wz", "z", "pitch")}
+    log = {k: [] for k in ("t", "vx_cmd", "wz_cmd", "vx", "wz", "z", "roll", "pitch")}
     frames, start = [], time.perf_counter()
     terminated = False
     for k in tqdm(range(int(args.seconds * 500)), desc=f"expert seed {seed}", unit="step", mininterval=1.0):
@@ -95,11 +98,10 @@ def rollout(args, seed: int, out: Path, video: bool) -> dict:
         action, _ = expert.predict(obs)
         obs, _, terminated, _, info = env.step(action)
         log["t"].append(t + u.dt)
-        log["vx_cmd"].append(info["command"][0])
-        log["vx"].append(info["vx"])
-        log["wz"].append(info["wz"])
-        log["z"].append(float(u.data.qpos[2]))
-        log["pitch"].append(info["pitch"])
+        for key, value in (("vx_cmd", info["command"][0]), ("wz_cmd", info["command"][1]), ("vx", info["vx"]),
+                           ("wz", info["wz"]), ("z", float(u.data.qpos[2])), ("roll", info["roll"]),
+                           ("pitch", info["pitch"])):
+            log[key].append(value)
         if video and k % 20 == 0:
             frames.append(env.render())
         if terminated:
@@ -107,33 +109,80 @@ def rollout(args, seed: int, out: Path, video: bool) -> dict:
     wall = time.perf_counter() - start
     t = np.array(log["t"])
     vx, vc = np.array(log["vx"]), np.array(log["vx_cmd"])
+    wz, wc = np.array(log["wz"]), np.array(log["wz_cmd"])
     ends = [seg[0] for seg in segments[2:]] + [float(t[-1]) + 1e-9]
-    settle = {f"{v:+.2f} m/s at {t0:.1f} s": settling_time(t, vx, v, t0, t1)
-              for (t0, v, _), t1 in zip(segments[1:], ends)}
+    settle = {f"{v:+.2f} m/s, {w:+.2f} rad/s at {t0:.1f} s": [settling_time(t, vx, v, t0, t1),
+                                                               settling_time(t, wz, w, t0, t1)]
+              for (t0, v, w), t1 in zip(segments[1:], ends)}
+    hold = t >= segments[-1][0] + 2.0  # the last segment, after two seconds to get there
     metrics = {
-        "task": "LegoWheel-Flat-v0", "schedule": args.schedule, "seed": seed,
+        "task": "LegoWheel-Flat-v0", "schedule": args.schedule, "seed": seed, "friction": args.friction,
+        "wheel_contact": expert.wheel_contact,
         "simulated_s": float(t[-1]), "wall_s": wall, "real_time_factor": float(t[-1] / wall),
         "rms_vx_error_m_s": float(np.sqrt(np.mean((vx - vc) ** 2))),
-        "settling_time_5pct_s": settle,
+        "rms_wz_error_rad_s": float(np.sqrt(np.mean((wz - wc) ** 2))),
+        "settling_time_5pct_s": {k: v[0] for k, v in settle.items()},
+        "yaw_rate_settling_time_5pct_s": {k: v[1] for k, v in settle.items()},
+        "last_segment_after_2s": {"vx_range_m_s": [float(vx[hold].min()), float(vx[hold].max())] if hold.any() else None,
+                                  "wz_range_rad_s": [float(wz[hold].min()), float(wz[hold].max())] if hold.any() else None,
+                                  "seconds": float(hold.sum() * u.dt)},
         "trunk_height_range_m": [float(np.min(log["z"])), float(np.max(log["z"]))],
+        "max_abs_roll_rad": float(np.max(np.abs(log["roll"]))),
         "max_abs_pitch_rad": float(np.max(np.abs(log["pitch"]))),
+        "turn_efficiency_end": float(expert.mpc.reference.turn_efficiency) if hasattr(expert.mpc.reference, "turn_efficiency") else None,
         "energy_J": float(info["energy_J"]), "terminated": bool(terminated), **expert.stats(),
     }
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
-    fig, ax = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    fig, ax = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
     ax[0].plot(t, vc, "k", label="command")
     ax[0].plot(t, vx, "r", label="measured")
     ax[0].set_ylabel("vx (m/s)")
     ax[0].legend(loc="upper right")
-    ax[1].plot(t, log["z"])
-    ax[1].set_ylabel("trunk z (m)")
-    ax[2].plot(t, log["pitch"])
-    ax[2].set_ylabel("pitch (rad)")
-    ax[2].set_xlabel("time (s)")
-    fig.suptitle("MPC expert (MPC 100 Hz + WBC 500 Hz), LegoWheel-Flat-v0, mu = 0.5")
+    ax[1].plot(t, wc, "k")
+    ax[1].plot(t, wz, "r")
+    ax[1].set_ylabel("wz (rad/s)")
+    ax[2].plot(t, log["z"])
+    ax[2].set_ylabel("trunk z (m)")
+    ax[3].plot(t, log["roll"], label="roll")
+    ax[3].plot(t, log["pitch"], label="pitch")
+    ax[3].set_ylabel("rad")
+    ax[3].legend(loc="upper right")
+    ax[3].set_xlabel("time (s)")
+    fig.suptitle(f"MPC expert (MPC 100 Hz + WBC 500 Hz), LegoWheel-Flat-v0, schedule {args.schedule}, "
+                 f"mu = {args.friction:g}, seed {seed}")
     save_outputs(out, fig, "tracking.png", frames)
     env.close()
     return metrics
+
+
+def _flat_job(job):
+    args, seed, out = job
+    return rollout(args, seed, out, video=False)
+
+
+def flat_summary(args, rows: list[dict]) -> list[str]:
+    keys = list(rows[0]["settling_time_5pct_s"]) if args.schedule != "fig4" else []
+    lines = [f"# MPC expert, LegoWheel-Flat-v0, schedule `{args.schedule}`, mu = {args.friction:g}, {args.seeds} seeds",
+             "", f"Command: `python scripts/run_expert.py --schedule {args.schedule} --seeds {args.seeds} "
+             f"--seconds {args.seconds:g} --friction {args.friction:g} --workers {args.workers} --out {args.out}`", "",
+             "Settling: time after the command change until the measured value stays within 5 % of the "
+             "command (at least 0.05 m/s or rad/s) up to the next change, vx / wz. Last segment: its "
+             "range after two seconds.", "",
+             "| seed | terminated | " + "".join(f"settle {k} (s) | " for k in keys)
+             + "RMS vx / wz error | last segment vx range (m/s) | last segment wz range (rad/s) "
+             "| trunk z range (m) | max abs roll (rad) | real-time factor | WBC failures |",
+             "|---" * (9 + len(keys)) + "|"]
+    fmt = lambda a, b: f"{a:.2f} / {b:.2f}"  # noqa: E731
+    for r in rows:
+        st = "".join(f"{fmt(r['settling_time_5pct_s'][k], r['yaw_rate_settling_time_5pct_s'][k])} | " for k in keys)
+        last = r["last_segment_after_2s"]
+        vr = "-" if last["vx_range_m_s"] is None else f"{last['vx_range_m_s'][0]:.3f}-{last['vx_range_m_s'][1]:.3f}"
+        wr = "-" if last["wz_range_rad_s"] is None else f"{last['wz_range_rad_s'][0]:.3f}-{last['wz_range_rad_s'][1]:.3f}"
+        z0, z1 = r["trunk_height_range_m"]
+        lines.append(f"| {r['seed']} | {r['terminated']} | {st}{r['rms_vx_error_m_s']:.3f} / {r['rms_wz_error_rad_s']:.3f} | "
+                     f"{vr} | {wr} | {z0:.3f}-{z1:.3f} | {r['max_abs_roll_rad']:.3f} | {r['real_time_factor']:.2f} | "
+                     f"{r['wbc_failures']} |")
+    return lines
 
 
 def save_outputs(out: Path, fig, figure_name: str, frames: list) -> None:
@@ -263,13 +312,15 @@ def goal_summary(args, rows: list[dict]) -> list[str]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", choices=sorted(TASK_IDS), default="flat")
-    parser.add_argument("--schedule", choices=["steps", "fig4"], default="steps")
+    parser.add_argument("--schedule", choices=["steps", "spot", "fig4"], default="steps",
+                        help="flat: speed steps, spot turn at 2.5 rad/s, or random (vx, wz) commands")
+    parser.add_argument("--friction", type=float, default=0.5, help="flat: ground friction")
     parser.add_argument("--seconds", type=float, default=12.0)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--seeds", type=int, default=0, help="run seeds 0..N-1 and write summary.md")
     parser.add_argument("--video", action="store_true")
     parser.add_argument("--out", type=Path, default=Path("runs/expert"))
-    parser.add_argument("--workers", type=int, default=1, help="parallel episodes (obstacle tasks)")
+    parser.add_argument("--workers", type=int, default=1, help="parallel episodes")
     parser.add_argument("--episode-seconds", type=float, default=None,
                         help="obstacle tasks: episode length (default: the task's time limit)")
     parser.add_argument("--env-kwargs", type=json.loads, default={},
@@ -289,19 +340,10 @@ def main() -> None:
     if not args.seeds:
         print(json.dumps(rollout(args, args.seed, args.out, args.video), indent=2))
         return
-    rows = [rollout(args, s, args.out / f"seed_{s}", video=False) for s in range(args.seeds)]
-    keys = list(rows[0]["settling_time_5pct_s"])
-    lines = [f"# MPC expert, LegoWheel-Flat-v0, schedule `{args.schedule}`, {args.seeds} seeds",
-             "", f"Command: `python scripts/run_expert.py --schedule {args.schedule} --seeds {args.seeds} "
-             f"--seconds {args.seconds:g} --out {args.out}`", "",
-             "| seed | terminated | " + " | ".join(f"settle {k} (s)" for k in keys)
-             + " | RMS vx error (m/s) | trunk z range (m) | real-time factor | WBC failures |",
-             "|---" * (6 + len(keys)) + "|"]
-    for r in rows:
-        st = " | ".join(f"{r['settling_time_5pct_s'][k]:.2f}" for k in keys)
-        z0, z1 = r["trunk_height_range_m"]
-        lines.append(f"| {r['seed']} | {r['terminated']} | {st} | {r['rms_vx_error_m_s']:.3f} | "
-                     f"{z0:.3f}-{z1:.3f} | {r['real_time_factor']:.2f} | {r['wbc_failures']} |")
+    jobs = [(args, s, args.out / f"seed_{s}") for s in range(args.seeds)]
+    with ProcessPoolExecutor(max_workers=max(args.workers, 1)) as pool:
+        rows = list(pool.map(_flat_job, jobs))
+    lines = flat_summary(args, rows)
     (args.out / "summary.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

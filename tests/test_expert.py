@@ -8,8 +8,9 @@ import legowheel_gym  # noqa: F401
 from mpc_expert.expert import MPCExpert
 
 
-def drive(env, expert, obs, steps):
-    """Run the expert for ``steps``; every action in range, no termination. Returns vx and trunk z."""
+def drive(env, expert, obs, steps, wz=None):
+    """Run the expert for ``steps``; every action in range, no termination. Returns vx and trunk z
+    (and appends the yaw rates to ``wz`` when given)."""
     vx, z = [], []
     for _ in range(steps):
         action, _ = expert.predict(obs, deterministic=True)
@@ -18,6 +19,8 @@ def drive(env, expert, obs, steps):
         assert not terminated
         vx.append(info["vx"])
         z.append(env.unwrapped.data.qpos[2])
+        if wz is not None:
+            wz.append(info["wz"])
     return vx, z
 
 
@@ -35,6 +38,29 @@ def test_expert_velocity_step_settles_within_5_percent():
     assert stats["wbc_failures"] == 0
     assert stats["mpc_calls"] == pytest.approx(200, abs=1)  # 100 Hz: every fifth step
     assert stats["wbc_calls"] == 1000
+
+
+def test_expert_spot_turns_at_2_5_rad_s_with_sliding_wheels():
+    """Skid steering: Eq. (22)'s no-slip wheel speeds turn the vehicle at about half the command;
+    the slip-adapted reference and the tire-force contacts reach it and hold the trunk."""
+    env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0, friction=0.6)
+    u = env.unwrapped
+    obs, _ = env.reset(seed=0)
+    u.set_command(0.0, 2.5)
+    expert = MPCExpert(env)
+    assert expert.wheel_contact == "slip"  # the flat task's default
+    wz = []
+    vx, z = drive(env, expert, obs, 1250, wz)  # 2.5 s
+    assert np.all(np.abs(np.array(wz[-250:]) - 2.5) < 0.125)  # the last 0.5 s within 5 %
+    assert np.all(np.abs(vx[-250:]) < 0.05)  # in place
+    assert min(z) > 0.31  # the trunk (0.322 standing) does not sink
+    assert 0.3 < expert.mpc.reference.turn_efficiency < 0.8  # Eq. (8)'s (1 - s) of a sliding turn
+    assert expert.stats()["wbc_failures"] == 0
+
+
+def test_expert_rejects_an_unknown_wheel_contact():
+    with pytest.raises(ValueError, match="wheel_contact"):
+        MPCExpert(gym.make("LegoWheel-Flat-v0"), wheel_contact="sticky")
 
 
 def test_expert_in_pd_mode_at_50_hz_tracks_speed():

@@ -103,13 +103,17 @@ def test_standing_closed_loop_is_stable():
     assert wbc.failures == 0
 
 
-def test_lateral_force_equality_takes_the_tires_force():
+def test_tire_forces_replace_the_rolling_rows():
+    """Sliding wheels: the QP's tangential forces are the tires', whatever the tasks ask for."""
     env = make_env()
     env.reset(seed=0)
     wbc = WholeBodyController()
     target = standing_target(env, np.tile([[0.0], [0.0], [37.0]], (1, 4)))
-    target.lateral_force = np.array([2.0, -1.0, 0.5, 0.0])
+    target.tire_forces = np.array([[5.0, 2.0], [-4.0, -1.0], [3.0, 0.5], [-2.0, 0.0]])  # fx, fy (heading)
     q, v = wbc.robot.from_mujoco(env.model, env.data)
     wbc.compute(q, v, target, mu=0.5)
     assert wbc.failures == 0
-    np.testing.assert_allclose(wbc.last_forces[1], target.lateral_force, atol=1e-5)  # yaw = 0: e_y = y
+    np.testing.assert_allclose(wbc.last_forces[0], target.tire_forces[:, 0], atol=1e-5)  # yaw = 0: e_x = x
+    np.testing.assert_allclose(wbc.last_forces[1], target.tire_forces[:, 1], atol=1e-5)
+    assert np.all(wbc.last_forces[2] > 0)  # the normal forces still carry the vehicle
+    np.testing.assert_allclose(wbc.last_forces[2].sum(), 149.1, rtol=0.05)
