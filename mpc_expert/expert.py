@@ -14,9 +14,10 @@ MPC runs every fifth step), and returns actions in the environment's action mode
 
 Wheel contact (``wheel_contact``, ``"auto"`` picks by task):
 
-* ``"rolling"`` (goal tasks: slope, trench, stairs): the WBC's wheels roll without slipping
-  along their heading (hard rows), the lateral force is free; the MPC's plan is tracked.
-* ``"slip"`` (``LegoWheel-Flat-v0``, whose commands turn): skid steering slides the wheels, and
+* ``"rolling"`` (trench, stairs): the WBC's wheels roll without slipping along their heading
+  (hard rows), the lateral force is free; the MPC's plan (and in trajectory mode the offline
+  plan's pose) is tracked.
+* ``"slip"`` (flat ground, slope): skid steering slides the wheels, and
   the MPC's linear tire (Eq. 7 with the friction cone apart) cannot plan a slide: its plan turned
   0.00 rad/s for 0.3 commanded, and tracking it made the WBC shuffle the legs instead of turning.
   So the WBC's tangential contact forces are pinned to the tires' current ones (it chooses normal
@@ -26,7 +27,9 @@ Wheel contact (``wheel_contact``, ``"auto"`` picks by task):
   parts divided by Eq. (8)'s ``1 - s``, adapted online until the measured yaw rate and speed meet
   the command (about 0.52 for the turn at 2.5 rad/s on mu = 0.6). The MPC still runs at its rate and supplies the normal
   forces and the vertical feed-forward; its joint-velocity and wheel-acceleration plan is not
-  used (tracked, it drove a 1.5 Hz surge of +-0.1 m/s at 0.5 m/s).
+  used (tracked, it drove a 1.5 Hz surge of +-0.1 m/s at 0.5 m/s). On the slope the reference
+  is the estimated ground plane's (height, roll and pitch), tracked the same way: |roll| stays
+  below 0.01 rad where the rolling model let it drift to 0.2 rad.
 
 At control rates below 500 Hz the WBC runs once per step and its torques are held for the
 step (zero-order hold): the feedback bandwidth drops with the rate (see ``degraded``).
@@ -81,8 +84,8 @@ class MPCExpert:
         mode: ``"auto"``, ``"velocity"`` or ``"trajectory"`` (see the module docstring).
         plan_options: planner settings for trajectory mode (default: the task's target speed).
         wheel_contact: ``"auto"``, ``"rolling"`` or ``"slip"`` (see the module docstring);
-            ``"auto"`` is ``"slip"`` on ``LegoWheel-Flat-v0`` (its commands turn), ``"rolling"``
-            on the goal tasks.
+            ``"auto"`` is ``"rolling"`` on the trench and stairs (trajectory mode), ``"slip"`` on
+            flat ground and the slope (velocity mode).
     """
 
     def __init__(self, env: Any, mpc_rate: float = 100.0, schedule: ModeSchedule | None = None,
@@ -96,8 +99,8 @@ class MPCExpert:
             raise ValueError(f"MPCExpert models the LegoWheel (no HAA joints); vehicle={u.vehicle!r} needs "
                              "the conventional contact-point controller, which is not built yet")
         self.env = u
-        if wheel_contact == "auto":
-            wheel_contact = "slip" if u.command_size == 2 else "rolling"
+        if wheel_contact == "auto":  # rolling where a terrain plan is tracked, slip elsewhere
+            wheel_contact = "rolling" if u.terrain.name in ("trench", "stairs") else "slip"
         if wheel_contact not in ("rolling", "slip"):
             raise ValueError(f"wheel_contact must be 'auto', 'rolling' or 'slip', got {wheel_contact!r}")
         self.wheel_contact = wheel_contact
@@ -114,7 +117,6 @@ class MPCExpert:
         self.track_plan_in_wbc = True
         self.wheel_position_gain = 6.0  # 1/s (3/s: 12/20 stair climbs, the rest tipped)
         self.goal_slowdown_m = 1.0
-        self.track_reference_attitude = False  # experimental, see the README (slope roll)
         self.slip_time_constant = 0.3  # s, of the (1 - s) adaptation (wheel_contact="slip")
         self.degraded = u.control_mode == "torque" and u.control_freq < 500
         self.mpc_rate_effective = min(mpc_rate, u.control_freq)
@@ -225,7 +227,7 @@ class MPCExpert:
             if slip and isinstance(self.mpc.reference, VelocityReference):
                 self._adapt_slip(x)
             self.mpc.solve(x, t)
-            if (slip or self.track_reference_attitude) and isinstance(self.mpc.reference, VelocityReference):
+            if slip and isinstance(self.mpc.reference, VelocityReference):
                 # the reference at this call (attitude level on flat ground, parallel to the
                 # estimated ground plane), for the WBC targets below
                 xr, _ = self.mpc.reference(np.array([t, t + self.mpc.ocp.dt]), x, self.mpc.schedule)
@@ -265,12 +267,6 @@ class MPCExpert:
             # a 1.5 Hz surge of +-0.1 m/s at 0.5 m/s (the plan's tire cannot slide)
             us = us.copy()
             us[12:24] = 0.0
-        elif self.track_reference_attitude and self._velocity_ref_state is not None:
-            # velocity mode on the obstacle tasks: the WBC levels the trunk to the reference
-            # roll and pitch instead of the MPC's prediction, which follows the measured drift
-            xs = xs.copy()
-            xs[9:11] = self._velocity_ref_state[1][9:11]
-            xs[3:5] = 0.0
         target = self._wbc_target(xs, us, tp, wheels)
         q, v = self.wbc.robot.from_mujoco(m, d)
         tau = self.wbc.compute(q, v, target, u.tire_params.mu)

@@ -9,7 +9,7 @@ Hard constraints: the floating-base equations of motion ``M qdd + h = S^T tau + 
 for a wheel in contact, zero acceleration of its contact point along the normal and along
 the rolling direction (the lateral row is left free: without HAA joints the 12 x 18 stance
 Jacobian has rank 11, and skid steering needs lateral slip, which the tire model supplies);
-with ``WbcTarget.tire_forces`` (sliding wheels, skid steering) both tangential components of a
+with ``WbcTarget.tire_forces`` (sliding wheels, skid steering) the tangential components of a
 stance wheel are pinned to the tire's forces instead of the rolling row and the pyramid;
 for a wheel in the air, ``f = 0``; friction pyramids in the wheel heading frame
 ``|f_x|, |f_y| <= mu f_z``, ``f_z >= 0``; torque limits ``|tau| <= 33.5 N m``.
@@ -81,12 +81,14 @@ class WbcTarget:
         contact_normals: (4, 3) unit contact normals (world) of the wheels, or None for
             vertical ones (flat ground). The contact rows and friction pyramids use them.
         tire_forces: (4, 2) the tire's current longitudinal and lateral forces per wheel (N,
-            heading frame), or None. When given, a wheel in contact gets both tangential
-            components pinned to them instead of the rolling-acceleration row and the friction
-            pyramid (the tire already limits them to its cone): the wheels may slip, as skid
-            steering needs, and the QP chooses normal forces, accelerations and torques around
-            what the tires deliver. Wheel speeds then act through the tires' slip (the wheel-speed
-            task), not through a force the QP picks.
+            heading frame), or None. A wheel in contact gets each finite component pinned
+            (a NaN keeps the QP's own: the rolling row for the longitudinal one, a free lateral
+            force), in place of that component's rolling row and friction-pyramid rows (the tire
+            already limits it to its cone). Both pinned: the wheels may slip, as skid steering
+            needs, and the QP chooses normal forces, accelerations and torques around what the
+            tires deliver; wheel speeds then act through the tires' slip (the wheel-speed task),
+            not through a force the QP picks. Lateral only: the wheel rolls, and the QP cannot
+            lean on a lateral force the tire does not deliver.
     """
 
     base_pos: np.ndarray
@@ -108,6 +110,11 @@ class WbcTarget:
     swing_x: np.ndarray | None = None
     swing_vx: np.ndarray | None = None
     tire_forces: np.ndarray | None = None
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """3-vector cross product (``np.cross`` costs ~20 us a call: a tenth of a WBC tick)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 def _rpy_matrix(rpy: np.ndarray) -> np.ndarray:
@@ -229,9 +236,9 @@ class WholeBodyController:
                 exi, eyi = ex0, ey0
             else:
                 axle = rd.oMf[self.robot.wheel_frames[i]].rotation[:, 1]
-                exi = np.cross(axle, ni)
+                exi = _cross(axle, ni)
                 exi = exi / max(np.linalg.norm(exi), 1e-9)
-                eyi = np.cross(ni, exi)
+                eyi = _cross(ni, exi)
             normals.append(ni)
             exs.append(exi)
             eys.append(eyi)
@@ -247,20 +254,23 @@ class WholeBodyController:
         eom[:, it] = -self.S.T
         A_rows.append(eom)
         b_rows.append(-h)
+        pinned = np.zeros((4, 2), dtype=bool)  # tangential components pinned to the tires'
+        if t.tire_forces is not None:
+            pinned = np.isfinite(np.asarray(t.tire_forces, dtype=float)) & np.asarray(t.stance, dtype=bool)[:, None]
         for i in range(4):
             if t.stance[i]:
-                rows = (normals[i],) if t.tire_forces is not None else (normals[i], exs[i])
+                rows = (normals[i],) if pinned[i, 0] else (normals[i], exs[i])
                 for d in rows:
                     row = np.zeros(n)
                     row[iq] = d @ Jc[i]
                     A_rows.append(row[None])
                     b_rows.append(np.array([-d @ dJv[i]]))
-                if t.tire_forces is not None:  # the tire's tangential forces, not the QP's
-                    row = np.zeros((2, n))
-                    row[0, nv + 3 * i: nv + 3 * i + 3] = exs[i]
-                    row[1, nv + 3 * i: nv + 3 * i + 3] = eys[i]
-                    A_rows.append(row)
-                    b_rows.append(np.asarray(t.tire_forces[i], dtype=float))
+                for k, d in enumerate((exs[i], eys[i])):  # the tire's tangential forces, not the QP's
+                    if pinned[i, k]:
+                        row = np.zeros(n)
+                        row[nv + 3 * i: nv + 3 * i + 3] = d
+                        A_rows.append(row[None])
+                        b_rows.append(np.array([float(t.tire_forces[i][k])]))
             else:
                 row = np.zeros((3, n))
                 row[:, nv + 3 * i: nv + 3 * i + 3] = np.eye(3)
@@ -279,8 +289,9 @@ class WholeBodyController:
             for k, (d, s) in enumerate(((exs[i], 1), (exs[i], -1), (eys[i], 1), (eys[i], -1))):
                 C[5 * i + k, base:base + 3] = s * d - mu * ni  # s f.d - mu f_n <= 0
             C[5 * i + 4, base:base + 3] = -ni  # -f_n <= 0
-            if t.tire_forces is not None and t.stance[i]:
-                up[5 * i: 5 * i + 4] = 1e20  # pinned tangential forces: the tire holds its cone
+            for k in range(2):
+                if pinned[i, k]:  # a pinned tangential component: the tire holds its cone
+                    up[5 * i + 2 * k: 5 * i + 2 * k + 2] = 1e20
         C[20:, it] = np.eye(12)
         lo[20:], up[20:] = -self.torque_limit, self.torque_limit
 
@@ -300,7 +311,7 @@ class WholeBodyController:
         a_des = t.base_acc + w.kp_base * (t.base_pos - p) + w.kd_base * (t.base_vel - vb_world)
         Jb = np.zeros((3, n))
         Jb[:, 0:3] = R
-        task(Jb, a_des - R @ np.cross(v[3:6], v[0:3]), w.base)
+        task(Jb, a_des - R @ _cross(v[3:6], v[0:3]), w.base)
         # base angular
         R_des = _rpy_matrix(t.base_rpy)
         E = R_des @ R.T

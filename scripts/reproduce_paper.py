@@ -12,7 +12,7 @@
   variation (max − min over the window) and RMS HFE/KFE torque (the standing column of Table 1;
   the trot column needs the trot gait in closed loop, not yet working).
 
-* ``fig8``: the 25° slope in perception-free velocity mode at μ = 0.5 and 0.6, seeds 0-4:
+* ``fig8``: the 25° slope in perception-free velocity mode at μ = 0.5 and 0.6, seeds 0-9:
   reached the top, crossed, roll extremes (paper: within ±0.0533 rad).
 
 Each writes ``<name>.md`` (table, ours vs paper, with the command) and ``<name>.png`` under
@@ -139,12 +139,14 @@ def table3(out: Path) -> None:
           "The expert in `wheel_contact=\"slip\"` (the default on the flat task): the WBC pins the "
           "tangential contact forces to the tires' and drives Eq. (22)'s wheel speeds over the "
           "adapted (1 - s) of Eq. (8) (see `mpc_expert/expert.py`); the window starts 3 s after the "
-          "command. Ours are below the paper's, the legs' most: the simulated leg carries the "
-          "skid's lateral forces in its rigid structure (no HAA, no compliance), so HFE and KFE see "
-          "only the weight and the wheels' reaction torques; the wheels need about μ F_z r along the "
-          "heading share of the slide (≈ 1-1.8 N·m). The paper's hardware HFE torque (7.5 N·m RMS) "
-          "is three times its straight-line value, which suggests the real legs twist or the "
-          "contact patch scrubs — a moment our point-contact tire does not produce. The HAA "
+          "command. As on the hardware, the hip carries the turn: HFE 5.4 N·m RMS against 0.33 "
+          "driving straight (Table 2; paper 7.5 against 0.83), because each wheel's longitudinal "
+          "tire force (the heading share of a saturated slide, ≈ 0.7 μ F_z ≈ 15 N) acts 0.32 m "
+          "below its hip; the wheels need about r times that force (1.2 N·m RMS, paper 2.5). Our "
+          "KFE is higher than the paper's (3.9 against 2.4 N·m): the knee lever and masses are our "
+          "guesses. The peaks are lower than the paper's: a uniform floor, exact state and no "
+          "contact-patch scrub in the point-contact tire. Nearly all of ∫|τ·ω| is the wheels' "
+          "slide, dissipated in the tires. The HAA "
           "robot's column (−43.22 % energy claim) needs the conventional controller (issue #7).")
     fig, ax = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
     ax[0].plot(log["t"], log["wz"])
@@ -217,11 +219,19 @@ def slope_run(friction: float, seed: int) -> dict:
             "time": done_at, "terminated": bool(terminated), "reached_top": bool(np.max(z) > top)}
 
 
-def fig8(out: Path, seeds: int = 5) -> None:
+def _slope_job(job: tuple[float, int]) -> dict:
+    return slope_run(*job)
+
+
+def fig8(out: Path, seeds: int = 10) -> None:
     """The 25° slope in perception-free velocity mode (ground plane estimated from the wheels)."""
+    from concurrent.futures import ProcessPoolExecutor
+
     rows, curves = [], {}
-    for friction in (0.5, 0.6):
-        runs = [slope_run(friction, s) for s in range(seeds)]
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        results = list(pool.map(_slope_job, [(f, s) for f in (0.5, 0.6) for s in range(seeds)]))
+    for i, friction in enumerate((0.5, 0.6)):
+        runs = results[i * seeds:(i + 1) * seeds]
         curves[friction] = runs[0]
         rolls = np.concatenate([r["roll"] for r in runs])
         ok = [r for r in runs if r["crossed"]]
@@ -234,12 +244,14 @@ def fig8(out: Path, seeds: int = 5) -> None:
           "python scripts/reproduce_paper.py --only fig8", rows,
           "Perception-free: the MPC fits a ground plane through the four wheel centres at every "
           "call; its normal-velocity rows, tire frame and friction cones use that plane, and the "
-          "WBC uses the measured contact normals. (With a horizontal tire frame and cone the "
-          "descent failed in 4 of 5 seeds: the world-frame cone let the plan brake harder than "
-          "the 25° slope allows at μ = 0.5-0.6.) The roll is not held: it drifts slowly over the "
-          "run to 0.1-0.25 rad and is corrected only slowly; with the paper's weight on joint "
-          "velocities (R = 80 000) the plan barely moves the legs to level the trunk. The "
-          "paper's ±0.0533 rad is not met.")
+          "WBC uses the measured contact normals. The expert runs with `wheel_contact=\"slip\"` "
+          "(its default off the trench and stairs): the WBC pins the tangential contact forces to "
+          "the tires' and tracks the plane-parallel reference attitude, height and standing "
+          "posture itself. With the rolling contact model and the MPC's predicted attitude "
+          "(before 2026-12-12) the roll drifted to 0.19-0.25 rad over the same runs: the plan "
+          "levelled the trunk only slowly under the paper's R on joint velocities. Two episodes "
+          "at a time on 2 cores.")
+
     fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
     for friction, r in curves.items():
         ax[0].plot(r["t"], r["roll"], label=f"roll, μ = {friction}, seed 0")

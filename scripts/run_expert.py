@@ -88,7 +88,7 @@ def rollout(args, seed: int, out: Path, video: bool) -> dict:
     u = env.unwrapped
     obs, _ = env.reset(seed=seed)
     segments = schedule(args.schedule, args.seconds, seed)
-    expert = MPCExpert(env)
+    expert = MPCExpert(env, wheel_contact=args.wheel_contact)
     log = {k: [] for k in ("t", "vx_cmd", "wz_cmd", "vx", "wz", "z", "roll", "pitch")}
     frames, start = [], time.perf_counter()
     terminated = False
@@ -164,7 +164,8 @@ def flat_summary(args, rows: list[dict]) -> list[str]:
     keys = list(rows[0]["settling_time_5pct_s"]) if args.schedule != "fig4" else []
     lines = [f"# MPC expert, LegoWheel-Flat-v0, schedule `{args.schedule}`, mu = {args.friction:g}, {args.seeds} seeds",
              "", f"Command: `python scripts/run_expert.py --schedule {args.schedule} --seeds {args.seeds} "
-             f"--seconds {args.seconds:g} --friction {args.friction:g} --workers {args.workers} --out {args.out}`", "",
+             f"--seconds {args.seconds:g} --friction {args.friction:g} --workers {args.workers} --out {args.out}"
+             + (f" --wheel-contact {args.wheel_contact}" if args.wheel_contact != "auto" else "") + "`", "",
              "Settling: time after the command change until the measured value stays within 5 % of the "
              "command (at least 0.05 m/s or rad/s) up to the next change, vx / wz. Last segment: its "
              "range after two seconds.", "",
@@ -206,7 +207,7 @@ def rollout_goal(args, seed: int, out: Path, video: bool) -> dict:
                    render_mode="rgb_array" if video else None, width=480, height=360, **extra)
     u = env.unwrapped
     obs, _ = env.reset(seed=seed)
-    expert = MPCExpert(env)
+    expert = MPCExpert(env, wheel_contact=args.wheel_contact)
     log = {k: [] for k in ("t", "com", "wheels", "phase", "roll", "pitch", "com_ref", "wheels_ref")}
     frames, start = [], time.perf_counter()
     n = env.spec.max_episode_steps or 10**6
@@ -241,7 +242,8 @@ def rollout_goal(args, seed: int, out: Path, video: bool) -> dict:
     wheels, wheels_ref = np.array(log["wheels"]), np.array(log["wheels_ref"])
     in_plan = np.array([p == "plan" for p in log["phase"]])
     metrics = {
-        "task": TASK_IDS[args.task], "seed": seed, "mode": expert.mode, "plan_error": expert.plan_error,
+        "task": TASK_IDS[args.task], "seed": seed, "mode": expert.mode, "wheel_contact": expert.wheel_contact,
+        "plan_error": expert.plan_error,
         "success": bool(info["success"]), "time_to_success_s": t_success,
         "terminated": bool(terminated), "diverged": bool(info.get("diverged", False)),
         "entrapped": bool(info.get("entrapped", False)), "max_abs_roll_rad": float(np.max(np.abs(log["roll"]))),
@@ -298,6 +300,7 @@ def goal_summary(args, rows: list[dict]) -> list[str]:
     lines = [f"# MPC expert, {TASK_IDS[args.task]}, {len(rows)} seeds: {ok}/{len(rows)} successes", "",
              f"Command: `python scripts/run_expert.py --task {args.task} --seeds {args.seeds} "
              f"--workers {args.workers} --out {args.out}"
+             + (f" --wheel-contact {args.wheel_contact}" if args.wheel_contact != "auto" else "")
              + (f" --env-kwargs '{json.dumps(args.env_kwargs)}'" if args.env_kwargs else "") + "`", "",
              "| seed | mode | success | terminated | entrapped | max abs roll (rad) | CoM RMS / max err (m) "
              "| wheel RMS / max err (m) | real-time factor | WBC failures |", "|---" * 10 + "|"]
@@ -315,6 +318,8 @@ def main() -> None:
     parser.add_argument("--schedule", choices=["steps", "spot", "fig4"], default="steps",
                         help="flat: speed steps, spot turn at 2.5 rad/s, or random (vx, wz) commands")
     parser.add_argument("--friction", type=float, default=0.5, help="flat: ground friction")
+    parser.add_argument("--wheel-contact", choices=["auto", "rolling", "slip"], default="auto",
+                        help="the expert's wheel contact model (see mpc_expert/expert.py)")
     parser.add_argument("--seconds", type=float, default=12.0)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--seeds", type=int, default=0, help="run seeds 0..N-1 and write summary.md")

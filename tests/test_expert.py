@@ -58,6 +58,26 @@ def test_expert_spot_turns_at_2_5_rad_s_with_sliding_wheels():
     assert expert.stats()["wbc_failures"] == 0
 
 
+def test_expert_climbs_the_slope_level():
+    """Perception-free on the 25° ramp: the trunk pitches with the estimated ground plane and
+    does not roll (the paper: within ±0.0533 rad)."""
+    env = gym.make("LegoWheel-Slope-v0", control_mode="torque", control_freq=500, obs_noise=0.0)
+    u = env.unwrapped
+    obs, _ = env.reset(seed=0)
+    expert = MPCExpert(env)
+    assert expert.wheel_contact == "slip" and expert.mode == "velocity"
+    roll, pitch = [], []
+    for _ in range(2000):  # 4 s: onto the ramp and up it
+        action, _ = expert.predict(obs)
+        obs, _, terminated, _, info = env.step(action)
+        assert not terminated
+        roll.append(info["roll"])
+        pitch.append(info["pitch"])
+    assert np.max(np.abs(roll)) < 0.02
+    assert abs(np.mean(pitch[-250:]) + np.deg2rad(25)) < 0.03  # nose up along the 25° incline
+    assert u.data.qpos[0] > 1.5  # on the ramp (its foot at x = 1 m), climbing
+
+
 def test_expert_rejects_an_unknown_wheel_contact():
     with pytest.raises(ValueError, match="wheel_contact"):
         MPCExpert(gym.make("LegoWheel-Flat-v0"), wheel_contact="sticky")

@@ -117,3 +117,17 @@ def test_tire_forces_replace_the_rolling_rows():
     np.testing.assert_allclose(wbc.last_forces[1], target.tire_forces[:, 1], atol=1e-5)
     assert np.all(wbc.last_forces[2] > 0)  # the normal forces still carry the vehicle
     np.testing.assert_allclose(wbc.last_forces[2].sum(), 149.1, rtol=0.05)
+
+
+def test_tire_forces_pin_only_the_finite_components():
+    """A NaN longitudinal component keeps the rolling row: only the lateral force is the tire's."""
+    env = make_env()
+    env.reset(seed=0)
+    wbc = WholeBodyController()
+    target = standing_target(env, np.tile([[0.0], [0.0], [37.0]], (1, 4)))
+    target.tire_forces = np.array([[np.nan, 2.0], [np.nan, -1.0], [np.nan, 0.5], [np.nan, 0.0]])
+    q, v = wbc.robot.from_mujoco(env.model, env.data)
+    wbc.compute(q, v, target, mu=0.5)
+    assert wbc.failures == 0
+    np.testing.assert_allclose(wbc.last_forces[1], target.tire_forces[:, 1], atol=1e-5)
+    assert np.all(np.abs(wbc.last_forces[0]) <= 0.5 * wbc.last_forces[2] + 1e-6)  # its pyramid holds
