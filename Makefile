@@ -25,6 +25,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(VENV)/bin/python scripts/bench_env.py
+	$(VENV)/bin/python scripts/bench_expert.py
 
 clean:
 	rm -rf $(VENV) runs

@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from mpc_expert.modes import ModeSchedule
 from mpc_expert.problem import NU, NX, LegoWheelOCP
@@ -107,6 +108,50 @@ class _Evaluator:
         return out
 
 
+@njit(cache=True)
+def _riccati_rollout(Lxx, Lvv, Lvx, Lx, Lv, Ap, Bp, cp, Kc, kc, Ng, A, B, defects, S, s):
+    """Backward Riccati recursion on the projected LQ problem and the forward rollout.
+
+    Per node ``k`` (all stacked along the first axis): stage Hessians ``Lxx, Lvv, Lvx``,
+    gradients ``Lx, Lv``, projected dynamics ``x+ = Ap x + Bp v + cp``, the projection
+    ``du = Kc dx + kc + Ng dv`` and the full linearisation ``A, B, defects``; ``S, s`` the
+    terminal cost's Hessian and gradient. Returns ``dx (N+1, nx)``, ``du (N, nu)`` and the
+    largest costate magnitude (for the merit weight). Compiled: the Python loop with numpy's
+    per-call overhead was ~1.5 ms of the MPC's ~5 ms per call.
+    """
+    N, nx = Lxx.shape[0], Lxx.shape[1]
+    m = Lvv.shape[1]
+    K = np.empty((N, m, nx))
+    kff = np.empty((N, m))
+    max_costate = np.max(np.abs(s))
+    for k in range(N - 1, -1, -1):
+        sS = s + S @ cp[k]
+        SA = S @ Ap[k]
+        SB = S @ Bp[k]
+        Qxx = Lxx[k] + Ap[k].T @ SA
+        Qvv = Lvv[k] + Bp[k].T @ SB
+        Qvx = Lvx[k] + SB.T @ Ap[k]
+        qx = Lx[k] + Ap[k].T @ sS
+        qv = Lv[k] + Bp[k].T @ sS
+        Qvv = 0.5 * (Qvv + Qvv.T) + 1e-9 * np.eye(m)
+        rhs = np.empty((m, nx + 1))
+        rhs[:, :nx] = Qvx
+        rhs[:, nx] = qv
+        sol = np.linalg.solve(Qvv, rhs)
+        K[k] = -sol[:, :nx]
+        kff[k] = -sol[:, nx]
+        S = Qxx + Qvx.T @ K[k]
+        S = 0.5 * (S + S.T)
+        s = qx + Qvx.T @ kff[k]
+        max_costate = max(max_costate, np.max(np.abs(s)))
+    dx = np.zeros((N + 1, nx))
+    du = np.zeros((N, Kc.shape[1]))
+    for k in range(N):
+        du[k] = Kc[k] @ dx[k] + kc[k] + Ng[k] @ (K[k] @ dx[k] + kff[k])
+        dx[k + 1] = A[k] @ dx[k] + B[k] @ du[k] + defects[k]
+    return dx, du, max_costate
+
+
 class SqpSolver:
     """SQP with projection, relaxed barriers and a Riccati LQ step; see the module docstring.
 
@@ -157,13 +202,16 @@ class SqpSolver:
         f = self._eval_derivatives if derivatives else self._eval_values
         return f(x[:-1], u, vz_ref)
 
-    def _merit(self, x, u, xr, ur, xn, g, h, eq_mask, ineq_mask):
-        """Merit, cost, per-node dynamics defects and per-node equality violations (L1)."""
+    def _merit(self, x, u, xr, ur, xn, g, h, eq_mask, ineq_mask, barrier=None):
+        """Merit, cost, per-node dynamics defects and per-node equality violations (L1);
+        ``barrier``: the barrier values of ``h`` when already computed."""
         dx = x - xr
         du = u - ur
         cost = 0.5 * np.sum(dx[:-1] ** 2 * self._Qdt) + 0.5 * np.sum(du**2 * self._Rdt)
         cost += 0.5 * np.sum(dx[-1] ** 2 * self._Qf)
-        cost += float(self.ocp.barrier_terms(h, ineq_mask)[0].sum())
+        if barrier is None:
+            barrier = self.ocp.barrier_terms(h, ineq_mask)[0]
+        cost += float(barrier.sum())
         defect = np.abs(xn.T - x[1:]).sum(axis=1)
         eqv = (np.abs(g) * eq_mask).sum(axis=0)
         return cost + self.merit_weight * (defect.sum() + eqv.sum()), cost, defect, eqv
@@ -269,8 +317,8 @@ class SqpSolver:
         N, ocp = self.N, self.ocp
         x, u = self.x, self.u
         xn, A, B, g, C, D, h, Hx, Hu = self._evaluate(x, u, vz_ref, derivatives=True)
-        _, cost0, defect0, eqv0 = self._merit(x, u, xr, ur, xn, g, h, eq_mask, ineq_mask)
-        _, D1, D2 = ocp.barrier_terms(h, ineq_mask)
+        B0, D1, D2 = ocp.barrier_terms(h, ineq_mask)
+        _, cost0, defect0, eqv0 = self._merit(x, u, xr, ur, xn, g, h, eq_mask, ineq_mask, barrier=B0)
         defects = xn.T - x[1:]
 
         # projection of the active equalities and the stage-cost expansion, batched over the
@@ -282,10 +330,24 @@ class SqpSolver:
         lxx = np.diag(self._Qdt) + T(Hx) @ Hxw
         luu = np.diag(self._Rdt) + T(Hu) @ (Hu * D2.T[:, :, None])
         lux = T(Hu) @ Hxw
-        stages = [None] * N
         groups: dict[tuple, list[int]] = {}
         for k, r in enumerate(rows):
             groups.setdefault(tuple(r), []).append(k)
+        # the node stages stacked, the projected input padded to the widest mode (a padded
+        # direction has a unit Hessian and no coupling: its step is zero), for the compiled
+        # Riccati recursion and rollout below
+        m_max = NU - min(len(key) for key in groups)
+        Lxx_s = np.empty((N, NX, NX))
+        Lvv_s = np.zeros((N, m_max, m_max))
+        Lvx_s = np.zeros((N, m_max, NX))
+        Lx_s = np.empty((N, NX))
+        Lv_s = np.zeros((N, m_max))
+        Ap_s = np.empty((N, NX, NX))
+        Bp_s = np.zeros((N, NX, m_max))
+        cp_s = np.empty((N, NX))
+        Kc_s = np.empty((N, NU, NX))
+        kc_s = np.empty((N, NU))
+        Ng_s = np.zeros((N, NU, m_max))
         for key, idx in groups.items():
             r, idx, m = np.array(key), np.array(idx), len(key)
             Dg, Cg, gg = D[idx][:, r, :], C[idx][:, r, :], g[r][:, idx].T
@@ -297,48 +359,22 @@ class SqpSolver:
             luu_g, lux_g = luu[idx], lux[idx]
             luuKc = luu_g @ Kc + lux_g
             t = lu[idx] + (luu_g @ kc[:, :, None])[:, :, 0]
-            Lxx = lxx[idx] + T(Kc) @ luuKc + T(lux_g) @ Kc
-            Lvv = T(Ng) @ luu_g @ Ng
-            Lvx = T(Ng) @ luuKc
-            Lx = lx[idx] + (T(Kc) @ t[:, :, None])[:, :, 0] + (T(lux_g) @ kc[:, :, None])[:, :, 0]
-            Lv = (T(Ng) @ t[:, :, None])[:, :, 0]
-            Ap = A[idx] + B[idx] @ Kc
-            Bp = B[idx] @ Ng
-            cp = defects[idx] + (B[idx] @ kc[:, :, None])[:, :, 0]
-            for j, k in enumerate(idx):
-                stages[k] = (Lxx[j], Lvv[j], Lvx[j], Lx[j], Lv[j], Ap[j], Bp[j], cp[j], Kc[j], kc[j], Ng[j])
+            nv = NU - m
+            Lxx_s[idx] = lxx[idx] + T(Kc) @ luuKc + T(lux_g) @ Kc
+            Lvv_s[idx, :nv, :nv] = T(Ng) @ luu_g @ Ng
+            Lvv_s[idx, nv:, nv:] = np.eye(m_max - nv)
+            Lvx_s[idx, :nv] = T(Ng) @ luuKc
+            Lx_s[idx] = lx[idx] + (T(Kc) @ t[:, :, None])[:, :, 0] + (T(lux_g) @ kc[:, :, None])[:, :, 0]
+            Lv_s[idx, :nv] = (T(Ng) @ t[:, :, None])[:, :, 0]
+            Ap_s[idx] = A[idx] + B[idx] @ Kc
+            Bp_s[idx, :, :nv] = B[idx] @ Ng
+            cp_s[idx] = defects[idx] + (B[idx] @ kc[:, :, None])[:, :, 0]
+            Kc_s[idx], kc_s[idx], Ng_s[idx, :, :nv] = Kc, kc, Ng
 
-        # backward Riccati recursion on the projected, unconstrained LQ problem
-        S = np.diag(self._Qf)
-        s = self._Qf * (x[N] - xr[N])
-        gains = [None] * N
-        max_costate = float(np.abs(s).max())
-        for k in range(N - 1, -1, -1):
-            Lxx, Lvv, Lvx, Lx, Lv, Ap, Bp, cp, Kc, kc, Nk = stages[k]
-            sS = s + S @ cp
-            SA = S @ Ap
-            SB = S @ Bp
-            Qxx = Lxx + Ap.T @ SA
-            Qvv = Lvv + Bp.T @ SB
-            Qvx = Lvx + SB.T @ Ap
-            qx = Lx + Ap.T @ sS
-            qv = Lv + Bp.T @ sS
-            Qvv = 0.5 * (Qvv + Qvv.T) + 1e-9 * np.eye(len(Qvv))
-            sol = np.linalg.solve(Qvv, np.column_stack([Qvx, qv]))
-            K, kff = -sol[:, :NX], -sol[:, NX]
-            S = Qxx + Qvx.T @ K
-            S = 0.5 * (S + S.T)
-            s = qx + Qvx.T @ kff
-            max_costate = max(max_costate, float(np.abs(s).max()))
-            gains[k] = (K, kff, Kc, kc, Nk)
-
-        # forward pass (linear rollout of the multiple-shooting step); x[0] == x0 already
-        dx = np.zeros((N + 1, NX))
-        du = np.zeros((N, NU))
-        for k in range(N):
-            K, kff, Kc, kc, Nk = gains[k]
-            du[k] = Kc @ dx[k] + kc + Nk @ (K @ dx[k] + kff)
-            dx[k + 1] = A[k] @ dx[k] + B[k] @ du[k] + defects[k]
+        S_N = np.diag(self._Qf)
+        s_N = self._Qf * (x[N] - xr[N])
+        dx, du, max_costate = _riccati_rollout(Lxx_s, Lvv_s, Lvx_s, Lx_s, Lv_s, Ap_s, Bp_s, cp_s, Kc_s, kc_s,
+                                               Ng_s, A, B, defects, S_N, s_N)
 
         # backtracking line search on the l1 merit ``cost + rho |violation|_1``; rho exceeds
         # twice the largest costate (the dynamics multipliers), which makes the SQP step a

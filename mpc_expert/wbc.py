@@ -112,6 +112,9 @@ class WbcTarget:
     tire_forces: np.ndarray | None = None
 
 
+_SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
+
+
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """3-vector cross product (``np.cross`` costs ~20 us a call: a tenth of a WBC tick)."""
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
@@ -174,6 +177,7 @@ class WholeBodyController:
         self.solves = 0
         self.last_tau = np.zeros(12)
         self.last_forces = np.zeros((3, 4))
+        self._trunk_frame = self.robot.model.getFrameId("trunk")
         S = np.zeros((12, self.nv))
         for i, dof in enumerate(self.robot.act_v):
             S[i, dof] = 1.0
@@ -204,14 +208,14 @@ class WholeBodyController:
         return tau
 
     def _solve(self, q, v, t: WbcTarget, mu):
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
+        if not math.isfinite(float(q.sum() + v.sum())):
             return None
         rm, rd, nv, w = self.robot.model, self.robot.data, self.nv, self.w
         pin.computeAllTerms(rm, rd, q, v)
         pin.computeJointJacobiansTimeVariation(rm, rd, q, v)
         pin.updateFramePlacements(rm, rd)
         M, h = rd.M, rd.nle
-        R = rd.oMf[rm.getFrameId("trunk")].rotation
+        R = rd.oMf[self._trunk_frame].rotation
         nz = np.array([0.0, 0.0, 1.0])
         # contact-point Jacobians (world-aligned) and their drift terms
         Jc, dJv = [], []
@@ -237,7 +241,7 @@ class WholeBodyController:
             else:
                 axle = rd.oMf[self.robot.wheel_frames[i]].rotation[:, 1]
                 exi = _cross(axle, ni)
-                exi = exi / max(np.linalg.norm(exi), 1e-9)
+                exi = exi / max(math.sqrt(float(exi @ exi)), 1e-9)
                 eyi = _cross(ni, exi)
             normals.append(ni)
             exs.append(exi)
@@ -369,7 +373,7 @@ class WholeBodyController:
         else:
             qp.update(H, g, A, b, C, lo, up)
         qp.solve()
-        if qp.results.info.status != proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED:
+        if qp.results.info.status != _SOLVED:
             return None
         z = qp.results.x
         self.last_forces = z[if_].reshape(4, 3).T.copy()

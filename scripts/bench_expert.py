@@ -1,0 +1,81 @@
+"""Real-time factor of the closed loop: simulation + MPC at 100 Hz + WBC at 500 Hz, one thread.
+
+Runs ``MPCExpert`` on ``LegoWheel-Flat-v0`` in torque mode at 500 Hz for each manoeuvre
+(straight at 1 m/s, spot turn at 2.5 rad/s, a combined 0.5 m/s / 1 rad/s turn) and reports
+simulated seconds per wall second (the real-time factor), the median MPC and WBC call times,
+and, as the baseline measured in the same run, the environment alone stepping at 500 Hz with
+the expert's last torques (the simulation's share of the loop). Rounds alternate between the
+manoeuvres; the figures are medians over rounds (this machine is noisy, ±5 % between runs).
+BLAS threads are pinned to one: on one core OpenBLAS's worker threads cost ~5 % here.
+
+    python scripts/bench_expert.py [--seconds 4] [--rounds 3]
+    taskset -c 0 python scripts/bench_expert.py   # on one core
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+
+import legowheel_gym  # noqa: E402,F401
+from mpc_expert.expert import MPCExpert  # noqa: E402
+
+MANOEUVRES = {"straight 1 m/s": (1.0, 0.0), "spot turn 2.5 rad/s": (0.0, 2.5), "0.5 m/s, 1 rad/s": (0.5, 1.0)}
+
+
+def run(command: tuple[float, float], seconds: float, warmup_s: float = 1.0) -> dict[str, float]:
+    env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0,
+                   episode_duration_s=warmup_s + seconds + 1)
+    u = env.unwrapped
+    obs, _ = env.reset(seed=0)
+    u.set_command(*command)
+    expert = MPCExpert(env)
+    for _ in range(int(warmup_s * 500)):  # the cold start and the spin-up are not timed
+        action, _ = expert.predict(obs)
+        obs, *_ = env.step(action)
+    expert.timing = {"mpc_s": [], "wbc_s": []}
+    steps = int(seconds * 500)
+    start = time.perf_counter()
+    for _ in range(steps):
+        action, _ = expert.predict(obs)
+        obs, *_ = env.step(action)
+    loop = time.perf_counter() - start
+    start = time.perf_counter()
+    for _ in range(steps):  # baseline: the environment alone, holding the last torques
+        env.step(action)
+    sim = time.perf_counter() - start
+    stats = expert.stats()
+    env.close()
+    return {"rtf": seconds / loop, "sim_rtf": seconds / sim, "mpc_ms": stats["mpc_median_ms"],
+            "wbc_ms": stats["wbc_median_ms"], "sim_share": sim / loop}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=4.0, help="timed simulated seconds per run")
+    parser.add_argument("--rounds", type=int, default=3)
+    args = parser.parse_args()
+    results: dict[str, list[dict[str, float]]] = {name: [] for name in MANOEUVRES}
+    for _ in range(args.rounds):
+        for name, command in MANOEUVRES.items():
+            results[name].append(run(command, args.seconds))
+    print(f"closed loop (simulation + MPC 100 Hz + WBC 500 Hz), {args.rounds} rounds of {args.seconds:g} s, "
+          f"medians; CPU affinity: {len(os.sched_getaffinity(0))} core(s)\n")
+    print("| manoeuvre | real-time factor (min-max) | MPC ms | WBC ms | environment alone, × real time | simulation's share of the loop |")
+    print("|---|---|---|---|---|---|")
+    for name, rows in results.items():
+        med = {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
+        lo, hi = min(r["rtf"] for r in rows), max(r["rtf"] for r in rows)
+        print(f"| {name} | {med['rtf']:.2f} ({lo:.2f}-{hi:.2f}) | {med['mpc_ms']:.2f} | {med['wbc_ms']:.3f} | "
+              f"{med['sim_rtf']:.1f} | {100 * med['sim_share']:.1f} % |")
+
+
+if __name__ == "__main__":
+    main()
