@@ -174,6 +174,7 @@ class WholeBodyController:
         self._qps: dict[int, proxsuite.proxqp.dense.QP] = {}
         self._initialized: set[int] = set()
         self.failures = 0
+        self.retries = 0  # solves retried with a fresh QP object (see _solve)
         self.solves = 0
         self.last_tau = np.zeros(12)
         self.last_forces = np.zeros((3, 4))
@@ -330,7 +331,11 @@ class WholeBodyController:
             Jj[k, dof] = 1.0
         qj = np.array([q[idx + 1] for idx in self.robot.leg_v])  # q index = v index + 1 (quaternion)
         qdj = v[self.robot.leg_v]
-        task(Jj, w.kp_joint * (t.q - qj) + w.kd_joint * (t.qd - qdj), w.joints)
+        # per leg (HFE, KFE rows): a swinging leg's posture is its swing task's; there the joint
+        # task is only the 0.01 regulariser (at weight 1 it held the leg straight and the trunk
+        # rose instead of the wheel)
+        jw = np.sqrt(np.repeat(np.where(np.asarray(t.stance, dtype=bool), w.joints, min(w.joints, 0.01)), 2))
+        task(jw[:, None] * Jj, jw * (w.kp_joint * (t.q - qj) + w.kd_joint * (t.qd - qdj)), 1.0)
         Jw = np.zeros((4, n))
         for k, dof in enumerate(self.robot.wheel_v):
             Jw[k, dof] = 1.0
@@ -373,6 +378,16 @@ class WholeBodyController:
         else:
             qp.update(H, g, A, b, C, lo, up)
         qp.solve()
+        if qp.results.info.status != _SOLVED:
+            # once more with a fresh object: one is shared by every contact mode with this many
+            # rows, and warm-started from the other trot diagonal's solution it declared QPs
+            # primal infeasible that a fresh object solves in 2 iterations (and an LP confirms
+            # feasible); re-initialising the same object did not help
+            self.retries += 1
+            del self._qps[key]
+            qp = self._qp(len(A), len(C))
+            qp.init(H, g, A, b, C, lo, up)
+            qp.solve()
         if qp.results.info.status != _SOLVED:
             return None
         z = qp.results.x

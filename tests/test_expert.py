@@ -100,3 +100,25 @@ def test_expert_needs_a_legowheel_env():
         MPCExpert(gym.make("Ant-v5"))
     with pytest.raises(ValueError, match="HAA"):
         MPCExpert(gym.make("LegoWheel-Flat-v0", vehicle="haa"))
+
+
+def test_wbc_solves_every_tick_of_a_trot_start():
+    """Trot (diagonal pairs, 1 s period): the QP of two-wheel support is solved at every tick of
+    the first two seconds. (A QP object shared by both diagonals, warm-started from the other
+    one's solution, declared feasible QPs primal infeasible from t = 1.7 s; the WBC now retries
+    those with a fresh object. The trot itself does not hold yet: see the README.)"""
+    from mpc_expert.modes import ModeSchedule
+
+    env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0)
+    u = env.unwrapped
+    obs, _ = env.reset(seed=0)
+    u.set_command(0.3, 0.0)
+    expert = MPCExpert(env, schedule=ModeSchedule.trot(period=1.0, t0=1.0, swing_height=0.1), wheel_contact="rolling")
+    lifted = 0.0
+    for _ in range(1000):
+        action, _ = expert.predict(obs)
+        obs, _, terminated, _, _ = env.step(action)
+        assert not terminated
+        lifted = max(lifted, float(u.wheel_positions()[:, 2].max()))
+    assert expert.wbc.failures == 0
+    assert lifted > 0.075 + 0.08  # the swing wheels reach most of the 0.1 m apex
