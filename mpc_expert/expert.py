@@ -121,11 +121,15 @@ class MPCExpert:
         self.degraded = u.control_mode == "torque" and u.control_freq < 500
         self.mpc_rate_effective = min(mpc_rate, u.control_freq)
         self.timing = {"mpc_s": [], "wbc_s": []}
+        self.pd_targets = self.pd_clipped = 0  # leg PD targets given / clipped to the action range
         auto = mode == "auto"
         if auto:
             mode = "trajectory" if u.terrain.name in ("trench", "stairs") else "velocity"
         if mode not in ("velocity", "trajectory"):
             raise ValueError(f"mode must be 'auto', 'velocity' or 'trajectory', got {mode!r}")
+        if mode == "trajectory" and slip:
+            raise ValueError("wheel_contact='slip' is for velocity mode; trajectory mode tracks its plan "
+                             "with rolling wheels (wheel_contact='rolling' or 'auto')")
         self.mode = mode
         self.plan = None
         self.plan_error: str | None = None
@@ -306,7 +310,11 @@ class MPCExpert:
         """PD targets whose PD torque, at this instant, is the WBC's ``tau``.
 
         Legs: ``q* = q + (tau + kd qd) / kp``; wheels: ``w* = w + tau / kd_wheel``. The environment's
-        PD loop then starts the step with the WBC's torques and stiffens around them.
+        PD loop then starts the step with the WBC's torques and stiffens around them. A leg target
+        beyond the action range (``action_scale_rad`` around the standing posture) is clipped and
+        its torque is then not the WBC's; ``stats()["pd_clipped_fraction"]`` counts them (stairs at
+        the default 0.5 rad: the reconfigured legs plus ``tau / kp`` exceed it, and seed 0 tipped
+        at 30 s; with ``action_scale_rad=1.0`` it climbs).
         """
         u, d = self.env, self.env.data
         q, qd = d.qpos[u.leg_qadr], d.qvel[u.leg_dadr]
@@ -314,6 +322,8 @@ class MPCExpert:
         a = np.zeros(12)
         a[:8] = (q + (tau[:8] + u.kd_joint * qd) / u.kp_joint - u.info.default_leg_qpos) / u.action_scale_rad
         a[8:] = (w + tau[8:] / u.kd_wheel) / u.max_wheel_speed
+        self.pd_targets += 8
+        self.pd_clipped += int(np.count_nonzero(np.abs(a[:8]) > 1.0))
         return np.clip(a, -1.0, 1.0).astype(np.float32)
 
     def _wbc_target(self, xs: np.ndarray, us: np.ndarray, t: float,
@@ -350,4 +360,5 @@ class MPCExpert:
         return {"mpc_median_ms": med(self.timing["mpc_s"]), "wbc_median_ms": med(self.timing["wbc_s"]),
                 "mpc_calls": len(self.timing["mpc_s"]), "wbc_calls": len(self.timing["wbc_s"]),
                 "mpc_status": dict(self.mpc.status_counts), "wbc_failures": self.wbc.failures,
-                "replan_failures": self.replan_failures}
+                "replan_failures": self.replan_failures,
+                "pd_clipped_fraction": self.pd_clipped / self.pd_targets if self.pd_targets else 0.0}

@@ -81,6 +81,8 @@ def test_expert_climbs_the_slope_level():
 def test_expert_rejects_an_unknown_wheel_contact():
     with pytest.raises(ValueError, match="wheel_contact"):
         MPCExpert(gym.make("LegoWheel-Flat-v0"), wheel_contact="sticky")
+    with pytest.raises(ValueError, match="trajectory mode"):
+        MPCExpert(gym.make("LegoWheel-Trench-v0"), wheel_contact="slip")
 
 
 def test_expert_in_pd_mode_at_50_hz_tracks_speed():
@@ -93,6 +95,7 @@ def test_expert_in_pd_mode_at_50_hz_tracks_speed():
     vx, z = drive(env, expert, obs, 100)  # 2 s
     assert np.all(np.abs(np.array(vx[50:]) - 1.0) < 0.05)
     assert np.ptp(z) < 0.02
+    assert expert.pd_targets == 800 and expert.stats()["pd_clipped_fraction"] < 0.01  # the WBC's torques, unclipped
 
 
 def test_expert_needs_a_legowheel_env():
