@@ -199,3 +199,19 @@ def test_ground_plane_estimate_follows_the_wheels(ocp, x_stand):
     np.testing.assert_allclose(flat_n, [0, 0, 1], atol=1e-9)
     with pytest.raises(ValueError, match="ground"):
         LegoWheelMPC(ocp, ground="bumpy")
+
+
+def test_slip_efficiencies_divide_the_eq22_wheel_speeds(ocp, x_stand):
+    """Eq. (8)'s (1 - s): the turning and forward parts of Eq. (22) are divided separately."""
+    from mpc_expert.reference import VelocityReference
+
+    P = ocp.params
+    ref = VelocityReference(P, 0.3, 0.4, 2.0)
+    schedule = ModeSchedule.stance()
+    times = np.array([0.0, 0.04])
+    np.testing.assert_allclose(ref(times, x_stand, schedule)[0][0, 20:24],
+                               wheel_speed_reference(0.4, 2.0, P.wheel_radius, P.track_width))
+    ref.turn_efficiency, ref.drive_efficiency = 0.5, 0.8
+    w = ref(times, x_stand, schedule)[0][0, 20:24]
+    np.testing.assert_allclose(w, wheel_speed_reference(0.5, 4.0, P.wheel_radius, P.track_width))
+    assert w[1] - w[0] == pytest.approx(2 * 4.0 * P.track_width / (2 * P.wheel_radius))  # twice the no-slip split
