@@ -100,10 +100,27 @@ def torque_rows(log: dict[str, np.ndarray], paper: dict[str, float]) -> list[tup
                    (f"∫Σ|τ·ω| dt over {window:g} s (J)", float(np.abs(tau * omega).sum() * dt), None)]
 
 
+def torque_figure(log: dict[str, np.ndarray], path: Path, title: str, yaw_rate: bool = False) -> None:
+    """LF leg and all wheel torques over the window (and the yaw rate above them)."""
+    tau = log["tau"]
+    fig, ax = plt.subplots(2 + yaw_rate, 1, figsize=(8, 5 + 2 * yaw_rate), sharex=True)
+    if yaw_rate:
+        ax[0].plot(log["t"], log["wz"])
+        ax[0].set_ylabel("yaw rate (rad/s)")
+    ax[-2].plot(log["t"], tau[:, 0], label="LF HFE")
+    ax[-2].plot(log["t"], tau[:, 1], label="LF KFE")
+    ax[-2].legend()
+    ax[-2].set_ylabel("torque (N·m)")
+    ax[-1].plot(log["t"], tau[:, 8:12])
+    ax[-1].set_ylabel("wheel torque (N·m)")
+    ax[-1].set_xlabel("time (s)")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+
+
 def table2(out: Path) -> None:
     log = drive(1.0, 0.6, settle_s=3.0, window_s=4.0)
-    tau = log["tau"]
-    hfe, kfe, wheel = tau[:, 0:8:2], tau[:, 1:8:2], tau[:, 8:12]
     rows = torque_rows(log, PAPER_TABLE2)
     rows.insert(6, ("mean speed in the window (m/s)", float(log["vx"].mean()), None))
     write(out, "table2_straight_line", "Table 2 (LegoWheel column): straight line at 1 m/s, μ = 0.6",
@@ -113,23 +130,12 @@ def table2(out: Path) -> None:
           "irregularity), so the wheels need almost no torque and the legs only carry the weight; "
           "the paper's figures are hardware measurements that include all of these. The HAA "
           "robot's column (and the −52.33 % energy claim) needs the conventional controller (issue #7).")
-    fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-    ax[0].plot(log["t"], hfe[:, 0], label="LF HFE")
-    ax[0].plot(log["t"], kfe[:, 0], label="LF KFE")
-    ax[0].legend()
-    ax[0].set_ylabel("torque (N·m)")
-    ax[1].plot(log["t"], wheel)
-    ax[1].set_ylabel("wheel torque (N·m)")
-    ax[1].set_xlabel("time (s)")
-    fig.suptitle("Straight line 1 m/s, μ = 0.6 (paper Fig. 10 / Table 2, LegoWheel)")
-    fig.tight_layout()
-    fig.savefig(out / "table2_straight_line.png", dpi=100)
+    torque_figure(log, out / "table2_straight_line.png",
+                  "Straight line 1 m/s, μ = 0.6 (paper Fig. 10 / Table 2, LegoWheel)")
 
 
 def table3(out: Path) -> None:
     log = drive(0.0, 0.6, settle_s=3.0, window_s=4.0, yaw_rate=2.5)
-    tau = log["tau"]
-    hfe, kfe, wheel = tau[:, 0:8:2], tau[:, 1:8:2], tau[:, 8:12]
     rows = torque_rows(log, PAPER_TABLE3)
     rows[6:6] = [("mean yaw rate in the window (rad/s)", float(log["wz"].mean()), 2.5),
                  ("yaw rate range in the window (rad/s)", float(np.ptp(log["wz"])), None),
@@ -148,19 +154,8 @@ def table3(out: Path) -> None:
           "contact-patch scrub in the point-contact tire. Nearly all of ∫|τ·ω| is the wheels' "
           "slide, dissipated in the tires. The HAA "
           "robot's column (−43.22 % energy claim) needs the conventional controller (issue #7).")
-    fig, ax = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-    ax[0].plot(log["t"], log["wz"])
-    ax[0].set_ylabel("yaw rate (rad/s)")
-    ax[1].plot(log["t"], hfe[:, 0], label="LF HFE")
-    ax[1].plot(log["t"], kfe[:, 0], label="LF KFE")
-    ax[1].legend()
-    ax[1].set_ylabel("torque (N·m)")
-    ax[2].plot(log["t"], wheel)
-    ax[2].set_ylabel("wheel torque (N·m)")
-    ax[2].set_xlabel("time (s)")
-    fig.suptitle("Spot turn 2.5 rad/s, μ = 0.6 (paper Fig. 11 / Table 3, LegoWheel)")
-    fig.tight_layout()
-    fig.savefig(out / "table3_spot_turn.png", dpi=100)
+    torque_figure(log, out / "table3_spot_turn.png",
+                  "Spot turn 2.5 rad/s, μ = 0.6 (paper Fig. 11 / Table 3, LegoWheel)", yaw_rate=True)
 
 
 def table1(out: Path) -> None:

@@ -143,11 +143,7 @@ def rollout(args, seed: int, out: Path, video: bool) -> dict:
     ax[1].set_ylabel("wz (rad/s)")
     ax[2].plot(t, log["z"])
     ax[2].set_ylabel("trunk z (m)")
-    ax[3].plot(t, log["roll"], label="roll")
-    ax[3].plot(t, log["pitch"], label="pitch")
-    ax[3].set_ylabel("rad")
-    ax[3].legend(loc="upper right")
-    ax[3].set_xlabel("time (s)")
+    plot_attitude(ax[3], t, log)
     fig.suptitle(f"MPC expert (MPC 100 Hz + WBC 500 Hz), LegoWheel-Flat-v0, schedule {args.schedule}, "
                  f"mu = {args.friction:g}, seed {seed}")
     save_outputs(out, fig, "tracking.png", frames)
@@ -155,9 +151,6 @@ def rollout(args, seed: int, out: Path, video: bool) -> dict:
     return metrics
 
 
-def _flat_job(job):
-    args, seed, out = job
-    return rollout(args, seed, out, video=False)
 
 
 def flat_summary(args, rows: list[dict]) -> list[str]:
@@ -278,11 +271,7 @@ def rollout_goal(args, seed: int, out: Path, video: bool) -> dict:
     ax[0].set_ylim(float(ground.min()) - 0.03, float(np.nanmax(com[:, 2])) + 0.08)
     ax[0].set_aspect("equal")
     ax[0].legend(loc="upper left", fontsize=7, ncol=3)
-    ax[1].plot(t, log["roll"], label="roll")
-    ax[1].plot(t, log["pitch"], label="pitch")
-    ax[1].set_xlabel("time (s)")
-    ax[1].set_ylabel("rad")
-    ax[1].legend()
+    plot_attitude(ax[1], t, log)
     fig.suptitle(f"MPC expert ({expert.mode} mode), {TASK_IDS[args.task]}, seed {seed}: "
                  f"{'success' if metrics['success'] else 'failure'}")
     save_outputs(out, fig, "side_view.png", frames)
@@ -290,9 +279,19 @@ def rollout_goal(args, seed: int, out: Path, video: bool) -> dict:
     return metrics
 
 
-def _goal_job(job):
-    args, seed, out = job
-    return rollout_goal(args, seed, out, video=False)
+def _job(job):
+    """One episode in a worker process: ``(rollout function, args, seed, out)``, no video."""
+    fn, args, seed, out = job
+    return fn(args, seed, out, video=False)
+
+
+def plot_attitude(ax, t, log) -> None:
+    """Roll and pitch over time on ``ax``."""
+    ax.plot(t, log["roll"], label="roll")
+    ax.plot(t, log["pitch"], label="pitch")
+    ax.set_ylabel("rad")
+    ax.set_xlabel("time (s)")
+    ax.legend(loc="upper right")
 
 
 def goal_summary(args, rows: list[dict]) -> list[str]:
@@ -335,9 +334,9 @@ def main() -> None:
         if not args.seeds:
             print(json.dumps(rollout_goal(args, args.seed, args.out, args.video), indent=2))
             return
-        jobs = [(args, s, args.out / f"seed_{s}") for s in range(args.seeds)]
+        jobs = [(rollout_goal, args, s, args.out / f"seed_{s}") for s in range(args.seeds)]
         with ProcessPoolExecutor(max_workers=max(args.workers, 1)) as pool:
-            rows = list(pool.map(_goal_job, jobs))
+            rows = list(pool.map(_job, jobs))
         lines = goal_summary(args, rows)
         (args.out / "summary.md").write_text("\n".join(lines) + "\n")
         print("\n".join(lines))
@@ -345,9 +344,9 @@ def main() -> None:
     if not args.seeds:
         print(json.dumps(rollout(args, args.seed, args.out, args.video), indent=2))
         return
-    jobs = [(args, s, args.out / f"seed_{s}") for s in range(args.seeds)]
+    jobs = [(rollout, args, s, args.out / f"seed_{s}") for s in range(args.seeds)]
     with ProcessPoolExecutor(max_workers=max(args.workers, 1)) as pool:
-        rows = list(pool.map(_flat_job, jobs))
+        rows = list(pool.map(_job, jobs))
     lines = flat_summary(args, rows)
     (args.out / "summary.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
