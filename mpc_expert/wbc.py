@@ -247,7 +247,6 @@ class WholeBodyController:
             normals.append(ni)
             exs.append(exi)
             eys.append(eyi)
-        ex, ey = ex0, ey0
         n, iq, if_, it = self.n, slice(0, nv), slice(nv, nv + 12), slice(nv + 12, nv + 24)
 
         # equalities
