@@ -18,7 +18,7 @@ Weighted tasks (least squares, weights in :class:`WbcWeights`): base linear and 
 acceleration from the MPC plan with PD feedback (1), swing-wheel vertical (and in trajectory mode forward) tracking (100), in trajectory mode
 the planned x of the rolling wheels (10),
 leg joint tracking (0.01: a regulariser; with weight 1 it overrode the base task and the trunk
-sank 10 cm while accelerating to 1 m/s), wheel speed tracking (1), contact forces towards the
+sank 10 cm while accelerating to 1 m/s; a swinging leg's joints at most 0.01 whatever the weight), wheel speed tracking (1), contact forces towards the
 MPC's (0.01), torque regularisation (1e-4). Weighted rather than hierarchical: one QP per tick, as in
 legged_control. One QP object per number of equality rows (it depends on the contact mode),
 each built once and warm-started; a failed solve returns the previous torques (or zero) and is
