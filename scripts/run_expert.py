@@ -330,24 +330,14 @@ def main() -> None:
     parser.add_argument("--env-kwargs", type=json.loads, default={},
                         help='obstacle tasks: environment keywords as JSON, e.g. \'{"length_m": 0.12}\'')
     args = parser.parse_args()
-    if args.task != "flat":
-        if not args.seeds:
-            print(json.dumps(rollout_goal(args, args.seed, args.out, args.video), indent=2))
-            return
-        jobs = [(rollout_goal, args, s, args.out / f"seed_{s}") for s in range(args.seeds)]
-        with ProcessPoolExecutor(max_workers=max(args.workers, 1)) as pool:
-            rows = list(pool.map(_job, jobs))
-        lines = goal_summary(args, rows)
-        (args.out / "summary.md").write_text("\n".join(lines) + "\n")
-        print("\n".join(lines))
-        return
+    run, summary = (rollout, flat_summary) if args.task == "flat" else (rollout_goal, goal_summary)
     if not args.seeds:
-        print(json.dumps(rollout(args, args.seed, args.out, args.video), indent=2))
+        print(json.dumps(run(args, args.seed, args.out, args.video), indent=2))
         return
-    jobs = [(rollout, args, s, args.out / f"seed_{s}") for s in range(args.seeds)]
+    jobs = [(run, args, s, args.out / f"seed_{s}") for s in range(args.seeds)]
     with ProcessPoolExecutor(max_workers=max(args.workers, 1)) as pool:
         rows = list(pool.map(_job, jobs))
-    lines = flat_summary(args, rows)
+    lines = summary(args, rows)
     (args.out / "summary.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
