@@ -97,7 +97,7 @@ class MPCExpert:
             raise TypeError(f"MPCExpert needs a LegoWheel environment, got {type(u).__name__}")
         if u.vehicle != "legowheel":
             raise ValueError(f"MPCExpert models the LegoWheel (no HAA joints); vehicle={u.vehicle!r} needs "
-                             "the conventional contact-point controller, which is not built yet")
+                             "the conventional controller, mpc_expert.contact_point.ContactPointController")
         self.env = u
         if wheel_contact == "auto":  # rolling where a terrain plan is tracked, slip elsewhere
             wheel_contact = "rolling" if u.terrain.name in ("trench", "stairs") else "slip"

@@ -54,6 +54,7 @@ class VehicleParams:
     joint_lower: np.ndarray
     joint_upper: np.ndarray
     q_stand: np.ndarray
+    haa: bool = False  # the conventional robot: leg angles (HAA, HFE, KFE) per leg
     gravity: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, -9.81]))
 
 
@@ -67,15 +68,19 @@ def _body(model: mujoco.MjModel, name: str) -> BodyParams:
 
 
 def vehicle_params(model: mujoco.MjModel | None = None) -> VehicleParams:
-    """Read :class:`VehicleParams` from a compiled vehicle model (default: the asset)."""
+    """Read :class:`VehicleParams` from a compiled vehicle model (default: the asset; the HAA
+    variant's gives 12 leg angles, HAA first in each leg, and ``haa=True``)."""
     if model is None:
         model = robot.load_spec().compile()
+    haa = robot.leg_joints(model) == robot.HAA_LEG_JOINTS
     legs = []
     for leg in robot.LEGS:
         for j in ("HFE", "KFE", "WHEEL"):
             axis = model.joint(f"{leg}_{j}").axis
             if not np.allclose(axis, [0, 1, 0]):
                 raise ValueError(f"{leg}_{j}: the MPC model assumes pitch joints about y, got axis {axis}")
+        if haa and not np.allclose(model.joint(f"{leg}_HAA").axis, [1, 0, 0]):
+            raise ValueError(f"{leg}_HAA: the contact-point model assumes abduction about x")
         for b in ("thigh", "shank", "wheel"):
             if not np.allclose(model.body(f"{leg}_{b}").quat, [1, 0, 0, 0]):
                 raise ValueError(f"{leg}_{b}: the MPC model assumes unrotated leg bodies")
@@ -99,5 +104,6 @@ def vehicle_params(model: mujoco.MjModel | None = None) -> VehicleParams:
         joint_lower=info.joint_range[:, 0].copy(),
         joint_upper=info.joint_range[:, 1].copy(),
         q_stand=info.default_leg_qpos.copy(),
+        haa=haa,
         gravity=np.array(model.opt.gravity),
     )

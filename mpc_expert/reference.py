@@ -60,6 +60,16 @@ class VelocityReference:
 
     def __call__(self, times: np.ndarray, x0: np.ndarray, schedule: ModeSchedule) -> tuple[np.ndarray, np.ndarray]:
         P = self.params
+        xr = self.trunk_reference(times, x0)
+        xr[:, X.q] = P.q_stand
+        xr[:, X.w] = wheel_speed_reference(self.vx / self.drive_efficiency, self.wz / self.turn_efficiency, P.wheel_radius, P.track_width)
+        ur = input_reference(P, schedule.flags_array(np.asarray(times)))
+        return xr, ur
+
+    def trunk_reference(self, times: np.ndarray, x0: np.ndarray) -> np.ndarray:
+        """``x_ref`` with its first 12 entries (CoM velocity, angular velocity, position, Euler
+        angles: Eqs. 19-20 and the level or ground-plane attitude) filled, the rest zero."""
+        P = self.params
         t = np.asarray(times, dtype=float) - times[0]
         yaw = x0[X.theta][2] + self.wz * t
         xr = np.zeros((len(t), NX))
@@ -85,10 +95,7 @@ class VelocityReference:
             nh_y = -np.sin(yaw) * n[0] + np.cos(yaw) * n[1]
             xr[:, 10] = np.arctan2(nh_x, n[2])
             xr[:, 9] = -np.arctan2(nh_y, n[2])
-        xr[:, X.q] = P.q_stand
-        xr[:, X.w] = wheel_speed_reference(self.vx / self.drive_efficiency, self.wz / self.turn_efficiency, P.wheel_radius, P.track_width)
-        ur = input_reference(P, schedule.flags_array(np.asarray(times)))
-        return xr, ur
+        return xr
 
 
 class TrajectoryReference:

@@ -1,7 +1,7 @@
 """Whole-body controller: a weighted QP (proxsuite, dense) on the floating-base dynamics.
 
 Pinocchio's model is parsed from the same MJCF as the simulator. Variables
-``z = [qdd (18), f (12), tau (12)]`` — generalized accelerations (Pinocchio's convention: base
+``z = [qdd (18), f (12), tau (12)]`` (22, 12, 16 on the HAA variant) — generalized accelerations (Pinocchio's convention: base
 linear and angular acceleration in the base frame), contact forces at the four contact
 points (world frame) and motor torques (8 legs, 4 wheels).
 
@@ -69,7 +69,7 @@ class WbcTarget:
     Attributes:
         base_pos, base_vel, base_acc: desired trunk position (m), velocity, acceleration.
         base_rpy, base_omega, base_omega_dot: desired ZYX angles, angular velocity, acceleration.
-        q, qd: desired leg joint angles and speeds (8).
+        q, qd: desired leg joint angles and speeds (8; 12 on the HAA variant).
         wheel_speed, wheel_acc: desired wheel speeds and accelerations (4).
         forces: desired contact forces (3 x 4, world).
         wheel_torque: desired wheel torques (4).
@@ -89,6 +89,9 @@ class WbcTarget:
             tires deliver; wheel speeds then act through the tires' slip (the wheel-speed task),
             not through a force the QP picks. Lateral only: the wheel rolls, and the QP cannot
             lean on a lateral force the tire does not deliver.
+        lateral_no_slip: also hold a stance wheel's lateral contact acceleration at zero (hard
+            row): the contact-point model of the conventional HAA robot, whose 12 x 22 stance
+            Jacobian has full rank (without HAA it is rank 11 and the QP infeasible).
     """
 
     base_pos: np.ndarray
@@ -110,6 +113,7 @@ class WbcTarget:
     swing_x: np.ndarray | None = None
     swing_vx: np.ndarray | None = None
     tire_forces: np.ndarray | None = None
+    lateral_no_slip: bool = False
 
 
 _SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
@@ -140,15 +144,21 @@ class PinocchioRobot:
         self.model = pin.buildModelFromMJCF(str(path))
         self.data = self.model.createData()
         self.wheel_frames = [self.model.getFrameId(f"{leg}_wheel_center") for leg in robot.LEGS]
-        self.leg_v = [self.model.joints[self.model.getJointId(j)].idx_v for j in robot.LEG_JOINTS]
-        self.wheel_v = [self.model.joints[self.model.getJointId(j)].idx_v for j in robot.WHEEL_JOINTS]
+        mj = mujoco.MjModel.from_xml_path(str(path))
+        self.leg_joints = robot.leg_joints(mj)  # 8, or 12 on the HAA variant
+        # from_mujoco copies qpos/qvel straight across: Pinocchio's dofs must be MuJoCo's, in
+        # MuJoCo's order (two joints in one body, HAA and HFE, become one "Composite_<first>"
+        # joint with both dofs)
+        for i in range(2, self.model.njoints):
+            jm, name = self.model.joints[i], self.model.names[i]
+            mj_names = [mj.joint(j).name for j in range(1, mj.njnt)
+                        if jm.idx_v <= mj.jnt_dofadr[j] < jm.idx_v + jm.nv]
+            if not (mj_names == [name] or (jm.nv > 1 and f"Composite_{mj_names[0]}" == name)):
+                raise RuntimeError(f"Pinocchio's joint {name} (dofs {jm.idx_v}..) is MuJoCo's {mj_names}")
+        self.leg_v = [int(mj.joint(j).dofadr[0]) for j in self.leg_joints]
+        self.wheel_v = [int(mj.joint(j).dofadr[0]) for j in robot.WHEEL_JOINTS]
         self.act_v = self.leg_v + self.wheel_v  # actuated dofs in action order
         self.nv = self.model.nv
-        # from_mujoco copies qpos/qvel straight across: the joint order must be MuJoCo's
-        mj = mujoco.MjModel.from_xml_path(str(path))
-        names = [self.model.names[i] for i in range(2, self.model.njoints)]
-        if names != [mj.joint(j).name for j in range(1, mj.njnt)]:
-            raise RuntimeError(f"Pinocchio's joint order {names} differs from MuJoCo's")
 
     def from_mujoco(self, m: mujoco.MjModel, d: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         """Pinocchio ``(q, v)`` of the MuJoCo state (same joint order, checked at build)."""
@@ -161,7 +171,8 @@ class PinocchioRobot:
 
 
 class WholeBodyController:
-    """See the module docstring. ``compute(q, v, target, mu)`` returns 12 torques (action order)."""
+    """See the module docstring. ``compute(q, v, target, mu)`` returns the motor torques in action
+    order (12; 16 on the HAA variant, whose Pinocchio model ``pin_robot`` must be given)."""
 
     def __init__(self, pin_robot: PinocchioRobot | None = None, weights: WbcWeights | None = None,
                  wheel_radius: float = 0.075, torque_limit: float = 33.5) -> None:
@@ -170,16 +181,18 @@ class WholeBodyController:
         self.r = wheel_radius
         self.torque_limit = torque_limit
         self.nv = self.robot.nv
-        self.n = self.nv + 12 + 12
+        self.n_leg = len(self.robot.leg_v)
+        self.na = len(self.robot.act_v)
+        self.n = self.nv + 12 + self.na
         self._qps: dict[int, proxsuite.proxqp.dense.QP] = {}
         self._initialized: set[int] = set()
         self.failures = 0
         self.retries = 0  # solves retried with a fresh QP object (see _solve)
         self.solves = 0
-        self.last_tau = np.zeros(12)
+        self.last_tau = np.zeros(self.na)
         self.last_forces = np.zeros((3, 4))
         self._trunk_frame = self.robot.model.getFrameId("trunk")
-        S = np.zeros((12, self.nv))
+        S = np.zeros((self.na, self.nv))
         for i, dof in enumerate(self.robot.act_v):
             S[i, dof] = 1.0
         self.S = S
@@ -247,7 +260,8 @@ class WholeBodyController:
             normals.append(ni)
             exs.append(exi)
             eys.append(eyi)
-        n, iq, if_, it = self.n, slice(0, nv), slice(nv, nv + 12), slice(nv + 12, nv + 24)
+        na, nl = self.na, self.n_leg
+        n, iq, if_, it = self.n, slice(0, nv), slice(nv, nv + 12), slice(nv + 12, nv + 12 + na)
 
         # equalities
         A_rows, b_rows = [], []
@@ -264,6 +278,8 @@ class WholeBodyController:
         for i in range(4):
             if t.stance[i]:
                 rows = (normals[i],) if pinned[i, 0] else (normals[i], exs[i])
+                if t.lateral_no_slip and not pinned[i, 1]:  # the contact-point model (HAA robot)
+                    rows = rows + (eys[i],)
                 for d in rows:
                     row = np.zeros(n)
                     row[iq] = d @ Jc[i]
@@ -284,7 +300,7 @@ class WholeBodyController:
         b = np.concatenate(b_rows)
 
         # inequalities: friction pyramids (all legs; trivial for swing legs with f = 0), torques
-        C = np.zeros((4 * 5 + 12, n))
+        C = np.zeros((4 * 5 + na, n))
         lo = np.full(len(C), -1e20)
         up = np.zeros(len(C))
         for i in range(4):
@@ -296,7 +312,7 @@ class WholeBodyController:
             for k in range(2):
                 if pinned[i, k]:  # a pinned tangential component: the tire holds its cone
                     up[5 * i + 2 * k: 5 * i + 2 * k + 2] = 1e20
-        C[20:, it] = np.eye(12)
+        C[20:, it] = np.eye(na)
         lo[20:], up[20:] = -self.torque_limit, self.torque_limit
 
         # weighted tasks: H = sum w J^T J, g = -sum w J^T b
@@ -325,15 +341,15 @@ class WholeBodyController:
         Ja[:, 3:6] = R
         task(Ja, al_des, w.base)
         # leg joints and wheels
-        Jj = np.zeros((8, n))
+        Jj = np.zeros((nl, n))
         for k, dof in enumerate(self.robot.leg_v):
             Jj[k, dof] = 1.0
         qj = np.array([q[idx + 1] for idx in self.robot.leg_v])  # q index = v index + 1 (quaternion)
         qdj = v[self.robot.leg_v]
-        # per leg (HFE, KFE rows): a swinging leg's posture is its swing task's; there the joint
+        # per leg (HFE, KFE rows; HAA too on the HAA variant): a swinging leg's posture is its swing task's; there the joint
         # task is only the 0.01 regulariser (at weight 1 it held the leg straight and the trunk
         # rose instead of the wheel)
-        jw = np.sqrt(np.repeat(np.where(np.asarray(t.stance, dtype=bool), w.joints, min(w.joints, 0.01)), 2))
+        jw = np.sqrt(np.repeat(np.where(np.asarray(t.stance, dtype=bool), w.joints, min(w.joints, 0.01)), nl // 4))
         task(jw[:, None] * Jj, jw * (w.kp_joint * (t.q - qj) + w.kd_joint * (t.qd - qdj)), 1.0)
         Jw = np.zeros((4, n))
         for k, dof in enumerate(self.robot.wheel_v):
@@ -364,9 +380,9 @@ class WholeBodyController:
         Jf = np.zeros((12, n))
         Jf[:, if_] = np.eye(12)
         task(Jf, np.asarray(t.forces).T.ravel(), w.forces)
-        Jt = np.zeros((12, n))
-        Jt[:, it] = np.eye(12)
-        tau_ref = np.concatenate([np.zeros(8), t.wheel_torque])
+        Jt = np.zeros((na, n))
+        Jt[:, it] = np.eye(na)
+        tau_ref = np.concatenate([np.zeros(nl), t.wheel_torque])
         task(Jt, tau_ref, w.torque)
 
         qp = self._qp(len(A), len(C))

@@ -2,6 +2,9 @@
 
 Frames: the trunk (base) frame B at the trunk body origin; world frame W. Legs are planar
 (HFE and KFE pitch about y, no HAA): ``b_i(q) = hip_i + Ry(q_hfe) (knee_i + Ry(q_kfe) wheel_i)``.
+The conventional robot's legs (:mod:`mpc_expert.contact_point`) add an abduction joint about
+x at the hip, before HFE: ``Rx(q_haa) Ry(q_hfe)``. Every function here takes the leg angles
+as 8 (HFE, KFE per leg) or 12 (HAA, HFE, KFE per leg) values and tells them apart by length.
 The MPC's position state is the whole-body CoM, so positions are expressed relative to it:
 ``r_i = R(theta) (b_i(q) - c(q))`` with ``c(q)`` the CoM in the trunk frame.
 """
@@ -12,7 +15,7 @@ import casadi as ca
 
 from mpc_expert.params import LegParams, VehicleParams
 
-__all__ = ["rot_x", "rot_y", "rot_z", "rotation_zyx", "euler_rates_zyx", "leg_frames",
+__all__ = ["leg_angles", "rot_x", "rot_y", "rot_z", "rotation_zyx", "euler_rates_zyx", "leg_frames",
            "wheel_centre_base", "com_base", "wheel_centres_world", "wheel_velocity_world"]
 
 
@@ -47,9 +50,20 @@ def euler_rates_zyx(theta, omega_world):
     return ca.vertcat(a, -sy * omega_world[0] + cy * omega_world[1], omega_world[2] + sp * a)
 
 
-def leg_frames(leg: LegParams, q_hfe, q_kfe):
-    """Origins and rotations of thigh, shank and wheel in the trunk frame."""
-    R1 = rot_y(q_hfe)
+def leg_angles(qj, i: int):
+    """``(q_haa, q_hfe, q_kfe)`` of leg ``i`` from 8 (no HAA: ``q_haa`` is None) or 12 leg angles."""
+    n = int(qj.shape[0]) if len(qj.shape) == 1 or qj.shape[1] == 1 else int(qj.shape[1])
+    if n == 8:
+        return None, qj[2 * i], qj[2 * i + 1]
+    if n == 12:
+        return qj[3 * i], qj[3 * i + 1], qj[3 * i + 2]
+    raise ValueError(f"leg angles come as 8 (HFE, KFE) or 12 (HAA, HFE, KFE) values, got {n}")
+
+
+def leg_frames(leg: LegParams, q_hfe, q_kfe, q_haa=None):
+    """Origins and rotations of thigh, shank and wheel in the trunk frame (``q_haa``: the
+    abduction angle of the conventional robot, about x before HFE; None without one)."""
+    R1 = rot_y(q_hfe) if q_haa is None else rot_x(q_haa) @ rot_y(q_hfe)
     R2 = R1 @ rot_y(q_kfe)
     thigh = ca.DM(leg.hip)
     shank = thigh + R1 @ ca.DM(leg.knee)
@@ -57,16 +71,17 @@ def leg_frames(leg: LegParams, q_hfe, q_kfe):
     return (thigh, R1), (shank, R2), (wheel, R2)
 
 
-def wheel_centre_base(leg: LegParams, q_hfe, q_kfe):
+def wheel_centre_base(leg: LegParams, q_hfe, q_kfe, q_haa=None):
     """Eq. (4) in the trunk frame: wheel-centre position ``b_i(q)``."""
-    return leg_frames(leg, q_hfe, q_kfe)[2][0]
+    return leg_frames(leg, q_hfe, q_kfe, q_haa)[2][0]
 
 
 def com_base(params: VehicleParams, qj):
-    """Whole-body CoM in the trunk frame, ``c(q)``; ``qj`` = 8 leg angles (HFE, KFE per leg)."""
+    """Whole-body CoM in the trunk frame, ``c(q)``; ``qj`` = 8 or 12 leg angles (see :func:`leg_angles`)."""
     acc = params.trunk.mass * ca.DM(params.trunk.com)
     for i, leg in enumerate(params.legs):
-        for (origin, R), body in zip(leg_frames(leg, qj[2 * i], qj[2 * i + 1]),
+        haa, hfe, kfe = leg_angles(qj, i)
+        for (origin, R), body in zip(leg_frames(leg, hfe, kfe, haa),
                                      (leg.thigh, leg.shank, leg.wheel_body)):
             acc = acc + body.mass * (origin + R @ ca.DM(body.com))
     return acc / params.total_mass
@@ -76,8 +91,10 @@ def wheel_centres_world(params: VehicleParams, p_com, theta, qj):
     """Eq. (4): the four wheel centres in the world frame, as a 3 x 4 matrix."""
     R = rotation_zyx(theta)
     c = com_base(params, qj)
-    cols = [p_com + R @ (wheel_centre_base(leg, qj[2 * i], qj[2 * i + 1]) - c)
-            for i, leg in enumerate(params.legs)]
+    cols = []
+    for i, leg in enumerate(params.legs):
+        haa, hfe, kfe = leg_angles(qj, i)
+        cols.append(p_com + R @ (wheel_centre_base(leg, hfe, kfe, haa) - c))
     return ca.horzcat(*cols)
 
 
@@ -88,6 +105,7 @@ def wheel_velocity_world(params: VehicleParams, i: int, v_com, omega, theta, qj,
     ``qj`` must be symbolic (``casadi.SX``): the Jacobian ``J_i`` is taken by casadi; wrap the
     result in a ``casadi.Function`` to evaluate it at numbers."""
     R = rotation_zyx(theta)
-    rel = wheel_centre_base(params.legs[i], qj[2 * i], qj[2 * i + 1]) - com_base(params, qj)
-    J = ca.jacobian(rel, qj)  # trunk-frame Jacobian of (b_i - c) w.r.t. the 8 joint angles
+    haa, hfe, kfe = leg_angles(qj, i)
+    rel = wheel_centre_base(params.legs[i], hfe, kfe, haa) - com_base(params, qj)
+    J = ca.jacobian(rel, qj)  # trunk-frame Jacobian of (b_i - c) w.r.t. the 8 (12) joint angles
     return v_com + ca.cross(omega, R @ rel) + R @ (J @ uj)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from mpc_expert.models.kinematics import com_base, leg_frames, rotation_zyx
+from mpc_expert.models.kinematics import com_base, leg_angles, leg_frames, rotation_zyx
 from mpc_expert.params import VehicleParams
 
 __all__ = ["composite_inertia", "srbd_accelerations"]
@@ -21,7 +21,8 @@ def composite_inertia(params: VehicleParams, qj):
     c = com_base(params, qj)
     bodies = [(ca.DM.zeros(3), ca.DM.eye(3), params.trunk)]
     for i, leg in enumerate(params.legs):
-        frames = leg_frames(leg, qj[2 * i], qj[2 * i + 1])
+        haa, hfe, kfe = leg_angles(qj, i)
+        frames = leg_frames(leg, hfe, kfe, haa)
         bodies += [(o, R, b) for (o, R), b in zip(frames, (leg.thigh, leg.shank, leg.wheel_body))]
     inertia = ca.SX.zeros(3, 3) if isinstance(qj, ca.SX) else ca.DM.zeros(3, 3)
     for origin, R, body in bodies:
