@@ -21,12 +21,16 @@ feed-forward wheel torque; the wheels only track the contact points' speed.
 * inequalities (relaxed barriers): friction cones (Eq. 37 form) and joint limits; no wheel
   torque limit (no wheel torque in the model).
 
-:class:`ContactPointController` tracks the plan with the same whole-body controller
-(:class:`~mpc_expert.wbc.WholeBodyController`, 16 actuators, the lateral contact row hard when
-``lateral_free`` is off) and adds the impedance law of the paper's Section 4.8: leg torques
-``tau_wbc + kp (q* - q) + kd (qd* - qd)`` with HAA ``kp = 200, kd = 10`` and HFE/KFE ``kp = 20,
-kd = 2``; wheel torques ``kd_wheel (w* - w)`` only (``kp = 0``; ``kd_wheel = 1`` for the straight
-line, 3 for the spot-turn robot), no feed-forward.
+:class:`ContactPointController` runs it at 100 Hz with the same whole-body controller
+(:class:`~mpc_expert.wbc.WholeBodyController`, 16 actuators) at the control rate: its base and
+force feed-forward from the plan, the reference height, level attitude and standing posture as
+the LegoWheel expert's WBC on flat ground; the lateral contact row hard unless
+``lateral_free``, and then the tangential forces pinned to the tires' as for the LegoWheel's
+skid steering. On top, the impedance law of the paper's Section 4.8: leg torques
+``tau_wbc + kp (q* - q) + kd (qd* - qd)`` on the MPC's planned joints, HAA ``kp = 200, kd = 10``
+and HFE/KFE ``kp = 20, kd = 2``; wheel torques ``kd_wheel (w* - w)`` only (``kp = 0``;
+``kd_wheel = 1`` for the straight line, 3 for the spot-turn robot), no feed-forward, ``w*``
+the contact points' speed.
 """
 
 from __future__ import annotations
@@ -219,7 +223,8 @@ class ContactPointController:
             yaw-rate loop), or ``"plan"``, the MPC's planned rolling speeds one node (40 ms)
             ahead. With ``"plan"`` the spot turn reached 1.6 rad/s and drifted backwards at
             0.65 m/s (the plan turns with lateral forces the tires do not give), so the default
-            is the reference; on the straight line both work (see ``docs/haa_comparison.md``).
+            is the reference; on the straight line "plan" rises in 0.92 s and stays 5.7 % short
+            of 0.8 m/s (``docs/paper/fig9_speed_tracking.md``).
     """
 
     def __init__(self, env: Any, gains: ImpedanceGains | None = None, mpc_rate: float = 100.0,
@@ -242,7 +247,7 @@ class ContactPointController:
         self.gains = gains or ImpedanceGains()
         self.ocp = ContactPointOCP(tire=u.tire_params)
         params = self.ocp.params
-        self.mpc = LegoWheelMPC(self.ocp, ground="flat" if u.command_size == 2 else "plane")
+        self.mpc = LegoWheelMPC(self.ocp)
         self.reference = ContactPointReference(params, self.mpc.com_height)
         self.mpc.reference = self.reference
         self.wbc = WholeBodyController(PinocchioRobot(robot.HAA_ASSET_PATH), wheel_radius=u.info.wheel_radius_m,

@@ -24,16 +24,23 @@ def zyx(R):
     return np.array(robot.euler_zyx(R))
 
 
-def random_states(n, seed=0):
+HAA_MODEL = mujoco.MjModel.from_xml_path(str(robot.HAA_ASSET_PATH))
+VEHICLES = {"legowheel": (MODEL, PARAMS, robot.LEG_JOINTS), "haa": (HAA_MODEL, vehicle_params(HAA_MODEL), robot.HAA_LEG_JOINTS)}
+both_vehicles = pytest.mark.parametrize("vehicle", sorted(VEHICLES))
+
+
+def random_states(n, seed=0, vehicle="legowheel"):
+    model, params, joints = VEHICLES[vehicle]
+    leg_q = [model.joint(j).qposadr[0] for j in joints]
     rng = np.random.default_rng(seed)
-    data = mujoco.MjData(MODEL)
+    data = mujoco.MjData(model)
     for _ in range(n):
         data.qpos[0:3] = rng.uniform(-1, 1, 3)
         quat = rng.normal(size=4)
         data.qpos[3:7] = quat / np.linalg.norm(quat)
-        data.qpos[LEG_Q] = rng.uniform(PARAMS.joint_lower, PARAMS.joint_upper)
-        data.qvel[:] = rng.normal(size=MODEL.nv)
-        mujoco.mj_forward(MODEL, data)
+        data.qpos[leg_q] = rng.uniform(params.joint_lower, params.joint_upper)
+        data.qvel[:] = rng.normal(size=model.nv)
+        mujoco.mj_forward(model, data)
         yield data
 
 
@@ -45,38 +52,48 @@ def test_mass_matches_mujoco():
     assert PARAMS.total_mass == pytest.approx(MODEL.body_subtreemass[TRUNK], rel=1e-12)
 
 
-def test_wheel_centres_com_and_inertia_match_mujoco():
-    for data in random_states(100):
+@both_vehicles
+def test_wheel_centres_com_and_inertia_match_mujoco(vehicle):
+    model, params, joints = VEHICLES[vehicle]
+    sites = [model.site(f"{leg}_wheel_center").id for leg in robot.LEGS]
+    leg_q = [model.joint(j).qposadr[0] for j in joints]
+    for data in random_states(100, vehicle=vehicle):
         R = data.xmat[TRUNK].reshape(3, 3)
-        theta, qj = zyx(R), data.qpos[LEG_Q]
+        theta, qj = zyx(R), data.qpos[leg_q]
         np.testing.assert_allclose(rotation_zyx(theta), R, atol=1e-9)
         com = data.subtree_com[TRUNK]
-        np.testing.assert_allclose(as_np(R @ com_base(PARAMS, qj)) + data.xpos[TRUNK], com, atol=1e-9)
-        wheels = as_np(wheel_centres_world(PARAMS, com, theta, qj))
-        np.testing.assert_allclose(wheels.T, data.site_xpos[SITES], atol=1e-6)
+        np.testing.assert_allclose(as_np(R @ com_base(params, qj)) + data.xpos[TRUNK], com, atol=1e-9)
+        wheels = as_np(wheel_centres_world(params, com, theta, qj))
+        np.testing.assert_allclose(wheels.T, data.site_xpos[sites], atol=1e-6)
         # composite inertia about the CoM, summed from MuJoCo's own body frames
         inertia = np.zeros((3, 3))
-        for b in range(1, MODEL.nbody):
+        for b in range(1, model.nbody):
             Rb = data.ximat[b].reshape(3, 3)
             d = data.xipos[b] - com
-            inertia += Rb @ np.diag(MODEL.body_inertia[b]) @ Rb.T + MODEL.body_mass[b] * (d @ d * np.eye(3) - np.outer(d, d))
-        np.testing.assert_allclose(R @ as_np(composite_inertia(PARAMS, qj)) @ R.T, inertia, atol=1e-9)
+            inertia += Rb @ np.diag(model.body_inertia[b]) @ Rb.T + model.body_mass[b] * (d @ d * np.eye(3) - np.outer(d, d))
+        np.testing.assert_allclose(R @ as_np(composite_inertia(params, qj)) @ R.T, inertia, atol=1e-9)
 
 
-def test_wheel_velocity_eq5_matches_mujoco_jacobians():
-    sym = [ca.SX.sym(n, k) for n, k in (("v", 3), ("w", 3), ("th", 3), ("q", 8), ("u", 8))]
-    fun = ca.Function("vel", sym, [ca.horzcat(*[wheel_velocity_world(PARAMS, i, *sym) for i in range(4)])])
-    jac = np.zeros((3, MODEL.nv))
-    jcom = np.zeros((3, MODEL.nv))
-    for data in random_states(100, seed=1):
+@both_vehicles
+def test_wheel_velocity_eq5_matches_mujoco_jacobians(vehicle):
+    model, params, joints = VEHICLES[vehicle]
+    sites = [model.site(f"{leg}_wheel_center").id for leg in robot.LEGS]
+    leg_q = [model.joint(j).qposadr[0] for j in joints]
+    leg_v = [model.joint(j).dofadr[0] for j in joints]
+    n = len(joints)
+    sym = [ca.SX.sym(n_, k) for n_, k in (("v", 3), ("w", 3), ("th", 3), ("q", n), ("u", n))]
+    fun = ca.Function("vel", sym, [ca.horzcat(*[wheel_velocity_world(params, i, *sym) for i in range(4)])])
+    jac = np.zeros((3, model.nv))
+    jcom = np.zeros((3, model.nv))
+    for data in random_states(100, seed=1, vehicle=vehicle):
         R = data.xmat[TRUNK].reshape(3, 3)
-        theta, qj, uj = zyx(R), data.qpos[LEG_Q], data.qvel[LEG_V]
-        mujoco.mj_jacSubtreeCom(MODEL, data, jcom, TRUNK)
+        theta, qj, uj = zyx(R), data.qpos[leg_q], data.qvel[leg_v]
+        mujoco.mj_jacSubtreeCom(model, data, jcom, TRUNK)
         v_com = jcom @ data.qvel
         omega = R @ data.qvel[3:6]  # MuJoCo's free-joint angular velocity is in the body frame
         v = np.array(fun(v_com, omega, theta, qj, uj))
-        for i, site in enumerate(SITES):
-            mujoco.mj_jacSite(MODEL, data, jac, None, site)
+        for i, site in enumerate(sites):
+            mujoco.mj_jacSite(model, data, jac, None, site)
             np.testing.assert_allclose(v[:, i], jac @ data.qvel, atol=1e-6)
 
 

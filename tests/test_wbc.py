@@ -7,27 +7,36 @@ import pinocchio as pin
 import pytest
 
 import legowheel_gym  # noqa: F401
+from legowheel_gym import robot
 from mpc_expert.wbc import PinocchioRobot, WbcTarget, WholeBodyController
 
+VEHICLES = pytest.mark.parametrize("vehicle", ["legowheel", "haa"])
 
-def make_env():
+
+def make_env(vehicle="legowheel"):
     return gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0,
-                    reset_noise_scale=0.0, start_jitter_m=0.0, heading_jitter_rad=0.0).unwrapped
+                    reset_noise_scale=0.0, start_jitter_m=0.0, heading_jitter_rad=0.0, vehicle=vehicle).unwrapped
 
 
-def standing_target(env, forces):
+def make_wbc(vehicle="legowheel"):
+    return WholeBodyController(PinocchioRobot(robot.HAA_ASSET_PATH) if vehicle == "haa" else None)
+
+
+def standing_target(env, forces, lateral_no_slip=False):
     d = env.data
     return WbcTarget(base_pos=d.qpos[0:3].copy(), base_vel=np.zeros(3), base_acc=np.zeros(3),
                      base_rpy=np.zeros(3), base_omega=np.zeros(3), base_omega_dot=np.zeros(3),
-                     q=env.info.default_leg_qpos.copy(), qd=np.zeros(8), wheel_speed=np.zeros(4),
+                     q=env.info.default_leg_qpos.copy(), qd=np.zeros(env.n_leg), wheel_speed=np.zeros(4),
+                     lateral_no_slip=lateral_no_slip,
                      wheel_acc=np.zeros(4), forces=forces, wheel_torque=np.zeros(4),
                      stance=np.ones(4, bool), swing_z=np.zeros(4), swing_vz=np.zeros(4))
 
 
-def test_pinocchio_model_matches_mujoco():
-    env = make_env()
+@VEHICLES
+def test_pinocchio_model_matches_mujoco(vehicle):
+    env = make_env(vehicle)
     env.reset(seed=0)
-    pr = PinocchioRobot()
+    pr = make_wbc(vehicle).robot
     rng = np.random.default_rng(0)
     m, d = env.model, env.data
     for _ in range(20):
@@ -48,10 +57,11 @@ def test_pinocchio_model_matches_mujoco():
     assert sum(pr.model.inertias[i].mass for i in range(pr.model.njoints)) == pytest.approx(15.2)
 
 
-def test_standing_torques_match_gravity_compensation():
-    env = make_env()
+@pytest.mark.parametrize("vehicle,lateral", [("legowheel", False), ("haa", False), ("haa", True)])
+def test_standing_torques_match_gravity_compensation(vehicle, lateral):
+    env = make_env(vehicle)
     env.reset(seed=0)
-    wbc = WholeBodyController()
+    wbc = make_wbc(vehicle)
     q, v = wbc.robot.from_mujoco(env.model, env.data)
     rm, rd = wbc.robot.model, wbc.robot.data
     g = pin.rnea(rm, rd, q, np.zeros(rm.nv), np.zeros(rm.nv))
@@ -62,16 +72,18 @@ def test_standing_torques_match_gravity_compensation():
     fz = np.linalg.lstsq(Jz[:, :6].T, g[:6], rcond=None)[0]
     tau_gc = (g - Jz.T @ fz)[wbc.robot.act_v]
     forces = np.vstack([np.zeros((2, 4)), fz[None]])
-    tau = wbc.compute(q, v, standing_target(env, forces), mu=0.5)
+    tau = wbc.compute(q, v, standing_target(env, forces, lateral_no_slip=lateral), mu=0.5)
     assert wbc.failures == 0
+    assert tau.shape == (env.action_space.shape[0],)
     np.testing.assert_allclose(tau, tau_gc, atol=0.05 * np.abs(tau_gc).max())
 
 
-def test_limits_hold_and_failures_fall_back():
-    env = make_env()
+@VEHICLES
+def test_limits_hold_and_failures_fall_back(vehicle):
+    env = make_env(vehicle)
     env.reset(seed=0)
-    wbc = WholeBodyController()
-    target = standing_target(env, np.tile([[0.0], [0.0], [37.0]], (1, 4)))
+    wbc = make_wbc(vehicle)
+    target = standing_target(env, np.tile([[0.0], [0.0], [37.0]], (1, 4)), lateral_no_slip=vehicle == "haa")
     target.base_acc = np.array([30.0, 0.0, 0.0])  # ask for far more than friction allows
     target.base_omega_dot = np.array([0.0, 0.0, 200.0])
     q, v = wbc.robot.from_mujoco(env.model, env.data)
@@ -88,11 +100,12 @@ def test_limits_hold_and_failures_fall_back():
     np.testing.assert_array_equal(tau_bad, tau)  # the previous torques
 
 
-def test_standing_closed_loop_is_stable():
-    env = make_env()
+@VEHICLES
+def test_standing_closed_loop_is_stable(vehicle):
+    env = make_env(vehicle)
     env.reset(seed=0)
-    wbc = WholeBodyController()
-    target = standing_target(env, np.tile([[0.0], [0.0], [37.3]], (1, 4)))
+    wbc = make_wbc(vehicle)
+    target = standing_target(env, np.tile([[0.0], [0.0], [37.3]], (1, 4)), lateral_no_slip=vehicle == "haa")
     start = env.data.qpos[0:3].copy()
     for _ in range(500):
         q, v = wbc.robot.from_mujoco(env.model, env.data)
@@ -131,3 +144,31 @@ def test_tire_forces_pin_only_the_finite_components():
     assert wbc.failures == 0
     np.testing.assert_allclose(wbc.last_forces[1], target.tire_forces[:, 1], atol=1e-5)
     assert np.all(np.abs(wbc.last_forces[0]) <= 0.5 * wbc.last_forces[2] + 1e-6)  # its pyramid holds
+
+
+def test_lateral_no_slip_holds_the_contact_points_sideways():
+    """HAA robot: with the lateral row hard, a sideways base acceleration request cannot slide
+    the contact points (their lateral acceleration stays zero); without it, it does."""
+    env = make_env("haa")
+    env.reset(seed=0)
+    m, d = env.model, env.data
+    lateral = {}
+    for hard in (False, True):
+        wbc = make_wbc("haa")
+        target = standing_target(env, np.tile([[0.0], [0.0], [37.3]], (1, 4)), lateral_no_slip=hard)
+        target.base_acc = np.array([0.0, 2.0, 0.0])
+        q, v = wbc.robot.from_mujoco(m, d)
+        wbc.compute(q, v, target, mu=0.5)
+        assert wbc.failures == 0
+        rm, rd = wbc.robot.model, wbc.robot.data
+        qdd = next(iter(wbc._qps.values())).results.x[:wbc.nv]  # one QP object: one contact mode
+        pin.computeJointJacobians(rm, rd, q)
+        pin.updateFramePlacements(rm, rd)
+        off = np.array([[0, wbc.r, 0], [-wbc.r, 0, 0], [0, 0, 0]])  # skew of (0, 0, -r): the contact point
+        acc = []
+        for f in wbc.robot.wheel_frames:  # standing still: no velocity terms
+            J = pin.getFrameJacobian(rm, rd, f, pin.LOCAL_WORLD_ALIGNED)
+            acc.append(((J[:3] - off @ J[3:]) @ qdd)[1])
+        lateral[hard] = float(np.max(np.abs(acc)))
+    assert lateral[True] < 1e-3
+    assert lateral[False] > 0.1
