@@ -47,8 +47,7 @@ import numpy as np
 
 from legowheel_gym import robot
 from legowheel_gym.base import LegoWheelEnv
-from mpc_expert.models.kinematics import euler_rates_zyx, wheel_centres_world, wheel_velocity_world
-from mpc_expert.models.rigid_body import srbd_accelerations
+from mpc_expert.models.kinematics import euler_rates_zyx, wheel_velocity_world
 from mpc_expert.models.skid_steer import wheel_speed_reference
 from mpc_expert.modes import ModeSchedule
 from mpc_expert.mpc import LegoWheelMPC, state_from_mujoco
@@ -80,7 +79,7 @@ def default_contact_point_R() -> np.ndarray:
 
     Table 5's 80 000 on the joint velocities (fine for the LegoWheel, whose legs hold its roll
     with no motion) froze the HAA legs' plan: the robot's roll drifted to -0.45 rad with the
-    legs splaying within 8 s at 1 m/s; with 1000 it holds |roll| < 0.002.
+    legs splaying within 8 s at 1 m/s; with 1000 |roll| stays below 0.01 (5 seeds).
     """
     return np.array([10, 10, 1] * 4 + [1000] * 12 + [1] * 4, dtype=float)
 
@@ -93,10 +92,10 @@ class ContactPointOCP(LegoWheelOCP):
     params: VehicleParams = field(default_factory=haa_vehicle_params)
     Q: np.ndarray = field(default_factory=default_contact_point_Q)
     R: np.ndarray = field(default_factory=default_contact_point_R)
-    lateral_free: bool = False
+    lateral_free: bool = False  # ContactPointController sets it at every call (turning or not)
 
     def _build(self) -> None:
-        P, tire = self.params, self.tire
+        P = self.params
         if not P.haa:
             raise ValueError("ContactPointOCP models the HAA variant: pass haa_vehicle_params()")
         x = ca.SX.sym("x", NX)
@@ -107,42 +106,21 @@ class ContactPointOCP(LegoWheelOCP):
         lam = ca.reshape(u[0:12], 3, 4)
         uj, roll = u[12:24], u[24:28]
         r = P.wheel_radius
-        centres = wheel_centres_world(P, p, theta, qj)
-        arms = centres - ca.repmat(p, 1, 4) - ca.repmat(ca.DM([0, 0, r]), 1, 4)
-        v_dot, omega_dot = srbd_accelerations(P, theta, omega, qj, lam, arms)
+        centres, v_dot, omega_dot = self.rigid_body(p, theta, omega, qj, lam)
         xdot = ca.vertcat(v_dot, omega_dot, v, euler_rates_zyx(theta, omega), uj)
         x_next = x + self.dt * xdot
-        cy, sy = ca.cos(theta[2]), ca.sin(theta[2])
-        heading = ca.vertcat(cy, sy, 0)
-        ex = heading - ca.dot(heading, normal) * normal
-        ex = ex / ca.norm_2(ex)
-        ey = ca.cross(normal, ex)
+        ex, ey = self.terrain_frame(theta, normal)
         eq, ineq = [], []
         for i in range(4):
             vel = wheel_velocity_world(P, i, v, omega, theta, qj, uj)
             fx, fy, fz = ca.dot(ex, lam[:, i]), ca.dot(ey, lam[:, i]), ca.dot(normal, lam[:, i])
-            eq += [ca.dot(normal, vel) - vz_ref[i]
-                   + (ca.dot(normal, centres[:, i]) - z_ref[i]) / self.height_time_constant,
+            eq += [self.normal_velocity_row(normal, vel, centres[:, i], vz_ref[i], z_ref[i]),
                    ca.dot(ey, vel),                 # the contact point does not slide sideways
                    ca.dot(ex, vel) - r * roll[i],   # it rolls at the wheel's speed
                    lam[0, i], lam[1, i], lam[2, i]]
-            ineq.append(tire.mu * fz - ca.sqrt(fx**2 + fy**2 + self.cone_eps**2))
-        ineq_q = ca.vertcat(qj - ca.DM(P.joint_lower), ca.DM(P.joint_upper) - qj)
-        g = ca.vertcat(*eq)
-        h = ca.vertcat(*ineq, ineq_q)
-        args = [x, u, wheel_ref]
-        outs = [ca.densify(o) for o in (x_next, ca.jacobian(x_next, x), ca.jacobian(x_next, u), g,
-                                         ca.jacobian(g, x), ca.jacobian(g, u), h, ca.jacobian(h, x),
-                                         ca.jacobian(h, u))]
-        opts = {"cse": True}
-        self.node_derivatives = ca.Function("node_derivatives", args, outs, opts).map(self.num_nodes)
-        self.node_values = ca.Function("node_values", args, [outs[0], outs[3], outs[6]], opts).map(self.num_nodes)
-        self.node_single = ca.Function("node_single", args, outs, opts)
-        self.wheel_centres = ca.Function("wheel_centres", [x], [centres])
-        self.xdot = ca.Function("xdot", [x, u], [xdot])
-        self.n_eq_leg = _EQ_PER_LEG
-        self.n_g = 4 * _EQ_PER_LEG
-        self.n_h = 4 + 24
+            ineq.append(self.friction_cone(fx, fy, fz))
+        self._finish_build(x, u, wheel_ref, x_next, xdot, centres, eq, ineq + [self.joint_limits(qj)], _EQ_PER_LEG,
+                           [(self.friction_barrier, slice(0, 4)), (self.joint_barrier, slice(4, 28))])
 
     def active_rows(self, stance: np.ndarray, first_node: bool = False) -> np.ndarray:
         """Equality rows for contact flags ``stance``: normal, (lateral,) rolling in contact;
@@ -154,16 +132,6 @@ class ContactPointOCP(LegoWheelOCP):
         contact = (_EQ_NORMAL, _EQ_LATERAL, _EQ_ROLL) if lateral else (_EQ_NORMAL, _EQ_ROLL)
         swing = (_EQ_NORMAL, _EQ_LAM, _EQ_LAM + 1, _EQ_LAM + 2)
         return np.array([i * _EQ_PER_LEG + k for i, s in enumerate(stance) for k in (contact if s else swing)])
-
-    def ineq_mask(self, stance: np.ndarray) -> np.ndarray:
-        return np.concatenate([np.asarray(stance, dtype=bool), np.ones(24, dtype=bool)])
-
-    def barrier_terms(self, h: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        val, d1, d2 = np.empty_like(h), np.empty_like(h), np.empty_like(h)
-        for b, sl in ((self.friction_barrier, slice(0, 4)), (self.joint_barrier, slice(4, 28))):
-            val[sl] = b.value(h[sl])
-            d1[sl], d2[sl] = b.derivatives(h[sl])
-        return val * mask, d1 * mask, d2 * mask
 
 
 class ContactPointReference(VelocityReference):
@@ -213,9 +181,9 @@ class ContactPointController:
             (500 Hz is the paper's architecture; the MPC runs at ``mpc_rate`` on a fixed grid).
         gains: the impedance gains (default the paper's straight-line ones).
         lateral_free: drop the no-sideways-slip row (a spot turn needs it; see the module
-            docstring). ``None``: free while the commanded yaw rate is at least 0.2 rad/s.
+            docstring). ``None``: free while the commanded yaw rate is at least 0.02 rad/s.
         yaw_rate_loop: raise the commanded yaw rate by an integrator on the measured one (time
-            constant 0.3 s, gain within [1, 5]). Ours, not [20]'s: the contact-point model has no
+            constant 0.3 s, gain within [1, 5], back to 1 at each new command). Ours, not [20]'s: the contact-point model has no
             slip, so a skid-steer turn reaches about half the command, and the paper's Table 3
             compares the robots at the same measured 2.5 rad/s.
         wheel_speed: what the wheels' speed loop tracks: ``"reference"``, the contact points'
@@ -265,6 +233,7 @@ class ContactPointController:
         self._plan_t = 0.0
         self._ground = None
         self.yaw_gain = 1.0
+        self._last_wz = 0.0
 
     def _command(self) -> tuple[float, float]:
         cmd = self.env.command_vector()
@@ -280,11 +249,16 @@ class ContactPointController:
             start = time.perf_counter()
             vx, wz = self._command()
             x = contact_point_state(m, d)
-            if self.yaw_rate_loop and abs(wz) >= 0.02:
+            if wz != self._last_wz:  # a new command: the slip of the last one does not carry over
+                self.yaw_gain, self._last_wz = 1.0, wz
+            turning = abs(wz) >= 0.02
+            if self.yaw_rate_loop and turning:
                 err = (wz - float(x[5])) / max(abs(wz), 0.1) * math.copysign(1.0, wz)
                 self.yaw_gain = float(np.clip(self.yaw_gain + self.mpc_period / 0.3 * err, 1.0, 5.0))
             self.reference.set_command(vx, wz * self.yaw_gain)
-            self.ocp.lateral_free = abs(wz) >= 0.2 if self.lateral_free is None else bool(self.lateral_free)
+            # fixed-heading wheels turn only by sliding sideways (with the row hard a 0.15 rad/s
+            # command turned at 0.05)
+            self.ocp.lateral_free = turning if self.lateral_free is None else bool(self.lateral_free)
             self.mpc.solve(x, t)
             self._plan_t = t
             self._next_mpc = (math.floor(t / self.mpc_period + 1e-9) + 1) * self.mpc_period

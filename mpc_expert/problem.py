@@ -151,6 +151,9 @@ class LegoWheelOCP:
     # -- symbolic model ----------------------------------------------------------------------
     def _build(self) -> None:
         P, tire = self.params, self.tire
+        if P.haa:
+            raise ValueError("LegoWheelOCP models the LegoWheel (8 leg joints, wheel dynamics, tires); the HAA "
+                             "variant's problem is mpc_expert.contact_point.ContactPointOCP")
         x = ca.SX.sym("x", NX)
         u = ca.SX.sym("u", NU)
         # per leg: v_ref_n (4), d_ref (4); then the ground normal n (3): the rows keep
@@ -162,36 +165,62 @@ class LegoWheelOCP:
         uj, acc, torque = u[U.uj], u[U.a], u[U.T]
         r = P.wheel_radius
 
-        centres = wheel_centres_world(P, p, theta, qj)
-        arms = centres - ca.repmat(p, 1, 4) - ca.repmat(ca.DM([0, 0, r]), 1, 4)  # contact points
-        v_dot, omega_dot = srbd_accelerations(P, theta, omega, qj, lam, arms)
+        centres, v_dot, omega_dot = self.rigid_body(p, theta, omega, qj, lam)
         xdot = ca.vertcat(v_dot, omega_dot, v, euler_rates_zyx(theta, omega), uj, acc)
         x_next = x + self.dt * xdot
 
-        # the terrain frame (the paper's tR_w): heading along the ground plane, lateral, normal
-        cy, sy = ca.cos(theta[2]), ca.sin(theta[2])
-        heading = ca.vertcat(cy, sy, 0)
-        ex = heading - ca.dot(heading, normal) * normal
-        ex = ex / ca.norm_2(ex)
-        ey = ca.cross(normal, ex)
+        ex, ey = self.terrain_frame(theta, normal)
         eq, ineq = [], []
         for i in range(4):
             vel = wheel_velocity_world(P, i, v, omega, theta, qj, uj)
             fx, fy, fz = ca.dot(ex, lam[:, i]), ca.dot(ey, lam[:, i]), ca.dot(normal, lam[:, i])
             fmax = tire.mu * ca.sqrt(fz**2 + self.cone_eps**2) if self.tire_model == "saturating" else None
             res_x, res_y = tire_residuals(tire, fx, fy, ca.dot(ex, vel), ca.dot(ey, vel), w[i], r, fmax)
-            # Eqs. (38)/(40), with Baumgarte drift correction towards the planned height
-            eq += [ca.dot(normal, vel) - vz_ref[i]
-                   + (ca.dot(normal, centres[:, i]) - z_ref[i]) / self.height_time_constant,
+            eq += [self.normal_velocity_row(normal, vel, centres[:, i], vz_ref[i], z_ref[i]),  # Eqs. (38)/(40)
                    wheel_dynamics_residual(P, torque[i], acc[i], fx),    # Eq. (6)
                    res_x, res_y,                                         # Eq. (7)
                    lam[0, i], lam[1, i], lam[2, i]]                      # Eq. (39)
-            ineq.append(tire.mu * fz - ca.sqrt(fx**2 + fy**2 + self.cone_eps**2))  # Eq. (37)
+            ineq.append(self.friction_cone(fx, fy, fz))
         lim = P.torque_limit
         ineq_t = ca.vertcat(lim - torque, lim + torque)
-        ineq_q = ca.vertcat(qj - ca.DM(P.joint_lower), ca.DM(P.joint_upper) - qj)
+        self._finish_build(x, u, wheel_ref, x_next, xdot, centres, eq, ineq + [ineq_t, self.joint_limits(qj)],
+                           _EQ_PER_LEG, [(self.friction_barrier, slice(0, 4)), (self.torque_barrier, slice(4, 12)),
+                                         (self.joint_barrier, slice(12, 28))])
+
+    # -- shared by this problem and the contact-point one (mpc_expert.contact_point) ---------
+    def rigid_body(self, p, theta, omega, qj, lam):
+        """Wheel centres (3 x 4, world) and Eqs. (1)-(2) with the forces at the contact points."""
+        P = self.params
+        centres = wheel_centres_world(P, p, theta, qj)
+        arms = centres - ca.repmat(p, 1, 4) - ca.repmat(ca.DM([0, 0, P.wheel_radius]), 1, 4)  # contact points
+        v_dot, omega_dot = srbd_accelerations(P, theta, omega, qj, lam, arms)
+        return centres, v_dot, omega_dot
+
+    @staticmethod
+    def terrain_frame(theta, normal):
+        """The terrain frame (the paper's tR_w): heading projected on the ground plane, and lateral."""
+        heading = ca.vertcat(ca.cos(theta[2]), ca.sin(theta[2]), 0)
+        ex = heading - ca.dot(heading, normal) * normal
+        ex = ex / ca.norm_2(ex)
+        return ex, ca.cross(normal, ex)
+
+    def normal_velocity_row(self, normal, vel, centre, vz_ref, z_ref):
+        """Eqs. (38)/(40): the wheel centre's normal velocity on its reference, with Baumgarte
+        drift correction towards the planned height."""
+        return ca.dot(normal, vel) - vz_ref + (ca.dot(normal, centre) - z_ref) / self.height_time_constant
+
+    def friction_cone(self, fx, fy, fz):
+        """Eq. (37), smoothed: ``mu F_n - sqrt(F_x^2 + F_y^2 + eps^2) >= 0``."""
+        return self.tire.mu * fz - ca.sqrt(fx**2 + fy**2 + self.cone_eps**2)
+
+    def joint_limits(self, qj):
+        """Joint limits as ``>= 0`` rows (lower then upper)."""
+        return ca.vertcat(qj - ca.DM(self.params.joint_lower), ca.DM(self.params.joint_upper) - qj)
+
+    def _finish_build(self, x, u, wheel_ref, x_next, xdot, centres, eq, ineq, n_eq_leg, barriers) -> None:
+        """The casadi functions the solver calls (mapped over the horizon), and the sizes."""
         g = ca.vertcat(*eq)
-        h = ca.vertcat(*ineq, ineq_t, ineq_q)
+        h = ca.vertcat(*ineq)
         args = [x, u, wheel_ref]
         outs = [ca.densify(o) for o in (x_next, ca.jacobian(x_next, x), ca.jacobian(x_next, u), g,
                                          ca.jacobian(g, x), ca.jacobian(g, u), h, ca.jacobian(h, x),
@@ -202,10 +231,10 @@ class LegoWheelOCP:
         self.node_single = ca.Function("node_single", args, outs, opts)
         self.wheel_centres = ca.Function("wheel_centres", [x], [centres])
         self.xdot = ca.Function("xdot", [x, u], [xdot])
-        self.n_eq_leg = _EQ_PER_LEG
-        self.n_g = 4 * _EQ_PER_LEG
-        self.n_h = 4 + 8 + 16
-        self._barriers = [self.friction_barrier] * 4 + [self.torque_barrier] * 8 + [self.joint_barrier] * 16
+        self.n_eq_leg = n_eq_leg
+        self.n_g = 4 * n_eq_leg
+        self.n_h = int(h.shape[0])
+        self._barrier_slices = barriers  # (barrier, rows of h) pairs
 
     # -- constraint selection ----------------------------------------------------------------
     @staticmethod
@@ -229,7 +258,7 @@ class LegoWheelOCP:
 
     def ineq_mask(self, stance: np.ndarray) -> np.ndarray:
         """Which inequalities are active (friction cones only for legs in contact)."""
-        return np.concatenate([np.asarray(stance, dtype=bool), np.ones(24, dtype=bool)])
+        return np.concatenate([np.asarray(stance, dtype=bool), np.ones(self.n_h - 4, dtype=bool)])
 
     def barrier_terms(self, h: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Barrier values, first and second derivatives of inequalities ``h`` (28 x N), masked
@@ -237,8 +266,7 @@ class LegoWheelOCP:
         val = np.empty_like(h)
         d1 = np.empty_like(h)
         d2 = np.empty_like(h)
-        for b, sl in ((self.friction_barrier, slice(0, 4)), (self.torque_barrier, slice(4, 12)),
-                      (self.joint_barrier, slice(12, 28))):
+        for b, sl in self._barrier_slices:
             val[sl] = b.value(h[sl])
             d1[sl], d2[sl] = b.derivatives(h[sl])
         return val * mask, d1 * mask, d2 * mask

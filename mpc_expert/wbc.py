@@ -8,7 +8,8 @@ points (world frame) and motor torques (8 legs, 4 wheels).
 Hard constraints: the floating-base equations of motion ``M qdd + h = S^T tau + sum J_c^T f``;
 for a wheel in contact, zero acceleration of its contact point along the normal and along
 the rolling direction (the lateral row is left free: without HAA joints the 12 x 18 stance
-Jacobian has rank 11, and skid steering needs lateral slip, which the tire model supplies);
+Jacobian has rank 11, and skid steering needs lateral slip, which the tire model supplies;
+``WbcTarget.lateral_no_slip`` adds it, for the HAA robot's contact-point controller);
 with ``WbcTarget.tire_forces`` (sliding wheels, skid steering) the tangential components of a
 stance wheel are pinned to the tire's forces instead of the rolling row and the pyramid;
 for a wheel in the air, ``f = 0``; friction pyramids in the wheel heading frame
@@ -91,7 +92,9 @@ class WbcTarget:
             lean on a lateral force the tire does not deliver.
         lateral_no_slip: also hold a stance wheel's lateral contact acceleration at zero (hard
             row): the contact-point model of the conventional HAA robot, whose 12 x 22 stance
-            Jacobian has full rank (without HAA it is rank 11 and the QP infeasible).
+            Jacobian has full rank. Without HAA the 12 x 18 one has rank 11: standing still the
+            rows stay consistent, but in motion they over-constrain the trunk (and skid
+            steering needs the slide), so the LegoWheel expert leaves the row free.
     """
 
     base_pos: np.ndarray
@@ -153,7 +156,7 @@ class PinocchioRobot:
             jm, name = self.model.joints[i], self.model.names[i]
             mj_names = [mj.joint(j).name for j in range(1, mj.njnt)
                         if jm.idx_v <= mj.jnt_dofadr[j] < jm.idx_v + jm.nv]
-            if not (mj_names == [name] or (jm.nv > 1 and f"Composite_{mj_names[0]}" == name)):
+            if not mj_names or not (mj_names == [name] or (jm.nv > 1 and f"Composite_{mj_names[0]}" == name)):
                 raise RuntimeError(f"Pinocchio's joint {name} (dofs {jm.idx_v}..) is MuJoCo's {mj_names}")
         self.leg_v = [int(mj.joint(j).dofadr[0]) for j in self.leg_joints]
         self.wheel_v = [int(mj.joint(j).dofadr[0]) for j in robot.WHEEL_JOINTS]
@@ -162,6 +165,9 @@ class PinocchioRobot:
 
     def from_mujoco(self, m: mujoco.MjModel, d: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         """Pinocchio ``(q, v)`` of the MuJoCo state (same joint order, checked at build)."""
+        if m.nq != self.model.nq or m.nv != self.model.nv:
+            raise ValueError(f"the MuJoCo model has nq={m.nq}, nv={m.nv}; this Pinocchio model has nq={self.model.nq}, "
+                             f"nv={self.model.nv} (the HAA variant needs PinocchioRobot(robot.HAA_ASSET_PATH))")
         q = d.qpos.copy()
         q[3:7] = [d.qpos[4], d.qpos[5], d.qpos[6], d.qpos[3]]
         v = d.qvel.copy()
@@ -209,7 +215,13 @@ class WholeBodyController:
         return qp
 
     def compute(self, q: np.ndarray, v: np.ndarray, target: WbcTarget, mu: float) -> np.ndarray:
-        """Torques for one tick; never raises on a failed QP (returns the previous torques)."""
+        """Torques for one tick; never raises on a failed QP (returns the previous torques).
+        A target of the wrong size for this vehicle raises ``ValueError``."""
+        for name, shape in (("q", (self.n_leg,)), ("qd", (self.n_leg,)), ("wheel_speed", (4,)), ("wheel_acc", (4,)),
+                            ("wheel_torque", (4,)), ("stance", (4,)), ("forces", (3, 4))):
+            if np.shape(getattr(target, name)) != shape:
+                raise ValueError(f"WbcTarget.{name} must have shape {shape} for this vehicle "
+                                 f"({self.n_leg} leg joints), got {np.shape(getattr(target, name))}")
         self.solves += 1
         try:
             tau = self._solve(q, v, target, mu)

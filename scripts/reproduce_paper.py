@@ -310,6 +310,11 @@ PAPER_TABLE3_HAA = {"RMS HAA torque (N·m)": 5.836, "max HAA torque (N·m)": 33.
 SUM_RMS = "Σ RMS torque over the joint kinds (N·m, the paper's energy proxy)"
 
 
+def mean_range(values: list[float]) -> str:
+    """A table cell over seeds: ``mean (min-max)``."""
+    return f"{np.mean(values):.4g} ({min(values):.3g}-{max(values):.3g})"
+
+
 def sum_rms(figures: dict[str, float]) -> float:
     """The paper's energy figure: the RMS torques of the joint kinds added up. (It reproduces both
     of the paper's percentages from its own tables: (0.831 + 3.176 + 3.088) / (0.991 + 2.242 +
@@ -354,10 +359,7 @@ def haa(out: Path, seeds: int = 5) -> None:
                  "| metric | HAA robot, contact points (ours) | LegoWheel (ours) | HAA robot (paper) | LegoWheel (paper) |",
                  "|---|---|---|---|---|"]
         for k in keys:
-            cells = []
-            for v in ("haa", "legowheel"):
-                vals = [r.get(k, 0.0) for r in runs[v]]
-                cells.append(f"{mean[v][k]:.4g} ({min(vals):.3g}-{max(vals):.3g})")
+            cells = [mean_range([r.get(k, 0.0) for r in runs[v]]) for v in ("haa", "legowheel")]
             ph, pl = paper_haa.get(k), paper_lw.get(k, 0.0 if "HAA" in k else None)
             if k == SUM_RMS:
                 ph, pl = sum_rms(paper_haa), sum_rms(paper_lw)
@@ -406,7 +408,7 @@ HAA_NOTES = {
         "the contact-point MPC uses 1000 (`default_contact_point_R`)."),
     "turn": (
         "Both robots skid-steer (HAA cannot steer a wheel). The contact-point MPC drops its "
-        "no-sideways-slip row while turning (|ωz| ≥ 0.2 rad/s); the WBC then pins the tangential "
+        "no-sideways-slip row while turning (|ωz| ≥ 0.02 rad/s); the WBC then pins the tangential "
         "contact forces to the tires', as for the LegoWheel; the wheels' speed loop (kd 3, the "
         "paper's spot-turn gain) tracks the contact points' reference speeds, and a yaw-rate loop "
         "on the command (ours; the contact-point model has no slip) brings the measured rate to "
@@ -457,10 +459,7 @@ def fig9(out: Path, seeds: int = 5) -> None:
              "| metric | " + " | ".join(names.values()) + " |", "|---" * (len(names) + 1) + "|"]
     figures = {c: [speed_figures(logs[(c, s)], 0.8, 1.0) for s in range(seeds)] for c in names}
     for k in figures["legowheel"][0]:
-        cells = []
-        for c in names:
-            vals = [f[k] for f in figures[c]]
-            cells.append(f"{np.mean(vals):.3g} ({min(vals):.3g}-{max(vals):.3g})")
+        cells = [mean_range([f[k] for f in figures[c]]) for c in names]
         lines.append(f"| {k} | " + " | ".join(cells) + " |")
     lines += ["", FIG9_NOTE, ""]
     (out / "fig9_speed_tracking.md").write_text("\n".join(lines))

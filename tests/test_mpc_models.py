@@ -56,13 +56,14 @@ def test_mass_matches_mujoco():
 def test_wheel_centres_com_and_inertia_match_mujoco(vehicle):
     model, params, joints = VEHICLES[vehicle]
     sites = [model.site(f"{leg}_wheel_center").id for leg in robot.LEGS]
+    trunk = model.body("trunk").id
     leg_q = [model.joint(j).qposadr[0] for j in joints]
     for data in random_states(100, vehicle=vehicle):
-        R = data.xmat[TRUNK].reshape(3, 3)
+        R = data.xmat[trunk].reshape(3, 3)
         theta, qj = zyx(R), data.qpos[leg_q]
         np.testing.assert_allclose(rotation_zyx(theta), R, atol=1e-9)
-        com = data.subtree_com[TRUNK]
-        np.testing.assert_allclose(as_np(R @ com_base(params, qj)) + data.xpos[TRUNK], com, atol=1e-9)
+        com = data.subtree_com[trunk]
+        np.testing.assert_allclose(as_np(R @ com_base(params, qj)) + data.xpos[trunk], com, atol=1e-9)
         wheels = as_np(wheel_centres_world(params, com, theta, qj))
         np.testing.assert_allclose(wheels.T, data.site_xpos[sites], atol=1e-6)
         # composite inertia about the CoM, summed from MuJoCo's own body frames
@@ -78,6 +79,7 @@ def test_wheel_centres_com_and_inertia_match_mujoco(vehicle):
 def test_wheel_velocity_eq5_matches_mujoco_jacobians(vehicle):
     model, params, joints = VEHICLES[vehicle]
     sites = [model.site(f"{leg}_wheel_center").id for leg in robot.LEGS]
+    trunk = model.body("trunk").id
     leg_q = [model.joint(j).qposadr[0] for j in joints]
     leg_v = [model.joint(j).dofadr[0] for j in joints]
     n = len(joints)
@@ -86,9 +88,9 @@ def test_wheel_velocity_eq5_matches_mujoco_jacobians(vehicle):
     jac = np.zeros((3, model.nv))
     jcom = np.zeros((3, model.nv))
     for data in random_states(100, seed=1, vehicle=vehicle):
-        R = data.xmat[TRUNK].reshape(3, 3)
+        R = data.xmat[trunk].reshape(3, 3)
         theta, qj, uj = zyx(R), data.qpos[leg_q], data.qvel[leg_v]
-        mujoco.mj_jacSubtreeCom(model, data, jcom, TRUNK)
+        mujoco.mj_jacSubtreeCom(model, data, jcom, trunk)
         v_com = jcom @ data.qvel
         omega = R @ data.qvel[3:6]  # MuJoCo's free-joint angular velocity is in the body frame
         v = np.array(fun(v_com, omega, theta, qj, uj))

@@ -12,6 +12,7 @@ The MPC's position state is the whole-body CoM, so positions are expressed relat
 from __future__ import annotations
 
 import casadi as ca
+import numpy as np
 
 from mpc_expert.params import LegParams, VehicleParams
 
@@ -50,14 +51,20 @@ def euler_rates_zyx(theta, omega_world):
     return ca.vertcat(a, -sy * omega_world[0] + cy * omega_world[1], omega_world[2] + sp * a)
 
 
-def leg_angles(qj, i: int):
-    """``(q_haa, q_hfe, q_kfe)`` of leg ``i`` from 8 (no HAA: ``q_haa`` is None) or 12 leg angles."""
-    n = int(qj.shape[0]) if len(qj.shape) == 1 or qj.shape[1] == 1 else int(qj.shape[1])
+def leg_angles(params: VehicleParams, qj, i: int):
+    """``(q_haa, q_hfe, q_kfe)`` of leg ``i`` from the leg angles ``qj``: 8 (HFE, KFE per leg;
+    ``q_haa`` is None) for the LegoWheel, 12 (HAA, HFE, KFE per leg) for the HAA variant
+    (``params.haa``). A count that does not match the vehicle raises ``ValueError``."""
+    if not isinstance(qj, (ca.SX, ca.MX, ca.DM)):
+        qj = np.ravel(np.asarray(qj, dtype=float))
+    n = int(qj.numel()) if isinstance(qj, (ca.SX, ca.MX, ca.DM)) else qj.size
+    expected = 12 if params.haa else 8
+    if n != expected:
+        raise ValueError(f"the {'HAA variant' if params.haa else 'LegoWheel'} has {expected} leg angles "
+                         f"({'HAA, HFE, KFE' if params.haa else 'HFE, KFE'} per leg), got {n}")
     if n == 8:
         return None, qj[2 * i], qj[2 * i + 1]
-    if n == 12:
-        return qj[3 * i], qj[3 * i + 1], qj[3 * i + 2]
-    raise ValueError(f"leg angles come as 8 (HFE, KFE) or 12 (HAA, HFE, KFE) values, got {n}")
+    return qj[3 * i], qj[3 * i + 1], qj[3 * i + 2]
 
 
 def leg_frames(leg: LegParams, q_hfe, q_kfe, q_haa=None):
@@ -80,7 +87,7 @@ def com_base(params: VehicleParams, qj):
     """Whole-body CoM in the trunk frame, ``c(q)``; ``qj`` = 8 or 12 leg angles (see :func:`leg_angles`)."""
     acc = params.trunk.mass * ca.DM(params.trunk.com)
     for i, leg in enumerate(params.legs):
-        haa, hfe, kfe = leg_angles(qj, i)
+        haa, hfe, kfe = leg_angles(params, qj, i)
         for (origin, R), body in zip(leg_frames(leg, hfe, kfe, haa),
                                      (leg.thigh, leg.shank, leg.wheel_body)):
             acc = acc + body.mass * (origin + R @ ca.DM(body.com))
@@ -93,7 +100,7 @@ def wheel_centres_world(params: VehicleParams, p_com, theta, qj):
     c = com_base(params, qj)
     cols = []
     for i, leg in enumerate(params.legs):
-        haa, hfe, kfe = leg_angles(qj, i)
+        haa, hfe, kfe = leg_angles(params, qj, i)
         cols.append(p_com + R @ (wheel_centre_base(leg, hfe, kfe, haa) - c))
     return ca.horzcat(*cols)
 
@@ -105,7 +112,7 @@ def wheel_velocity_world(params: VehicleParams, i: int, v_com, omega, theta, qj,
     ``qj`` must be symbolic (``casadi.SX``): the Jacobian ``J_i`` is taken by casadi; wrap the
     result in a ``casadi.Function`` to evaluate it at numbers."""
     R = rotation_zyx(theta)
-    haa, hfe, kfe = leg_angles(qj, i)
+    haa, hfe, kfe = leg_angles(params, qj, i)
     rel = wheel_centre_base(params.legs[i], hfe, kfe, haa) - com_base(params, qj)
     J = ca.jacobian(rel, qj)  # trunk-frame Jacobian of (b_i - c) w.r.t. the 8 (12) joint angles
     return v_com + ca.cross(omega, R @ rel) + R @ (J @ uj)

@@ -21,7 +21,7 @@ def composite_inertia(params: VehicleParams, qj):
     c = com_base(params, qj)
     bodies = [(ca.DM.zeros(3), ca.DM.eye(3), params.trunk)]
     for i, leg in enumerate(params.legs):
-        haa, hfe, kfe = leg_angles(qj, i)
+        haa, hfe, kfe = leg_angles(params, qj, i)
         frames = leg_frames(leg, hfe, kfe, haa)
         bodies += [(o, R, b) for (o, R), b in zip(frames, (leg.thigh, leg.shank, leg.wheel_body))]
     inertia = ca.SX.zeros(3, 3) if isinstance(qj, ca.SX) else ca.DM.zeros(3, 3)
