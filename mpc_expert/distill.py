@@ -2,8 +2,9 @@
 
 * :class:`ExpertDataset`: observations, expert actions and episode boundaries with the env id
   and keyword arguments they came from, saved as one ``.npz`` (arrays ``obs``, ``actions``,
-  ``episode_starts`` and a JSON string ``meta``: format tag, env id and kwargs, expert, seeds,
-  beta, date; an aggregated DAgger dataset keeps one record per collection under ``parts``).
+  ``episode_starts`` and a JSON string ``meta``: format tag, env id and kwargs, expert and its
+  keywords, observation wrappers, seeds, beta, date; an aggregated DAgger dataset keeps one
+  record per collection under ``parts``).
   Loading checks the file and, given an env, that id, shapes and control mode/rate match,
   raising ``ValueError`` that names the mismatch.
 * :func:`collect`: expert rollouts (optionally with a student acting, DAgger's mixture),
@@ -36,7 +37,96 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-__all__ = ["ExpertDataset", "rollout_episodes", "collect", "behaviour_cloning", "dagger", "new_student"]
+__all__ = ["ExpertDataset", "PlanFeatures", "WRAPPERS", "make_env", "rollout_episodes", "collect",
+           "behaviour_cloning", "dagger", "new_student"]
+
+
+class PlanFeatures(gym.ObservationWrapper):
+    """The offline terrain plan as 32 extra observations (trench and stairs): a student that
+    tracks the plan instead of inferring its clock.
+
+    The plan is the one ``MPCExpert`` tracks (:func:`~mpc_expert.planner.plan_for_terrain`
+    with the task's defaults, cached), on the same clock: it starts when the front wheels
+    reach its start line. Appended, in this order: plan phase (0..1), time to the start line
+    (s, at most 2), then the plan's value at the clock minus the robot's: CoM x and z (m),
+    roll and pitch (rad), the 8 leg angles (rad), the 4 wheel centres' x and z (m); and the
+    plan's CoM forward and vertical speed (m/s), wheel speeds / 10 (rad/s) and contact flags.
+    The robot's values come from the simulation (odometry and joint encoders of a real robot);
+    a lookup costs microseconds next to the network, so the student stays cheap.
+    """
+
+    N_FEATURES = 32
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        from mpc_expert.planner import PlanOptions, plan_for_terrain
+
+        u = env.unwrapped
+        if getattr(u.terrain, "name", None) not in ("trench", "stairs"):
+            raise ValueError(f"PlanFeatures needs a terrain plan (trench or stairs), got the {u.terrain.name!r} task")
+        self.plan = plan_for_terrain(u.terrain, PlanOptions.for_terrain(u.terrain, speed=float(u.target_speed)))
+        base = env.observation_space
+        n = base.shape[0] + self.N_FEATURES
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (n,), dtype=base.dtype)
+        self._t0: float | None = None
+        p = self.plan
+        self._times = np.asarray(p.times, dtype=float)
+        self._table = np.hstack([p.x_ref, p.wheels[:, 0, :], p.wheels[:, 2, :], p.stance.astype(float)])
+
+    def reset(self, **kwargs):
+        self._t0 = None
+        return super().reset(**kwargs)
+
+    def features(self) -> np.ndarray:
+        u, plan = self.env.unwrapped, self.plan
+        d = u.data
+        t = u._steps * u.dt
+        wheels = u.wheel_positions()
+        front_x = float(wheels[:2, 0].mean())
+        speed = max(float(plan.options.speed), 1e-3)
+        if self._t0 is None and front_x >= plan.start_front_x:
+            self._t0 = t - (front_x - plan.start_front_x) / speed
+        started = self._t0 is not None
+        tp = min(max(t - self._t0, 0.0), plan.duration) if started else 0.0
+        # one linear interpolation of the precomputed table (the lookup costs ~10 us)
+        times, table = self._times, self._table
+        k = min(max(int(np.searchsorted(times, tp, side="right")) - 1, 0), len(times) - 2)
+        w = min(max((tp - times[k]) / (times[k + 1] - times[k]), 0.0), 1.0)
+        row = table[k] * (1.0 - w) + table[k + 1] * w
+        xr, wx, wz = row[:24], row[24:28], row[28:32]
+        com = d.subtree_com[u.trunk_id]
+        roll, pitch, _ = u.roll_pitch_yaw()
+        f = np.empty(self.N_FEATURES, dtype=np.float32)
+        f[0] = tp / plan.duration
+        f[1] = 0.0 if started else min((plan.start_front_x - front_x) / speed, 2.0)
+        f[2] = (xr[6] - com[0]) if started else 0.0  # before the start the time to it says it
+        f[3] = xr[8] - com[2]
+        f[4], f[5] = xr[9] - roll, xr[10] - pitch
+        f[6:14] = xr[12:20] - d.qpos[u.leg_qadr]
+        f[14:18] = (wx - wheels[:, 0]) if started else 0.0
+        f[18:22] = wz - wheels[:, 2]
+        f[22], f[23] = xr[0], xr[2]
+        f[24:28] = xr[20:24] / 10.0
+        f[28:32] = table[k + (w >= 1.0), 32:36]  # contact flags: the node's, not interpolated
+        return f
+
+    def observation(self, observation):
+        return np.concatenate([np.asarray(observation, dtype=np.float32), self.features()])
+
+
+WRAPPERS = {"plan_features": PlanFeatures}
+"""Observation wrappers a dataset (``meta["wrappers"]``) and its student can be made with."""
+
+
+def make_env(env_id: str, env_kwargs: dict[str, Any], wrappers: list[str] | tuple[str, ...] = ()) -> gym.Env:
+    """``gym.make(env_id, **env_kwargs)`` wrapped by :data:`WRAPPERS` ``wrappers``, in order."""
+    env = gym.make(env_id, **env_kwargs)
+    for name in wrappers:
+        if name not in WRAPPERS:
+            env.close()
+            raise ValueError(f"unknown observation wrapper {name!r}; known: {sorted(WRAPPERS)}")
+        env = WRAPPERS[name](env)
+    return env
 
 _FORMAT = "legowheel-expert-dataset/1"
 
@@ -65,6 +155,11 @@ class ExpertDataset:
         return len(self.obs)
 
     @property
+    def wrappers(self) -> list[str]:
+        """The observation wrappers (:data:`WRAPPERS`) the data was recorded through."""
+        return list(self.meta.get("wrappers", []))
+
+    @property
     def num_episodes(self) -> int:
         """Number of episodes (episode starts)."""
         return int(self.episode_starts.sum())
@@ -76,8 +171,13 @@ class ExpertDataset:
         if other.env_kwargs.get("control_mode") != self.env_kwargs.get("control_mode"):
             raise ValueError(f"cannot join datasets of control modes {self.env_kwargs.get('control_mode')!r} "
                              f"and {other.env_kwargs.get('control_mode')!r}")
+        mine, theirs = self.meta.get("expert_kwargs", {}), other.meta.get("expert_kwargs", {})
+        if mine != theirs:
+            raise ValueError(f"cannot join datasets of different experts: expert_kwargs {mine} and {theirs}")
+        if self.wrappers != other.wrappers:
+            raise ValueError(f"cannot join datasets of different observation wrappers: {self.wrappers} and {other.wrappers}")
         parts = self.meta.get("parts", [self.meta]) + other.meta.get("parts", [other.meta])
-        meta = {"expert": self.meta.get("expert"), "parts": parts,
+        meta = {"expert": self.meta.get("expert"), "expert_kwargs": mine, "wrappers": self.wrappers, "parts": parts,
                 "seeds": [s for p in parts for s in p.get("seeds", [])]}
         return ExpertDataset(np.concatenate([self.obs, other.obs]), np.concatenate([self.actions, other.actions]),
                              np.concatenate([self.episode_starts, other.episode_starts]), self.env_id,
@@ -137,18 +237,20 @@ class ExpertDataset:
 
 
 def rollout_episodes(env_id: str, env_kwargs: dict[str, Any], seeds: list[int], student_path: str | None = None,
-                     beta: float = 1.0) -> ExpertDataset:
-    """Run one episode per seed; the expert labels every state. With a student, each step's
-    action is the expert's with probability ``beta``, else the student's (DAgger)."""
+                     beta: float = 1.0, expert_kwargs: dict[str, Any] | None = None,
+                     wrappers: list[str] | tuple[str, ...] = ()) -> ExpertDataset:
+    """Run one episode per seed; the expert (``MPCExpert(env, **expert_kwargs)``) labels every
+    state. With a student, each step's action is the expert's with probability ``beta``, else
+    the student's (DAgger)."""
     from mpc_expert.expert import MPCExpert
 
-    env = gym.make(env_id, **env_kwargs)
+    env = make_env(env_id, env_kwargs, wrappers)
     student = PPO.load(student_path, device="cpu") if student_path else None
     obs_l, act_l, start_l = [], [], []
     for seed in seeds:
         rng = np.random.default_rng(seed + 7919)
         obs, _ = env.reset(seed=seed)
-        expert = MPCExpert(env)
+        expert = MPCExpert(env, **(expert_kwargs or {}))
         done, first = False, True
         while not done:
             a_exp, _ = expert.predict(obs)
@@ -163,8 +265,8 @@ def rollout_episodes(env_id: str, env_kwargs: dict[str, Any], seeds: list[int], 
             done = terminated or truncated
     env.close()
     return ExpertDataset(np.array(obs_l), np.array(act_l), np.array(start_l), env_id, env_kwargs,
-                         {"expert": "MPCExpert", "seeds": list(seeds), "beta": beta,
-                          "created": time.strftime("%Y-%m-%dT%H:%M:%S")})
+                         {"expert": "MPCExpert", "expert_kwargs": dict(expert_kwargs or {}), "wrappers": list(wrappers),
+                          "seeds": list(seeds), "beta": beta, "created": time.strftime("%Y-%m-%dT%H:%M:%S")})
 
 
 def _rollout_star(args) -> ExpertDataset:
@@ -172,14 +274,15 @@ def _rollout_star(args) -> ExpertDataset:
 
 
 def collect(env_id: str, env_kwargs: dict[str, Any], seeds: list[int], workers: int = 2,
-            backend: str = "process", student_path: str | None = None, beta: float = 1.0) -> ExpertDataset:
+            backend: str = "process", student_path: str | None = None, beta: float = 1.0,
+            expert_kwargs: dict[str, Any] | None = None, wrappers: list[str] | tuple[str, ...] = ()) -> ExpertDataset:
     """Expert rollouts for ``seeds``, split over ``workers`` processes (``backend="process"``)
     or Ray tasks (``backend="ray"``, needs ``pip install ray``; connects to a running cluster
     when ``RAY_ADDRESS`` is set)."""
     if backend not in ("process", "ray"):
         raise ValueError(f"backend must be 'process' or 'ray', got {backend!r}")
     chunks = [list(c) for c in np.array_split(np.asarray(seeds), max(1, min(workers, len(seeds)))) if len(c)]
-    jobs = [(env_id, env_kwargs, [int(s) for s in c], student_path, beta) for c in chunks]
+    jobs = [(env_id, env_kwargs, [int(s) for s in c], student_path, beta, expert_kwargs, list(wrappers)) for c in chunks]
     if backend == "ray":
         try:
             import ray
@@ -197,8 +300,8 @@ def collect(env_id: str, env_kwargs: dict[str, Any], seeds: list[int], workers: 
     for p in parts[1:]:
         data = data + p
     if len(parts) > 1:  # one collection: flatten the worker parts into one record
-        data.meta = {"expert": "MPCExpert", "seeds": [int(s) for s in seeds], "beta": beta,
-                     "created": parts[0].meta["created"]}
+        data.meta = {"expert": "MPCExpert", "expert_kwargs": dict(expert_kwargs or {}), "wrappers": list(wrappers),
+                     "seeds": [int(s) for s in seeds], "beta": beta, "created": parts[0].meta["created"]}
     return data
 
 
@@ -220,11 +323,11 @@ class NormalizedObservations(BaseFeaturesExtractor):
 
 
 def new_student(env_id: str, env_kwargs: dict[str, Any], seed: int = 0, data: "ExpertDataset | None" = None,
-                net_arch: list[int] | None = None, **ppo_kwargs: Any) -> PPO:
+                net_arch: list[int] | None = None, wrappers: list[str] | tuple[str, ...] = (), **ppo_kwargs: Any) -> PPO:
     """A fresh PPO model (MLP policy) for the environment, to be trained by BC. With ``data``,
     its observations are standardised by the data's statistics (:class:`NormalizedObservations`);
     ``net_arch``: hidden layers of the policy and value networks (SB3 default 64, 64)."""
-    venv = DummyVecEnv([lambda: gym.make(env_id, **env_kwargs)])
+    venv = DummyVecEnv([lambda: make_env(env_id, env_kwargs, wrappers)])
     policy_kwargs = dict(ppo_kwargs.pop("policy_kwargs", {}))
     if data is not None:
         policy_kwargs.update(features_extractor_class=NormalizedObservations,
@@ -244,7 +347,7 @@ def behaviour_cloning(data: ExpertDataset, model: PPO | None = None, epochs: int
     model (an ordinary PPO)."""
     if model is None:
         model = new_student(data.env_id, data.env_kwargs, seed=seed, data=data if normalize else None,
-                            net_arch=net_arch)
+                            net_arch=net_arch, wrappers=data.wrappers)
     data.check_compatible(model.env)
     policy = model.policy
     policy.set_training_mode(True)
@@ -285,7 +388,8 @@ def dagger(data: ExpertDataset, iterations: int = 3, episodes_per_iteration: int
             seeds = list(range(next_seed, next_seed + episodes_per_iteration))
             next_seed += episodes_per_iteration
             new = collect(data.env_id, data.env_kwargs, seeds, workers=workers, student_path=path,
-                          beta=beta, backend=backend)
+                          beta=beta, backend=backend, expert_kwargs=data.meta.get("expert_kwargs"),
+                          wrappers=data.wrappers)
             data = data + new
             model = behaviour_cloning(data, model=model, epochs=bc_epochs, seed=seed + k + 1)
     data.meta["dagger_iterations"] = iterations

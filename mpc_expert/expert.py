@@ -82,7 +82,9 @@ class MPCExpert:
         schedule: contact-mode schedule (default all-stance driving).
         heading_gain: yaw-rate command per rad of bearing error on the goal tasks.
         mode: ``"auto"``, ``"velocity"`` or ``"trajectory"`` (see the module docstring).
-        plan_options: planner settings for trajectory mode (default: the task's target speed).
+        plan_options: planner settings for trajectory mode: a :class:`PlanOptions`, or a dict of
+            overrides of the terrain's defaults (JSON-friendly, e.g. from a script's command line;
+            lists become tuples); default: the terrain's defaults at the task's target speed.
         wheel_contact: ``"auto"``, ``"rolling"`` or ``"slip"`` (see the module docstring);
             ``"auto"`` is ``"rolling"`` on the trench and stairs (trajectory mode), ``"slip"`` on
             flat ground and the slope (velocity mode).
@@ -135,8 +137,13 @@ class MPCExpert:
         self.plan_error: str | None = None
         self.replan_failures = 0
         if mode == "trajectory":
-            if plan_options is None:
-                plan_options = PlanOptions.for_terrain(u.terrain, speed=float(getattr(u, "target_speed", PlanOptions.speed)))
+            if plan_options is None or isinstance(plan_options, dict):
+                overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in (plan_options or {}).items()}
+                unknown = sorted(set(overrides) - set(PlanOptions.__dataclass_fields__))
+                if unknown:
+                    raise ValueError(f"unknown plan option(s) {unknown}; PlanOptions has {sorted(PlanOptions.__dataclass_fields__)}")
+                overrides.setdefault("speed", float(getattr(u, "target_speed", PlanOptions.speed)))
+                plan_options = PlanOptions.for_terrain(u.terrain, **overrides)
             self.plan_options = plan_options
             try:
                 self.plan = plan_for_terrain(u.terrain, plan_options)  # checked before it is ever tracked

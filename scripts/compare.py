@@ -34,6 +34,7 @@ from stable_baselines3 import PPO, SAC  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize  # noqa: E402
 
 from legowheel_gym import TASK_IDS, standard_control_freq  # noqa: E402
+from mpc_expert.distill import make_env  # noqa: E402
 from mpc_expert.expert import MPCExpert  # noqa: E402
 
 
@@ -114,10 +115,13 @@ class SB3Policy:
 
 
 class ExpertPolicy:
-    """The MPC expert (re-created per environment, reset per episode)."""
+    """The MPC expert, ``MPCExpert(env, **kwargs)`` (re-created per environment, reset per episode)."""
+
+    def __init__(self, **kwargs) -> None:
+        self.kwargs = kwargs
 
     def bind(self, env: gym.Env) -> bool:
-        self.expert = MPCExpert(env)
+        self.expert = MPCExpert(env, **self.kwargs)
         return True
 
     def reset(self) -> None:
@@ -161,12 +165,16 @@ def main() -> None:
     parser.add_argument("--episode-seconds", type=float, default=None)
     parser.add_argument("--env-kwargs", type=json.loads, default={},
                         help='extra environment keywords as JSON, e.g. \'{"wz_range": [0, 0]}\'')
+    parser.add_argument("--expert-kwargs", type=json.loads, default={},
+                        help='JSON keyword arguments of MPCExpert, e.g. \'{"plan_options": {"com_shift_fraction": [0.9, 0.95]}}\'')
+    parser.add_argument("--plan-features", action="store_true",
+                        help="wrap the task in mpc_expert.distill.PlanFeatures (for students distilled with it)")
     parser.add_argument("--out", type=Path, default=Path("docs/compare"))
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     policies = {}
     if args.expert:
-        policies["expert (MPC+WBC)"] = ExpertPolicy()
+        policies["expert (MPC+WBC)"] = ExpertPolicy(**args.expert_kwargs)
     if args.rl:
         policies["RL from scratch"] = SB3Policy(args.rl, normalize=True)
     if args.distilled:
@@ -180,7 +188,7 @@ def main() -> None:
     kwargs.update(args.env_kwargs)
     results: dict[str, dict[str, list]] = {}
     for task in args.tasks:
-        env = gym.make(TASK_IDS[task], **kwargs)
+        env = make_env(TASK_IDS[task], kwargs, ["plan_features"] if args.plan_features else [])
         results[task] = {}
         for name, policy in policies.items():
             if not policy.bind(env):

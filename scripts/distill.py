@@ -41,6 +41,11 @@ def main() -> None:
     parser.add_argument("--episode-seconds", type=float, default=None)
     parser.add_argument("--env-kwargs", type=json.loads, default={},
                         help='extra environment keywords as JSON, e.g. \'{"wz_range": [0, 0]}\'')
+    parser.add_argument("--expert-kwargs", type=json.loads, default={},
+                        help='JSON keyword arguments of MPCExpert, e.g. \'{"plan_options": {"com_shift_fraction": [0.9, 0.95]}}\'')
+    parser.add_argument("--plan-features", action="store_true",
+                        help="trench/stairs: append the offline plan at the plan's clock to the student's "
+                             "observations (mpc_expert.distill.PlanFeatures)")
     parser.add_argument("--normalize", action="store_true",
                         help="standardise observations by the expert data's statistics (stored in the model)")
     parser.add_argument("--net-arch", type=int, nargs="+", default=None, help="hidden layers, e.g. 256 256")
@@ -66,7 +71,8 @@ def main() -> None:
         print(f"loaded {args.init_dataset}: {data.num_episodes} episodes, {len(data)} transitions")
     else:
         seeds = list(range(args.seed, args.seed + args.episodes))
-        data = collect(TASK_IDS[args.task], env_kwargs, seeds, workers=args.workers, backend=args.backend)
+        data = collect(TASK_IDS[args.task], env_kwargs, seeds, workers=args.workers, backend=args.backend,
+                       expert_kwargs=args.expert_kwargs, wrappers=["plan_features"] if args.plan_features else [])
         data.save(out / "dataset_expert.npz")
         print(f"expert: {data.num_episodes} episodes, {len(data)} transitions in {time.perf_counter() - start:.0f} s")
     if args.dagger_iters > 0:

@@ -121,3 +121,52 @@ def test_bc_with_standardised_observations_keeps_the_statistics_in_the_model(dat
     # a plain model on the same data is not standardised: the statistics make the difference
     plain = behaviour_cloning(data, epochs=1, batch_size=32)
     assert not hasattr(plain.policy.features_extractor, "mean")
+
+
+def test_dataset_refuses_to_join_another_experts_data(data):
+    """Datasets record the expert's keywords (``--expert-kwargs``); DAgger relabels with them,
+    and data of differently configured experts is not mixed."""
+    assert data.meta["expert_kwargs"] == {}
+    other = ExpertDataset(data.obs, data.actions, data.episode_starts, data.env_id, data.env_kwargs,
+                          {**data.meta, "expert_kwargs": {"plan_options": {"com_shift_fraction": [0.9, 0.95]}}})
+    with pytest.raises(ValueError, match="different experts"):
+        data + other
+    assert (other + other).meta["expert_kwargs"] == other.meta["expert_kwargs"]
+
+
+def test_expert_plan_option_overrides_are_checked():
+    from mpc_expert.expert import MPCExpert
+
+    env = gym.make("LegoWheel-Trench-v0", control_mode="pd", control_freq=100)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="unknown plan option.*com_shift"):
+        MPCExpert(env, plan_options={"com_shift": 0.9})
+
+
+def test_plan_features_wrap_the_obstacle_tasks_and_travel_with_the_data(tmp_path):
+    """``PlanFeatures`` appends the offline plan (32 values) on the expert's clock; datasets
+    record the wrapper, students are built with it, and other tasks or names are refused."""
+    from mpc_expert.distill import PlanFeatures, make_env
+
+    kwargs = {"control_mode": "pd", "control_freq": 100, "episode_duration_s": 0.3}
+    env = make_env("LegoWheel-Trench-v0", kwargs, ["plan_features"])
+    base = gym.make("LegoWheel-Trench-v0", **kwargs)
+    assert env.observation_space.shape[0] == base.observation_space.shape[0] + PlanFeatures.N_FEATURES
+    obs, _ = env.reset(seed=0)
+    f = obs[-PlanFeatures.N_FEATURES:]
+    assert f[0] == 0.0 and f[1] > 0.5  # before the plan: phase 0, the start line ahead
+    np.testing.assert_array_equal(f[28:32], 1.0)  # the plan starts with all wheels down
+    with pytest.raises(ValueError, match="trench or stairs"):
+        make_env("LegoWheel-Flat-v0", {}, ["plan_features"])
+    with pytest.raises(ValueError, match="unknown observation wrapper"):
+        make_env("LegoWheel-Trench-v0", {}, ["plan"])
+    data = collect("LegoWheel-Trench-v0", kwargs, [0], workers=1, wrappers=["plan_features"])
+    assert data.wrappers == ["plan_features"] and data.obs.shape[1] == env.observation_space.shape[0]
+    model = behaviour_cloning(data, epochs=1, net_arch=[16])
+    assert model.observation_space.shape == env.observation_space.shape
+    plain = ExpertDataset(data.obs, data.actions, data.episode_starts, data.env_id, data.env_kwargs,
+                          {**data.meta, "wrappers": []})
+    with pytest.raises(ValueError, match="observation wrappers"):
+        data + plain
+    path = data.save(tmp_path / "d.npz")
+    assert ExpertDataset.load(path).wrappers == ["plan_features"]
