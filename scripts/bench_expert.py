@@ -8,8 +8,11 @@ the expert's last torques (the simulation's share of the loop). Rounds alternate
 manoeuvres; the figures are medians over rounds (this machine is noisy, ±5 % between runs).
 BLAS threads are pinned to one: on one core OpenBLAS's worker threads cost ~5 % here.
 
-    python scripts/bench_expert.py [--seconds 4] [--rounds 3]
+    python scripts/bench_expert.py [--seconds 4] [--rounds 3] [--vehicle legowheel|haa]
     taskset -c 0 python scripts/bench_expert.py   # on one core
+
+``--vehicle haa``: the HAA robot under the conventional contact-point controller
+(:class:`~mpc_expert.contact_point.ContactPointController`, wheel kd 1 straight, 3 turning).
 """
 
 from __future__ import annotations
@@ -25,18 +28,23 @@ import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
 import legowheel_gym  # noqa: E402,F401
+from mpc_expert.contact_point import ContactPointController, ImpedanceGains  # noqa: E402
 from mpc_expert.expert import MPCExpert  # noqa: E402
 
 MANOEUVRES = {"straight 1 m/s": (1.0, 0.0), "spot turn 2.5 rad/s": (0.0, 2.5), "0.5 m/s, 1 rad/s": (0.5, 1.0)}
 
 
-def run(command: tuple[float, float], seconds: float, warmup_s: float = 1.0) -> dict[str, float]:
+def run(command: tuple[float, float], seconds: float, warmup_s: float = 1.0,
+        vehicle: str = "legowheel") -> dict[str, float]:
     env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0,
-                   episode_duration_s=warmup_s + seconds + 1)
+                   episode_duration_s=warmup_s + seconds + 1, vehicle=vehicle)
     u = env.unwrapped
     obs, _ = env.reset(seed=0)
     u.set_command(*command)
-    expert = MPCExpert(env)
+    if vehicle == "haa":
+        expert = ContactPointController(env, gains=ImpedanceGains(kd_wheel=3.0 if command[1] else 1.0))
+    else:
+        expert = MPCExpert(env)
     for _ in range(int(warmup_s * 500)):  # the cold start and the spin-up are not timed
         action, _ = expert.predict(obs)
         obs, *_ = env.step(action)
@@ -61,12 +69,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=4.0, help="timed simulated seconds per run")
     parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--vehicle", choices=["legowheel", "haa"], default="legowheel",
+                        help="legowheel: the MPC expert; haa: the HAA robot's contact-point controller")
     args = parser.parse_args()
     results: dict[str, list[dict[str, float]]] = {name: [] for name in MANOEUVRES}
     for _ in range(args.rounds):
         for name, command in MANOEUVRES.items():
-            results[name].append(run(command, args.seconds))
-    print(f"closed loop (simulation + MPC 100 Hz + WBC 500 Hz), {args.rounds} rounds of {args.seconds:g} s, "
+            results[name].append(run(command, args.seconds, vehicle=args.vehicle))
+    print(f"{args.vehicle}: closed loop (simulation + MPC 100 Hz + WBC 500 Hz), {args.rounds} rounds of {args.seconds:g} s, "
           f"medians; CPU affinity: {len(os.sched_getaffinity(0))} core(s)\n")
     print("| manoeuvre | real-time factor (min-max) | MPC ms | WBC ms | environment alone, × real time | simulation's share of the loop |")
     print("|---|---|---|---|---|---|")
