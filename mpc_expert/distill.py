@@ -45,36 +45,41 @@ class PlanFeatures(gym.ObservationWrapper):
     """The offline terrain plan as 32 extra observations (trench and stairs): a student that
     tracks the plan instead of inferring its clock.
 
-    The plan is the one ``MPCExpert`` tracks (:func:`~mpc_expert.planner.plan_for_terrain`
-    with the task's defaults, cached), on the same clock: it starts when the front wheels
-    reach its start line. Appended, in this order: plan phase (0..1), time to the start line
+    The plan is the one ``MPCExpert`` tracks (``plan_options``: the expert's, a
+    :class:`~mpc_expert.planner.PlanOptions` or a dict of overrides; default the task's), on
+    the same clock: when the front wheels reach the start line it is re-planned for the
+    heading reached and started exactly as the expert does
+    (:func:`~mpc_expert.planner.plan_at_start_line`). Appended, in this order: plan phase (0..1), time to the start line
     (s, at most 2), then the plan's value at the clock minus the robot's: CoM x and z (m),
     roll and pitch (rad), the 8 leg angles (rad), the 4 wheel centres' x and z (m); and the
     plan's CoM forward and vertical speed (m/s), wheel speeds / 10 (rad/s) and contact flags.
     The robot's values come from the simulation (odometry and joint encoders of a real robot);
-    a lookup costs microseconds next to the network, so the student stays cheap.
+    the lookup (20-60 us here) stays well below the network, so the student stays cheap.
     """
 
     N_FEATURES = 32
 
-    def __init__(self, env: gym.Env) -> None:
+    def __init__(self, env: gym.Env, plan_options: Any = None) -> None:
         super().__init__(env)
-        from mpc_expert.planner import PlanOptions, plan_for_terrain
+        from mpc_expert.planner import plan_for_terrain, resolve_plan_options
 
         u = env.unwrapped
         if getattr(u.terrain, "name", None) not in ("trench", "stairs"):
             raise ValueError(f"PlanFeatures needs a terrain plan (trench or stairs), got the {u.terrain.name!r} task")
-        self.plan = plan_for_terrain(u.terrain, PlanOptions.for_terrain(u.terrain, speed=float(u.target_speed)))
+        self.options = resolve_plan_options(u.terrain, plan_options, speed=float(u.target_speed))
+        self.base_plan = plan_for_terrain(u.terrain, self.options)
         base = env.observation_space
         n = base.shape[0] + self.N_FEATURES
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (n,), dtype=base.dtype)
-        self._t0: float | None = None
-        p = self.plan
-        self._times = np.asarray(p.times, dtype=float)
-        self._table = np.hstack([p.x_ref, p.wheels[:, 0, :], p.wheels[:, 2, :], p.stance.astype(float)])
+        self._use(self.base_plan, None)
+
+    def _use(self, plan, t0: float | None) -> None:
+        self.plan, self._t0 = plan, t0
+        self._times = np.asarray(plan.times, dtype=float)
+        self._table = np.hstack([plan.x_ref, plan.wheels[:, 0, :], plan.wheels[:, 2, :], plan.stance.astype(float)])
 
     def reset(self, **kwargs):
-        self._t0 = None
+        self._use(self.base_plan, None)
         return super().reset(**kwargs)
 
     def features(self) -> np.ndarray:
@@ -83,9 +88,14 @@ class PlanFeatures(gym.ObservationWrapper):
         t = u._steps * u.dt
         wheels = u.wheel_positions()
         front_x = float(wheels[:2, 0].mean())
-        speed = max(float(plan.options.speed), 1e-3)
         if self._t0 is None and front_x >= plan.start_front_x:
-            self._t0 = t - (front_x - plan.start_front_x) / speed
+            from mpc_expert.planner import plan_at_start_line
+
+            new, t0, _ = plan_at_start_line(u.terrain, self.options, self.base_plan, float(u.roll_pitch_yaw()[2]),
+                                            t, front_x)
+            self._use(new, t0)
+            plan = new
+        speed = max(float(plan.options.speed), 1e-3)
         started = self._t0 is not None
         tp = min(max(t - self._t0, 0.0), plan.duration) if started else 0.0
         # one linear interpolation of the precomputed table (the lookup costs ~10 us)
@@ -118,14 +128,16 @@ WRAPPERS = {"plan_features": PlanFeatures}
 """Observation wrappers a dataset (``meta["wrappers"]``) and its student can be made with."""
 
 
-def make_env(env_id: str, env_kwargs: dict[str, Any], wrappers: list[str] | tuple[str, ...] = ()) -> gym.Env:
-    """``gym.make(env_id, **env_kwargs)`` wrapped by :data:`WRAPPERS` ``wrappers``, in order."""
+def make_env(env_id: str, env_kwargs: dict[str, Any], wrappers: list[str] | tuple[str, ...] = (),
+             expert_kwargs: dict[str, Any] | None = None) -> gym.Env:
+    """``gym.make(env_id, **env_kwargs)`` wrapped by :data:`WRAPPERS` ``wrappers``, in order;
+    ``PlanFeatures`` gets the expert's ``plan_options`` from ``expert_kwargs``."""
     env = gym.make(env_id, **env_kwargs)
     for name in wrappers:
         if name not in WRAPPERS:
             env.close()
             raise ValueError(f"unknown observation wrapper {name!r}; known: {sorted(WRAPPERS)}")
-        env = WRAPPERS[name](env)
+        env = WRAPPERS[name](env, plan_options=(expert_kwargs or {}).get("plan_options"))
     return env
 
 _FORMAT = "legowheel-expert-dataset/1"
@@ -244,7 +256,7 @@ def rollout_episodes(env_id: str, env_kwargs: dict[str, Any], seeds: list[int], 
     the student's (DAgger)."""
     from mpc_expert.expert import MPCExpert
 
-    env = make_env(env_id, env_kwargs, wrappers)
+    env = make_env(env_id, env_kwargs, wrappers, expert_kwargs)
     student = PPO.load(student_path, device="cpu") if student_path else None
     obs_l, act_l, start_l = [], [], []
     for seed in seeds:
@@ -281,6 +293,10 @@ def collect(env_id: str, env_kwargs: dict[str, Any], seeds: list[int], workers: 
     when ``RAY_ADDRESS`` is set)."""
     if backend not in ("process", "ray"):
         raise ValueError(f"backend must be 'process' or 'ray', got {backend!r}")
+    try:  # recorded in the dataset's JSON meta: say so now, not after the rollouts
+        expert_kwargs = json.loads(json.dumps(expert_kwargs or {}))
+    except TypeError as err:
+        raise ValueError(f"expert_kwargs must be JSON-serialisable (they are recorded in the dataset): {err}") from err
     chunks = [list(c) for c in np.array_split(np.asarray(seeds), max(1, min(workers, len(seeds)))) if len(c)]
     jobs = [(env_id, env_kwargs, [int(s) for s in c], student_path, beta, expert_kwargs, list(wrappers)) for c in chunks]
     if backend == "ray":

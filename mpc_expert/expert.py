@@ -65,7 +65,8 @@ import numpy as np
 from legowheel_gym.base import LegoWheelEnv
 from mpc_expert.modes import ModeSchedule
 from mpc_expert.mpc import LegoWheelMPC, state_from_mujoco
-from mpc_expert.planner import PlanInfeasible, PlanOptions, PlanReference, plan_for_terrain
+from mpc_expert.planner import (PlanInfeasible, PlanOptions, PlanReference, plan_at_start_line, plan_for_terrain,
+                                resolve_plan_options)
 from mpc_expert.problem import LegoWheelOCP
 from mpc_expert.reference import VelocityReference
 from mpc_expert.wbc import WbcTarget, WbcWeights, WholeBodyController
@@ -137,13 +138,8 @@ class MPCExpert:
         self.plan_error: str | None = None
         self.replan_failures = 0
         if mode == "trajectory":
-            if plan_options is None or isinstance(plan_options, dict):
-                overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in (plan_options or {}).items()}
-                unknown = sorted(set(overrides) - set(PlanOptions.__dataclass_fields__))
-                if unknown:
-                    raise ValueError(f"unknown plan option(s) {unknown}; PlanOptions has {sorted(PlanOptions.__dataclass_fields__)}")
-                overrides.setdefault("speed", float(getattr(u, "target_speed", PlanOptions.speed)))
-                plan_options = PlanOptions.for_terrain(u.terrain, **overrides)
+            plan_options = resolve_plan_options(u.terrain, plan_options,
+                                                speed=float(getattr(u, "target_speed", PlanOptions.speed)))
             self.plan_options = plan_options
             try:
                 self.plan = plan_for_terrain(u.terrain, plan_options)  # checked before it is ever tracked
@@ -180,22 +176,14 @@ class MPCExpert:
         if self.phase == "approach":
             front_x = float(u.wheel_positions()[:2, 0].mean())
             if front_x >= self.plan.start_front_x:
-                # re-plan for the heading actually reached (cached per 5 mrad): the edges run along
-                # y, so with a yaw each wheel meets them at its own distance
+                # re-plan for the heading actually reached (planner.plan_at_start_line; the
+                # student's PlanFeatures hands over the same way)
                 yaw = float(u.roll_pitch_yaw()[2])
-                self.plan, errors = None, []
-                for dyaw in (0.0, 0.005, -0.005, 0.01, -0.01, 0.02, -0.02):  # nearest headings first
-                    try:
-                        self.plan = plan_for_terrain(u.terrain, self.plan_options, yaw=yaw + dyaw)
-                        break
-                    except PlanInfeasible as err:
-                        errors.append(str(err))
-                if self.plan is None:  # keep the straight-ahead plan checked at construction
+                self.plan, t0, error = plan_at_start_line(u.terrain, self.plan_options, self._base_plan, yaw, t, front_x)
+                if error is not None:  # the straight-ahead plan checked at construction
                     self.replan_failures += 1
                     warnings.warn(f"MPCExpert: re-planning for the heading reached ({yaw:.3f} rad) failed "
-                                  f"({errors[0]}); tracking the straight-ahead plan", stacklevel=2)
-                    self.plan = self._base_plan
-                t0 = t - (front_x - self.plan.start_front_x) / max(self.plan.options.speed, 1e-3)
+                                  f"({error}); tracking the straight-ahead plan", stacklevel=2)
                 com_y = float(u.data.subtree_com[u.trunk_id][1])
                 self._plan_ref = PlanReference(self.plan, t0, y_offset=com_y - float(self.plan.x_ref[0, 7]))
                 self.mpc.reference = self._plan_ref

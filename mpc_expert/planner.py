@@ -54,7 +54,7 @@ from mpc_expert.params import VehicleParams, vehicle_params
 from mpc_expert.problem import NX
 from mpc_expert.reference import input_reference
 
-__all__ = ["PlanOptions", "PlanInfeasible", "Foothold", "TerrainPlan", "PlanReference", "footholds",
+__all__ = ["resolve_plan_options", "plan_at_start_line", "PlanOptions", "PlanInfeasible", "Foothold", "TerrainPlan", "PlanReference", "footholds",
            "plan_crossing", "plan_for_terrain"]
 
 _FRONT = (0, 1)
@@ -751,6 +751,42 @@ def plan_for_terrain(terrain, options: PlanOptions | None = None, x_goal: float 
     key = tuple(sorted(terrain.as_dict().items()))
     yaw_q = round(float(yaw) / yaw_resolution) * yaw_resolution
     return _cached(key, options or PlanOptions.for_terrain(terrain), x_goal, round(yaw_q, 6))
+
+
+def resolve_plan_options(terrain, plan_options: "PlanOptions | dict | None", speed: float) -> PlanOptions:
+    """A :class:`PlanOptions`: ``plan_options`` itself, or the terrain's defaults at ``speed``
+    with a dict of overrides (JSON-friendly: lists become tuples; unknown names raise)."""
+    if isinstance(plan_options, PlanOptions):
+        return plan_options
+    overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in (plan_options or {}).items()}
+    unknown = sorted(set(overrides) - set(PlanOptions.__dataclass_fields__))
+    if unknown:
+        raise ValueError(f"unknown plan option(s) {unknown}; PlanOptions has {sorted(PlanOptions.__dataclass_fields__)}")
+    overrides.setdefault("speed", float(speed))
+    return PlanOptions.for_terrain(terrain, **overrides)
+
+
+def plan_at_start_line(terrain, options: PlanOptions, base: TerrainPlan, yaw: float, t: float,
+                       front_x: float) -> tuple[TerrainPlan, float, str | None]:
+    """The hand-over to a plan when the front wheels reach its start line at time ``t``.
+
+    Re-plans for the heading reached (cached per 5 mrad; the edges run along y, so with a yaw
+    each wheel meets them at its own distance), trying the nearest headings first, and falls
+    back to ``base`` (the straight-ahead plan). Returns the plan, its start time on the caller's
+    clock (``t`` less the time since the front wheels passed the plan's start line at its
+    speed) and the first re-planning error (None when re-planning worked).
+    """
+    plan, errors = None, []
+    for dyaw in (0.0, 0.005, -0.005, 0.01, -0.01, 0.02, -0.02):
+        try:
+            plan = plan_for_terrain(terrain, options, yaw=yaw + dyaw)
+            break
+        except PlanInfeasible as err:
+            errors.append(str(err))
+    if plan is None:
+        plan = base
+    t0 = t - (front_x - plan.start_front_x) / max(plan.options.speed, 1e-3)
+    return plan, t0, (errors[0] if plan is base and errors else None)
 
 
 class PlanReference:

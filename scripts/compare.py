@@ -188,7 +188,7 @@ def main() -> None:
     kwargs.update(args.env_kwargs)
     results: dict[str, dict[str, list]] = {}
     for task in args.tasks:
-        env = make_env(TASK_IDS[task], kwargs, ["plan_features"] if args.plan_features else [])
+        env = make_env(TASK_IDS[task], kwargs, ["plan_features"] if args.plan_features else [], args.expert_kwargs)
         results[task] = {}
         for name, policy in policies.items():
             if not policy.bind(env):

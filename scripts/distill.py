@@ -69,6 +69,12 @@ def main() -> None:
         if data.env_id != TASK_IDS[args.task]:
             raise SystemExit(f"{args.init_dataset} is for {data.env_id}, not {TASK_IDS[args.task]}")
         print(f"loaded {args.init_dataset}: {data.num_episodes} episodes, {len(data)} transitions")
+        # DAgger relabels with the dataset's expert and wrappers: a flag that disagrees is an error
+        if args.plan_features and data.wrappers != ["plan_features"]:
+            raise SystemExit(f"{args.init_dataset} was recorded without --plan-features (wrappers {data.wrappers})")
+        if args.expert_kwargs and args.expert_kwargs != data.meta.get("expert_kwargs", {}):
+            raise SystemExit(f"{args.init_dataset} was recorded with expert_kwargs "
+                             f"{data.meta.get('expert_kwargs', {})}, not {args.expert_kwargs}")
     else:
         seeds = list(range(args.seed, args.seed + args.episodes))
         data = collect(TASK_IDS[args.task], env_kwargs, seeds, workers=args.workers, backend=args.backend,

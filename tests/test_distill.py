@@ -170,3 +170,34 @@ def test_plan_features_wrap_the_obstacle_tasks_and_travel_with_the_data(tmp_path
         data + plain
     path = data.save(tmp_path / "d.npz")
     assert ExpertDataset.load(path).wrappers == ["plan_features"]
+
+
+def test_plan_features_run_on_the_experts_clock():
+    """Past the start line the wrapper has re-planned for the heading and started the plan
+    exactly as the expert did: its leg features are the expert's own plan minus the robot."""
+    from mpc_expert.distill import PlanFeatures, make_env
+    from mpc_expert.expert import MPCExpert
+
+    env = make_env("LegoWheel-Trench-v0", {"control_mode": "pd", "control_freq": 100}, ["plan_features"])
+    obs, _ = env.reset(seed=1)
+    expert = MPCExpert(env)
+    u, n0, checked = env.unwrapped, env.env.observation_space.shape[0], 0
+    for _ in range(260):
+        action, _ = expert.predict(obs)
+        obs, *_ = env.step(action)
+        if expert.phase == "plan":
+            assert env._t0 == expert._plan_ref.t0 and env.plan is expert.plan
+            xr = expert._plan_ref(np.array([u._steps * u.dt]), None, None)[0][0]
+            np.testing.assert_allclose(obs[n0 + 6:n0 + 14], xr[12:20] - u.data.qpos[u.leg_qadr], atol=1e-5)
+            assert 0.0 < obs[n0] < 1.0  # the phase runs
+            checked += 1
+    assert checked > 20
+    env.reset(seed=2)
+    assert env._t0 is None and env.plan is env.base_plan
+    with pytest.raises(ValueError, match="unknown plan option"):
+        PlanFeatures(gym.make("LegoWheel-Trench-v0"), plan_options={"margin": 1})
+
+
+def test_collect_refuses_expert_kwargs_it_cannot_record():
+    with pytest.raises(ValueError, match="JSON-serialisable"):
+        collect(ENV_ID, {}, [0], workers=1, expert_kwargs={"schedule": object()})
