@@ -1,5 +1,7 @@
 """The MPC's sub-models against MuJoCo: kinematics, Jacobians, mass, composite inertia."""
 
+from types import SimpleNamespace
+
 import casadi as ca
 import mujoco
 import numpy as np
@@ -14,9 +16,6 @@ from mpc_expert.params import vehicle_params
 
 MODEL = robot.load_spec().compile()
 PARAMS = vehicle_params(MODEL)
-LEG_Q = [MODEL.joint(j).qposadr[0] for j in robot.LEG_JOINTS]
-LEG_V = [MODEL.joint(j).dofadr[0] for j in robot.LEG_JOINTS]
-SITES = [MODEL.site(f"{leg}_wheel_center").id for leg in robot.LEGS]
 TRUNK = MODEL.body("trunk").id
 
 
@@ -24,14 +23,24 @@ def zyx(R):
     return np.array(robot.euler_zyx(R))
 
 
-HAA_MODEL = mujoco.MjModel.from_xml_path(str(robot.HAA_ASSET_PATH))
-VEHICLES = {"legowheel": (MODEL, PARAMS, robot.LEG_JOINTS), "haa": (HAA_MODEL, vehicle_params(HAA_MODEL), robot.HAA_LEG_JOINTS)}
+def vehicle_setup(model):
+    """A compiled vehicle model with its MPC params and the indices the tests need."""
+    joints = robot.leg_joints(model)
+    return SimpleNamespace(model=model, params=vehicle_params(model), n_leg=len(joints),
+                           leg_q=[model.joint(j).qposadr[0] for j in joints],
+                           leg_v=[model.joint(j).dofadr[0] for j in joints],
+                           sites=[model.site(f"{leg}_wheel_center").id for leg in robot.LEGS],
+                           trunk=model.body("trunk").id)
+
+
+VEHICLES = {"legowheel": vehicle_setup(MODEL),
+            "haa": vehicle_setup(mujoco.MjModel.from_xml_path(str(robot.HAA_ASSET_PATH)))}
 both_vehicles = pytest.mark.parametrize("vehicle", sorted(VEHICLES))
 
 
 def random_states(n, seed=0, vehicle="legowheel"):
-    model, params, joints = VEHICLES[vehicle]
-    leg_q = [model.joint(j).qposadr[0] for j in joints]
+    veh = VEHICLES[vehicle]
+    model, params, leg_q = veh.model, veh.params, veh.leg_q
     rng = np.random.default_rng(seed)
     data = mujoco.MjData(model)
     for _ in range(n):
@@ -54,10 +63,8 @@ def test_mass_matches_mujoco():
 
 @both_vehicles
 def test_wheel_centres_com_and_inertia_match_mujoco(vehicle):
-    model, params, joints = VEHICLES[vehicle]
-    sites = [model.site(f"{leg}_wheel_center").id for leg in robot.LEGS]
-    trunk = model.body("trunk").id
-    leg_q = [model.joint(j).qposadr[0] for j in joints]
+    veh = VEHICLES[vehicle]
+    model, params, sites, trunk, leg_q = veh.model, veh.params, veh.sites, veh.trunk, veh.leg_q
     for data in random_states(100, vehicle=vehicle):
         R = data.xmat[trunk].reshape(3, 3)
         theta, qj = zyx(R), data.qpos[leg_q]
@@ -77,12 +84,9 @@ def test_wheel_centres_com_and_inertia_match_mujoco(vehicle):
 
 @both_vehicles
 def test_wheel_velocity_eq5_matches_mujoco_jacobians(vehicle):
-    model, params, joints = VEHICLES[vehicle]
-    sites = [model.site(f"{leg}_wheel_center").id for leg in robot.LEGS]
-    trunk = model.body("trunk").id
-    leg_q = [model.joint(j).qposadr[0] for j in joints]
-    leg_v = [model.joint(j).dofadr[0] for j in joints]
-    n = len(joints)
+    veh = VEHICLES[vehicle]
+    model, params, sites, trunk, leg_q, leg_v, n = (veh.model, veh.params, veh.sites, veh.trunk, veh.leg_q,
+                                                    veh.leg_v, veh.n_leg)
     sym = [ca.SX.sym(n_, k) for n_, k in (("v", 3), ("w", 3), ("th", 3), ("q", n), ("u", n))]
     fun = ca.Function("vel", sym, [ca.horzcat(*[wheel_velocity_world(params, i, *sym) for i in range(4)])])
     jac = np.zeros((3, model.nv))
