@@ -267,7 +267,8 @@ class ContactPointController:
         plan = self.mpc.plan
         tp = t - self._plan_t + plan.times[0]
         xs, us = plan.state_at(tp), plan.input_at(tp)
-        target = self._wbc_target(xs, us, tp)
+        w_cmd = self._wheel_command(plan)
+        target = self._wbc_target(xs, us, tp, w_cmd)
         q, v = self.wbc.robot.from_mujoco(m, d)
         tau = self.wbc.compute(q, v, target, u.tire_params.mu)
         # the impedance law: WBC feed-forward plus joint PD on the plan; wheels speed-damped only
@@ -275,7 +276,7 @@ class ContactPointController:
         qj, qdj = d.qpos[u.leg_qadr], d.qvel[u.leg_dadr]
         out = np.empty(16)
         out[:12] = tau[:12] + kp * (xs[12:24] - qj) + kd * (us[12:24] - qdj)
-        out[12:] = self.gains.kd_wheel * (self._wheel_command(plan) - d.qvel[u.wheel_dadr])
+        out[12:] = self.gains.kd_wheel * (w_cmd - d.qvel[u.wheel_dadr])
         self.timing["wbc_s"].append(time.perf_counter() - start)
         lim = u.info.torque_limit_Nm
         return (np.clip(out, -lim, lim) / lim).astype(np.float32), state
@@ -289,7 +290,7 @@ class ContactPointController:
         P = self.ocp.params
         return wheel_speed_reference(self.reference.vx, self.reference.wz, P.wheel_radius, P.track_width)
 
-    def _wbc_target(self, xs: np.ndarray, us: np.ndarray, t: float) -> WbcTarget:
+    def _wbc_target(self, xs: np.ndarray, us: np.ndarray, t: float, wheel_speed: np.ndarray) -> WbcTarget:
         u, d, P = self.env, self.env.data, self.ocp.params
         com_offset = d.subtree_com[u.trunk_id] - d.xpos[u.trunk_id]
         lam = us[0:12].reshape(4, 3).T
@@ -309,7 +310,7 @@ class ContactPointController:
         return WbcTarget(
             base_pos=base_pos, base_vel=base_vel, base_acc=P.gravity + lam.sum(axis=1) / P.total_mass,
             base_rpy=rpy, base_omega=omega, base_omega_dot=np.zeros(3),
-            q=P.q_stand.copy(), qd=np.zeros(12), wheel_speed=self._wheel_command(self.mpc.plan),
+            q=P.q_stand.copy(), qd=np.zeros(12), wheel_speed=wheel_speed,
             wheel_acc=np.zeros(4),
             forces=lam, wheel_torque=np.zeros(4), stance=stance,
             swing_z=np.array([self._ground + P.wheel_radius + sched.swing_height(t, i) for i in range(4)]),
