@@ -14,6 +14,9 @@
   and PPO can fine-tune.
 * :func:`dagger`: iterate: roll out the mixture ``beta * expert + (1 - beta) * student``, label
   every visited state with the expert's action, aggregate, re-fit (``beta`` decays).
+* ``action_noise`` (DART, Laskey et al. 2017): the executed expert action is perturbed by
+  temporally correlated Gaussian noise while the label stays the expert's clean action, so
+  the data covers the states around the expert's path from which the expert recovers.
 
 The expert acts through the public environment API (privileged state included), so it labels
 the states the student visits online: nothing is relabelled offline. No dependency on the
@@ -23,6 +26,7 @@ the states the student visits online: nothing is relabelled offline. No dependen
 from __future__ import annotations
 
 import json
+import math
 import multiprocessing as mp
 import tempfile
 import time
@@ -37,7 +41,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-__all__ = ["ExpertDataset", "PlanFeatures", "WRAPPERS", "make_env", "rollout_episodes", "collect",
+__all__ = ["ExpertDataset", "PlanFeatures", "DropLastAction", "NumpyPolicy", "WRAPPERS", "make_env", "rollout_episodes", "collect",
            "behaviour_cloning", "dagger", "new_student"]
 
 
@@ -75,6 +79,9 @@ class PlanFeatures(gym.ObservationWrapper):
 
     def _use(self, plan, t0: float | None) -> None:
         self.plan, self._t0 = plan, t0
+        self._start_front_x = float(plan.start_front_x)
+        self._speed = max(float(plan.options.speed), 1e-3)
+        self._duration = float(plan.duration)
         self._times = np.asarray(plan.times, dtype=float)
         self._table = np.hstack([plan.x_ref, plan.wheels[:, 0, :], plan.wheels[:, 2, :], plan.stance.astype(float)])
 
@@ -83,38 +90,36 @@ class PlanFeatures(gym.ObservationWrapper):
         return super().reset(**kwargs)
 
     def features(self) -> np.ndarray:
-        u, plan = self.env.unwrapped, self.plan
+        u = self.env.unwrapped
         d = u.data
         t = u._steps * u.dt
-        wheels = u.wheel_positions()
-        front_x = float(wheels[:2, 0].mean())
-        if self._t0 is None and front_x >= plan.start_front_x:
+        wheels = d.site_xpos[u.wheel_site_ids]
+        front_x = 0.5 * float(wheels[0, 0] + wheels[1, 0])  # legs 0, 1: the front pair
+        if self._t0 is None and front_x >= self._start_front_x:
             from mpc_expert.planner import plan_at_start_line
 
             new, t0, _ = plan_at_start_line(u.terrain, self.options, self.base_plan, float(u.roll_pitch_yaw()[2]),
                                             t, front_x)
             self._use(new, t0)
-            plan = new
-        speed = max(float(plan.options.speed), 1e-3)
         started = self._t0 is not None
-        tp = min(max(t - self._t0, 0.0), plan.duration) if started else 0.0
-        # one linear interpolation of the precomputed table (the lookup costs ~10 us)
+        tp = min(max(t - self._t0, 0.0), self._duration) if started else 0.0
+        # one linear interpolation of the precomputed table
         times, table = self._times, self._table
         k = min(max(int(np.searchsorted(times, tp, side="right")) - 1, 0), len(times) - 2)
         w = min(max((tp - times[k]) / (times[k + 1] - times[k]), 0.0), 1.0)
         row = table[k] * (1.0 - w) + table[k + 1] * w
-        xr, wx, wz = row[:24], row[24:28], row[28:32]
+        xr = row[:24]
         com = d.subtree_com[u.trunk_id]
         roll, pitch, _ = u.roll_pitch_yaw()
         f = np.empty(self.N_FEATURES, dtype=np.float32)
-        f[0] = tp / plan.duration
-        f[1] = 0.0 if started else min((plan.start_front_x - front_x) / speed, 2.0)
+        f[0] = tp / self._duration
+        f[1] = 0.0 if started else min((self._start_front_x - front_x) / self._speed, 2.0)
         f[2] = (xr[6] - com[0]) if started else 0.0  # before the start the time to it says it
         f[3] = xr[8] - com[2]
         f[4], f[5] = xr[9] - roll, xr[10] - pitch
         f[6:14] = xr[12:20] - d.qpos[u.leg_qadr]
-        f[14:18] = (wx - wheels[:, 0]) if started else 0.0
-        f[18:22] = wz - wheels[:, 2]
+        f[14:18] = (row[24:28] - wheels[:, 0]) if started else 0.0
+        f[18:22] = row[28:32] - wheels[:, 2]
         f[22], f[23] = xr[0], xr[2]
         f[24:28] = xr[20:24] / 10.0
         f[28:32] = table[k + (w >= 1.0), 32:36]  # contact flags: the node's, not interpolated
@@ -124,7 +129,27 @@ class PlanFeatures(gym.ObservationWrapper):
         return np.concatenate([np.asarray(observation, dtype=np.float32), self.features()])
 
 
-WRAPPERS = {"plan_features": PlanFeatures}
+class DropLastAction(gym.ObservationWrapper):
+    """The observation without its ``last_action`` group (12 values).
+
+    A student cloned from an expert whose actions are smooth can predict each label from the
+    previous one, which is in the observation, and learn little of the feedback: low training
+    error, then compounding error once its own previous actions are what it sees (the "copycat"
+    problem, Wen et al. 2020). Without the group it has to read the state.
+    """
+
+    def __init__(self, env: gym.Env, **_: Any) -> None:
+        super().__init__(env)
+        drop = env.unwrapped.obs_layout["last_action"]
+        base = env.observation_space
+        self._keep = np.r_[0:drop.start, drop.stop:base.shape[0]]
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (len(self._keep),), dtype=base.dtype)
+
+    def observation(self, observation):
+        return np.asarray(observation, dtype=np.float32)[self._keep]
+
+
+WRAPPERS = {"plan_features": PlanFeatures, "no_last_action": DropLastAction}
 """Observation wrappers a dataset (``meta["wrappers"]``) and its student can be made with."""
 
 
@@ -250,13 +275,23 @@ class ExpertDataset:
 
 def rollout_episodes(env_id: str, env_kwargs: dict[str, Any], seeds: list[int], student_path: str | None = None,
                      beta: float = 1.0, expert_kwargs: dict[str, Any] | None = None,
-                     wrappers: list[str] | tuple[str, ...] = ()) -> ExpertDataset:
+                     wrappers: list[str] | tuple[str, ...] = (), action_noise: float | list[float] = 0.0,
+                     noise_time_s: float = 0.1) -> ExpertDataset:
     """Run one episode per seed; the expert (``MPCExpert(env, **expert_kwargs)``) labels every
     state. With a student, each step's action is the expert's with probability ``beta``, else
-    the student's (DAgger)."""
+    the student's (DAgger). With ``action_noise`` > 0 (one number, or one per action dimension)
+    the expert's executed action gets first-order autoregressive Gaussian noise of that standard
+    deviation (action units) and correlation time ``noise_time_s``; the label is the clean action."""
     from mpc_expert.expert import MPCExpert
 
+    action_noise, noise_time_s = _check_noise(action_noise, noise_time_s)
     env = make_env(env_id, env_kwargs, wrappers, expert_kwargs)
+    rho = math.exp(-env.unwrapped.dt / noise_time_s)
+    sigma = np.broadcast_to(np.asarray(action_noise, dtype=float), env.action_space.shape) if (
+        np.size(action_noise) in (1, env.action_space.shape[0])) else None
+    if sigma is None:
+        env.close()
+        raise ValueError(f"action_noise has {np.size(action_noise)} values, the action has {env.action_space.shape[0]}")
     student = PPO.load(student_path, device="cpu") if student_path else None
     obs_l, act_l, start_l = [], [], []
     for seed in seeds:
@@ -264,6 +299,8 @@ def rollout_episodes(env_id: str, env_kwargs: dict[str, Any], seeds: list[int], 
         obs, _ = env.reset(seed=seed)
         expert = MPCExpert(env, **(expert_kwargs or {}))
         done, first = False, True
+        noise_rng = np.random.default_rng(seed + 104729)  # its own stream: beta's draws stay as they were
+        noise = noise_rng.normal(0.0, sigma)
         while not done:
             a_exp, _ = expert.predict(obs)
             obs_l.append(obs)
@@ -271,6 +308,9 @@ def rollout_episodes(env_id: str, env_kwargs: dict[str, Any], seeds: list[int], 
             start_l.append(first)
             first = False
             act = a_exp
+            if sigma.any():
+                noise = rho * noise + math.sqrt(1.0 - rho**2) * noise_rng.normal(0.0, sigma)
+                act = np.clip(a_exp + noise, -1.0, 1.0).astype(np.float32)
             if student is not None and rng.uniform() >= beta:
                 act, _ = student.predict(obs, deterministic=True)
             obs, _, terminated, truncated, _ = env.step(act)
@@ -278,7 +318,19 @@ def rollout_episodes(env_id: str, env_kwargs: dict[str, Any], seeds: list[int], 
     env.close()
     return ExpertDataset(np.array(obs_l), np.array(act_l), np.array(start_l), env_id, env_kwargs,
                          {"expert": "MPCExpert", "expert_kwargs": dict(expert_kwargs or {}), "wrappers": list(wrappers),
-                          "seeds": list(seeds), "beta": beta, "created": time.strftime("%Y-%m-%dT%H:%M:%S")})
+                          "seeds": list(seeds), "beta": beta, "action_noise": action_noise,
+                          "noise_time_s": noise_time_s, "created": time.strftime("%Y-%m-%dT%H:%M:%S")})
+
+
+def _check_noise(action_noise: Any, noise_time_s: float) -> tuple[float | list[float], float]:
+    """``action_noise``: a number >= 0, or one per action dimension (JSON-ready for the meta)."""
+    values = [action_noise] if np.isscalar(action_noise) else list(action_noise)
+    if not values or not all(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0 for v in values):
+        raise ValueError(f"action_noise must be a finite number >= 0 or a list of them, got {action_noise!r}")
+    if not (isinstance(noise_time_s, (int, float)) and math.isfinite(noise_time_s) and noise_time_s > 0):
+        raise ValueError(f"noise_time_s must be a finite number > 0, got {noise_time_s!r}")
+    noise = float(values[0]) if np.isscalar(action_noise) else [float(v) for v in values]
+    return noise, float(noise_time_s)
 
 
 def _rollout_star(args) -> ExpertDataset:
@@ -287,18 +339,21 @@ def _rollout_star(args) -> ExpertDataset:
 
 def collect(env_id: str, env_kwargs: dict[str, Any], seeds: list[int], workers: int = 2,
             backend: str = "process", student_path: str | None = None, beta: float = 1.0,
-            expert_kwargs: dict[str, Any] | None = None, wrappers: list[str] | tuple[str, ...] = ()) -> ExpertDataset:
+            expert_kwargs: dict[str, Any] | None = None, wrappers: list[str] | tuple[str, ...] = (),
+            action_noise: float | list[float] = 0.0, noise_time_s: float = 0.1) -> ExpertDataset:
     """Expert rollouts for ``seeds``, split over ``workers`` processes (``backend="process"``)
     or Ray tasks (``backend="ray"``, needs ``pip install ray``; connects to a running cluster
-    when ``RAY_ADDRESS`` is set)."""
+    when ``RAY_ADDRESS`` is set); ``action_noise``: see :func:`rollout_episodes`."""
     if backend not in ("process", "ray"):
         raise ValueError(f"backend must be 'process' or 'ray', got {backend!r}")
+    action_noise, noise_time_s = _check_noise(action_noise, noise_time_s)
     try:  # recorded in the dataset's JSON meta: say so now, not after the rollouts
         expert_kwargs = json.loads(json.dumps(expert_kwargs or {}))
     except TypeError as err:
         raise ValueError(f"expert_kwargs must be JSON-serialisable (they are recorded in the dataset): {err}") from err
     chunks = [list(c) for c in np.array_split(np.asarray(seeds), max(1, min(workers, len(seeds)))) if len(c)]
-    jobs = [(env_id, env_kwargs, [int(s) for s in c], student_path, beta, expert_kwargs, list(wrappers)) for c in chunks]
+    jobs = [(env_id, env_kwargs, [int(s) for s in c], student_path, beta, expert_kwargs, list(wrappers),
+             action_noise, noise_time_s) for c in chunks]
     if backend == "ray":
         try:
             import ray
@@ -317,7 +372,8 @@ def collect(env_id: str, env_kwargs: dict[str, Any], seeds: list[int], workers: 
         data = data + p
     if len(parts) > 1:  # one collection: flatten the worker parts into one record
         data.meta = {"expert": "MPCExpert", "expert_kwargs": dict(expert_kwargs or {}), "wrappers": list(wrappers),
-                     "seeds": [int(s) for s in seeds], "beta": beta, "created": parts[0].meta["created"]}
+                     "seeds": [int(s) for s in seeds], "beta": beta, "action_noise": action_noise,
+                     "noise_time_s": noise_time_s, "created": parts[0].meta["created"]}
     return data
 
 
@@ -336,6 +392,60 @@ class NormalizedObservations(BaseFeaturesExtractor):
 
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
         return (observations.flatten(1) - self.mean) / self.std
+
+
+class NumpyPolicy:
+    """The deterministic actor of an SB3 ``ActorCriticPolicy`` with an MLP (a PPO student) as
+    plain NumPy matrix products: what a deployed controller runs, without torch's per-call
+    dispatch (about 10 us per operator here) or SB3's ``predict`` checks.
+
+    ``NumpyPolicy(model)(obs)`` equals ``model.predict(obs, deterministic=True)[0]`` (float32
+    rounding apart); ``predict`` has SB3's signature. Raises ``ValueError`` for a policy it
+    cannot reproduce (not a flat Box observation, activations other than tanh/ReLU, a squashed
+    or non-Gaussian action distribution).
+    """
+
+    def __init__(self, model: PPO) -> None:
+        from stable_baselines3.common.distributions import DiagGaussianDistribution
+        from stable_baselines3.common.torch_layers import FlattenExtractor
+
+        policy = model.policy
+        if not isinstance(policy.action_dist, DiagGaussianDistribution) or getattr(policy, "squash_output", False):
+            raise ValueError(f"NumpyPolicy needs a Gaussian, unsquashed policy, got {type(policy.action_dist).__name__}")
+        fe = policy.pi_features_extractor if hasattr(policy, "pi_features_extractor") else policy.features_extractor
+        if isinstance(fe, NormalizedObservations):
+            self.mean, self.std = fe.mean.numpy().astype(np.float64), fe.std.numpy().astype(np.float64)
+        elif isinstance(fe, FlattenExtractor):
+            self.mean = self.std = None
+        else:
+            raise ValueError(f"NumpyPolicy cannot reproduce the features extractor {type(fe).__name__}")
+        self.layers: list[tuple[np.ndarray, np.ndarray, Any]] = []
+        acts = {torch.nn.Tanh: np.tanh, torch.nn.ReLU: lambda x: np.maximum(x, 0.0)}
+        modules = list(policy.mlp_extractor.policy_net) + [policy.action_net, None]
+        for lin, act in zip(modules[0::2], modules[1::2]):
+            if not isinstance(lin, torch.nn.Linear) or not (act is None or type(act) in acts):
+                raise ValueError(f"NumpyPolicy needs Linear layers with tanh/ReLU, got {lin} / {act}")
+            self.layers.append((lin.weight.detach().numpy().T.astype(np.float64).copy(),
+                                lin.bias.detach().numpy().astype(np.float64).copy(), acts[type(act)] if act else None))
+        space = model.action_space
+        self.low, self.high = np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
+        self.observation_space = model.observation_space
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        x = np.asarray(obs, dtype=np.float64).reshape(-1)
+        if x.shape != self.observation_space.shape:
+            raise ValueError(f"observation has shape {x.shape}, the policy expects {self.observation_space.shape}")
+        if self.mean is not None:
+            x = (x - self.mean) / self.std
+        for w, b, act in self.layers:
+            x = x @ w + b
+            if act is not None:
+                x = act(x)
+        return np.clip(x, self.low, self.high).astype(np.float32)
+
+    def predict(self, obs: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        return self(obs), state
 
 
 def new_student(env_id: str, env_kwargs: dict[str, Any], seed: int = 0, data: "ExpertDataset | None" = None,
@@ -390,9 +500,11 @@ def behaviour_cloning(data: ExpertDataset, model: PPO | None = None, epochs: int
 def dagger(data: ExpertDataset, iterations: int = 3, episodes_per_iteration: int = 4, beta0: float = 0.5,
            beta_decay: float = 0.5, workers: int = 2, seed: int = 0, bc_epochs: int = 20,
            model: PPO | None = None, backend: str = "process", normalize: bool = False,
-           net_arch: list[int] | None = None) -> tuple[PPO, ExpertDataset]:
+           net_arch: list[int] | None = None, action_noise: float | list[float] = 0.0,
+           noise_time_s: float = 0.1) -> tuple[PPO, ExpertDataset]:
     """DAgger from an initial dataset: BC, then ``iterations`` rounds of mixture rollouts with
-    ``beta = beta0 * beta_decay**k``, expert labels on every visited state, aggregation, re-fit."""
+    ``beta = beta0 * beta_decay**k``, expert labels on every visited state, aggregation, re-fit
+    (``action_noise`` on the expert's executed steps, see :func:`rollout_episodes`)."""
     model = behaviour_cloning(data, model=model, epochs=bc_epochs, seed=seed, normalize=normalize,
                               net_arch=net_arch)
     next_seed = max(data.meta.get("seeds", [seed]) or [seed]) + 1
@@ -405,7 +517,7 @@ def dagger(data: ExpertDataset, iterations: int = 3, episodes_per_iteration: int
             next_seed += episodes_per_iteration
             new = collect(data.env_id, data.env_kwargs, seeds, workers=workers, student_path=path,
                           beta=beta, backend=backend, expert_kwargs=data.meta.get("expert_kwargs"),
-                          wrappers=data.wrappers)
+                          wrappers=data.wrappers, action_noise=action_noise, noise_time_s=noise_time_s)
             data = data + new
             model = behaviour_cloning(data, model=model, epochs=bc_epochs, seed=seed + k + 1)
     data.meta["dagger_iterations"] = iterations

@@ -34,7 +34,7 @@ from stable_baselines3 import PPO, SAC  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize  # noqa: E402
 
 from legowheel_gym import TASK_IDS, standard_control_freq  # noqa: E402
-from mpc_expert.distill import make_env  # noqa: E402
+from mpc_expert.distill import NumpyPolicy, make_env  # noqa: E402
 from mpc_expert.expert import MPCExpert  # noqa: E402
 
 
@@ -113,6 +113,21 @@ class SB3Policy:
                 policy._predict(x, deterministic=True)
         return (time.perf_counter() - t0) / repeats * 1e3
 
+    def numpy_ms(self, obs: np.ndarray, repeats: int = 500) -> float:
+        """Time (ms) of the same network as NumPy matrix products (:class:`NumpyPolicy`, checked
+        against ``predict`` here); NaN for a policy it cannot reproduce (SAC)."""
+        try:
+            fast = NumpyPolicy(self.model)
+        except ValueError:
+            return float("nan")
+        want, _ = self.model.predict(obs, deterministic=True)
+        if not np.allclose(fast(obs), want, atol=1e-4):
+            raise RuntimeError(f"NumpyPolicy disagrees with {self.path}'s predict")
+        t0 = time.perf_counter()
+        for _ in range(repeats):
+            fast(obs)
+        return (time.perf_counter() - t0) / repeats * 1e3
+
 
 class ExpertPolicy:
     """The MPC expert, ``MPCExpert(env, **kwargs)`` (re-created per environment, reset per episode)."""
@@ -131,10 +146,31 @@ class ExpertPolicy:
         return self.expert.predict(obs)[0]
 
 
-def run_episode(env: gym.Env, policy, seed: int) -> dict:
+def timed_wrappers(env: gym.Env) -> list[float]:
+    """Time every observation wrapper of ``env`` (e.g. ``PlanFeatures``' plan lookup): part of a
+    student's compute per action that its ``predict`` does not see. Returns the list the
+    per-call seconds are appended to."""
+    times: list[float] = []
+    layer = env
+    while isinstance(layer, gym.Wrapper):
+        if isinstance(layer, gym.ObservationWrapper):
+            def timed(o, _inner=layer.observation):
+                t0 = time.perf_counter()
+                out = _inner(o)
+                times.append(time.perf_counter() - t0)
+                return out
+            layer.observation = timed
+        layer = layer.env
+    return times
+
+
+def run_episode(env: gym.Env, policy, seed: int, wrapper_times: list[float] | None = None) -> dict:
     obs, _ = env.reset(seed=seed)
     network = policy.network_ms(obs) if hasattr(policy, "network_ms") else float("nan")
+    network_np = policy.numpy_ms(obs) if hasattr(policy, "numpy_ms") else float("nan")
     policy.reset()
+    if wrapper_times is not None:
+        wrapper_times.clear()
     compute, torque_sq, done, info = [], [], False, {}
     while not done:
         t0 = time.perf_counter()
@@ -147,7 +183,10 @@ def run_episode(env: gym.Env, policy, seed: int) -> dict:
             "energy_J": float(info["energy_J"]), "rms_torque_Nm": float(np.sqrt(np.mean(torque_sq))),
             "tipped": bool(info["tipped"] or info["body_contact"]), "diverged": bool(info["diverged"]),
             "steps": len(compute), "compute_ms_per_action": float(np.mean(compute) * 1e3),
-            "network_ms_per_action": network,
+            "network_ms_per_action": network, "numpy_network_ms_per_action": network_np,
+            # mean: with the one-off start-line re-plan of PlanFeatures; median: the per-step lookup
+            "wrappers_ms_per_action": float(np.mean(wrapper_times) * 1e3) if wrapper_times else 0.0,
+            "wrappers_median_ms": float(np.median(wrapper_times) * 1e3) if wrapper_times else 0.0,
             "rms_vx_error": float(info.get("rms_vx_error", np.nan)),
             "rms_wz_error": float(info.get("rms_wz_error", np.nan))}
 
@@ -169,6 +208,8 @@ def main() -> None:
                         help='JSON keyword arguments of MPCExpert, e.g. \'{"plan_options": {"com_shift_fraction": [0.9, 0.95]}}\'')
     parser.add_argument("--plan-features", action="store_true",
                         help="wrap the task in mpc_expert.distill.PlanFeatures (for students distilled with it)")
+    parser.add_argument("--no-last-action", action="store_true",
+                        help="drop the previous action from the observations (mpc_expert.distill.DropLastAction)")
     parser.add_argument("--out", type=Path, default=Path("docs/compare"))
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
@@ -188,14 +229,16 @@ def main() -> None:
     kwargs.update(args.env_kwargs)
     results: dict[str, dict[str, list]] = {}
     for task in args.tasks:
-        env = make_env(TASK_IDS[task], kwargs, ["plan_features"] if args.plan_features else [], args.expert_kwargs)
+        wrappers = (["plan_features"] if args.plan_features else []) + (["no_last_action"] if args.no_last_action else [])
+        env = make_env(TASK_IDS[task], kwargs, wrappers, args.expert_kwargs)
+        wrapper_times = timed_wrappers(env)
         results[task] = {}
         for name, policy in policies.items():
             if not policy.bind(env):
                 print(f"skip {name} on {task}: observation shapes differ")
                 continue
             seeds = range(args.seed_offset, args.seed_offset + args.seeds)
-            results[task][name] = [run_episode(env, policy, s) for s in seeds]
+            results[task][name] = [run_episode(env, policy, s, wrapper_times) for s in seeds]
             print(task, name, "success", np.mean([r["success"] for r in results[task][name]]))
         env.close()
     (args.out / "results.json").write_text(json.dumps(results, indent=2))
@@ -203,15 +246,17 @@ def main() -> None:
     lines = [f"# Policy comparison ({args.seeds} seeds from {args.seed_offset}, control mode `{args.control_mode}`)",
              "", f"Command: `python scripts/compare.py {' '.join(os.sys.argv[1:])}`", "",
              "| task | policy | success rate | distance (m) | energy ∫|τ·ω| (J) | RMS torque (N·m) | "
-             "tipped/body contact | compute per action (ms) | network alone (ms) | RMS vx, wz error (Flat) |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "tipped/body contact | compute per action (ms) | network alone, torch / NumPy (ms) | "
+             "observation wrappers, mean / median (ms) | RMS vx, wz error (Flat) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for task, per in results.items():
         for name, rows in per.items():
             col = lambda k: np.array([r[k] for r in rows], dtype=float)  # noqa: E731
             lines.append(f"| {task} | {name} | {col('success').mean():.2f} | {col('distance_m').mean():.2f} | "
                          f"{col('energy_J').mean():.1f} | {col('rms_torque_Nm').mean():.2f} | "
                          f"{int(col('tipped').sum())}/{len(rows)} | {col('compute_ms_per_action').mean():.3f} | "
-                         f"{col('network_ms_per_action').mean():.3f} | "
+                         f"{col('network_ms_per_action').mean():.3f} / {col('numpy_network_ms_per_action').mean():.3f} | "
+                         f"{col('wrappers_ms_per_action').mean():.3f} / {col('wrappers_median_ms').mean():.3f} | "
                          f"{col('rms_vx_error').mean():.3f}, {col('rms_wz_error').mean():.3f} |")
     (args.out / "results.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -46,6 +46,13 @@ def main() -> None:
     parser.add_argument("--plan-features", action="store_true",
                         help="trench/stairs: append the offline plan at the plan's clock to the student's "
                              "observations (mpc_expert.distill.PlanFeatures)")
+    parser.add_argument("--action-noise", type=float, nargs="+", default=[0.0],
+                        help="DART: standard deviation (action units) of correlated noise on the expert's executed "
+                             "actions, one value or one per action dimension; the labels stay clean")
+    parser.add_argument("--noise-time", type=float, default=0.1, help="correlation time of --action-noise, s")
+    parser.add_argument("--no-last-action", action="store_true",
+                        help="drop the previous action from the student's observations "
+                             "(mpc_expert.distill.DropLastAction)")
     parser.add_argument("--normalize", action="store_true",
                         help="standardise observations by the expert data's statistics (stored in the model)")
     parser.add_argument("--net-arch", type=int, nargs="+", default=None, help="hidden layers, e.g. 256 256")
@@ -63,6 +70,7 @@ def main() -> None:
         env_kwargs["episode_duration_s"] = args.episode_seconds
     env_kwargs.update(args.env_kwargs)
 
+    wrappers = (["plan_features"] if args.plan_features else []) + (["no_last_action"] if args.no_last_action else [])
     start = time.perf_counter()
     if args.init_dataset is not None:
         data = ExpertDataset.load(args.init_dataset)
@@ -70,21 +78,24 @@ def main() -> None:
             raise SystemExit(f"{args.init_dataset} is for {data.env_id}, not {TASK_IDS[args.task]}")
         print(f"loaded {args.init_dataset}: {data.num_episodes} episodes, {len(data)} transitions")
         # DAgger relabels with the dataset's expert and wrappers: a flag that disagrees is an error
-        if args.plan_features and data.wrappers != ["plan_features"]:
-            raise SystemExit(f"{args.init_dataset} was recorded without --plan-features (wrappers {data.wrappers})")
+        if wrappers and data.wrappers != wrappers:
+            raise SystemExit(f"{args.init_dataset} was recorded with the observation wrappers {data.wrappers}, "
+                             f"the flags ask for {wrappers}")
         if args.expert_kwargs and args.expert_kwargs != data.meta.get("expert_kwargs", {}):
             raise SystemExit(f"{args.init_dataset} was recorded with expert_kwargs "
                              f"{data.meta.get('expert_kwargs', {})}, not {args.expert_kwargs}")
     else:
         seeds = list(range(args.seed, args.seed + args.episodes))
         data = collect(TASK_IDS[args.task], env_kwargs, seeds, workers=args.workers, backend=args.backend,
-                       expert_kwargs=args.expert_kwargs, wrappers=["plan_features"] if args.plan_features else [])
+                       expert_kwargs=args.expert_kwargs, wrappers=wrappers,
+                       action_noise=args.action_noise[0] if len(args.action_noise) == 1 else args.action_noise, noise_time_s=args.noise_time)
         data.save(out / "dataset_expert.npz")
         print(f"expert: {data.num_episodes} episodes, {len(data)} transitions in {time.perf_counter() - start:.0f} s")
     if args.dagger_iters > 0:
         model, data = dagger(data, iterations=args.dagger_iters, episodes_per_iteration=args.dagger_episodes,
                              beta0=args.beta0, workers=args.workers, seed=args.seed, bc_epochs=args.bc_epochs,
-                             backend=args.backend, normalize=args.normalize, net_arch=args.net_arch)
+                             backend=args.backend, normalize=args.normalize, net_arch=args.net_arch,
+                             action_noise=args.action_noise[0] if len(args.action_noise) == 1 else args.action_noise, noise_time_s=args.noise_time)
         data.save(out / "dataset_dagger.npz")
     else:
         model = behaviour_cloning(data, epochs=args.bc_epochs, seed=args.seed, normalize=args.normalize,

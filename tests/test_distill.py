@@ -5,6 +5,7 @@ import json
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 from stable_baselines3 import PPO
 
 import legowheel_gym  # noqa: F401
@@ -201,3 +202,80 @@ def test_plan_features_run_on_the_experts_clock():
 def test_collect_refuses_expert_kwargs_it_cannot_record():
     with pytest.raises(ValueError, match="JSON-serialisable"):
         collect(ENV_ID, {}, [0], workers=1, expert_kwargs={"schedule": object()})
+
+
+def test_action_noise_perturbs_the_executed_actions_not_the_labels(data):
+    noisy = collect(ENV_ID, KWARGS, seeds=[0], workers=1, action_noise=0.3)
+    clean = data.obs[:30]
+    assert noisy.meta["action_noise"] == 0.3 and data.meta["action_noise"] == 0.0
+    assert np.array_equal(noisy.obs[0], clean[0])  # same start, then the noise moves the robot
+    assert np.abs(noisy.obs[1:] - clean[1:]).max() > 1e-3
+    # each observation holds the action executed before it: without noise that is the label,
+    # with noise it is the label plus the noise (std 0.3), clipped to the range
+    la = gym.make(ENV_ID, **KWARGS).unwrapped.obs_layout["last_action"]
+    np.testing.assert_allclose(data.obs[1:30, la], data.actions[:29], atol=1e-6)
+    executed, labels = noisy.obs[1:, la], noisy.actions[:-1]
+    assert np.all(np.abs(executed) <= 1.0) and np.all(np.abs(labels) <= 1.0)
+    assert 0.1 < np.std(executed - labels) < 0.4
+    for bad in (-0.1, float("nan"), [0.1, -1.0]):
+        with pytest.raises(ValueError, match="action_noise"):
+            collect(ENV_ID, KWARGS, [0], workers=1, action_noise=bad)
+    with pytest.raises(ValueError, match="noise_time_s"):
+        collect(ENV_ID, KWARGS, [0], workers=1, action_noise=0.1, noise_time_s=0.0)
+
+
+def test_drop_last_action_removes_exactly_that_group():
+    from mpc_expert.distill import make_env
+
+    env = make_env(ENV_ID, KWARGS, ["no_last_action"])
+    base = env.unwrapped
+    drop = base.obs_layout["last_action"]
+    assert env.observation_space.shape == (base.observation_space.shape[0] - 12,)
+    env.reset(seed=0)
+    for _ in range(3):
+        obs, *_ = env.step(np.full(12, 0.3, dtype=np.float32))
+    full = base._get_obs()  # obs_noise is 0: the same observation again
+    assert full[drop].tolist() == pytest.approx([0.3] * 12)
+    # the rest of the observation is the environment's own, in order
+    np.testing.assert_allclose(obs, np.concatenate([full[:drop.start], full[drop.stop:]]), atol=1e-6)
+
+
+def test_action_noise_per_dimension_is_checked_against_the_action():
+    legs_only = collect(ENV_ID, KWARGS, seeds=[0], workers=1, action_noise=[0.3] * 8 + [0.0] * 4)
+    assert legs_only.meta["action_noise"] == [0.3] * 8 + [0.0] * 4
+    with pytest.raises(ValueError, match="action_noise has 3 values, the action has 12"):
+        collect(ENV_ID, KWARGS, [0], workers=1, action_noise=[0.1, 0.1, 0.1])
+
+
+def test_compare_times_the_observation_wrappers():
+    import importlib.util
+    from pathlib import Path
+
+    from mpc_expert.distill import make_env
+
+    spec = importlib.util.spec_from_file_location("compare", Path(__file__).resolve().parent.parent / "scripts" / "compare.py")
+    compare = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(compare)
+    env = make_env(ENV_ID, KWARGS, ["no_last_action"])
+    times = compare.timed_wrappers(env)
+    obs, _ = env.reset(seed=0)
+    for _ in range(4):
+        obs, *_ = env.step(np.zeros(12, dtype=np.float32))
+    assert len(times) == 5 and all(t > 0 for t in times)  # reset + 4 steps, one wrapper
+    assert obs.shape == env.observation_space.shape  # the timed wrapper still transforms
+
+
+def test_numpy_policy_reproduces_the_students_predict(data):
+    from mpc_expert.distill import NumpyPolicy
+
+    for normalize in (False, True):
+        student = behaviour_cloning(data, epochs=2, normalize=normalize, net_arch=[32, 16])
+        fast = NumpyPolicy(student)
+        for obs in data.obs[::7]:
+            np.testing.assert_allclose(fast(obs), student.predict(obs, deterministic=True)[0], atol=1e-5)
+        assert fast.predict(data.obs[0])[0].shape == (12,)
+    with pytest.raises(ValueError, match="observation has shape"):
+        fast(data.obs[0][:-1])
+    elu_student = PPO("MlpPolicy", gym.make(ENV_ID, **KWARGS), policy_kwargs={"activation_fn": torch.nn.ELU}, device="cpu")
+    with pytest.raises(ValueError, match="tanh/ReLU"):
+        NumpyPolicy(elu_student)
