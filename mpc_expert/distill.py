@@ -58,7 +58,7 @@ class PlanFeatures(gym.ObservationWrapper):
     roll and pitch (rad), the 8 leg angles (rad), the 4 wheel centres' x and z (m); and the
     plan's CoM forward and vertical speed (m/s), wheel speeds / 10 (rad/s) and contact flags.
     The robot's values come from the simulation (odometry and joint encoders of a real robot);
-    the lookup (20-60 us here) stays well below the network, so the student stays cheap.
+    the lookup (about 30 us here, plus a one-off re-plan at the start line) stays cheap.
     """
 
     N_FEATURES = 32
