@@ -287,11 +287,12 @@ def rollout_episodes(env_id: str, env_kwargs: dict[str, Any], seeds: list[int], 
     action_noise, noise_time_s = _check_noise(action_noise, noise_time_s)
     env = make_env(env_id, env_kwargs, wrappers, expert_kwargs)
     rho = math.exp(-env.unwrapped.dt / noise_time_s)
-    sigma = np.broadcast_to(np.asarray(action_noise, dtype=float), env.action_space.shape) if (
-        np.size(action_noise) in (1, env.action_space.shape[0])) else None
-    if sigma is None:
+    try:
+        _check_noise_size(action_noise, env.action_space.shape[0])
+    except ValueError:
         env.close()
-        raise ValueError(f"action_noise has {np.size(action_noise)} values, the action has {env.action_space.shape[0]}")
+        raise
+    sigma = np.broadcast_to(np.asarray(action_noise, dtype=float), env.action_space.shape)
     student = PPO.load(student_path, device="cpu") if student_path else None
     obs_l, act_l, start_l = [], [], []
     for seed in seeds:
@@ -322,15 +323,27 @@ def rollout_episodes(env_id: str, env_kwargs: dict[str, Any], seeds: list[int], 
                           "noise_time_s": noise_time_s, "created": time.strftime("%Y-%m-%dT%H:%M:%S")})
 
 
-def _check_noise(action_noise: Any, noise_time_s: float) -> tuple[float | list[float], float]:
-    """``action_noise``: a number >= 0, or one per action dimension (JSON-ready for the meta)."""
-    values = [action_noise] if np.isscalar(action_noise) else list(action_noise)
-    if not values or not all(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0 for v in values):
+def _check_noise(action_noise: Any, noise_time_s: Any) -> tuple[float | list[float], float]:
+    """``action_noise``: a number >= 0, or one per action dimension; returned JSON-ready (the meta)."""
+    try:
+        values = np.asarray(action_noise, dtype=float)
+    except (TypeError, ValueError):
+        values = None
+    if (values is None or values.ndim > 1 or values.size == 0 or isinstance(action_noise, (bool, str))
+            or not np.all(np.isfinite(values)) or np.any(values < 0)):
         raise ValueError(f"action_noise must be a finite number >= 0 or a list of them, got {action_noise!r}")
-    if not (isinstance(noise_time_s, (int, float)) and math.isfinite(noise_time_s) and noise_time_s > 0):
+    try:
+        tau = float(noise_time_s)
+    except (TypeError, ValueError):
+        tau = float("nan")
+    if not (math.isfinite(tau) and tau > 0) or isinstance(noise_time_s, bool):
         raise ValueError(f"noise_time_s must be a finite number > 0, got {noise_time_s!r}")
-    noise = float(values[0]) if np.isscalar(action_noise) else [float(v) for v in values]
-    return noise, float(noise_time_s)
+    return (float(values) if values.ndim == 0 else values.tolist()), tau
+
+
+def _check_noise_size(action_noise: float | list[float], n_actions: int) -> None:
+    if np.size(action_noise) not in (1, n_actions):
+        raise ValueError(f"action_noise has {np.size(action_noise)} values, the action has {n_actions}")
 
 
 def _rollout_star(args) -> ExpertDataset:
@@ -400,16 +413,20 @@ class NumpyPolicy:
     dispatch (about 10 us per operator here) or SB3's ``predict`` checks.
 
     ``NumpyPolicy(model)(obs)`` equals ``model.predict(obs, deterministic=True)[0]`` (float32
-    rounding apart); ``predict`` has SB3's signature. Raises ``ValueError`` for a policy it
-    cannot reproduce (not a flat Box observation, activations other than tanh/ReLU, a squashed
-    or non-Gaussian action distribution).
+    rounding apart) for one observation; ``predict`` has SB3's signature (one observation, not a
+    batch). The weights are copied at construction: a model trained further needs a new one.
+    Raises ``ValueError`` for a policy it cannot reproduce (not an actor-critic policy, such as
+    SAC's; activations other than tanh/ReLU; a squashed or non-Gaussian action distribution).
     """
 
     def __init__(self, model: PPO) -> None:
         from stable_baselines3.common.distributions import DiagGaussianDistribution
+        from stable_baselines3.common.policies import ActorCriticPolicy
         from stable_baselines3.common.torch_layers import FlattenExtractor
 
         policy = model.policy
+        if not isinstance(policy, ActorCriticPolicy):
+            raise ValueError(f"NumpyPolicy needs an actor-critic (PPO/A2C) policy, got {type(policy).__name__}")
         if not isinstance(policy.action_dist, DiagGaussianDistribution) or getattr(policy, "squash_output", False):
             raise ValueError(f"NumpyPolicy needs a Gaussian, unsquashed policy, got {type(policy.action_dist).__name__}")
         fe = policy.pi_features_extractor if hasattr(policy, "pi_features_extractor") else policy.features_extractor
@@ -505,6 +522,8 @@ def dagger(data: ExpertDataset, iterations: int = 3, episodes_per_iteration: int
     """DAgger from an initial dataset: BC, then ``iterations`` rounds of mixture rollouts with
     ``beta = beta0 * beta_decay**k``, expert labels on every visited state, aggregation, re-fit
     (``action_noise`` on the expert's executed steps, see :func:`rollout_episodes`)."""
+    action_noise, noise_time_s = _check_noise(action_noise, noise_time_s)
+    _check_noise_size(action_noise, data.actions.shape[1])  # before the first fit, not after it
     model = behaviour_cloning(data, model=model, epochs=bc_epochs, seed=seed, normalize=normalize,
                               net_arch=net_arch)
     next_seed = max(data.meta.get("seeds", [seed]) or [seed]) + 1

@@ -118,7 +118,7 @@ class SB3Policy:
         against ``predict`` here); NaN for a policy it cannot reproduce (SAC)."""
         try:
             fast = NumpyPolicy(self.model)
-        except ValueError:
+        except ValueError:  # e.g. SAC's policy
             return float("nan")
         want, _ = self.model.predict(obs, deterministic=True)
         if not np.allclose(fast(obs), want, atol=1e-4):
@@ -149,7 +149,8 @@ class ExpertPolicy:
 def timed_wrappers(env: gym.Env) -> list[float]:
     """Time every observation wrapper of ``env`` (e.g. ``PlanFeatures``' plan lookup): part of a
     student's compute per action that its ``predict`` does not see. Returns the list the
-    per-call seconds are appended to."""
+    per-call seconds are appended to (one entry per wrapper and call: :func:`run_episode` sums
+    a step's entries)."""
     times: list[float] = []
     layer = env
     while isinstance(layer, gym.Wrapper):
@@ -171,12 +172,15 @@ def run_episode(env: gym.Env, policy, seed: int, wrapper_times: list[float] | No
     policy.reset()
     if wrapper_times is not None:
         wrapper_times.clear()
-    compute, torque_sq, done, info = [], [], False, {}
+    compute, torque_sq, per_step, done, info = [], [], [], False, {}
     while not done:
         t0 = time.perf_counter()
         action = policy.predict(obs)
         compute.append(time.perf_counter() - t0)
+        mark = len(wrapper_times) if wrapper_times is not None else 0
         obs, _, terminated, truncated, info = env.step(np.clip(action, -1, 1))
+        if wrapper_times is not None:
+            per_step.append(sum(wrapper_times[mark:]))  # all the wrappers of this step
         torque_sq.append(info["torque_rms_Nm"] ** 2)  # RMS over the step's substeps
         done = terminated or truncated
     return {"seed": seed, "success": bool(info["success"]), "distance_m": float(info["distance_m"]),
@@ -185,8 +189,8 @@ def run_episode(env: gym.Env, policy, seed: int, wrapper_times: list[float] | No
             "steps": len(compute), "compute_ms_per_action": float(np.mean(compute) * 1e3),
             "network_ms_per_action": network, "numpy_network_ms_per_action": network_np,
             # mean: with the one-off start-line re-plan of PlanFeatures; median: the per-step lookup
-            "wrappers_ms_per_action": float(np.mean(wrapper_times) * 1e3) if wrapper_times else 0.0,
-            "wrappers_median_ms": float(np.median(wrapper_times) * 1e3) if wrapper_times else 0.0,
+            "wrappers_ms_per_action": float(np.mean(per_step) * 1e3) if per_step else 0.0,
+            "wrappers_median_ms": float(np.median(per_step) * 1e3) if per_step else 0.0,
             "rms_vx_error": float(info.get("rms_vx_error", np.nan)),
             "rms_wz_error": float(info.get("rms_wz_error", np.nan))}
 

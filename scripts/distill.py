@@ -81,6 +81,9 @@ def main() -> None:
         if wrappers and data.wrappers != wrappers:
             raise SystemExit(f"{args.init_dataset} was recorded with the observation wrappers {data.wrappers}, "
                              f"the flags ask for {wrappers}")
+        if args.dagger_iters == 0 and (args.action_noise != [0.0] or args.noise_time != 0.1):
+            raise SystemExit("--action-noise/--noise-time act on new rollouts: with --init-dataset they need "
+                             "--dagger-iters > 0")
         if args.expert_kwargs and args.expert_kwargs != data.meta.get("expert_kwargs", {}):
             raise SystemExit(f"{args.init_dataset} was recorded with expert_kwargs "
                              f"{data.meta.get('expert_kwargs', {})}, not {args.expert_kwargs}")

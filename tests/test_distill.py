@@ -217,7 +217,7 @@ def test_action_noise_perturbs_the_executed_actions_not_the_labels(data):
     executed, labels = noisy.obs[1:, la], noisy.actions[:-1]
     assert np.all(np.abs(executed) <= 1.0) and np.all(np.abs(labels) <= 1.0)
     assert 0.1 < np.std(executed - labels) < 0.4
-    for bad in (-0.1, float("nan"), [0.1, -1.0]):
+    for bad in (-0.1, float("nan"), [0.1, -1.0], True, "0.1", [[0.1]]):
         with pytest.raises(ValueError, match="action_noise"):
             collect(ENV_ID, KWARGS, [0], workers=1, action_noise=bad)
     with pytest.raises(ValueError, match="noise_time_s"):
@@ -243,11 +243,15 @@ def test_drop_last_action_removes_exactly_that_group():
 def test_action_noise_per_dimension_is_checked_against_the_action():
     legs_only = collect(ENV_ID, KWARGS, seeds=[0], workers=1, action_noise=[0.3] * 8 + [0.0] * 4)
     assert legs_only.meta["action_noise"] == [0.3] * 8 + [0.0] * 4
+    la = gym.make(ENV_ID, **KWARGS).unwrapped.obs_layout["last_action"]
+    executed, labels = legs_only.obs[1:, la], legs_only.actions[:-1]
+    np.testing.assert_allclose(executed[:, 8:], labels[:, 8:], atol=1e-6)  # the wheels: no noise
+    assert np.std(executed[:, :8] - labels[:, :8]) > 0.1
     with pytest.raises(ValueError, match="action_noise has 3 values, the action has 12"):
         collect(ENV_ID, KWARGS, [0], workers=1, action_noise=[0.1, 0.1, 0.1])
 
 
-def test_compare_times_the_observation_wrappers():
+def test_compare_times_the_observation_wrappers_per_action():
     import importlib.util
     from pathlib import Path
 
@@ -256,13 +260,32 @@ def test_compare_times_the_observation_wrappers():
     spec = importlib.util.spec_from_file_location("compare", Path(__file__).resolve().parent.parent / "scripts" / "compare.py")
     compare = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(compare)
-    env = make_env(ENV_ID, KWARGS, ["no_last_action"])
+    # two stacked observation wrappers: each step's figure is the sum of both
+    env = gym.wrappers.TransformObservation(make_env(ENV_ID, KWARGS, ["no_last_action"]), lambda o: o + 0.0,
+                                            None)
     times = compare.timed_wrappers(env)
-    obs, _ = env.reset(seed=0)
-    for _ in range(4):
-        obs, *_ = env.step(np.zeros(12, dtype=np.float32))
-    assert len(times) == 5 and all(t > 0 for t in times)  # reset + 4 steps, one wrapper
-    assert obs.shape == env.observation_space.shape  # the timed wrapper still transforms
+
+    class Zero:
+        def reset(self):
+            pass
+
+        def predict(self, obs):
+            assert obs.shape == env.observation_space.shape  # the timed wrappers still transform
+            return np.zeros(12, dtype=np.float32)
+
+    row = compare.run_episode(env, Zero(), 0, times)
+    assert row["steps"] == 30 and len(times) == 2 * 30 and all(t > 0 for t in times)
+    assert row["wrappers_ms_per_action"] == pytest.approx(sum(times) / 30 * 1e3)
+    assert row["wrappers_median_ms"] >= np.median(times) * 1e3
+
+
+def test_numpy_policy_refuses_policies_it_cannot_reproduce():
+    from stable_baselines3 import SAC
+
+    from mpc_expert.distill import NumpyPolicy
+
+    with pytest.raises(ValueError, match="actor-critic"):
+        NumpyPolicy(SAC("MlpPolicy", gym.make(ENV_ID, **KWARGS), device="cpu"))
 
 
 def test_numpy_policy_reproduces_the_students_predict(data):
