@@ -42,7 +42,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 __all__ = ["ExpertDataset", "PlanFeatures", "DropLastAction", "NumpyPolicy", "WRAPPERS", "make_env", "rollout_episodes", "collect",
-           "behaviour_cloning", "dagger", "new_student"]
+           "behaviour_cloning", "dagger", "new_student", "ensemble_students"]
 
 
 class PlanFeatures(gym.ObservationWrapper):
@@ -447,6 +447,45 @@ class NumpyPolicy:
         space = model.action_space
         self.low, self.high = np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
         self.observation_space = model.observation_space
+        self.blocks = self._split_blocks()
+
+    def _split_blocks(self) -> list[list[tuple[np.ndarray, np.ndarray, Any]]]:
+        """Independent sub-networks (hidden units connected only among themselves, as in an
+        :func:`ensemble_students` model), each run on its own: the same sums without the zero
+        blocks. One block for an ordinary dense network."""
+        hidden = [w.shape[1] for w, _, _ in self.layers[:-1]]
+        if len(hidden) < 2:
+            return [self.layers]
+        offsets = np.cumsum([0] + hidden)
+        parent = np.arange(offsets[-1])
+
+        def find(i):
+            while parent[i] != i:
+                parent[i] = parent[parent[i]]
+                i = parent[i]
+            return i
+
+        for k in range(1, len(hidden)):
+            rows, cols = np.nonzero(self.layers[k][0])
+            for r, c in zip(rows + offsets[k - 1], cols + offsets[k]):
+                a, b = find(r), find(c)
+                if a != b:
+                    parent[b] = a
+        roots = np.array([find(i) for i in range(offsets[-1])])
+        comps = list(dict.fromkeys(roots[:hidden[0]].tolist()))
+        if len(comps) < 2:
+            return [self.layers]
+        blocks = []
+        for root in comps:
+            idx = [np.nonzero(roots[offsets[k]:offsets[k + 1]] == root)[0] for k in range(len(hidden))]
+            sub = [(self.layers[0][0][:, idx[0]], self.layers[0][1][idx[0]], self.layers[0][2])]
+            for k in range(1, len(hidden)):
+                w, b, act = self.layers[k]
+                sub.append((w[np.ix_(idx[k - 1], idx[k])].copy(), b[idx[k]], act))
+            w, b, _ = self.layers[-1]
+            sub.append((w[idx[-1]].copy(), np.zeros_like(b), None))  # the output bias is added once
+            blocks.append(sub)
+        return blocks
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         x = np.asarray(obs, dtype=np.float64).reshape(-1)
@@ -454,15 +493,74 @@ class NumpyPolicy:
             raise ValueError(f"observation has shape {x.shape}, the policy expects {self.observation_space.shape}")
         if self.mean is not None:
             x = (x - self.mean) / self.std
-        for w, b, act in self.layers:
-            x = x @ w + b
-            if act is not None:
-                x = act(x)
-        return np.clip(x, self.low, self.high).astype(np.float32)
+        out = self.layers[-1][1] if len(self.blocks) > 1 else 0.0
+        for block in self.blocks:
+            h = x
+            for w, b, act in block:
+                h = h @ w + b
+                if act is not None:
+                    h = act(h)
+            out = out + h
+        return np.clip(out, self.low, self.high).astype(np.float32)
 
     def predict(self, obs: Any, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
         return self(obs), state
+
+
+def ensemble_students(models: list[PPO], env_id: str, env_kwargs: dict[str, Any],
+                      wrappers: list[str] | tuple[str, ...] = (), seed: int = 0) -> PPO:
+    """One ordinary PPO model whose deterministic action is the mean of ``models``' (before the
+    clip to the action space): their MLPs side by side in one wider network (block-diagonal
+    hidden layers, the output layer averaging), each student's observation standardisation
+    folded into its first layer. ``PPO.load`` opens the result and PPO can fine-tune it; the
+    log-std is the first model's, the value network is new (BC does not train one). The students must share depth,
+    activation and observation/action spaces; ``ValueError`` says which differs.
+    """
+    if len(models) < 2:
+        raise ValueError(f"an ensemble needs at least two students, got {len(models)}")
+    parts = []
+    for m in models:
+        fast = NumpyPolicy(m)  # checks the structure (MLP, tanh/ReLU, Gaussian)
+        if m.observation_space.shape != models[0].observation_space.shape or \
+                m.action_space.shape != models[0].action_space.shape:
+            raise ValueError("the students have different observation or action spaces")
+        parts.append((fast, type(m.policy.mlp_extractor.policy_net[1])))
+    depth = {len(f.layers) for f, _ in parts}
+    acts = {a for _, a in parts}
+    if len(depth) != 1 or len(acts) != 1:
+        raise ValueError(f"the students differ in depth {sorted(depth)} or activation {sorted(a.__name__ for a in acts)}")
+    widths = [sum(f.layers[i][0].shape[1] for f, _ in parts) for i in range(len(parts[0][0].layers) - 1)]
+    merged = new_student(env_id, env_kwargs, seed=seed, net_arch=widths, wrappers=wrappers,
+                         policy_kwargs={"activation_fn": acts.pop()})
+    if merged.observation_space.shape != models[0].observation_space.shape:
+        raise ValueError(f"the students observe {models[0].observation_space.shape}, {env_id} with wrappers "
+                         f"{list(wrappers)} gives {merged.observation_space.shape}")
+    n = len(parts)
+    lins = [l for l in merged.policy.mlp_extractor.policy_net if isinstance(l, torch.nn.Linear)] + [merged.policy.action_net]
+    weights = [np.zeros((lin.in_features, lin.out_features)) for lin in lins]
+    biases = [np.zeros(lin.out_features) for lin in lins]
+    row = [0] * len(lins)
+    col = [0] * len(lins)
+    for fast, _ in parts:
+        for i, (w, b, _) in enumerate(fast.layers):
+            if i == 0 and fast.mean is not None:  # fold (x - mean) / std into the first layer
+                w = w / fast.std[:, None]
+                b = b - fast.mean @ w
+            last = i == len(fast.layers) - 1
+            r0, c0 = (0 if i == 0 else row[i]), (0 if last else col[i])
+            weights[i][r0:r0 + w.shape[0], c0:c0 + w.shape[1]] = w / n if last else w
+            biases[i][c0:c0 + w.shape[1]] += b / n if last else b
+            if i > 0:
+                row[i] += w.shape[0]
+            if not last:
+                col[i] += w.shape[1]
+    with torch.no_grad():
+        for lin, w, b in zip(lins, weights, biases):
+            lin.weight.copy_(torch.as_tensor(w.T, dtype=lin.weight.dtype))
+            lin.bias.copy_(torch.as_tensor(b, dtype=lin.bias.dtype))
+        merged.policy.log_std.copy_(models[0].policy.log_std)
+    return merged
 
 
 def new_student(env_id: str, env_kwargs: dict[str, Any], seed: int = 0, data: "ExpertDataset | None" = None,

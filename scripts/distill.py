@@ -23,7 +23,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import torch  # noqa: E402
 
 from legowheel_gym import TASK_IDS, standard_control_freq  # noqa: E402
-from mpc_expert.distill import ExpertDataset, behaviour_cloning, collect, dagger  # noqa: E402
+from mpc_expert.distill import ExpertDataset, behaviour_cloning, collect, dagger, ensemble_students  # noqa: E402
 
 
 
@@ -58,6 +58,10 @@ def main() -> None:
     parser.add_argument("--net-arch", type=int, nargs="+", default=None, help="hidden layers, e.g. 256 256")
     parser.add_argument("--init-dataset", type=Path, default=None,
                         help="start from a saved expert dataset instead of collecting --episodes")
+    parser.add_argument("--ensemble", type=Path, nargs="+", default=None,
+                        help="no training: merge these student model.zip files into one PPO model whose action is "
+                             "their mean (mpc_expert.distill.ensemble_students); give the task, --env-kwargs and "
+                             "wrapper flags they were trained with")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
@@ -72,6 +76,17 @@ def main() -> None:
 
     wrappers = (["plan_features"] if args.plan_features else []) + (["no_last_action"] if args.no_last_action else [])
     start = time.perf_counter()
+    if args.ensemble:
+        from stable_baselines3 import PPO
+
+        try:
+            students = [PPO.load(p, device="cpu") for p in args.ensemble]
+        except Exception as err:
+            raise SystemExit(f"cannot load a student of --ensemble: {err}") from err
+        model = ensemble_students(students, TASK_IDS[args.task], env_kwargs, wrappers, seed=args.seed)
+        model.save(out / "model.zip")
+        print(f"saved {out / 'model.zip'}: the mean of {len(students)} students")
+        return
     if args.init_dataset is not None:
         data = ExpertDataset.load(args.init_dataset)
         if data.env_id != TASK_IDS[args.task]:

@@ -302,3 +302,29 @@ def test_numpy_policy_reproduces_the_students_predict(data):
     elu_student = PPO("MlpPolicy", gym.make(ENV_ID, **KWARGS), policy_kwargs={"activation_fn": torch.nn.ELU}, device="cpu")
     with pytest.raises(ValueError, match="tanh/ReLU"):
         NumpyPolicy(elu_student)
+
+
+def test_ensemble_of_students_is_one_ppo_model_averaging_them(data, tmp_path):
+    from mpc_expert.distill import NumpyPolicy, ensemble_students
+
+    a = behaviour_cloning(data, epochs=2, normalize=True, net_arch=[32, 16], seed=1)
+    b = behaviour_cloning(data, epochs=2, normalize=False, net_arch=[24, 8], seed=2)
+    merged = ensemble_students([a, b], ENV_ID, KWARGS)
+    merged.save(tmp_path / "ens.zip")
+    back = PPO.load(tmp_path / "ens.zip", device="cpu")
+    obs = torch.as_tensor(data.obs[::5])
+
+    def mean(m):
+        with torch.no_grad():
+            return m.policy.get_distribution(obs).distribution.mean.numpy()
+
+    np.testing.assert_allclose(mean(back), 0.5 * (mean(a) + mean(b)), atol=1e-5)
+    assert back.policy.mlp_extractor.policy_net[0].out_features == 32 + 24
+    fast = NumpyPolicy(back)  # runs the two students as separate blocks, with the same result
+    assert len(fast.blocks) == 2 and len(NumpyPolicy(a).blocks) == 1
+    for o in data.obs[::9]:
+        np.testing.assert_allclose(fast(o), back.predict(o, deterministic=True)[0], atol=1e-5)
+    with pytest.raises(ValueError, match="depth"):
+        ensemble_students([a, behaviour_cloning(data, epochs=1, net_arch=[16])], ENV_ID, KWARGS)
+    with pytest.raises(ValueError, match="at least two"):
+        ensemble_students([a], ENV_ID, KWARGS)
