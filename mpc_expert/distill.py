@@ -431,23 +431,38 @@ class NumpyPolicy:
             raise ValueError(f"NumpyPolicy needs a Gaussian, unsquashed policy, got {type(policy.action_dist).__name__}")
         fe = policy.pi_features_extractor if hasattr(policy, "pi_features_extractor") else policy.features_extractor
         if isinstance(fe, NormalizedObservations):
-            self.mean, self.std = fe.mean.numpy().astype(np.float64), fe.std.numpy().astype(np.float64)
+            self.mean, self.std = fe.mean.numpy().astype(np.float32), fe.std.numpy().astype(np.float32)
         elif isinstance(fe, FlattenExtractor):
             self.mean = self.std = None
         else:
             raise ValueError(f"NumpyPolicy cannot reproduce the features extractor {type(fe).__name__}")
         self.layers: list[tuple[np.ndarray, np.ndarray, Any]] = []
-        acts = {torch.nn.Tanh: np.tanh, torch.nn.ReLU: lambda x: np.maximum(x, 0.0)}
+        acts = {torch.nn.Tanh: np.tanh, torch.nn.ReLU: lambda x: np.maximum(x, np.float32(0.0))}
         modules = list(policy.mlp_extractor.policy_net) + [policy.action_net, None]
         for lin, act in zip(modules[0::2], modules[1::2]):
             if not isinstance(lin, torch.nn.Linear) or not (act is None or type(act) in acts):
                 raise ValueError(f"NumpyPolicy needs Linear layers with tanh/ReLU, got {lin} / {act}")
-            self.layers.append((lin.weight.detach().numpy().T.astype(np.float64).copy(),
-                                lin.bias.detach().numpy().astype(np.float64).copy(), acts[type(act)] if act else None))
+            # float32 like torch: half the memory traffic of float64 (a 256 x 256 product: 6 vs 12 us)
+            self.layers.append((lin.weight.detach().numpy().T.astype(np.float32).copy(),
+                                lin.bias.detach().numpy().astype(np.float32).copy(), acts[type(act)] if act else None))
         space = model.action_space
-        self.low, self.high = np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
+        self.low, self.high = np.asarray(space.low, dtype=np.float32), np.asarray(space.high, dtype=np.float32)
         self.observation_space = model.observation_space
         self.blocks = self._split_blocks()
+        self._stacked = self._stack_blocks()
+
+    def _stack_blocks(self):
+        """Blocks of equal shape, stacked: the first and last layers dense over all of them (they
+        are: every block reads the whole input and writes the whole output), the hidden-to-hidden
+        products as one batched ``matmul``. None for a single block or unequal ones."""
+        if len(self.blocks) < 2 or len({tuple(w.shape for w, _, _ in blk) for blk in self.blocks}) != 1:
+            return None
+        first = (np.hstack([blk[0][0] for blk in self.blocks]), np.concatenate([blk[0][1] for blk in self.blocks]),
+                 self.blocks[0][0][2])
+        middle = [(np.stack([blk[k][0] for blk in self.blocks]), np.stack([blk[k][1] for blk in self.blocks])[:, None, :],
+                   self.blocks[0][k][2]) for k in range(1, len(self.blocks[0]) - 1)]
+        last = (np.vstack([blk[-1][0] for blk in self.blocks]), self.layers[-1][1])
+        return first, middle, last
 
     def _split_blocks(self) -> list[list[tuple[np.ndarray, np.ndarray, Any]]]:
         """Independent sub-networks (hidden units connected only among themselves, as in an
@@ -488,11 +503,17 @@ class NumpyPolicy:
         return blocks
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        x = np.asarray(obs, dtype=np.float64).reshape(-1)
+        x = np.asarray(obs, dtype=np.float32).reshape(-1)
         if x.shape != self.observation_space.shape:
             raise ValueError(f"observation has shape {x.shape}, the policy expects {self.observation_space.shape}")
         if self.mean is not None:
             x = (x - self.mean) / self.std
+        if self._stacked is not None:  # equal blocks: one batched product per hidden layer
+            (w0, b0, act0), middle, (wl, bl) = self._stacked
+            h = act0(x @ w0 + b0).reshape(len(self.blocks), 1, -1)
+            for w, b, act in middle:
+                h = act(np.matmul(h, w) + b)
+            return np.clip(h.reshape(-1) @ wl + bl, self.low, self.high).astype(np.float32)
         out = self.layers[-1][1] if len(self.blocks) > 1 else 0.0
         for block in self.blocks:
             h = x

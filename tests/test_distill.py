@@ -324,6 +324,12 @@ def test_ensemble_of_students_is_one_ppo_model_averaging_them(data, tmp_path):
     assert len(fast.blocks) == 2 and len(NumpyPolicy(a).blocks) == 1
     for o in data.obs[::9]:
         np.testing.assert_allclose(fast(o), back.predict(o, deterministic=True)[0], atol=1e-5)
+    # equal students: the stacked (batched) path, same result
+    twins = ensemble_students([a, behaviour_cloning(data, epochs=2, net_arch=[32, 16], seed=3)], ENV_ID, KWARGS)
+    fast = NumpyPolicy(twins)
+    assert fast._stacked is not None
+    for o in data.obs[::9]:
+        np.testing.assert_allclose(fast(o), twins.predict(o, deterministic=True)[0], atol=1e-5)
     with pytest.raises(ValueError, match="depth"):
         ensemble_students([a, behaviour_cloning(data, epochs=1, net_arch=[16])], ENV_ID, KWARGS)
     with pytest.raises(ValueError, match="at least two"):
