@@ -75,6 +75,8 @@ def main() -> None:
     env_kwargs.update(args.env_kwargs)
 
     wrappers = (["plan_features"] if args.plan_features else []) + (["no_last_action"] if args.no_last_action else [])
+    noise = dict(action_noise=args.action_noise[0] if len(args.action_noise) == 1 else args.action_noise,
+                 noise_time_s=args.noise_time)
     start = time.perf_counter()
     if args.ensemble:
         from stable_baselines3 import PPO
@@ -105,15 +107,13 @@ def main() -> None:
     else:
         seeds = list(range(args.seed, args.seed + args.episodes))
         data = collect(TASK_IDS[args.task], env_kwargs, seeds, workers=args.workers, backend=args.backend,
-                       expert_kwargs=args.expert_kwargs, wrappers=wrappers,
-                       action_noise=args.action_noise[0] if len(args.action_noise) == 1 else args.action_noise, noise_time_s=args.noise_time)
+                       expert_kwargs=args.expert_kwargs, wrappers=wrappers, **noise)
         data.save(out / "dataset_expert.npz")
         print(f"expert: {data.num_episodes} episodes, {len(data)} transitions in {time.perf_counter() - start:.0f} s")
     if args.dagger_iters > 0:
         model, data = dagger(data, iterations=args.dagger_iters, episodes_per_iteration=args.dagger_episodes,
                              beta0=args.beta0, workers=args.workers, seed=args.seed, bc_epochs=args.bc_epochs,
-                             backend=args.backend, normalize=args.normalize, net_arch=args.net_arch,
-                             action_noise=args.action_noise[0] if len(args.action_noise) == 1 else args.action_noise, noise_time_s=args.noise_time)
+                             backend=args.backend, normalize=args.normalize, net_arch=args.net_arch, **noise)
         data.save(out / "dataset_dagger.npz")
     else:
         model = behaviour_cloning(data, epochs=args.bc_epochs, seed=args.seed, normalize=args.normalize,
