@@ -41,7 +41,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-__all__ = ["ExpertDataset", "PlanFeatures", "DropLastAction", "NumpyPolicy", "WRAPPERS", "make_env", "rollout_episodes", "collect",
+__all__ = ["ExpertDataset", "PlanFeatures", "DropLastAction", "NumpyPolicy", "WRAPPERS", "make_env", "wrapper_names", "rollout_episodes", "collect",
            "behaviour_cloning", "dagger", "new_student", "ensemble_students"]
 
 
@@ -151,6 +151,11 @@ class DropLastAction(gym.ObservationWrapper):
 
 WRAPPERS = {"plan_features": PlanFeatures, "no_last_action": DropLastAction}
 """Observation wrappers a dataset (``meta["wrappers"]``) and its student can be made with."""
+
+
+def wrapper_names(plan_features: bool = False, no_last_action: bool = False) -> list[str]:
+    """The :data:`WRAPPERS` names for the scripts' ``--plan-features`` / ``--no-last-action`` flags, in order."""
+    return (["plan_features"] if plan_features else []) + (["no_last_action"] if no_last_action else [])
 
 
 def make_env(env_id: str, env_kwargs: dict[str, Any], wrappers: list[str] | tuple[str, ...] = (),

@@ -34,7 +34,7 @@ from stable_baselines3 import PPO, SAC  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize  # noqa: E402
 
 from legowheel_gym import TASK_IDS, standard_control_freq  # noqa: E402
-from mpc_expert.distill import NumpyPolicy, make_env  # noqa: E402
+from mpc_expert.distill import NumpyPolicy, make_env, wrapper_names  # noqa: E402
 from mpc_expert.expert import MPCExpert  # noqa: E402
 
 
@@ -116,9 +116,13 @@ class SB3Policy:
     def numpy_ms(self, obs: np.ndarray, repeats: int = 500) -> float:
         """Time (ms) of the same network as NumPy matrix products (:class:`NumpyPolicy`, checked
         against ``predict`` here); NaN for a policy it cannot reproduce (SAC)."""
-        try:
-            fast = NumpyPolicy(self.model)
-        except ValueError:  # e.g. SAC's policy
+        if not hasattr(self, "_fast"):  # built once (it splits the network into blocks), not per episode
+            try:
+                self._fast = NumpyPolicy(self.model)
+            except ValueError:  # e.g. SAC's policy
+                self._fast = None
+        fast = self._fast
+        if fast is None:
             return float("nan")
         want, _ = self.model.predict(obs, deterministic=True)
         if not np.allclose(fast(obs), want, atol=1e-4):
@@ -232,8 +236,8 @@ def main() -> None:
         kwargs["episode_duration_s"] = args.episode_seconds
     kwargs.update(args.env_kwargs)
     results: dict[str, dict[str, list]] = {}
+    wrappers = wrapper_names(args.plan_features, args.no_last_action)
     for task in args.tasks:
-        wrappers = (["plan_features"] if args.plan_features else []) + (["no_last_action"] if args.no_last_action else [])
         env = make_env(TASK_IDS[task], kwargs, wrappers, args.expert_kwargs)
         wrapper_times = timed_wrappers(env)
         results[task] = {}

@@ -23,7 +23,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import torch  # noqa: E402
 
 from legowheel_gym import TASK_IDS, standard_control_freq  # noqa: E402
-from mpc_expert.distill import ExpertDataset, behaviour_cloning, collect, dagger, ensemble_students  # noqa: E402
+from mpc_expert.distill import ExpertDataset, behaviour_cloning, collect, dagger, ensemble_students, wrapper_names  # noqa: E402
 
 
 
@@ -74,7 +74,7 @@ def main() -> None:
         env_kwargs["episode_duration_s"] = args.episode_seconds
     env_kwargs.update(args.env_kwargs)
 
-    wrappers = (["plan_features"] if args.plan_features else []) + (["no_last_action"] if args.no_last_action else [])
+    wrappers = wrapper_names(args.plan_features, args.no_last_action)
     noise = dict(action_noise=args.action_noise[0] if len(args.action_noise) == 1 else args.action_noise,
                  noise_time_s=args.noise_time)
     start = time.perf_counter()
