@@ -63,11 +63,12 @@ from typing import Any
 import numpy as np
 
 from legowheel_gym.base import LegoWheelEnv
-from mpc_expert.modes import ModeSchedule
+from mpc_expert.balance import BalanceGains, SupportLineBalance
+from mpc_expert.modes import LF_RH, RF_LH, STANCE, ModeSchedule
 from mpc_expert.mpc import LegoWheelMPC, state_from_mujoco
 from mpc_expert.planner import (PlanInfeasible, PlanOptions, PlanReference, plan_at_start_line, plan_for_terrain,
                                 resolve_plan_options)
-from mpc_expert.problem import LegoWheelOCP
+from mpc_expert.problem import LegoWheelOCP, default_R
 from mpc_expert.reference import VelocityReference
 from mpc_expert.wbc import WbcTarget, WbcWeights, WholeBodyController
 
@@ -87,14 +88,23 @@ class MPCExpert:
             overrides of the terrain's defaults (JSON-friendly, e.g. from a script's command line;
             lists become tuples); default: the terrain's defaults at the task's target speed.
         wheel_contact: ``"auto"``, ``"rolling"`` or ``"slip"`` (see the module docstring);
-            ``"auto"`` is ``"rolling"`` on the trench and stairs (trajectory mode), ``"slip"`` on
-            flat ground and the slope (velocity mode).
+            ``"auto"`` is ``"rolling"`` on the trench and stairs (trajectory mode) and with a
+            ``schedule`` that lifts wheels (trot), ``"slip"`` otherwise (flat ground and slope).
+        balance: balance on diagonal wheel pairs (:mod:`mpc_expert.balance`); ``None`` (auto):
+            on ``LegoWheel-Flat-v0`` when the ``schedule`` has diagonal phases. It needs rolling
+            wheels and velocity mode on flat ground.
+        balance_gains: :class:`~mpc_expert.balance.BalanceGains`.
+
+    With a ``schedule`` that lifts wheels and no ``ocp``, the OCP's R on joint velocities is
+    1000 instead of the paper's 80 000: the swing legs must move fast (trot seeds 1 and 8 fell
+    within 7 s with 80 000, 10/10 trotted 10 s with 1000).
     """
 
     def __init__(self, env: Any, mpc_rate: float = 100.0, schedule: ModeSchedule | None = None,
                  heading_gain: float = 1.0, ocp: LegoWheelOCP | None = None,
                  mode: str = "auto", plan_options: PlanOptions | None = None,
-                 wheel_contact: str = "auto") -> None:
+                 wheel_contact: str = "auto", balance: bool | None = None,
+                 balance_gains: BalanceGains | None = None) -> None:
         u: LegoWheelEnv = env.unwrapped
         if not isinstance(u, LegoWheelEnv):
             raise TypeError(f"MPCExpert needs a LegoWheel environment, got {type(u).__name__}")
@@ -102,13 +112,19 @@ class MPCExpert:
             raise ValueError(f"MPCExpert models the LegoWheel (no HAA joints); vehicle={u.vehicle!r} needs "
                              "the conventional controller, mpc_expert.contact_point.ContactPointController")
         self.env = u
-        if wheel_contact == "auto":  # rolling where a terrain plan is tracked, slip elsewhere
-            wheel_contact = "rolling" if u.terrain.name in ("trench", "stairs") else "slip"
+        modes = [] if schedule is None else list(schedule.modes)
+        lifts = any(m != STANCE for m in modes)
+        if wheel_contact == "auto":  # rolling where a terrain plan is tracked or wheels lift, slip elsewhere
+            wheel_contact = "rolling" if u.terrain.name in ("trench", "stairs") or lifts else "slip"
         if wheel_contact not in ("rolling", "slip"):
             raise ValueError(f"wheel_contact must be 'auto', 'rolling' or 'slip', got {wheel_contact!r}")
         self.wheel_contact = wheel_contact
         slip = wheel_contact == "slip"
         # on the obstacle tasks the ground is estimated as a plane through the wheels (the slope)
+        if ocp is None and lifts:
+            R = default_R()
+            R[12:20] = 1000.0
+            ocp = LegoWheelOCP(R=R)
         self.mpc = LegoWheelMPC(ocp, schedule=schedule, ground="flat" if u.command_size == 2 else "plane")
         # with sliding wheels nothing but the joint task holds the legs' posture (weight 0.1: the
         # trunk rolled 0.025 rad in a spot turn; 0.01: the legs splayed and it sank 8 cm)
@@ -151,6 +167,13 @@ class MPCExpert:
                 warnings.warn(f"MPCExpert: no feasible plan for {u.terrain!r}: {err}; using velocity mode",
                               stacklevel=2)
                 self.mode = "velocity"
+        diagonal = any(m in (LF_RH, RF_LH) for m in modes)
+        if balance is None:
+            balance = diagonal and self.mode == "velocity" and u.command_size == 2 and not slip
+        elif balance and (self.mode != "velocity" or u.command_size != 2 or slip):
+            raise ValueError("balance=True needs velocity mode on LegoWheel-Flat-v0 with rolling wheels "
+                             f"(mode={self.mode!r}, terrain={u.terrain.name!r}, wheel_contact={self.wheel_contact!r})")
+        self.balance = SupportLineBalance(u.model, u.data, self.mpc.ocp.params, balance_gains) if balance else None
         self._base_plan = self.plan
         self._user_schedule = self.mpc.schedule
         self._velocity_reference = self.mpc.reference
@@ -169,6 +192,8 @@ class MPCExpert:
         self._velocity_ref_state = None  # (time, reference state) of the last MPC call
         self.plan = self._base_plan
         self.phase = "approach" if self.mode == "trajectory" else "velocity"
+        if self.balance is not None:
+            self.balance.reset()
 
     def _update_phase(self, t: float) -> None:
         """Trajectory mode: hand over to the plan at its start point, back to velocity mode after."""
@@ -266,7 +291,15 @@ class MPCExpert:
             # a 1.5 Hz surge of +-0.1 m/s at 0.5 m/s (the plan's tire cannot slide)
             us = us.copy()
             us[12:24] = 0.0
+        if self.balance is not None:
+            # the reference height and a level trunk (the plan's first node is the measured pose)
+            xs = xs.copy()
+            xs[8] = self._velocity_reference.com_height
+            xs[9:11] = 0.0
+            xs[3:5] = 0.0
         target = self._wbc_target(xs, us, tp, wheels)
+        if self.balance is not None:
+            target = self.balance.apply(target, state_from_mujoco(m, d), u.wheel_positions(), self._command()[0], u.dt)
         q, v = self.wbc.robot.from_mujoco(m, d)
         tau = self.wbc.compute(q, v, target, u.tire_params.mu)
         self.timing["wbc_s"].append(time.perf_counter() - start)
@@ -356,4 +389,5 @@ class MPCExpert:
                 "mpc_calls": len(self.timing["mpc_s"]), "wbc_calls": len(self.timing["wbc_s"]),
                 "mpc_status": dict(self.mpc.status_counts), "wbc_failures": self.wbc.failures,
                 "replan_failures": self.replan_failures,
+                "balance_ticks": 0 if self.balance is None else self.balance.active_ticks,
                 "pd_clipped_fraction": self.pd_clipped / self.pd_targets if self.pd_targets else 0.0}

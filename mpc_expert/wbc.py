@@ -20,7 +20,9 @@ acceleration from the MPC plan with PD feedback (1), swing-wheel vertical (and i
 the planned x of the rolling wheels (10),
 leg joint tracking (0.01: a regulariser; with weight 1 it overrode the base task and the trunk
 sank 10 cm while accelerating to 1 m/s; a swinging leg's joints at most 0.01 whatever the weight), wheel speed tracking (1), contact forces towards the
-MPC's (0.01), torque regularisation (1e-4). Weighted rather than hierarchical: one QP per tick, as in
+MPC's (0.01), torque regularisation (1e-4); on a diagonal wheel pair (the trot,
+:mod:`mpc_expert.balance`) the CoM's acceleration relative to the support line along its
+normal (1000). Weighted rather than hierarchical: one QP per tick, as in
 legged_control. One QP object per number of equality rows (it depends on the contact mode),
 each built once and warm-started; a failed solve returns the previous torques (or zero) and is
 counted in ``failures``.
@@ -61,6 +63,7 @@ class WbcWeights:
     stance_x: float = 1.0
     kp_stance_x: float = 100.0
     kd_stance_x: float = 20.0
+    balance: float = 1000.0
 
 
 @dataclass
@@ -94,7 +97,17 @@ class WbcTarget:
             row): the contact-point model of the conventional HAA robot, whose 12 x 22 stance
             Jacobian has full rank. Without HAA the 12 x 18 one has rank 11: standing still the
             rows stay consistent, but in motion they over-constrain the trunk (and skid
-            steering needs the slide), so the LegoWheel expert leaves the row free.
+            steering needs the slide), so the LegoWheel expert leaves the row free, except on
+            one diagonal pair (trot), where the 6 x 18 Jacobian has full rank and the tire's
+            lateral stiffness holds the wheels sideways.
+        balance: ``(n, acc)``: a task (weight ``WbcWeights.balance``) on the horizontal
+            acceleration of the CoM relative to the mean of the stance wheel centres, along the
+            unit vector ``n`` (2, world x-y), towards ``acc`` (m/s^2); ``last_balance`` keeps the
+            planned and requested values. See :mod:`mpc_expert.balance`.
+        base_horizontal: track the base's horizontal position, velocity and acceleration
+            (False: only its height; the attitude task is unaffected).
+        wheel_weights: (4,) factors on the wheel-speed task's weight per wheel, or None (all 1).
+        A NaN in ``swing_x`` means no x task for that wheel.
     """
 
     base_pos: np.ndarray
@@ -117,6 +130,9 @@ class WbcTarget:
     swing_vx: np.ndarray | None = None
     tire_forces: np.ndarray | None = None
     lateral_no_slip: bool = False
+    balance: tuple[np.ndarray, float] | None = None
+    base_horizontal: bool = True
+    wheel_weights: np.ndarray | None = None
 
 
 _SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
@@ -197,6 +213,7 @@ class WholeBodyController:
         self.solves = 0
         self.last_tau = np.zeros(self.na)
         self.last_forces = np.zeros((3, 4))
+        self.last_balance = (float("nan"), float("nan"))  # (planned, requested) balance acceleration
         self._trunk_frame = self.robot.model.getFrameId("trunk")
         S = np.zeros((self.na, self.nv))
         for i, dof in enumerate(self.robot.act_v):
@@ -343,7 +360,8 @@ class WholeBodyController:
         a_des = t.base_acc + w.kp_base * (t.base_pos - p) + w.kd_base * (t.base_vel - vb_world)
         Jb = np.zeros((3, n))
         Jb[:, 0:3] = R
-        task(Jb, a_des - R @ _cross(v[3:6], v[0:3]), w.base)
+        rows = slice(0, 3) if t.base_horizontal else slice(2, 3)
+        task(Jb[rows], (a_des - R @ _cross(v[3:6], v[0:3]))[rows], w.base)
         # base angular
         R_des = _rpy_matrix(t.base_rpy)
         E = R_des @ R.T
@@ -366,7 +384,26 @@ class WholeBodyController:
         Jw = np.zeros((4, n))
         for k, dof in enumerate(self.robot.wheel_v):
             Jw[k, dof] = 1.0
-        task(Jw, t.wheel_acc + w.kd_wheel * (t.wheel_speed - v[self.robot.wheel_v]), w.wheels)
+        ww = np.sqrt(np.ones(4) if t.wheel_weights is None else np.asarray(t.wheel_weights, dtype=float))
+        task(ww[:, None] * Jw, ww * (t.wheel_acc + w.kd_wheel * (t.wheel_speed - v[self.robot.wheel_v])), w.wheels)
+        if t.balance is not None:
+            # balance about a support line: the CoM's horizontal acceleration relative to the
+            # stance wheel centres, along the line's normal
+            nb = np.zeros(3)
+            nb[:2] = t.balance[0]
+            pin.centerOfMass(rm, rd, q, v, np.zeros(nv))
+            row = np.zeros((1, n))
+            row[0, iq] = nb @ rd.Jcom
+            drift = float(nb @ rd.acom[0])
+            st = np.flatnonzero(np.asarray(t.stance, dtype=bool))
+            for i in st:
+                fid = self.robot.wheel_frames[i]
+                J = pin.getFrameJacobian(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
+                dJ = pin.getFrameJacobianTimeVariation(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
+                row[0, iq] -= nb @ J / len(st)
+                drift -= float(nb @ dJ @ v) / len(st)
+            task(row, np.array([float(t.balance[1]) - drift]), w.balance)
+            balance_row = (row, drift)
         def wheel_axis_task(i, axis, pos, vel, kp, kd, weight):
             """Wheel centre ``i`` along world ``axis`` towards ``pos`` / ``vel`` (PD on accelerations)."""
             fid = self.robot.wheel_frames[i]
@@ -378,15 +415,16 @@ class WholeBodyController:
             task(row, np.array([acc - dJ @ v]), weight)
 
         for i in range(4):
+            has_x = t.swing_x is not None and math.isfinite(float(t.swing_x[i]))  # NaN: no x task
             if t.stance[i]:
                 # trajectory mode: a wheel in contact rolls to its planned x (the plan's stops and
                 # wheelbase changes; nothing else holds a rolling wheel to a place)
-                if t.swing_x is not None:
+                if has_x:
                     wheel_axis_task(i, 0, t.swing_x[i], t.swing_vx[i], w.kp_stance_x, w.kd_stance_x, w.stance_x)
                 continue
-            # swing wheels: the centre's height (and in trajectory mode its x) on the swing path
+            # swing wheels: the centre's height (and in trajectory mode or trotting its x) on the swing path
             wheel_axis_task(i, 2, t.swing_z[i], t.swing_vz[i], w.kp_swing, w.kd_swing, w.swing)
-            if t.swing_x is not None:
+            if has_x:
                 wheel_axis_task(i, 0, t.swing_x[i], t.swing_vx[i], w.kp_swing, w.kd_swing, w.swing)
         # contact forces and torques
         Jf = np.zeros((12, n))
@@ -418,5 +456,7 @@ class WholeBodyController:
         if qp.results.info.status != _SOLVED:
             return None
         z = qp.results.x
+        if t.balance is not None:  # (planned, requested) acceleration of the balance task
+            self.last_balance = (float((balance_row[0] @ z)[0] + balance_row[1]), float(t.balance[1]))
         self.last_forces = z[if_].reshape(4, 3).T.copy()
         return np.clip(z[it], -self.torque_limit, self.torque_limit)

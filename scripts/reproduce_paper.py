@@ -8,9 +8,9 @@
   proxy: its percentages are the sums of the RMS torques, see ``haa``) and ∫Σ|τ·ω| dt.
 * ``table3``: spot turn at 2.5 rad/s on μ = 0.6, 4 s window from 3 s after the command: the
   same torque figures (the LegoWheel column of Table 3).
-* ``table1``: all legs in contact ("leg standing") at 0.3 m/s on μ = 0.5: roll and pitch
-  variation (max − min over the window) and RMS HFE/KFE torque (the standing column of Table 1;
-  the trot column needs the trot gait in closed loop, not yet working).
+* ``table1``: the trot (swing 0.5 s, 0.1 m high) against all legs in contact, both at 0.3 m/s
+  on μ = 0.5, seeds 0-4: roll and pitch variation (max − min over the window) and RMS HFE/KFE
+  torque (both columns of Table 1).
 
 * ``fig8``: the 25° slope in perception-free velocity mode at μ = 0.5 and 0.6, seeds 0-9:
   reached the top, crossed, roll extremes (paper: within ±0.0533 rad).
@@ -44,6 +44,7 @@ import legowheel_gym  # noqa: E402,F401
 from legowheel_gym import robot  # noqa: E402
 from mpc_expert.contact_point import ContactPointController, ImpedanceGains  # noqa: E402
 from mpc_expert.expert import MPCExpert  # noqa: E402
+from mpc_expert.modes import ModeSchedule  # noqa: E402
 
 PAPER_TABLE2 = {"RMS HFE torque (N·m)": 0.831, "max HFE torque (N·m)": 2.938, "RMS KFE torque (N·m)": 3.176,
                 "max KFE torque (N·m)": 8.027, "RMS wheel torque (N·m)": 3.088, "max wheel torque (N·m)": 8.533}
@@ -55,7 +56,7 @@ PAPER_TABLE1 = {"roll variation (rad)": 0.0136, "pitch variation (rad)": 0.0132,
 
 def drive(speed: float, friction: float, settle_s: float, window_s: float, seed: int = 0,
           yaw_rate: float = 0.0, vehicle: str = "legowheel", kd_wheel: float = 1.0, start_s: float = 0.0,
-          wheel_speed: str = "reference") -> dict[str, np.ndarray]:
+          wheel_speed: str = "reference", schedule: ModeSchedule | None = None) -> dict[str, np.ndarray]:
     """Drive at ``speed`` (and ``yaw_rate``) from ``start_s`` (standing still before); log from
     ``settle_s``. ``vehicle="legowheel"``: the MPC expert; ``"haa"``: the conventional
     contact-point controller with the paper's impedance gains and wheel ``kd_wheel``."""
@@ -67,7 +68,7 @@ def drive(speed: float, friction: float, settle_s: float, window_s: float, seed:
     if vehicle == "haa":
         controller = ContactPointController(env, gains=ImpedanceGains(kd_wheel=kd_wheel), wheel_speed=wheel_speed)
     else:
-        controller = MPCExpert(env)
+        controller = MPCExpert(env, schedule=schedule)
     log = {k: [] for k in ("t", "vx", "wz", "z", "roll", "pitch", "tau", "omega")}
     for k in range(int((settle_s + window_s) * 500)):
         if start_s > 0 and k == int(start_s * 500):
@@ -196,34 +197,71 @@ def table3(out: Path) -> None:
                   "Spot turn 2.5 rad/s, μ = 0.6 (paper Fig. 11 / Table 3, LegoWheel)", yaw_rate=True)
 
 
-def table1(out: Path) -> None:
-    log = drive(0.3, 0.5, settle_s=2.0, window_s=4.0)
+PAPER_TABLE1_SWING = {"roll variation (rad)": 0.0373, "pitch variation (rad)": 0.0405,
+                      "RMS HFE torque (N·m)": 1.1432, "RMS KFE torque (N·m)": 6.5284}
+TROT_START_S = 1.0  # scripts/run_expert.py's trot: 0.3 m/s from 0.5 s, trotting from 1 s
+
+
+def _table1_job(job: tuple[str, int]) -> dict[str, np.ndarray]:
+    gait, seed = job
+    schedule = ModeSchedule.trot(period=1.0, t0=TROT_START_S, swing_height=0.1) if gait == "trot" else None
+    return drive(0.3, 0.5, settle_s=3.0, window_s=8.0, seed=seed, start_s=0.5, schedule=schedule)
+
+
+def table1_figures(log: dict[str, np.ndarray]) -> dict[str, float]:
     tau = log["tau"]
-    ours = {"roll variation (rad)": float(np.ptp(log["roll"])), "pitch variation (rad)": float(np.ptp(log["pitch"])),
-            "RMS HFE torque (N·m)": rms(tau[:, 0:8:2]), "RMS KFE torque (N·m)": rms(tau[:, 1:8:2])}
-    rows = [(k, v, PAPER_TABLE1[k]) for k, v in ours.items()]
-    rows.append(("mean speed in the window (m/s)", float(log["vx"].mean()), None))
-    write(out, "table1_leg_standing", "Table 1 (leg standing column): all-stance driving at 0.3 m/s, μ = 0.5",
-          "python scripts/reproduce_paper.py --only table1", rows,
-          "Roll and pitch barely move in simulation (flat rigid floor, no sensor noise, exact "
-          "state); the paper's hardware variation includes estimation noise and floor "
-          "irregularities. The HFE torque is close to the paper's; the KFE torque is 40 % lower, "
-          "plausibly because our 15.2 kg vehicle and its knee lever are guesses (the paper gives "
-          "neither mass nor geometry beyond leg length and wheel size). The leg-swing column needs "
-          "the trot gait in closed loop (not yet working).")
-    fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
-    ax[0].plot(log["t"], log["roll"], label="roll")
-    ax[0].plot(log["t"], log["pitch"], label="pitch")
-    ax[0].legend()
+    return {"roll variation (rad)": float(np.ptp(log["roll"])), "pitch variation (rad)": float(np.ptp(log["pitch"])),
+            "RMS HFE torque (N·m)": rms(tau[:, 0:8:2]), "RMS KFE torque (N·m)": rms(tau[:, 1:8:2]),
+            "mean speed in the window (m/s)": float(log["vx"].mean())}
+
+
+def table1(out: Path, seeds: int = 5) -> None:
+    from concurrent.futures import ProcessPoolExecutor
+
+    jobs = [(gait, s) for gait in ("trot", "stance") for s in range(seeds)]
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        logs = dict(zip(jobs, pool.map(_table1_job, jobs)))
+    figures = {job: table1_figures(log) for job, log in logs.items()}
+    lines = ["# Table 1: trot (leg swing) against all-stance driving (leg standing) at 0.3 m/s, μ = 0.5", "",
+             "Command: `python scripts/reproduce_paper.py --only table1`", "",
+             f"Seeds 0-{seeds - 1}, mean (min-max). Both start standing, get 0.3 m/s at 0.5 s; the trot "
+             f"(`ModeSchedule.trot(period=1.0, t0={TROT_START_S:g})`: each diagonal pair swings 0.5 s, 0.1 m high) "
+             "starts at 1 s; the window is 3-11 s (eight trot cycles). Variation: max - min over the "
+             "window. HFE / KFE: all four legs.", "",
+             "| metric | ours, leg swing (trot) | paper, leg swing | ours, leg standing | paper, leg standing |",
+             "|---|---|---|---|---|"]
+    for metric in figures[jobs[0]]:
+        trot = [figures[("trot", s)][metric] for s in range(seeds)]
+        stance = [figures[("stance", s)][metric] for s in range(seeds)]
+        lines.append(f"| {metric} | {mean_range(trot)} | {PAPER_TABLE1_SWING.get(metric, '')} | "
+                     f"{mean_range(stance)} | {PAPER_TABLE1.get(metric, '')} |")
+    lines += ["", TABLE1_NOTE, ""]
+    (out / "table1_trot.md").write_text("\n".join(lines))
+    print("\n".join(lines))
+    fig, ax = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    for gait, style in (("trot", "-"), ("stance", ":")):
+        log = logs[(gait, 0)]
+        ax[0].plot(log["t"], log["roll"], "C0" + style, label=f"roll, {gait}")
+        ax[0].plot(log["t"], log["pitch"], "C1" + style, label=f"pitch, {gait}")
+        ax[1 if gait == "trot" else 2].plot(log["t"], log["tau"][:, 0], label="LF HFE")
+        ax[1 if gait == "trot" else 2].plot(log["t"], log["tau"][:, 1], label="LF KFE")
+    ax[0].legend(ncol=2, fontsize=8)
     ax[0].set_ylabel("rad")
-    ax[1].plot(log["t"], tau[:, 0], label="LF HFE")
-    ax[1].plot(log["t"], tau[:, 1], label="LF KFE")
-    ax[1].legend()
-    ax[1].set_ylabel("torque (N·m)")
-    ax[1].set_xlabel("time (s)")
-    fig.suptitle("All-stance driving at 0.3 m/s (paper Fig. 6 / Table 1, leg standing)")
+    ax[1].set_ylabel("trot: torque (N·m)")
+    ax[2].set_ylabel("stance: torque (N·m)")
+    ax[1].legend(fontsize=8)
+    ax[2].set_xlabel("time (s)")
+    fig.suptitle("Trot against all-stance driving at 0.3 m/s, seed 0 (paper Fig. 6 / Table 1)")
     fig.tight_layout()
-    fig.savefig(out / "table1_leg_standing.png", dpi=100)
+    fig.savefig(out / "table1_trot.png", dpi=100)
+
+
+TABLE1_NOTE = ("The paper's ordering holds: the trot moves roll and pitch and the hip and knee torques "
+               "more than all-stance driving does. All-stance roll and pitch barely move in simulation "
+               "(flat rigid floor, no sensor noise, exact state); the paper's hardware variation includes "
+               "estimation noise and floor irregularities. Our 15.2 kg vehicle's masses and knee lever are "
+               "guesses (the paper gives neither mass nor geometry beyond leg length and wheel size). The "
+               "trot balances on each diagonal pair with `mpc_expert.balance` (README \"Trot\").")
 
 
 def slope_run(friction: float, seed: int) -> dict:

@@ -3,13 +3,15 @@
 Writes under ``--out``: ``metrics.json`` (tracking errors, settling, energy, timing, solver
 statuses), ``tracking.png`` and, with ``--video``, ``rollout.mp4``.
 
-    python scripts/run_expert.py --task flat [--schedule steps|fig4] [--seconds 12] [--seed 0] [--video]
+    python scripts/run_expert.py --task flat [--schedule steps|spot|fig4|trot] [--seconds 12] [--seed 0] [--video]
     python scripts/run_expert.py --seeds 10 --out docs/expert_flat_steps   # seeds 0..9, summary.md
     python scripts/run_expert.py --task trench --seeds 20 --workers 2 --out docs/expert_trench
 
 ``flat``: the schedules ``steps`` (0 -> 1 -> 0.5 -> 0 m/s, straight), ``spot`` (spot turn at
-2.5 rad/s from t = 1 s) and ``fig4`` (random piecewise (vx, wz) commands from the ranges of
-``LegoWheel-Flat-v0``, as in the paper's Fig. 4), on ``--friction`` (default 0.5). ``slope``, ``trench``, ``stairs``:
+2.5 rad/s from t = 1 s), ``fig4`` (random piecewise (vx, wz) commands from the ranges of
+``LegoWheel-Flat-v0``, as in the paper's Fig. 4) and ``trot`` (0.3 m/s from t = 0.5 s, trotting
+from t = 1 s: ``ModeSchedule.trot(period=1.0)``, swing 0.5 s and 0.1 m high, the paper's
+Section 4.4), on ``--friction`` (default 0.5). ``slope``, ``trench``, ``stairs``:
 one episode of the registered task (its time limit, default start jitter) with the expert in the
 mode it picks (trajectory mode on trench and stairs); the metrics add success, entrapment,
 tipping and, in trajectory mode, the CoM and wheel-centre errors against the plan, and
@@ -39,6 +41,7 @@ from tqdm import tqdm  # noqa: E402
 import legowheel_gym  # noqa: E402,F401
 from legowheel_gym import TASK_IDS  # noqa: E402
 from mpc_expert.expert import MPCExpert  # noqa: E402
+from mpc_expert.modes import ModeSchedule  # noqa: E402
 
 
 def schedule(kind: str, seconds: float, seed: int) -> list[tuple[float, float, float]]:
@@ -47,12 +50,23 @@ def schedule(kind: str, seconds: float, seed: int) -> list[tuple[float, float, f
         return [(0.0, 0.0, 0.0), (1.0, 1.0, 0.0), (5.0, 0.5, 0.0), (9.0, 0.0, 0.0)]
     if kind == "spot":  # spot turn at 2.5 rad/s from t = 1 s (Table 3's manoeuvre)
         return [(0.0, 0.0, 0.0), (1.0, 0.0, 2.5)]
+    if kind == "trot":  # 0.3 m/s, trotting from t = 1 s (TROT)
+        return [(0.0, 0.0, 0.0), (0.5, TROT_SPEED, 0.0)]
     rng = np.random.default_rng(seed)
     out, t = [(0.0, 0.0, 0.0)], 1.0
     while t < seconds:  # fig4: random piecewise (vx, wz), the ranges of LegoWheel-Flat-v0
         out.append((t, float(rng.uniform(-1.0, 1.0)), float(rng.uniform(-2.5, 2.5))))
         t += float(rng.uniform(1.5, 3.0))
     return out
+
+
+TROT_SPEED = 0.3  # m/s (Table 1)
+TROT_START_S = 1.0
+
+
+def trot_schedule() -> ModeSchedule:
+    """The paper's trot (Section 4.4): each diagonal pair swings 0.5 s, 0.1 m high."""
+    return ModeSchedule.trot(period=1.0, t0=TROT_START_S, swing_height=0.1)
 
 
 def command_at(segments, t):
@@ -88,8 +102,9 @@ def rollout(args, seed: int, out: Path, video: bool) -> dict:
     u = env.unwrapped
     obs, _ = env.reset(seed=seed)
     segments = schedule(args.schedule, args.seconds, seed)
-    expert = MPCExpert(env, wheel_contact=args.wheel_contact)
-    log = {k: [] for k in ("t", "vx_cmd", "wz_cmd", "vx", "wz", "z", "roll", "pitch")}
+    expert = MPCExpert(env, wheel_contact=args.wheel_contact,
+                       schedule=trot_schedule() if args.schedule == "trot" else None)
+    log = {k: [] for k in ("t", "vx_cmd", "wz_cmd", "vx", "wz", "z", "roll", "pitch", "lift")}
     frames, start = [], time.perf_counter()
     terminated = False
     for k in tqdm(range(int(args.seconds * 500)), desc=f"expert seed {seed}", unit="step", mininterval=1.0):
@@ -100,7 +115,8 @@ def rollout(args, seed: int, out: Path, video: bool) -> dict:
         log["t"].append(t + u.dt)
         for key, value in (("vx_cmd", info["command"][0]), ("wz_cmd", info["command"][1]), ("vx", info["vx"]),
                            ("wz", info["wz"]), ("z", float(u.data.qpos[2])), ("roll", info["roll"]),
-                           ("pitch", info["pitch"])):
+                           ("pitch", info["pitch"]),
+                           ("lift", float(u.wheel_positions()[:, 2].max()) - u.info.wheel_radius_m)):
             log[key].append(value)
         if video and k % 20 == 0:
             frames.append(env.render())
@@ -129,6 +145,7 @@ def rollout(args, seed: int, out: Path, video: bool) -> dict:
         "trunk_height_range_m": [float(np.min(log["z"])), float(np.max(log["z"]))],
         "max_abs_roll_rad": float(np.max(np.abs(log["roll"]))),
         "max_abs_pitch_rad": float(np.max(np.abs(log["pitch"]))),
+        "max_wheel_lift_m": float(np.max(log["lift"])),
         "turn_efficiency_end": float(expert.mpc.reference.turn_efficiency) if hasattr(expert.mpc.reference, "turn_efficiency") else None,
         "energy_J": float(info["energy_J"]), "terminated": bool(terminated), **expert.stats(),
     }
@@ -164,8 +181,9 @@ def flat_summary(args, rows: list[dict]) -> list[str]:
              "range after two seconds.", "",
              "| seed | terminated | " + "".join(f"settle {k} (s) | " for k in keys)
              + "RMS vx / wz error | last segment vx range (m/s) | last segment wz range (rad/s) "
-             "| trunk z range (m) | max abs roll (rad) | real-time factor | WBC failures |",
-             "|---" * (9 + len(keys)) + "|"]
+             "| trunk z range (m) | max abs roll / pitch (rad) | max wheel lift (m) | real-time factor "
+             "| WBC failures |",
+             "|---" * (10 + len(keys)) + "|"]
     fmt = lambda a, b: f"{a:.2f} / {b:.2f}"  # noqa: E731
     for r in rows:
         st = "".join(f"{fmt(r['settling_time_5pct_s'][k], r['yaw_rate_settling_time_5pct_s'][k])} | " for k in keys)
@@ -174,7 +192,8 @@ def flat_summary(args, rows: list[dict]) -> list[str]:
         wr = "-" if last["wz_range_rad_s"] is None else f"{last['wz_range_rad_s'][0]:.3f}-{last['wz_range_rad_s'][1]:.3f}"
         z0, z1 = r["trunk_height_range_m"]
         lines.append(f"| {r['seed']} | {r['terminated']} | {st}{r['rms_vx_error_m_s']:.3f} / {r['rms_wz_error_rad_s']:.3f} | "
-                     f"{vr} | {wr} | {z0:.3f}-{z1:.3f} | {r['max_abs_roll_rad']:.3f} | {r['real_time_factor']:.2f} | "
+                     f"{vr} | {wr} | {z0:.3f}-{z1:.3f} | {r['max_abs_roll_rad']:.3f} / {r['max_abs_pitch_rad']:.3f} | "
+                     f"{r['max_wheel_lift_m']:.3f} | {r['real_time_factor']:.2f} | "
                      f"{r['wbc_failures']} |")
     return lines
 
@@ -314,8 +333,9 @@ def goal_summary(args, rows: list[dict]) -> list[str]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", choices=sorted(TASK_IDS), default="flat")
-    parser.add_argument("--schedule", choices=["steps", "spot", "fig4"], default="steps",
-                        help="flat: speed steps, spot turn at 2.5 rad/s, or random (vx, wz) commands")
+    parser.add_argument("--schedule", choices=["steps", "spot", "fig4", "trot"], default="steps",
+                        help="flat: speed steps, spot turn at 2.5 rad/s, random (vx, wz) commands, "
+                             "or the trot at 0.3 m/s")
     parser.add_argument("--friction", type=float, default=0.5, help="flat: ground friction")
     parser.add_argument("--wheel-contact", choices=["auto", "rolling", "slip"], default="auto",
                         help="the expert's wheel contact model (see mpc_expert/expert.py)")

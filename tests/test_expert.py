@@ -105,23 +105,53 @@ def test_expert_needs_a_legowheel_env():
         MPCExpert(gym.make("LegoWheel-Flat-v0", vehicle="haa"))
 
 
-def test_wbc_solves_every_tick_of_a_trot_start():
-    """Trot (diagonal pairs, 1 s period): the QP of two-wheel support is solved at every tick of
-    the first two seconds. (A QP object shared by both diagonals, warm-started from the other
-    one's solution, declared feasible QPs primal infeasible from t = 1.7 s; the WBC now retries
-    those with a fresh object. The trot itself does not hold yet: see the README.)"""
+def test_expert_trots_on_diagonal_pairs_with_the_balance_task():
+    """Trot (diagonal pairs, 1 s period, 0.3 m/s): two seconds of trotting (four swings) without
+    tipping or a failed QP, the swing wheels near their 0.1 m apex, the trunk within a few
+    hundredths of a radian of level, near the commanded speed, and the WBC delivering the
+    balance task's acceleration. (A QP object shared by both diagonals, warm-started from the
+    other one's solution, declared feasible QPs primal infeasible from t = 1.7 s; the WBC retries
+    those with a fresh object.)"""
     from mpc_expert.modes import ModeSchedule
 
-    env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0)
+    env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0, friction=0.5)
     u = env.unwrapped
     obs, _ = env.reset(seed=0)
     u.set_command(0.3, 0.0)
-    expert = MPCExpert(env, schedule=ModeSchedule.trot(period=1.0, t0=1.0, swing_height=0.1), wheel_contact="rolling")
-    lifted = 0.0
-    for _ in range(1000):
+    expert = MPCExpert(env, schedule=ModeSchedule.trot(period=1.0, t0=1.0, swing_height=0.1))
+    assert expert.wheel_contact == "rolling" and expert.balance is not None  # picked by "auto"
+    lifted, tilt, vx, planned, requested = 0.0, 0.0, [], [], []
+    for k in range(1500):
         action, _ = expert.predict(obs)
-        obs, _, terminated, _, _ = env.step(action)
+        obs, _, terminated, _, info = env.step(action)
         assert not terminated
         lifted = max(lifted, float(u.wheel_positions()[:, 2].max()))
+        tilt = max(tilt, abs(info["roll"]), abs(info["pitch"]))
+        vx.append(info["vx"])
+        if k >= 500 and expert.balance.last:
+            planned.append(expert.wbc.last_balance[0])
+            requested.append(expert.wbc.last_balance[1])
     assert expert.wbc.failures == 0
+    assert expert.stats()["balance_ticks"] == 1000  # every tick of the two seconds on two wheels
     assert lifted > 0.075 + 0.08  # the swing wheels reach most of the 0.1 m apex
+    assert tilt < 0.06
+    assert abs(np.mean(vx[1000:]) - 0.3) < 0.1
+    planned, requested = np.array(planned), np.array(requested)
+    assert np.std(requested) > 0.05  # the task does ask for something
+    assert np.median(np.abs(planned - requested)) < 0.2 * np.median(np.abs(requested))
+
+
+def test_balance_needs_velocity_mode_on_flat_ground_with_rolling_wheels():
+    from mpc_expert.modes import ModeSchedule
+
+    env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500)
+    env.reset(seed=0)
+    trot = ModeSchedule.trot(period=1.0, t0=1.0)
+    with pytest.raises(ValueError, match="balance=True"):
+        MPCExpert(env, schedule=trot, wheel_contact="slip", balance=True)
+    assert MPCExpert(env, schedule=trot, balance=False).balance is None
+    assert MPCExpert(env).balance is None and MPCExpert(env).wheel_contact == "slip"  # all-stance driving
+    trench = gym.make("LegoWheel-Trench-v0", control_mode="torque", control_freq=500)
+    trench.reset(seed=0)
+    with pytest.raises(ValueError, match="balance=True"):
+        MPCExpert(trench, balance=True)

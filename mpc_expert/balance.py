@@ -1,0 +1,173 @@
+"""Balance on a diagonal wheel pair: what lets the expert trot (paper Section 4.4, Table 1).
+
+**Why the trot needs it.** On two diagonal wheels (LF + RH or RF + LH) the contact points lie on
+one line, and no contact force has a moment about it: the vehicle is an inverted pendulum that
+tips about that line with the time constant ``sqrt(h / g)`` ≈ 0.15 s, and a swing lasts 0.5 s.
+Without HAA joints a wheel cannot be placed sideways; the only correction is to roll the pair
+along its heading, which moves the line sideways at ``s = n · heading`` (≈ ±0.69 on our vehicle)
+of the wheels' speed — a two-wheeled balancing robot whose axle is skewed to the line between
+its wheels. Session 4 found that tracking the MPC's plan in the WBC leaves this unstable mode
+to the plan, which held it for 6-9 s at best, and that a balance law on the wheels' speed alone
+ran the vehicle backwards.
+
+**What it does** (:class:`SupportLineBalance`, applied by :class:`~mpc_expert.expert.MPCExpert`
+to each WBC target while exactly one diagonal pair is on the ground):
+
+* *A balance task in the WBC* (``WbcTarget.balance``, weight ``WbcWeights.balance``): the
+  horizontal acceleration of the CoM relative to the stance wheels' centres, along the support
+  line's normal ``n``, is PD-regulated, ``ë = kp (e* - e) - kd ė`` with ``e = n · (c - m)`` (``m``
+  the stance wheels' midpoint). The QP then chooses wheel torques and leg motion from the
+  floating-base dynamics; it is not told how.
+* *Speed through lean* (like a two-wheeled robot): to accelerate at ``a`` along the heading the
+  CoM must lean ahead of the line by ``a / ω²`` (``ω² = g / h``), i.e. ``e* = s a / ω²``, with
+  ``a = kv (v* - v) + ki ∫(v* - v) dt`` (the integral only over two-wheel phases), clipped to
+  ``max_acc``. The base's horizontal position and velocity tasks are off on two wheels (they
+  asked for what the pendulum cannot do), and the stance wheels' speed task is weighted down to
+  ``stance_wheel_weight`` (at 1 it held the wheels to the plan's speed and the vehicle ran
+  backwards at 0.18 m/s).
+* *Foot placement in x*: the swinging pair lands where its line will pass through the capture
+  point ``ξ = e + (lateral CoM velocity part) / ω`` of the standing posture's wheel positions
+  (centred under the CoM), shifted along the heading by ``(ξ - e*) / s``, within
+  ``max_placement``.
+* *Stiff lateral contact on two wheels* (``WbcTarget.lateral_no_slip``): with two wheels the 6 x 18
+  contact Jacobian has full rank, and the tire's lateral stiffness holds a rolling wheel
+  sideways; with the lateral row free the QP leaned on lateral forces the tire did not deliver
+  (roll up to 0.71 rad on seed 0).
+* The WBC holds the reference height and a level trunk, not the plan's first-node pose.
+
+Measured (flat ground, μ = 0.5, 0.3 m/s, ``ModeSchedule.trot(period=1.0, t0=1.0)``, swing
+height 0.1 m, R = 1000 on joint velocities): see README "Trot".
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import mujoco
+import numpy as np
+
+from mpc_expert.modes import LF_RH, RF_LH, mode_number
+from mpc_expert.models.kinematics import com_base, wheel_centre_base
+from mpc_expert.params import VehicleParams
+from mpc_expert.wbc import WbcTarget
+
+__all__ = ["BalanceGains", "SupportLineBalance"]
+
+GRAVITY = 9.81
+
+
+@dataclass
+class BalanceGains:
+    """Gains of :class:`SupportLineBalance` (see the module docstring)."""
+
+    kp: float = 40.0  # 1/s^2, on the CoM's offset from the support line
+    kd: float = 12.0  # 1/s
+    kv: float = 6.0  # 1/s, speed error -> desired acceleration along the heading
+    ki: float = 5.0  # 1/s^2, on the integral of the speed error
+    max_acc: float = 1.0  # m/s^2
+    placement_gain: float = 1.0
+    max_placement: float = 0.08  # m, shift of a landing pair along the heading
+    stance_wheel_weight: float = 0.01  # of the stance wheels' speed task (others keep 1)
+
+
+def standing_wheel_offsets(params: VehicleParams) -> np.ndarray:
+    """(4, 2) wheel-centre positions relative to the CoM in the trunk frame's x-y plane, standing
+    posture, shifted so that their centroid is under the CoM (the diagonals cross beneath it)."""
+    q = params.q_stand
+    com = np.array(ca.DM(com_base(params, q))).ravel()
+    wheels = np.array([np.array(ca.DM(wheel_centre_base(leg, q[2 * i], q[2 * i + 1]))).ravel()
+                       for i, leg in enumerate(params.legs)])
+    off = wheels[:, :2] - com[:2]
+    return off - off.mean(axis=0)
+
+
+class SupportLineBalance:
+    """Balance on a diagonal pair; ``apply`` edits a WBC target (see the module docstring).
+
+    Args:
+        model, data: the MuJoCo simulation (read for the wheel-centre velocities).
+        params: the vehicle's parameters (standing posture, wheel radius).
+        gains: :class:`BalanceGains`.
+    """
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, params: VehicleParams,
+                 gains: BalanceGains | None = None) -> None:
+        self.model, self.data = model, data
+        self.gains = gains or BalanceGains()
+        self.wheel_radius = params.wheel_radius
+        self.offsets = standing_wheel_offsets(params)
+        self._wheel_bodies = [model.body(f"{leg}_wheel").id for leg in ("LF", "RF", "LH", "RH")]
+        self._vel6 = np.zeros(6)
+        self.reset()
+
+    def reset(self) -> None:
+        self.speed_integral = 0.0
+        self.active_ticks = 0
+        self.last: dict[str, float] = {}
+
+    @staticmethod
+    def applies(stance: np.ndarray) -> bool:
+        """Exactly one diagonal pair on the ground."""
+        return mode_number(stance) in (LF_RH, RF_LH)
+
+    def _wheel_velocities(self) -> np.ndarray:
+        out = np.empty((4, 2))
+        for i, body in enumerate(self._wheel_bodies):
+            mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY, body, self._vel6, 0)
+            out[i] = self._vel6[3:5]
+        return out
+
+    def apply(self, target: WbcTarget, x: np.ndarray, wheel_centres: np.ndarray, speed_command: float,
+              dt: float) -> WbcTarget:
+        """Edit ``target`` for one tick with the vehicle's MPC state ``x`` (Eq. 15, measured),
+        the (4, 3) wheel centres (world) and the commanded speed along the heading; a target
+        whose stance is not one diagonal pair is returned unchanged."""
+        stance = np.asarray(target.stance, dtype=bool)
+        if not self.applies(stance):
+            return target
+        gn = self.gains
+        c, cd = x[6:8], x[0:2]
+        yaw = float(x[11])
+        head = np.array([math.cos(yaw), math.sin(yaw)])
+        lat = np.array([-head[1], head[0]])
+        v = float(head @ cd)
+        self.speed_integral += (speed_command - v) * dt
+        a_des = float(np.clip(gn.kv * (speed_command - v) + gn.ki * self.speed_integral, -gn.max_acc, gn.max_acc))
+        height = max(float(x[8]) - (float(wheel_centres[:, 2].min()) - self.wheel_radius), 0.1)
+        omega = math.sqrt(GRAVITY / height)
+
+        # the support line of the stance pair and the CoM's offset from it
+        legs = np.flatnonzero(stance)
+        a, b = wheel_centres[legs[0], :2], wheel_centres[legs[1], :2]
+        along = (b - a) / np.linalg.norm(b - a)
+        n = np.array([-along[1], along[0]])
+        s = float(n @ head)
+        wv = self._wheel_velocities()
+        e = float(n @ (c - 0.5 * (a + b)))
+        e_dot = float(n @ (cd - wv[legs].mean(axis=0)))
+        e_star = s * a_des / omega**2
+        target.balance = (n, gn.kp * (e_star - e) - gn.kd * e_dot)
+        target.base_horizontal = False
+        target.lateral_no_slip = True
+        weights = np.ones(4)
+        weights[legs] = gn.stance_wheel_weight
+        target.wheel_weights = weights
+
+        # the landing pair: its line through the capture point (plus the lean), by a shift along x
+        swing = np.flatnonzero(~stance)
+        nominal = c + self.offsets[swing] @ np.array([head, lat])
+        along2 = (nominal[1] - nominal[0]) / np.linalg.norm(nominal[1] - nominal[0])
+        n2 = np.array([-along2[1], along2[0]])
+        s2 = float(n2 @ head)
+        xi2 = float(n2 @ (c - nominal[0])) + float(n2 @ lat) * float(lat @ cd) / omega
+        shift = float(np.clip(gn.placement_gain * (xi2 - s2 * a_des / omega**2) / s2,
+                              -gn.max_placement, gn.max_placement))
+        swing_x = np.full(4, np.nan)  # stance wheels: no x task (the balance moves them)
+        swing_vx = np.full(4, float(cd[0]))
+        swing_x[swing] = nominal[:, 0] + shift * head[0]
+        target.swing_x, target.swing_vx = swing_x, swing_vx
+        self.active_ticks += 1
+        self.last = {"e": e, "e_dot": e_dot, "e_star": e_star, "shift": shift, "a_des": a_des}
+        return target
