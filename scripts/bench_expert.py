@@ -1,7 +1,8 @@
 """Real-time factor of the closed loop: simulation + MPC at 100 Hz + WBC at 500 Hz, one thread.
 
 Runs ``MPCExpert`` on ``LegoWheel-Flat-v0`` in torque mode at 500 Hz for each manoeuvre
-(straight at 1 m/s, spot turn at 2.5 rad/s, a combined 0.5 m/s / 1 rad/s turn) and reports
+(straight at 1 m/s, spot turn at 2.5 rad/s, a combined 0.5 m/s / 1 rad/s turn, and the trot at
+0.3 m/s with the balance of :mod:`mpc_expert.balance`) and reports
 simulated seconds per wall second (the real-time factor), the median MPC and WBC call times,
 and, as the baseline measured in the same run, the environment alone stepping at 500 Hz with
 the expert's last torques (the simulation's share of the loop). Rounds alternate between the
@@ -30,12 +31,15 @@ import numpy as np  # noqa: E402
 import legowheel_gym  # noqa: E402,F401
 from mpc_expert.contact_point import ContactPointController, ImpedanceGains  # noqa: E402
 from mpc_expert.expert import MPCExpert  # noqa: E402
+from mpc_expert.modes import ModeSchedule  # noqa: E402
 
-MANOEUVRES = {"straight 1 m/s": (1.0, 0.0), "spot turn 2.5 rad/s": (0.0, 2.5), "0.5 m/s, 1 rad/s": (0.5, 1.0)}
+MANOEUVRES = {"straight 1 m/s": (1.0, 0.0), "spot turn 2.5 rad/s": (0.0, 2.5), "0.5 m/s, 1 rad/s": (0.5, 1.0),
+              "trot 0.3 m/s": (0.3, 0.0)}
+TROT = "trot 0.3 m/s"  # the LegoWheel expert only: ModeSchedule.trot(period=1.0) from the end of the warm-up
 
 
 def run(command: tuple[float, float], seconds: float, warmup_s: float = 1.0,
-        vehicle: str = "legowheel") -> dict[str, float]:
+        vehicle: str = "legowheel", trot: bool = False) -> dict[str, float]:
     env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0,
                    episode_duration_s=warmup_s + seconds + 1, vehicle=vehicle)
     u = env.unwrapped
@@ -44,7 +48,7 @@ def run(command: tuple[float, float], seconds: float, warmup_s: float = 1.0,
     if vehicle == "haa":
         expert = ContactPointController(env, gains=ImpedanceGains(kd_wheel=3.0 if command[1] else 1.0))
     else:
-        expert = MPCExpert(env)
+        expert = MPCExpert(env, schedule=ModeSchedule.trot(period=1.0, t0=warmup_s, swing_height=0.1) if trot else None)
     for _ in range(int(warmup_s * 500)):  # the cold start and the spin-up are not timed
         action, _ = expert.predict(obs)
         obs, *_ = env.step(action)
@@ -72,10 +76,11 @@ def main() -> None:
     parser.add_argument("--vehicle", choices=["legowheel", "haa"], default="legowheel",
                         help="legowheel: the MPC expert; haa: the HAA robot's contact-point controller")
     args = parser.parse_args()
-    results: dict[str, list[dict[str, float]]] = {name: [] for name in MANOEUVRES}
+    names = [n for n in MANOEUVRES if args.vehicle == "legowheel" or n != TROT]
+    results: dict[str, list[dict[str, float]]] = {name: [] for name in names}
     for _ in range(args.rounds):
-        for name, command in MANOEUVRES.items():
-            results[name].append(run(command, args.seconds, vehicle=args.vehicle))
+        for name in names:
+            results[name].append(run(MANOEUVRES[name], args.seconds, vehicle=args.vehicle, trot=name == TROT))
     print(f"{args.vehicle}: closed loop (simulation + MPC 100 Hz + WBC 500 Hz), {args.rounds} rounds of {args.seconds:g} s, "
           f"medians; CPU affinity: {len(os.sched_getaffinity(0))} core(s)\n")
     print("| manoeuvre | real-time factor (min-max) | MPC ms | WBC ms | environment alone, × real time | simulation's share of the loop |")

@@ -235,7 +235,12 @@ def table1(out: Path, seeds: int = 5) -> None:
         stance = [figures[("stance", s)][metric] for s in range(seeds)]
         lines.append(f"| {metric} | {mean_range(trot)} | {PAPER_TABLE1_SWING.get(metric, '')} | "
                      f"{mean_range(stance)} | {PAPER_TABLE1.get(metric, '')} |")
-    lines += ["", TABLE1_NOTE, ""]
+    ratio = {k: np.mean([figures[("trot", s)][k] for s in range(seeds)])
+             / np.mean([figures[("stance", s)][k] for s in range(seeds)]) for k in ("RMS HFE torque (N·m)", "RMS KFE torque (N·m)")}
+    paper_ratio = {k: PAPER_TABLE1_SWING[k] / PAPER_TABLE1[k] for k in ratio}
+    lines += ["", "Trot / standing, RMS torque: HFE ×{:.2f} (paper ×{:.2f}), KFE ×{:.2f} (paper ×{:.2f}).".format(
+        ratio["RMS HFE torque (N·m)"], paper_ratio["RMS HFE torque (N·m)"],
+        ratio["RMS KFE torque (N·m)"], paper_ratio["RMS KFE torque (N·m)"]), "", TABLE1_NOTE, ""]
     (out / "table1_trot.md").write_text("\n".join(lines))
     print("\n".join(lines))
     fig, ax = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
@@ -257,7 +262,9 @@ def table1(out: Path, seeds: int = 5) -> None:
 
 
 TABLE1_NOTE = ("The paper's ordering holds: the trot moves roll and pitch and the hip and knee torques "
-               "more than all-stance driving does. All-stance roll and pitch barely move in simulation "
+               "more than all-stance driving does; with the weight on two legs instead of four the knee "
+               "torques' RMS would grow by √2 at an unchanged posture (the swing legs carry almost nothing), "
+               "the ratio to compare the line above with. All-stance roll and pitch barely move in simulation "
                "(flat rigid floor, no sensor noise, exact state); the paper's hardware variation includes "
                "estimation noise and floor irregularities. Our 15.2 kg vehicle's masses and knee lever are "
                "guesses (the paper gives neither mass nor geometry beyond leg length and wheel size). The "
