@@ -25,10 +25,11 @@ to each WBC target while exactly one diagonal pair is on the ground):
   asked for what the pendulum cannot do), and the stance wheels' speed task is weighted down to
   ``stance_wheel_weight`` (at 1 it held the wheels to the plan's speed and the vehicle ran
   backwards at 0.18 m/s).
-* *Foot placement in x*: the swinging pair lands where its line will pass through the capture
-  point ``ξ = e + (lateral CoM velocity part) / ω`` of the standing posture's wheel positions
-  (centred under the CoM), shifted along the heading by ``(ξ - e*) / s``, within
-  ``max_placement``.
+* *Foot placement along the heading*: the swinging pair's targets are the standing posture's
+  wheel positions centred under the CoM, shifted along the heading by ``(ξ - e*) / s`` (within
+  ``max_placement``) so that its line passes through the capture point
+  ``ξ = n · (c - line) + n · (sideways CoM velocity) / ω``; the position term is ~0 by the
+  centring, so the shift answers the sideways velocity and the lean.
 * *Stiff lateral contact on two wheels* (``WbcTarget.lateral_no_slip``): with two wheels the 6 x 18
   contact Jacobian has full rank, and the tire's lateral stiffness holds a rolling wheel
   sideways; with the lateral row free the QP leaned on lateral forces the tire did not deliver
@@ -100,11 +101,12 @@ class SupportLineBalance:
         self.offsets = standing_wheel_offsets(params)
         self._wheel_bodies = [model.body(f"{leg}_wheel").id for leg in ("LF", "RF", "LH", "RH")]
         self._vel6 = np.zeros(6)
+        self.active_ticks = 0  # ticks on which the law was applied, over all episodes (like the expert's call counts)
         self.reset()
 
     def reset(self) -> None:
+        """Forget the speed integral (every episode start)."""
         self.speed_integral = 0.0
-        self.active_ticks = 0
         self.last: dict[str, float] = {}
 
     @staticmethod
@@ -113,6 +115,9 @@ class SupportLineBalance:
         return mode_number(stance) in (LF_RH, RF_LH)
 
     def _wheel_velocities(self) -> np.ndarray:
+        # the environment refreshes positions after a step (mj_kinematics, mj_comPos), not cvel,
+        # which mj_objectVelocity reads: without this the wheels' velocities were a substep old
+        mujoco.mj_comVel(self.model, self.data)
         out = np.empty((4, 2))
         for i, body in enumerate(self._wheel_bodies):
             mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY, body, self._vel6, 0)
@@ -126,6 +131,7 @@ class SupportLineBalance:
         whose stance is not one diagonal pair is returned unchanged."""
         stance = np.asarray(target.stance, dtype=bool)
         if not self.applies(stance):
+            self.last = {}
             return target
         gn = self.gains
         c, cd = x[6:8], x[0:2]
@@ -133,8 +139,11 @@ class SupportLineBalance:
         head = np.array([math.cos(yaw), math.sin(yaw)])
         lat = np.array([-head[1], head[0]])
         v = float(head @ cd)
-        self.speed_integral += (speed_command - v) * dt
-        a_des = float(np.clip(gn.kv * (speed_command - v) + gn.ki * self.speed_integral, -gn.max_acc, gn.max_acc))
+        err = speed_command - v
+        a_raw = gn.kv * err + gn.ki * (self.speed_integral + err * dt)
+        if abs(a_raw) < gn.max_acc:  # conditional integration: no wind-up while the lean is clipped
+            self.speed_integral += err * dt
+        a_des = float(np.clip(a_raw, -gn.max_acc, gn.max_acc))
         height = max(float(x[8]) - (float(wheel_centres[:, 2].min()) - self.wheel_radius), 0.1)
         omega = math.sqrt(GRAVITY / height)
 
@@ -155,7 +164,10 @@ class SupportLineBalance:
         weights[legs] = gn.stance_wheel_weight
         target.wheel_weights = weights
 
-        # the landing pair: its line through the capture point (plus the lean), by a shift along x
+        # the landing pair: its line through the capture point (plus the lean), by a shift along
+        # the heading (a leg without HAA moves its wheel in the trunk's sagittal plane). The
+        # nominal positions are centred on the CoM, so the capture point's position term is ~0
+        # and the rule answers the CoM's lateral velocity and the lean.
         swing = np.flatnonzero(~stance)
         nominal = c + self.offsets[swing] @ np.array([head, lat])
         along2 = (nominal[1] - nominal[0]) / np.linalg.norm(nominal[1] - nominal[0])
@@ -165,9 +177,9 @@ class SupportLineBalance:
         shift = float(np.clip(gn.placement_gain * (xi2 - s2 * a_des / omega**2) / s2,
                               -gn.max_placement, gn.max_placement))
         swing_x = np.full(4, np.nan)  # stance wheels: no x task (the balance moves them)
-        swing_vx = np.full(4, float(cd[0]))
-        swing_x[swing] = nominal[:, 0] + shift * head[0]
-        target.swing_x, target.swing_vx = swing_x, swing_vx
+        swing_vx = np.full(4, v)
+        swing_x[swing] = nominal @ head + shift  # coordinates along the heading
+        target.swing_x, target.swing_vx, target.swing_x_axis = swing_x, swing_vx, head
         self.active_ticks += 1
         self.last = {"e": e, "e_dot": e_dot, "e_star": e_star, "shift": shift, "a_des": a_des}
         return target

@@ -91,11 +91,13 @@ class MPCExpert:
             ``"auto"`` is ``"rolling"`` on the trench and stairs (trajectory mode) and with a
             ``schedule`` that lifts wheels (trot), ``"slip"`` otherwise (flat ground and slope).
         balance: balance on diagonal wheel pairs (:mod:`mpc_expert.balance`); ``None`` (auto):
-            on ``LegoWheel-Flat-v0`` when the ``schedule`` has diagonal phases. It needs rolling
-            wheels and velocity mode on flat ground.
+            on ``LegoWheel-Flat-v0`` when the ``schedule`` has diagonal phases (a warning when
+            such a schedule cannot have it). It needs rolling wheels and velocity mode on flat
+            ground; when on, the WBC also holds the reference height and a level trunk in every
+            phase, not the plan's first-node pose.
         balance_gains: :class:`~mpc_expert.balance.BalanceGains`.
 
-    With a ``schedule`` that lifts wheels and no ``ocp``, the OCP's R on joint velocities is
+    With a ``schedule`` that lifts wheels (velocity mode) and no ``ocp``, the OCP's R on joint velocities is
     1000 instead of the paper's 80 000: the swing legs must move fast (trot seeds 1 and 8 fell
     within 7 s with 80 000, 10/10 trotted 10 s with 1000).
     """
@@ -113,7 +115,8 @@ class MPCExpert:
                              "the conventional controller, mpc_expert.contact_point.ContactPointController")
         self.env = u
         modes = [] if schedule is None else list(schedule.modes)
-        lifts = any(m != STANCE for m in modes)
+        tracks_plan = mode == "trajectory" or (mode == "auto" and u.terrain.name in ("trench", "stairs"))
+        lifts = any(m != STANCE for m in modes) and not tracks_plan  # trajectory mode has the plan's schedule
         if wheel_contact == "auto":  # rolling where a terrain plan is tracked or wheels lift, slip elsewhere
             wheel_contact = "rolling" if u.terrain.name in ("trench", "stairs") or lifts else "slip"
         if wheel_contact not in ("rolling", "slip"):
@@ -170,6 +173,11 @@ class MPCExpert:
         diagonal = any(m in (LF_RH, RF_LH) for m in modes)
         if balance is None:
             balance = diagonal and self.mode == "velocity" and u.command_size == 2 and not slip
+            if diagonal and not balance and self.mode == "velocity":
+                warnings.warn("MPCExpert: a schedule with diagonal phases but no balance on them "
+                              f"(wheel_contact={self.wheel_contact!r}, terrain={u.terrain.name!r}; the balance needs "
+                              "rolling wheels on LegoWheel-Flat-v0): expect the vehicle to tip within seconds",
+                              stacklevel=2)
         elif balance and (self.mode != "velocity" or u.command_size != 2 or slip):
             raise ValueError("balance=True needs velocity mode on LegoWheel-Flat-v0 with rolling wheels "
                              f"(mode={self.mode!r}, terrain={u.terrain.name!r}, wheel_contact={self.wheel_contact!r})")
@@ -192,6 +200,7 @@ class MPCExpert:
         self._velocity_ref_state = None  # (time, reference state) of the last MPC call
         self.plan = self._base_plan
         self.phase = "approach" if self.mode == "trajectory" else "velocity"
+        self._warned_trot_turn = False
         if self.balance is not None:
             self.balance.reset()
 
@@ -299,7 +308,13 @@ class MPCExpert:
             xs[3:5] = 0.0
         target = self._wbc_target(xs, us, tp, wheels)
         if self.balance is not None:
-            target = self.balance.apply(target, state_from_mujoco(m, d), u.wheel_positions(), self._command()[0], u.dt)
+            vx_cmd, wz_cmd = self._command()
+            if abs(wz_cmd) > 0.05 and not self._warned_trot_turn and self.balance.applies(target.stance):
+                # on two wheels the lateral no-slip rows leave no way to yaw (README "Trot")
+                warnings.warn(f"MPCExpert: the trot does not turn; the yaw-rate command ({wz_cmd:.2f} rad/s) "
+                              "is not followed on a diagonal pair", stacklevel=2)
+                self._warned_trot_turn = True
+            target = self.balance.apply(target, state_from_mujoco(m, d), u.wheel_positions(), vx_cmd, u.dt)
         q, v = self.wbc.robot.from_mujoco(m, d)
         tau = self.wbc.compute(q, v, target, u.tire_params.mu)
         self.timing["wbc_s"].append(time.perf_counter() - start)

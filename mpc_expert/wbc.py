@@ -108,6 +108,8 @@ class WbcTarget:
             (False: only its height; the attitude task is unaffected).
         wheel_weights: (4,) factors on the wheel-speed task's weight per wheel, or None (all 1).
         A NaN in ``swing_x`` means no x task for that wheel.
+        swing_x_axis: (2,) world x-y unit vector along which ``swing_x`` / ``swing_vx`` are
+            coordinates and speeds, or None (world x). The trot's balance gives the heading.
     """
 
     base_pos: np.ndarray
@@ -133,6 +135,7 @@ class WbcTarget:
     balance: tuple[np.ndarray, float] | None = None
     base_horizontal: bool = True
     wheel_weights: np.ndarray | None = None
+    swing_x_axis: np.ndarray | None = None
 
 
 _SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
@@ -405,14 +408,18 @@ class WholeBodyController:
             task(row, np.array([float(t.balance[1]) - drift]), w.balance)
             balance_row = (row, drift)
         def wheel_axis_task(i, axis, pos, vel, kp, kd, weight):
-            """Wheel centre ``i`` along world ``axis`` towards ``pos`` / ``vel`` (PD on accelerations)."""
+            """Wheel centre ``i`` along the world unit vector ``axis`` towards the coordinate ``pos``
+            and speed ``vel`` along it (PD on accelerations)."""
             fid = self.robot.wheel_frames[i]
-            J = pin.getFrameJacobian(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)[axis]
-            dJ = pin.getFrameJacobianTimeVariation(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)[axis]
+            J = axis @ pin.getFrameJacobian(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
+            dJ = axis @ pin.getFrameJacobianTimeVariation(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
             row = np.zeros((1, n))
             row[0, iq] = J
-            acc = kp * (pos - rd.oMf[fid].translation[axis]) + kd * (vel - J @ v)
+            acc = kp * (pos - axis @ rd.oMf[fid].translation) + kd * (vel - J @ v)
             task(row, np.array([acc - dJ @ v]), weight)
+
+        x_axis = np.array([1.0, 0.0, 0.0]) if t.swing_x_axis is None else np.array([t.swing_x_axis[0], t.swing_x_axis[1], 0.0])
+        z_axis = np.array([0.0, 0.0, 1.0])
 
         for i in range(4):
             has_x = t.swing_x is not None and math.isfinite(float(t.swing_x[i]))  # NaN: no x task
@@ -420,12 +427,12 @@ class WholeBodyController:
                 # trajectory mode: a wheel in contact rolls to its planned x (the plan's stops and
                 # wheelbase changes; nothing else holds a rolling wheel to a place)
                 if has_x:
-                    wheel_axis_task(i, 0, t.swing_x[i], t.swing_vx[i], w.kp_stance_x, w.kd_stance_x, w.stance_x)
+                    wheel_axis_task(i, x_axis, t.swing_x[i], t.swing_vx[i], w.kp_stance_x, w.kd_stance_x, w.stance_x)
                 continue
             # swing wheels: the centre's height (and in trajectory mode or trotting its x) on the swing path
-            wheel_axis_task(i, 2, t.swing_z[i], t.swing_vz[i], w.kp_swing, w.kd_swing, w.swing)
+            wheel_axis_task(i, z_axis, t.swing_z[i], t.swing_vz[i], w.kp_swing, w.kd_swing, w.swing)
             if has_x:
-                wheel_axis_task(i, 0, t.swing_x[i], t.swing_vx[i], w.kp_swing, w.kd_swing, w.swing)
+                wheel_axis_task(i, x_axis, t.swing_x[i], t.swing_vx[i], w.kp_swing, w.kd_swing, w.swing)
         # contact forces and torques
         Jf = np.zeros((12, n))
         Jf[:, if_] = np.eye(12)

@@ -202,10 +202,18 @@ PAPER_TABLE1_SWING = {"roll variation (rad)": 0.0373, "pitch variation (rad)": 0
 TROT_START_S = 1.0  # scripts/run_expert.py's trot: 0.3 m/s from 0.5 s, trotting from 1 s
 
 
+TABLE1_RUNS = {
+    "trot": ModeSchedule.trot(period=1.0, t0=TROT_START_S, swing_height=0.1),
+    # all-stance driving with the trot's controller (rolling wheels, R = 1000 on joint velocities,
+    # reference height and level trunk): the same trot scheduled to start after the window
+    "stance, trot's controller": ModeSchedule.trot(period=1.0, t0=100.0, t_end=200.0, swing_height=0.1),
+    "stance, default expert": None,  # MPCExpert(env): sliding wheels, the paper's R
+}
+
+
 def _table1_job(job: tuple[str, int]) -> dict[str, np.ndarray]:
     gait, seed = job
-    schedule = ModeSchedule.trot(period=1.0, t0=TROT_START_S, swing_height=0.1) if gait == "trot" else None
-    return drive(0.3, 0.5, settle_s=3.0, window_s=8.0, seed=seed, start_s=0.5, schedule=schedule)
+    return drive(0.3, 0.5, settle_s=3.0, window_s=8.0, seed=seed, start_s=0.5, schedule=TABLE1_RUNS[gait])
 
 
 def table1_figures(log: dict[str, np.ndarray]) -> dict[str, float]:
@@ -218,42 +226,49 @@ def table1_figures(log: dict[str, np.ndarray]) -> dict[str, float]:
 def table1(out: Path, seeds: int = 5) -> None:
     from concurrent.futures import ProcessPoolExecutor
 
-    jobs = [(gait, s) for gait in ("trot", "stance") for s in range(seeds)]
+    jobs = [(gait, s) for gait in TABLE1_RUNS for s in range(seeds)]
     with ProcessPoolExecutor(max_workers=2) as pool:
         logs = dict(zip(jobs, pool.map(_table1_job, jobs)))
     figures = {job: table1_figures(log) for job, log in logs.items()}
+    same, default = "stance, trot's controller", "stance, default expert"
+    cell = lambda gait, metric: mean_range([figures[(gait, s)][metric] for s in range(seeds)])  # noqa: E731
     lines = ["# Table 1: trot (leg swing) against all-stance driving (leg standing) at 0.3 m/s, μ = 0.5", "",
              "Command: `python scripts/reproduce_paper.py --only table1`", "",
-             f"Seeds 0-{seeds - 1}, mean (min-max). Both start standing, get 0.3 m/s at 0.5 s; the trot "
+             f"Seeds 0-{seeds - 1}, mean (min-max). Every run starts standing and gets 0.3 m/s at 0.5 s; the trot "
              f"(`ModeSchedule.trot(period=1.0, t0={TROT_START_S:g})`: each diagonal pair swings 0.5 s, 0.1 m high) "
              "starts at 1 s; the window is 3-11 s (eight trot cycles). Variation: max - min over the "
-             "window. HFE / KFE: all four legs.", "",
-             "| metric | ours, leg swing (trot) | paper, leg swing | ours, leg standing | paper, leg standing |",
-             "|---|---|---|---|---|"]
+             "window. HFE / KFE: all four legs. Leg standing twice: with the trot's controller (rolling "
+             "wheels, R = 1000 on joint velocities, reference height and level trunk; the trot scheduled "
+             "after the window), the like-for-like comparison, and with the default all-stance expert "
+             "(sliding wheels, the paper's R).", "",
+             "| metric | ours, leg swing (trot) | paper, leg swing | ours, leg standing (trot's controller) "
+             "| ours, leg standing (default expert) | paper, leg standing |",
+             "|---|---|---|---|---|---|"]
     for metric in figures[jobs[0]]:
-        trot = [figures[("trot", s)][metric] for s in range(seeds)]
-        stance = [figures[("stance", s)][metric] for s in range(seeds)]
-        lines.append(f"| {metric} | {mean_range(trot)} | {PAPER_TABLE1_SWING.get(metric, '')} | "
-                     f"{mean_range(stance)} | {PAPER_TABLE1.get(metric, '')} |")
-    ratio = {k: np.mean([figures[("trot", s)][k] for s in range(seeds)])
-             / np.mean([figures[("stance", s)][k] for s in range(seeds)]) for k in ("RMS HFE torque (N·m)", "RMS KFE torque (N·m)")}
-    paper_ratio = {k: PAPER_TABLE1_SWING[k] / PAPER_TABLE1[k] for k in ratio}
-    lines += ["", "Trot / standing, RMS torque: HFE ×{:.2f} (paper ×{:.2f}), KFE ×{:.2f} (paper ×{:.2f}).".format(
-        ratio["RMS HFE torque (N·m)"], paper_ratio["RMS HFE torque (N·m)"],
-        ratio["RMS KFE torque (N·m)"], paper_ratio["RMS KFE torque (N·m)"]), "", TABLE1_NOTE, ""]
+        lines.append(f"| {metric} | {cell('trot', metric)} | {PAPER_TABLE1_SWING.get(metric, '')} | "
+                     f"{cell(same, metric)} | {cell(default, metric)} | {PAPER_TABLE1.get(metric, '')} |")
+    mean = lambda gait, metric: np.mean([figures[(gait, s)][metric] for s in range(seeds)])  # noqa: E731
+    hfe, kfe = "RMS HFE torque (N·m)", "RMS KFE torque (N·m)"
+    lines += ["", "Trot / standing with the same controller, RMS torque: HFE ×{:.2f}, KFE ×{:.2f} (against the "
+              "default expert: ×{:.2f}, ×{:.2f}; paper ×{:.2f}, ×{:.2f}).".format(
+                  mean("trot", hfe) / mean(same, hfe), mean("trot", kfe) / mean(same, kfe),
+                  mean("trot", hfe) / mean(default, hfe), mean("trot", kfe) / mean(default, kfe),
+                  PAPER_TABLE1_SWING[hfe] / PAPER_TABLE1[hfe], PAPER_TABLE1_SWING[kfe] / PAPER_TABLE1[kfe]),
+              "", TABLE1_NOTE, ""]
     (out / "table1_trot.md").write_text("\n".join(lines))
     print("\n".join(lines))
     fig, ax = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-    for gait, style in (("trot", "-"), ("stance", ":")):
+    for gait, style in (("trot", "-"), (same, ":")):
         log = logs[(gait, 0)]
-        ax[0].plot(log["t"], log["roll"], "C0" + style, label=f"roll, {gait}")
-        ax[0].plot(log["t"], log["pitch"], "C1" + style, label=f"pitch, {gait}")
+        label = "trot" if gait == "trot" else "stance"
+        ax[0].plot(log["t"], log["roll"], "C0" + style, label=f"roll, {label}")
+        ax[0].plot(log["t"], log["pitch"], "C1" + style, label=f"pitch, {label}")
         ax[1 if gait == "trot" else 2].plot(log["t"], log["tau"][:, 0], label="LF HFE")
         ax[1 if gait == "trot" else 2].plot(log["t"], log["tau"][:, 1], label="LF KFE")
     ax[0].legend(ncol=2, fontsize=8)
     ax[0].set_ylabel("rad")
     ax[1].set_ylabel("trot: torque (N·m)")
-    ax[2].set_ylabel("stance: torque (N·m)")
+    ax[2].set_ylabel("stance (trot's controller): torque (N·m)")
     ax[1].legend(fontsize=8)
     ax[2].set_xlabel("time (s)")
     fig.suptitle("Trot against all-stance driving at 0.3 m/s, seed 0 (paper Fig. 6 / Table 1)")

@@ -1,7 +1,10 @@
 """The support-line balance (mpc_expert.balance) on its own: geometry and the WBC target it writes."""
 
+import warnings
+
 import gymnasium as gym
 import numpy as np
+import pytest
 
 import legowheel_gym  # noqa: F401
 from mpc_expert.balance import SupportLineBalance, standing_wheel_offsets
@@ -46,16 +49,67 @@ def test_balance_on_a_diagonal_writes_the_line_task_and_the_landing_targets():
         expert, u, x, target = _expert_and_target(mode)
         assert expert.balance is not None
         stance = np.array(contact_flags(mode))
-        out = expert.balance.apply(target, x, u.wheel_positions(), 0.3, u.dt)
+        out = expert.balance.apply(target, x, u.wheel_positions(), 0.0, u.dt)
         n, acc = out.balance
         legs = np.flatnonzero(stance)
         line = u.wheel_positions()[legs[1], :2] - u.wheel_positions()[legs[0], :2]
         assert abs(np.linalg.norm(n) - 1.0) < 1e-9 and abs(n @ line) < 1e-9  # the line's normal
-        assert np.isfinite(acc)
         assert not out.base_horizontal and out.lateral_no_slip
         assert np.allclose(out.wheel_weights[stance], expert.balance.gains.stance_wheel_weight)
         assert np.allclose(out.wheel_weights[~stance], 1.0)
         assert np.all(np.isnan(out.swing_x[stance])) and np.all(np.isfinite(out.swing_x[~stance]))
-        # standing still with a forward command: speed error integrates, the landing shift is bounded
-        assert expert.balance.speed_integral > 0.0
-        assert abs(expert.balance.last["shift"]) <= expert.balance.gains.max_placement
+        # the CoM moved 1 cm towards +n: the task asks for kp * 1 cm less acceleration along n
+        moved = x.copy()
+        moved[6:8] += 0.01 * n
+        _, _, _, target2 = _expert_and_target(mode)
+        acc2 = expert.balance.apply(target2, moved, u.wheel_positions(), 0.0, u.dt).balance[1]
+        assert acc2 - acc == pytest.approx(-expert.balance.gains.kp * 0.01, rel=1e-6)
+
+
+def test_the_landing_line_passes_through_the_capture_point():
+    """A sideways CoM velocity moves the capture point; the landing pair's shift along the
+    heading puts its support line through it (no speed error, so no lean)."""
+    for mode, v_lat in ((LF_RH, 0.0), (LF_RH, 0.05), (RF_LH, -0.05)):
+        expert, u, x, target = _expert_and_target(mode)
+        yaw = x[11]
+        head, lat = np.array([np.cos(yaw), np.sin(yaw)]), np.array([-np.sin(yaw), np.cos(yaw)])
+        x = x.copy()
+        x[0:2] = v_lat * lat
+        wheels = u.wheel_positions()
+        out = expert.balance.apply(target, x, wheels, 0.0, u.dt)
+        swing = np.flatnonzero(~np.array(contact_flags(mode)))
+        c = x[6:8]
+        omega = np.sqrt(9.81 / (x[8] - (wheels[:, 2].min() - u.info.wheel_radius_m)))
+        nominal = c + expert.balance.offsets[swing] @ np.array([head, lat])
+        landing = out.swing_x[swing][:, None] * head + (nominal @ lat)[:, None] * lat  # world x-y
+        along = (landing[1] - landing[0]) / np.linalg.norm(landing[1] - landing[0])
+        capture = c + v_lat / omega * lat
+        off = capture - landing[0]
+        assert abs(along[0] * off[1] - along[1] * off[0]) < 1e-9  # on the line
+        assert np.allclose(out.swing_x_axis, head)
+        assert (abs(expert.balance.last["shift"]) > 0.005) == (v_lat != 0.0)
+
+
+def test_the_speed_integral_does_not_wind_up_while_the_lean_is_clipped():
+    expert, u, x, target = _expert_and_target(LF_RH)
+    gains = expert.balance.gains
+    expert.balance.apply(target, x, u.wheel_positions(), 0.1, u.dt)  # kv * 0.1 < max_acc: integrates
+    assert expert.balance.speed_integral == pytest.approx(0.1 * u.dt, rel=1e-3, abs=1e-5)
+    assert gains.kv * 0.3 > gains.max_acc
+    before = expert.balance.speed_integral
+    _, _, _, target = _expert_and_target(LF_RH)
+    expert.balance.apply(target, x, u.wheel_positions(), 0.3, u.dt)  # clipped: holds
+    assert expert.balance.speed_integral == before
+
+
+def test_a_yaw_rate_command_while_trotting_is_reported_once():
+    env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0)
+    u = env.unwrapped
+    obs, _ = env.reset(seed=0)
+    u.set_command(0.3, 0.5)
+    expert = MPCExpert(env, schedule=ModeSchedule.trot(period=1.0, t0=0.0))
+    with pytest.warns(UserWarning, match="does not turn"):
+        expert.predict(obs)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        expert.predict(obs)  # once per episode
