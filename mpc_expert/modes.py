@@ -59,6 +59,14 @@ class SwingProfile:
         _, dz = self._eval(phase, duration)
         return dz
 
+    def heights(self, phase: np.ndarray, duration: np.ndarray) -> np.ndarray:
+        """:meth:`height` for arrays of phases and durations (0 where ``duration <= 0``)."""
+        phase, duration = np.asarray(phase, dtype=float), np.asarray(duration, dtype=float)
+        half = np.where(duration > 0, duration / 2, 1.0)
+        t = np.clip(phase, 0.0, np.maximum(duration, 0.0))
+        tau = np.where(t <= half, t / half, (duration - t) / half)
+        return np.where(duration > 0, self.height_m * (3 * tau**2 - 2 * tau**3), 0.0)
+
     def _eval(self, phase: float, duration: float) -> tuple[float, float]:
         if duration <= 0:
             return 0.0, 0.0
@@ -127,17 +135,31 @@ class ModeSchedule:
         """The mode active at time ``t``."""
         return self.modes[bisect.bisect_right(self.event_times, t)]
 
+    def _tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per phase ``k``: contact flags (K x 4), and for a leg in the air the first and last
+        phase of its swing (K x 4 each). Rebuilt when ``modes`` or ``event_times`` is replaced or
+        changes length (the MPC asks ~200 swing heights per call: the scan per call cost 1.4 ms)."""
+        key = (id(self.modes), len(self.modes), id(self.event_times), len(self.event_times))
+        if getattr(self, "_table_key", None) != key:
+            flags = np.array([contact_flags(m) for m in self.modes], dtype=bool)
+            first = np.zeros(flags.shape, dtype=int)
+            last = np.zeros(flags.shape, dtype=int)
+            for leg in range(4):
+                for k in range(len(flags)):
+                    first[k, leg] = first[k - 1, leg] if k > 0 and not flags[k - 1, leg] else k
+                for k in range(len(flags) - 1, -1, -1):
+                    last[k, leg] = last[k + 1, leg] if k < len(flags) - 1 and not flags[k + 1, leg] else k
+            self._table = (flags, first, last)
+            self._table_key = key
+        return self._table
+
     def swing_phase(self, t: float, leg: int) -> tuple[float, float] | None:
         """For a leg in the air at ``t``: (time since lift-off, swing duration); else None."""
+        flags, first, last = self._tables()
         k = bisect.bisect_right(self.event_times, t)
-        if contact_flags(self.modes[k])[leg]:
+        if flags[k, leg]:
             return None
-        start = k
-        while start > 0 and not contact_flags(self.modes[start - 1])[leg]:
-            start -= 1
-        end = k
-        while end < len(self.modes) - 1 and not contact_flags(self.modes[end + 1])[leg]:
-            end += 1
+        start, end = int(first[k, leg]), int(last[k, leg])
         t_start = self.event_times[start - 1] if start > 0 else t
         t_end = self.event_times[end] if end < len(self.event_times) else t_start + 1.0
         return t - t_start, t_end - t_start
@@ -152,6 +174,21 @@ class ModeSchedule:
         ph = self.swing_phase(t, leg)
         return 0.0 if ph is None else self.swing.height(*ph)
 
+    def swing_heights(self, times: np.ndarray) -> np.ndarray:
+        """:meth:`swing_height` of the four legs at each of ``times``, as a (len(times), 4) array."""
+        flags, first, last = self._tables()
+        times = np.asarray(times, dtype=float)
+        ev = np.asarray(self.event_times, dtype=float)
+        k = np.searchsorted(ev, times, side="right")
+        start, end = first[k], last[k]  # (T, 4)
+        tt = np.broadcast_to(times[:, None], start.shape)
+        t_start = np.where(start > 0, ev[np.maximum(start - 1, 0)] if len(ev) else 0.0, tt)
+        t_end = np.where(end < len(ev), ev[np.minimum(end, max(len(ev) - 1, 0))] if len(ev) else 0.0, t_start + 1.0)
+        z = self.swing.heights(tt - t_start, t_end - t_start)
+        return np.where(flags[k], 0.0, z)
+
     def flags_array(self, times: np.ndarray) -> np.ndarray:
         """Contact flags (len(times) x 4, float) at the given times."""
-        return np.array([contact_flags(self.mode_at(t)) for t in times], dtype=float)
+        flags = self._tables()[0]
+        return flags[np.searchsorted(np.asarray(self.event_times, dtype=float), np.asarray(times, dtype=float),
+                                     side="right")].astype(float)

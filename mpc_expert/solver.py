@@ -243,12 +243,11 @@ class SqpSolver:
         if no_more_events and schedule.modes[-1] == 15:
             out[:, 4:8] = plane + r  # all stance over the horizon: no swing
             return out
-        for k, t in enumerate(times):
-            for i in range(4):
-                z0, z1 = schedule.swing_height(t, i), schedule.swing_height(t + dt, i)
-                # the mean velocity over the node interval: Euler then lands on the profile
-                out[k, i] = (z1 - z0) / dt
-                out[k, 4 + i] = plane + r + z0
+        times = np.asarray(times, dtype=float)
+        z0, z1 = schedule.swing_heights(times), schedule.swing_heights(times + dt)
+        # the mean velocity over the node interval: Euler then lands on the profile
+        out[:, 0:4] = (z1 - z0) / dt
+        out[:, 4:8] = plane + r + z0
         return out
 
     def solve(self, x0: np.ndarray, t0: float, reference, schedule: ModeSchedule,

@@ -35,6 +35,27 @@ def test_contact_mode_numbering():
         ModeSchedule([1.0, 0.5], [15, 9, 15])
 
 
+def test_swing_tables_match_a_direct_scan_of_the_modes():
+    """swing_phase / swing_heights / flags_array use tables built from the modes; they must say
+    what a direct reading of the modes says: the swing starts at the event that lifted the leg
+    and ends at the one that lands it (a custom schedule where the legs' swings overlap)."""
+    sched = ModeSchedule([0.5, 1.0, 1.5, 2.0], [STANCE, 7, 5, 13, STANCE])  # LF up 0.5-1.5, LH up 1.0-2.0
+    assert sched.swing_phase(0.7, 0) == pytest.approx((0.2, 1.0))
+    assert sched.swing_phase(1.2, 2) == pytest.approx((0.2, 1.0))
+    assert sched.swing_phase(1.2, 1) is None and sched.swing_phase(2.5, 2) is None
+    times = np.linspace(-0.5, 3.0, 701)
+    scalar = np.array([[sched.swing_height(t, i) for i in range(4)] for t in times])
+    assert np.allclose(sched.swing_heights(times), scalar, rtol=0, atol=1e-12)
+    assert scalar[:, 0].max() == pytest.approx(0.1, abs=1e-4) and scalar[:, 1].max() == 0.0
+    assert np.array_equal(sched.flags_array(times), [contact_flags(sched.mode_at(t)) for t in times])
+    sched.modes = [STANCE, 7, 3, 13, STANCE]  # replaced: the tables follow (RF now up 1.0-1.5)
+    assert sched.swing_phase(1.2, 1) == pytest.approx((0.2, 0.5))
+    assert sched.flags_array(np.array([1.2]))[0].tolist() == [0.0, 0.0, 1.0, 1.0]
+    trot = ModeSchedule.trot(period=1.0, t0=1.0)
+    times = np.linspace(0.0, 4.0, 401)
+    assert np.allclose(trot.swing_heights(times), [[trot.swing_height(t, i) for i in range(4)] for t in times], rtol=0, atol=1e-12)
+
+
 def test_swing_profile_eq40():
     p = SwingProfile(height_m=0.1)
     assert p.height(0.0, 0.4) == 0.0 and p.height(0.4, 0.4) == 0.0
