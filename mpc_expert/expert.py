@@ -97,9 +97,10 @@ class MPCExpert:
             phase, not the plan's first-node pose.
         balance_gains: :class:`~mpc_expert.balance.BalanceGains`.
 
-    With a ``schedule`` that lifts wheels (velocity mode) and no ``ocp``, the OCP's R on joint velocities is
-    1000 instead of the paper's 80 000: the swing legs must move fast (trot seeds 1 and 8 fell
-    within 7 s with 80 000, 10/10 trotted 10 s with 1000).
+    A ``schedule`` that lifts wheels is for velocity mode (in trajectory mode it raises). With one
+    and no ``ocp``, the OCP's R on joint velocities is 1000 instead of the paper's 80 000: the
+    swing legs must move fast (trot seeds 1 and 8 fell within 7 s with 80 000, 10/10 trotted 10 s
+    with 1000).
     """
 
     def __init__(self, env: Any, mpc_rate: float = 100.0, schedule: ModeSchedule | None = None,
@@ -115,8 +116,11 @@ class MPCExpert:
                              "the conventional controller, mpc_expert.contact_point.ContactPointController")
         self.env = u
         modes = [] if schedule is None else list(schedule.modes)
+        lifts = any(m != STANCE for m in modes)
         tracks_plan = mode == "trajectory" or (mode == "auto" and u.terrain.name in ("trench", "stairs"))
-        lifts = any(m != STANCE for m in modes) and not tracks_plan  # trajectory mode has the plan's schedule
+        if lifts and tracks_plan:
+            raise ValueError("a schedule that lifts wheels is for velocity mode (mode='velocity'); trajectory mode "
+                             "takes its contact schedule from the plan and drives in stance before and after it")
         if wheel_contact == "auto":  # rolling where a terrain plan is tracked or wheels lift, slip elsewhere
             wheel_contact = "rolling" if u.terrain.name in ("trench", "stairs") or lifts else "slip"
         if wheel_contact not in ("rolling", "slip"):

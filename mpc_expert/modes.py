@@ -137,9 +137,8 @@ class ModeSchedule:
 
     def _tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per phase ``k``: contact flags (K x 4), and for a leg in the air the first and last
-        phase of its swing (K x 4 each). Rebuilt when ``modes`` or ``event_times`` is replaced or
-        changes length (the MPC asks ~200 swing heights per call: the scan per call cost 1.4 ms)."""
-        key = (id(self.modes), len(self.modes), id(self.event_times), len(self.event_times))
+        phase of its swing (K x 4 each). Rebuilt whenever ``modes`` (the MPC asks ~200 swing heights per call: the scan per call cost 1.4 ms)."""
+        key = tuple(self.modes)  # the tables depend on the modes only; 0.6 us, and safe under in-place edits
         if getattr(self, "_table_key", None) != key:
             flags = np.array([contact_flags(m) for m in self.modes], dtype=bool)
             first = np.zeros(flags.shape, dtype=int)

@@ -71,9 +71,9 @@ def test_the_landing_line_passes_through_the_capture_point():
     heading puts its support line through it (no speed error, so no lean)."""
     for mode, v_lat in ((LF_RH, 0.0), (LF_RH, 0.05), (RF_LH, -0.05)):
         expert, u, x, target = _expert_and_target(mode)
-        yaw = x[11]
-        head, lat = np.array([np.cos(yaw), np.sin(yaw)]), np.array([-np.sin(yaw), np.cos(yaw)])
         x = x.copy()
+        x[11] = yaw = 0.7  # a heading well away from world x
+        head, lat = np.array([np.cos(yaw), np.sin(yaw)]), np.array([-np.sin(yaw), np.cos(yaw)])
         x[0:2] = v_lat * lat
         wheels = u.wheel_positions()
         out = expert.balance.apply(target, x, wheels, 0.0, u.dt)
@@ -110,6 +110,7 @@ def test_a_yaw_rate_command_while_trotting_is_reported_once():
     expert = MPCExpert(env, schedule=ModeSchedule.trot(period=1.0, t0=0.0))
     with pytest.warns(UserWarning, match="does not turn"):
         expert.predict(obs)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         expert.predict(obs)  # once per episode
+    assert not [w for w in caught if "does not turn" in str(w.message)]

@@ -155,3 +155,12 @@ def test_balance_needs_velocity_mode_on_flat_ground_with_rolling_wheels():
     trench.reset(seed=0)
     with pytest.raises(ValueError, match="balance=True"):
         MPCExpert(trench, balance=True)
+
+
+def test_a_lifting_schedule_is_refused_in_trajectory_mode():
+    from mpc_expert.modes import ModeSchedule
+
+    trench = gym.make("LegoWheel-Trench-v0", control_mode="torque", control_freq=500)
+    trench.reset(seed=0)
+    with pytest.raises(ValueError, match="velocity mode"):
+        MPCExpert(trench, schedule=ModeSchedule.trot(period=1.0, t0=1.0))

@@ -35,11 +35,41 @@ def test_contact_mode_numbering():
         ModeSchedule([1.0, 0.5], [15, 9, 15])
 
 
+def _scan_swing_phase(sched, t, leg):
+    """The swing phase read directly off the modes (no tables): the run of phases around ``t`` in
+    which ``leg`` is in the air."""
+    k = sum(1 for e in sched.event_times if e <= t)
+    if contact_flags(sched.modes[k])[leg]:
+        return None
+    start, end = k, k
+    while start > 0 and not contact_flags(sched.modes[start - 1])[leg]:
+        start -= 1
+    while end < len(sched.modes) - 1 and not contact_flags(sched.modes[end + 1])[leg]:
+        end += 1
+    t0 = sched.event_times[start - 1] if start > 0 else t
+    t1 = sched.event_times[end] if end < len(sched.event_times) else t0 + 1.0
+    return t - t0, t1 - t0
+
+
 def test_swing_tables_match_a_direct_scan_of_the_modes():
     """swing_phase / swing_heights / flags_array use tables built from the modes; they must say
     what a direct reading of the modes says: the swing starts at the event that lifted the leg
-    and ends at the one that lands it (a custom schedule where the legs' swings overlap)."""
+    and ends at the one that lands it (a custom schedule where the legs' swings overlap), also
+    after the modes are edited in place or replaced."""
     sched = ModeSchedule([0.5, 1.0, 1.5, 2.0], [STANCE, 7, 5, 13, STANCE])  # LF up 0.5-1.5, LH up 1.0-2.0
+    times = np.linspace(-0.5, 3.0, 351)
+    for edit in (None, lambda s: s.modes.__setitem__(2, 3), lambda s: setattr(s, "modes", [STANCE, 6, 9, 6, STANCE]),
+                 lambda s: setattr(s, "modes", [STANCE, 7, 5, 13, STANCE])):
+        if edit is not None:
+            edit(sched)
+        for t in times:
+            assert sched.flags_array(np.array([t]))[0].tolist() == list(contact_flags(sched.mode_at(t)))
+            for leg in range(4):
+                got, want = sched.swing_phase(t, leg), _scan_swing_phase(sched, t, leg)
+                assert (got is None and want is None) or got == pytest.approx(want)
+                height = 0.0 if want is None else sched.swing.height(*want)
+                assert sched.swing_heights(np.array([t]))[0, leg] == pytest.approx(height, abs=1e-12)
+    sched.modes = [STANCE, 7, 5, 13, STANCE]
     assert sched.swing_phase(0.7, 0) == pytest.approx((0.2, 1.0))
     assert sched.swing_phase(1.2, 2) == pytest.approx((0.2, 1.0))
     assert sched.swing_phase(1.2, 1) is None and sched.swing_phase(2.5, 2) is None
