@@ -137,7 +137,8 @@ class ModeSchedule:
 
     def _tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per phase ``k``: contact flags (K x 4), and for a leg in the air the first and last
-        phase of its swing (K x 4 each). Rebuilt whenever ``modes`` (the MPC asks ~200 swing heights per call: the scan per call cost 1.4 ms)."""
+        phase of its swing (K x 4 each); rebuilt whenever ``modes`` changes. (The MPC asks ~200
+        swing heights per call; scanning the modes for each cost 1.4 ms per call.)"""
         key = tuple(self.modes)  # the tables depend on the modes only; 0.6 us, and safe under in-place edits
         if getattr(self, "_table_key", None) != key:
             flags = np.array([contact_flags(m) for m in self.modes], dtype=bool)
@@ -179,10 +180,11 @@ class ModeSchedule:
         times = np.asarray(times, dtype=float)
         ev = np.asarray(self.event_times, dtype=float)
         k = np.searchsorted(ev, times, side="right")
-        start, end = first[k], last[k]  # (T, 4)
+        start, end = first[k], last[k]  # (T, 4) phase indices
+        ev_pad = np.append(ev, 0.0)  # index -1 (start 0) and len(ev) (end in the last phase) are masked below
         tt = np.broadcast_to(times[:, None], start.shape)
-        t_start = np.where(start > 0, ev[np.maximum(start - 1, 0)] if len(ev) else 0.0, tt)
-        t_end = np.where(end < len(ev), ev[np.minimum(end, max(len(ev) - 1, 0))] if len(ev) else 0.0, t_start + 1.0)
+        t_start = np.where(start > 0, ev_pad[start - 1], tt)
+        t_end = np.where(end < len(ev), ev_pad[end], t_start + 1.0)
         z = self.swing.heights(tt - t_start, t_end - t_start)
         return np.where(flags[k], 0.0, z)
 
