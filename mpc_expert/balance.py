@@ -30,11 +30,16 @@ to each WBC target while exactly one diagonal pair is on the ground):
   ``max_placement``) so that its line passes through the capture point
   ``ξ = n · (c - line) + n · (sideways CoM velocity) / ω``; the position term is ~0 by the
   centring, so the shift answers the sideways velocity and the lean.
-* *Stiff lateral contact on two wheels* (``WbcTarget.lateral_no_slip``): with two wheels the 6 x 18
-  contact Jacobian has full rank, and the tire's lateral stiffness holds a rolling wheel
-  sideways; with the lateral row free the QP leaned on lateral forces the tire did not deliver
-  (roll up to 0.71 rad on seed 0).
-* The WBC holds the reference height and a level trunk, not the plan's first-node pose.
+* *The tires' lateral forces on two wheels* (``lateral="tire"``, ``WbcTarget.tire_forces``
+  with the longitudinal component NaN): the QP takes each stance wheel's lateral force as the
+  tire delivers it and lets the wheel slide sideways, so the pair can yaw (skid steering on two
+  wheels) and the trot turns. With the lateral force free the QP leaned on forces the tire did
+  not deliver (roll up to 0.71 rad on seed 0). ``lateral="no_slip"`` holds the wheels with hard
+  rows instead (``WbcTarget.lateral_no_slip``: on two wheels the 6 x 18 Jacobian has full rank):
+  as steady straight ahead, but the pair cannot yaw.
+* The WBC holds the reference height, a level trunk and the velocity reference's yaw and yaw
+  rate, not the plan's first-node pose, with the base task at weight ``base_weight`` (3, not 1:
+  the swing task otherwise lifts the trunk).
 
 Measured (flat ground, μ = 0.5, 0.3 m/s, ``ModeSchedule.trot(period=1.0, t0=1.0)``, swing
 height 0.1 m, R = 1000 on joint velocities): see README "Trot".
@@ -71,6 +76,18 @@ class BalanceGains:
     placement_gain: float = 1.0
     max_placement: float = 0.08  # m, shift of a landing pair along the heading
     stance_wheel_weight: float = 0.01  # of the stance wheels' speed task (others keep 1)
+    # the WBC's base task weight in every phase while the balance is on (WbcWeights.base, 1
+    # otherwise). Seed 0, 10 s: at 1 the swing task (100) lifted the trunk 2-4 cm above its
+    # standing 0.32 m and |roll, pitch| reached 0.030 rad; at 3, 0.296-0.326 m and 0.012 rad; at
+    # 10 the trunk sank to 0.275 m
+    base_weight: float = 3.0
+    # the stance wheels' lateral contact on two wheels: "tire" pins the lateral force to the tire's
+    # (the wheels may slide: the trot can turn), "no_slip" holds them with hard rows (no turning)
+    lateral: str = "tire"
+
+    def __post_init__(self) -> None:
+        if self.lateral not in ("tire", "no_slip"):
+            raise ValueError(f"BalanceGains.lateral must be 'tire' or 'no_slip', got {self.lateral!r}")
 
 
 def standing_wheel_offsets(params: VehicleParams) -> np.ndarray:
@@ -125,10 +142,11 @@ class SupportLineBalance:
         return out
 
     def apply(self, target: WbcTarget, x: np.ndarray, wheel_centres: np.ndarray, speed_command: float,
-              dt: float) -> WbcTarget:
+              dt: float, lateral_forces: np.ndarray | None = None) -> WbcTarget:
         """Edit ``target`` for one tick with the vehicle's MPC state ``x`` (Eq. 15, measured),
-        the (4, 3) wheel centres (world) and the commanded speed along the heading; a target
-        whose stance is not one diagonal pair is returned unchanged."""
+        the (4, 3) wheel centres (world), the commanded speed along the heading and the tires'
+        current lateral forces (4, N; needed with ``lateral="tire"``); a target whose stance is
+        not one diagonal pair is returned unchanged."""
         stance = np.asarray(target.stance, dtype=bool)
         if not self.applies(stance):
             self.last = {}
@@ -159,7 +177,14 @@ class SupportLineBalance:
         e_star = s * a_des / omega**2
         target.balance = (n, gn.kp * (e_star - e) - gn.kd * e_dot)
         target.base_horizontal = False
-        target.lateral_no_slip = True
+        if gn.lateral == "tire":
+            if lateral_forces is None:
+                raise ValueError("SupportLineBalance.apply needs the tires' lateral forces with lateral='tire'")
+            target.tire_forces = np.stack([np.full(4, np.nan), np.asarray(lateral_forces, dtype=float)], axis=1)
+            target.lateral_no_slip = False
+        else:
+            target.tire_forces = None
+            target.lateral_no_slip = True
         weights = np.ones(4)
         weights[legs] = gn.stance_wheel_weight
         target.wheel_weights = weights

@@ -186,6 +186,8 @@ class MPCExpert:
             raise ValueError("balance=True needs velocity mode on LegoWheel-Flat-v0 with rolling wheels "
                              f"(mode={self.mode!r}, terrain={u.terrain.name!r}, wheel_contact={self.wheel_contact!r})")
         self.balance = SupportLineBalance(u.model, u.data, self.mpc.ocp.params, balance_gains) if balance else None
+        if self.balance is not None:
+            self.wbc.w.base = self.balance.gains.base_weight
         self._base_plan = self.plan
         self._user_schedule = self.mpc.schedule
         self._velocity_reference = self.mpc.reference
@@ -264,9 +266,9 @@ class MPCExpert:
             if slip and isinstance(self.mpc.reference, VelocityReference):
                 self._adapt_slip(x)
             self.mpc.solve(x, t)
-            if slip and isinstance(self.mpc.reference, VelocityReference):
+            if (slip or self.balance is not None) and isinstance(self.mpc.reference, VelocityReference):
                 # the reference at this call (attitude level on flat ground, parallel to the
-                # estimated ground plane), for the WBC targets below
+                # estimated ground plane; yaw and yaw rate), for the WBC targets below
                 xr, _ = self.mpc.reference(np.array([t, t + self.mpc.ocp.dt]), x, self.mpc.schedule)
                 self._velocity_ref_state = (t, xr[0].copy())
             self._plan_t = t
@@ -305,20 +307,27 @@ class MPCExpert:
             us = us.copy()
             us[12:24] = 0.0
         if self.balance is not None:
-            # the reference height and a level trunk (the plan's first node is the measured pose)
+            # the reference height, a level trunk, and the reference's yaw and yaw rate (the plan's
+            # first node is the measured pose, and the MPC's rolling tire cannot plan a turn)
             xs = xs.copy()
             xs[8] = self._velocity_reference.com_height
             xs[9:11] = 0.0
             xs[3:5] = 0.0
+            if self._velocity_ref_state is not None:
+                t_ref, xr = self._velocity_ref_state
+                xs[5] = xr[5]
+                xs[11] = xr[11] + xr[5] * (tp - t_ref)
         target = self._wbc_target(xs, us, tp, wheels)
         if self.balance is not None:
             vx_cmd, wz_cmd = self._command()
-            if abs(wz_cmd) > 0.05 and not self._warned_trot_turn and self.balance.applies(target.stance):
+            if (abs(wz_cmd) > 0.05 and not self._warned_trot_turn and self.balance.gains.lateral == "no_slip"
+                    and self.balance.applies(target.stance)):
                 # on two wheels the lateral no-slip rows leave no way to yaw (README "Trot")
-                warnings.warn(f"MPCExpert: the trot does not turn; the yaw-rate command ({wz_cmd:.2f} rad/s) "
-                              "is not followed on a diagonal pair", stacklevel=2)
+                warnings.warn(f"MPCExpert: with BalanceGains(lateral='no_slip') the trot does not turn; the "
+                              f"yaw-rate command ({wz_cmd:.2f} rad/s) is not followed on a diagonal pair", stacklevel=2)
                 self._warned_trot_turn = True
-            target = self.balance.apply(target, state_from_mujoco(m, d), u.wheel_positions(), vx_cmd, u.dt)
+            target = self.balance.apply(target, state_from_mujoco(m, d), u.wheel_positions(), vx_cmd, u.dt,
+                                        u.tires.fy)
         q, v = self.wbc.robot.from_mujoco(m, d)
         tau = self.wbc.compute(q, v, target, u.tire_params.mu)
         self.timing["wbc_s"].append(time.perf_counter() - start)

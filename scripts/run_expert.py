@@ -3,7 +3,7 @@
 Writes under ``--out``: ``metrics.json`` (tracking errors, settling, energy, timing, solver
 statuses), ``tracking.png`` and, with ``--video``, ``rollout.mp4``.
 
-    python scripts/run_expert.py --task flat [--schedule steps|spot|fig4|trot] [--seconds 12] [--seed 0] [--video]
+    python scripts/run_expert.py --task flat [--schedule steps|spot|fig4|trot|trot_turn] [--seconds 12] [--seed 0] [--video]
     python scripts/run_expert.py --seeds 10 --out docs/expert_flat_steps   # seeds 0..9, summary.md
     python scripts/run_expert.py --task trench --seeds 20 --workers 2 --out docs/expert_trench
 
@@ -11,7 +11,8 @@ statuses), ``tracking.png`` and, with ``--video``, ``rollout.mp4``.
 2.5 rad/s from t = 1 s), ``fig4`` (random piecewise (vx, wz) commands from the ranges of
 ``LegoWheel-Flat-v0``, as in the paper's Fig. 4) and ``trot`` (0.3 m/s from t = 0.5 s, trotting
 from t = 1 s: ``ModeSchedule.trot(period=1.0)``, swing 0.5 s and 0.1 m high, the paper's
-Section 4.4), on ``--friction`` (default 0.5). ``slope``, ``trench``, ``stairs``:
+Section 4.4) and ``trot_turn`` (the same, turning at +0.5 rad/s from 4 s and -0.5 rad/s from
+8 s), on ``--friction`` (default 0.5). ``slope``, ``trench``, ``stairs``:
 one episode of the registered task (its time limit, default start jitter) with the expert in the
 mode it picks (trajectory mode on trench and stairs); the metrics add success, entrapment,
 tipping and, in trajectory mode, the CoM and wheel-centre errors against the plan, and
@@ -52,6 +53,8 @@ def schedule(kind: str, seconds: float, seed: int) -> list[tuple[float, float, f
         return [(0.0, 0.0, 0.0), (1.0, 0.0, 2.5)]
     if kind == "trot":  # 0.3 m/s, trotting from t = 1 s (TROT)
         return [(0.0, 0.0, 0.0), (0.5, TROT_SPEED, 0.0)]
+    if kind == "trot_turn":  # the same, turning left at 0.5 rad/s from 4 s and right from 8 s
+        return [(0.0, 0.0, 0.0), (0.5, TROT_SPEED, 0.0), (4.0, TROT_SPEED, 0.5), (8.0, TROT_SPEED, -0.5)]
     rng = np.random.default_rng(seed)
     out, t = [(0.0, 0.0, 0.0)], 1.0
     while t < seconds:  # fig4: random piecewise (vx, wz), the ranges of LegoWheel-Flat-v0
@@ -103,7 +106,7 @@ def rollout(args, seed: int, out: Path, video: bool) -> dict:
     obs, _ = env.reset(seed=seed)
     segments = schedule(args.schedule, args.seconds, seed)
     expert = MPCExpert(env, wheel_contact=args.wheel_contact,
-                       schedule=trot_schedule() if args.schedule == "trot" else None)
+                       schedule=trot_schedule() if args.schedule.startswith("trot") else None)
     log = {k: [] for k in ("t", "vx_cmd", "wz_cmd", "vx", "wz", "z", "roll", "pitch", "lift")}
     frames, start = [], time.perf_counter()
     terminated = False
@@ -333,9 +336,9 @@ def goal_summary(args, rows: list[dict]) -> list[str]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", choices=sorted(TASK_IDS), default="flat")
-    parser.add_argument("--schedule", choices=["steps", "spot", "fig4", "trot"], default="steps",
+    parser.add_argument("--schedule", choices=["steps", "spot", "fig4", "trot", "trot_turn"], default="steps",
                         help="flat: speed steps, spot turn at 2.5 rad/s, random (vx, wz) commands, "
-                             "or the trot at 0.3 m/s")
+                             "the trot at 0.3 m/s, or the trot turning left then right at 0.5 rad/s")
     parser.add_argument("--friction", type=float, default=0.5, help="flat: ground friction")
     parser.add_argument("--wheel-contact", choices=["auto", "rolling", "slip"], default="auto",
                         help="the expert's wheel contact model (see mpc_expert/expert.py)")

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import legowheel_gym  # noqa: F401
-from mpc_expert.balance import SupportLineBalance, standing_wheel_offsets
+from mpc_expert.balance import BalanceGains, SupportLineBalance, standing_wheel_offsets
 from mpc_expert.expert import MPCExpert
 from mpc_expert.modes import LF_RH, RF_LH, STANCE, ModeSchedule, contact_flags
 from mpc_expert.mpc import state_from_mujoco
@@ -49,12 +49,13 @@ def test_balance_on_a_diagonal_writes_the_line_task_and_the_landing_targets():
         expert, u, x, target = _expert_and_target(mode)
         assert expert.balance is not None
         stance = np.array(contact_flags(mode))
-        out = expert.balance.apply(target, x, u.wheel_positions(), 0.0, u.dt)
+        out = expert.balance.apply(target, x, u.wheel_positions(), 0.0, u.dt, u.tires.fy)
         n, acc = out.balance
         legs = np.flatnonzero(stance)
         line = u.wheel_positions()[legs[1], :2] - u.wheel_positions()[legs[0], :2]
         assert abs(np.linalg.norm(n) - 1.0) < 1e-9 and abs(n @ line) < 1e-9  # the line's normal
-        assert not out.base_horizontal and out.lateral_no_slip
+        assert not out.base_horizontal and not out.lateral_no_slip  # lateral="tire": the tires' forces
+        assert np.all(np.isnan(out.tire_forces[:, 0])) and np.allclose(out.tire_forces[:, 1], u.tires.fy)
         assert np.allclose(out.wheel_weights[stance], expert.balance.gains.stance_wheel_weight)
         assert np.allclose(out.wheel_weights[~stance], 1.0)
         assert np.all(np.isnan(out.swing_x[stance])) and np.all(np.isfinite(out.swing_x[~stance]))
@@ -62,7 +63,7 @@ def test_balance_on_a_diagonal_writes_the_line_task_and_the_landing_targets():
         moved = x.copy()
         moved[6:8] += 0.01 * n
         _, _, _, target2 = _expert_and_target(mode)
-        acc2 = expert.balance.apply(target2, moved, u.wheel_positions(), 0.0, u.dt).balance[1]
+        acc2 = expert.balance.apply(target2, moved, u.wheel_positions(), 0.0, u.dt, u.tires.fy).balance[1]
         assert acc2 - acc == pytest.approx(-expert.balance.gains.kp * 0.01, rel=1e-6)
 
 
@@ -76,7 +77,7 @@ def test_the_landing_line_passes_through_the_capture_point():
         head, lat = np.array([np.cos(yaw), np.sin(yaw)]), np.array([-np.sin(yaw), np.cos(yaw)])
         x[0:2] = v_lat * lat
         wheels = u.wheel_positions()
-        out = expert.balance.apply(target, x, wheels, 0.0, u.dt)
+        out = expert.balance.apply(target, x, wheels, 0.0, u.dt, u.tires.fy)
         swing = np.flatnonzero(~np.array(contact_flags(mode)))
         c = x[6:8]
         omega = np.sqrt(9.81 / (x[8] - (wheels[:, 2].min() - u.info.wheel_radius_m)))
@@ -93,21 +94,30 @@ def test_the_landing_line_passes_through_the_capture_point():
 def test_the_speed_integral_does_not_wind_up_while_the_lean_is_clipped():
     expert, u, x, target = _expert_and_target(LF_RH)
     gains = expert.balance.gains
-    expert.balance.apply(target, x, u.wheel_positions(), 0.1, u.dt)  # kv * 0.1 < max_acc: integrates
+    expert.balance.apply(target, x, u.wheel_positions(), 0.1, u.dt, u.tires.fy)  # kv * 0.1 < max_acc: integrates
     assert expert.balance.speed_integral == pytest.approx(0.1 * u.dt, rel=1e-3, abs=1e-5)
     assert gains.kv * 0.3 > gains.max_acc
     before = expert.balance.speed_integral
     _, _, _, target = _expert_and_target(LF_RH)
-    expert.balance.apply(target, x, u.wheel_positions(), 0.3, u.dt)  # clipped: holds
+    expert.balance.apply(target, x, u.wheel_positions(), 0.3, u.dt, u.tires.fy)  # clipped: holds
     assert expert.balance.speed_integral == before
 
 
-def test_a_yaw_rate_command_while_trotting_is_reported_once():
+def test_no_slip_lateral_rows_hold_the_wheels_and_say_that_the_trot_cannot_turn():
     env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0)
     u = env.unwrapped
     obs, _ = env.reset(seed=0)
     u.set_command(0.3, 0.5)
-    expert = MPCExpert(env, schedule=ModeSchedule.trot(period=1.0, t0=0.0))
+    expert = MPCExpert(env, schedule=ModeSchedule.trot(period=1.0, t0=0.0),
+                       balance_gains=BalanceGains(lateral="no_slip"))
+    x = state_from_mujoco(u.model, u.data)
+    expert.mpc.solve(x, 0.0)
+    target = expert._wbc_target(expert.mpc.plan.state_at(0.0), expert.mpc.plan.input_at(0.0), 0.0)
+    out = expert.balance.apply(target, x, u.wheel_positions(), 0.3, u.dt)
+    assert out.lateral_no_slip and out.tire_forces is None
+    expert.reset()
+    with pytest.raises(ValueError, match="lateral"):
+        BalanceGains(lateral="free")
     with pytest.warns(UserWarning, match="does not turn"):
         expert.predict(obs)
     with warnings.catch_warnings(record=True) as caught:

@@ -107,8 +107,8 @@ def test_expert_needs_a_legowheel_env():
 
 def test_expert_trots_on_diagonal_pairs_with_the_balance_task():
     """Trot (diagonal pairs, 1 s period, 0.3 m/s): two seconds of trotting (four swings) without
-    tipping or a failed QP, the swing wheels near their 0.1 m apex, the trunk within a few
-    hundredths of a radian of level, near the commanded speed, and the WBC delivering the
+    tipping or a failed QP, the swing wheels near their 0.1 m apex, the trunk within 0.02 rad of
+    level, near the commanded speed, and the WBC delivering the
     balance task's acceleration. (A QP object shared by both diagonals, warm-started from the
     other one's solution, declared feasible QPs primal infeasible from t = 1.7 s; the WBC retries
     those with a fresh object.)"""
@@ -134,11 +134,34 @@ def test_expert_trots_on_diagonal_pairs_with_the_balance_task():
     assert expert.wbc.failures == 0
     assert expert.stats()["balance_ticks"] == 1000  # every tick of the two seconds on two wheels
     assert lifted > 0.075 + 0.08  # the swing wheels reach most of the 0.1 m apex
-    assert tilt < 0.06
+    assert tilt < 0.02  # 0.012 measured; 0.028 with the base task at weight 1 (BalanceGains.base_weight)
     assert abs(np.mean(vx[1000:]) - 0.3) < 0.1
     planned, requested = np.array(planned), np.array(requested)
     assert np.std(requested) > 0.05  # the task does ask for something
     assert np.median(np.abs(planned - requested)) < 0.2 * np.median(np.abs(requested))
+
+
+def test_expert_turns_while_trotting():
+    """0.3 m/s and 0.5 rad/s while trotting: on two wheels the tires' lateral forces are taken as
+    they come (the wheels may slide), so the diagonal pair can yaw."""
+    from mpc_expert.modes import ModeSchedule
+
+    env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0, friction=0.5)
+    u = env.unwrapped
+    obs, _ = env.reset(seed=1)
+    u.set_command(0.3, 0.5)
+    expert = MPCExpert(env, schedule=ModeSchedule.trot(period=1.0, t0=1.0, swing_height=0.1))
+    yaw0 = u.roll_pitch_yaw()[2]
+    wz, tilt = [], 0.0
+    for _ in range(1500):
+        action, _ = expert.predict(obs)
+        obs, _, terminated, _, info = env.step(action)
+        assert not terminated
+        wz.append(info["wz"])
+        tilt = max(tilt, abs(info["roll"]), abs(info["pitch"]))
+    assert expert.wbc.failures == 0 and tilt < 0.05
+    assert abs(np.mean(wz[1000:]) - 0.5) < 0.1  # the last second, trotting
+    assert u.roll_pitch_yaw()[2] - yaw0 > 0.7  # over the two seconds of trotting (four wheels rolling do not yaw)
 
 
 def test_balance_needs_velocity_mode_on_flat_ground_with_rolling_wheels():
