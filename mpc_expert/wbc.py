@@ -97,9 +97,10 @@ class WbcTarget:
             row): the contact-point model of the conventional HAA robot, whose 12 x 22 stance
             Jacobian has full rank. Without HAA the 12 x 18 one has rank 11: standing still the
             rows stay consistent, but in motion they over-constrain the trunk (and skid
-            steering needs the slide), so the LegoWheel expert leaves the row free, except on
-            one diagonal pair (trot), where the 6 x 18 Jacobian has full rank and the tire's
-            lateral stiffness holds the wheels sideways.
+            steering needs the slide), so the LegoWheel expert leaves the row free. On one
+            diagonal pair the 6 x 18 Jacobian has full rank; the trot's balance uses the row
+            with ``BalanceGains(lateral="no_slip")`` (by default it pins the tires' lateral
+            forces instead, so that the pair can yaw).
         balance: ``(n, acc)``: a task (weight ``WbcWeights.balance``) on the horizontal
             acceleration of the CoM relative to the mean of the stance wheel centres, along the
             unit vector ``n`` (2, world x-y), towards ``acc`` (m/s^2); ``last_balance`` keeps the
