@@ -207,6 +207,7 @@ class MPCExpert:
         self.plan = self._base_plan
         self.phase = "approach" if self.mode == "trajectory" else "velocity"
         self._warned_trot_turn = False
+        self._trot_yaw: float | None = None  # the trot's heading reference (balance on)
         if self.balance is not None:
             self.balance.reset()
 
@@ -314,9 +315,17 @@ class MPCExpert:
             xs[9:11] = 0.0
             xs[3:5] = 0.0
             if self._velocity_ref_state is not None:
-                t_ref, xr = self._velocity_ref_state
-                xs[5] = xr[5]
-                xs[11] = xr[11] + xr[5] * (tp - t_ref)
+                # the heading integrates the yaw-rate command (re-anchoring it to the measured yaw
+                # at every MPC call, as the velocity reference does, left the turn 5-10 % short),
+                # held within 0.1 rad of the measured yaw
+                wz_ref = float(self._velocity_ref_state[1][5])
+                yaw = float(u.roll_pitch_yaw()[2])
+                if self._trot_yaw is None:
+                    self._trot_yaw = yaw
+                self._trot_yaw += wz_ref * u.dt
+                self._trot_yaw = yaw + float(np.clip(math.remainder(self._trot_yaw - yaw, 2 * math.pi), -0.1, 0.1))
+                xs[5] = wz_ref
+                xs[11] = self._trot_yaw
         target = self._wbc_target(xs, us, tp, wheels)
         if self.balance is not None:
             vx_cmd, wz_cmd = self._command()

@@ -160,7 +160,7 @@ def test_expert_turns_while_trotting():
         wz.append(info["wz"])
         tilt = max(tilt, abs(info["roll"]), abs(info["pitch"]))
     assert expert.wbc.failures == 0 and tilt < 0.05
-    assert abs(np.mean(wz[1000:]) - 0.5) < 0.1  # the last second, trotting
+    assert abs(np.mean(wz[1000:]) - 0.5) < 0.05  # the last second, trotting
     assert u.roll_pitch_yaw()[2] - yaw0 > 0.7  # over the two seconds of trotting (four wheels rolling do not yaw)
 
 
