@@ -310,6 +310,7 @@ class MPCExpert:
         if self.balance is not None:
             # the reference height, a level trunk, and the reference's yaw and yaw rate (the plan's
             # first node is the measured pose, and the MPC's rolling tire cannot plan a turn)
+            x_now = state_from_mujoco(m, d)  # the measured state, for the heading and the balance
             xs = xs.copy()
             xs[8] = self._velocity_reference.com_height
             xs[9:11] = 0.0
@@ -319,7 +320,7 @@ class MPCExpert:
                 # at every MPC call, as the velocity reference does, left the turn 5-10 % short),
                 # held within 0.1 rad of the measured yaw
                 wz_ref = float(self._velocity_ref_state[1][5])
-                yaw = float(u.roll_pitch_yaw()[2])
+                yaw = float(x_now[11])
                 if self._trot_yaw is None:
                     self._trot_yaw = yaw
                 self._trot_yaw += wz_ref * u.dt
@@ -335,8 +336,7 @@ class MPCExpert:
                 warnings.warn(f"MPCExpert: with BalanceGains(lateral='no_slip') the trot does not turn; the "
                               f"yaw-rate command ({wz_cmd:.2f} rad/s) is not followed on a diagonal pair", stacklevel=2)
                 self._warned_trot_turn = True
-            target = self.balance.apply(target, state_from_mujoco(m, d), u.wheel_positions(), vx_cmd, u.dt,
-                                        u.tires.fy)
+            target = self.balance.apply(target, x_now, u.wheel_positions(), vx_cmd, u.dt, u.tires.fy)
         q, v = self.wbc.robot.from_mujoco(m, d)
         tau = self.wbc.compute(q, v, target, u.tire_params.mu)
         self.timing["wbc_s"].append(time.perf_counter() - start)

@@ -266,9 +266,12 @@ class WholeBodyController:
         nz = np.array([0.0, 0.0, 1.0])
         # contact-point Jacobians (world-aligned) and their drift terms
         Jc, dJv = [], []
+        Jw_lin, dJw_lin = [], []  # the wheel centres' linear Jacobians and their time variation
         for fid in self.robot.wheel_frames:
             J = pin.getFrameJacobian(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)
             dJ = pin.getFrameJacobianTimeVariation(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)
+            Jw_lin.append(J[:3])
+            dJw_lin.append(dJ[:3])
             k = len(Jc)
             n_k = nz if t.contact_normals is None else np.asarray(t.contact_normals[k], dtype=float)
             off = -self.r * n_k  # contact point relative to the wheel centre
@@ -401,19 +404,16 @@ class WholeBodyController:
             drift = float(nb @ rd.acom[0])
             st = np.flatnonzero(np.asarray(t.stance, dtype=bool))
             for i in st:
-                fid = self.robot.wheel_frames[i]
-                J = pin.getFrameJacobian(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
-                dJ = pin.getFrameJacobianTimeVariation(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
-                row[0, iq] -= nb @ J / len(st)
-                drift -= float(nb @ dJ @ v) / len(st)
+                row[0, iq] -= nb @ Jw_lin[i] / len(st)
+                drift -= float(nb @ dJw_lin[i] @ v) / len(st)
             task(row, np.array([float(t.balance[1]) - drift]), w.balance)
             balance_row = (row, drift)
         def wheel_axis_task(i, axis, pos, vel, kp, kd, weight):
             """Wheel centre ``i`` along the world unit vector ``axis`` towards the coordinate ``pos``
             and speed ``vel`` along it (PD on accelerations)."""
             fid = self.robot.wheel_frames[i]
-            J = axis @ pin.getFrameJacobian(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
-            dJ = axis @ pin.getFrameJacobianTimeVariation(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
+            J = axis @ Jw_lin[i]
+            dJ = axis @ dJw_lin[i]
             row = np.zeros((1, n))
             row[0, iq] = J
             acc = kp * (pos - axis @ rd.oMf[fid].translation) + kd * (vel - J @ v)
