@@ -93,6 +93,7 @@ class ContactPointOCP(LegoWheelOCP):
     Q: np.ndarray = field(default_factory=default_contact_point_Q)
     R: np.ndarray = field(default_factory=default_contact_point_R)
     lateral_free: bool = False  # ContactPointController sets it at every call (turning or not)
+    tire_model: str = "linear"  # no tire here: the wheels roll (hard rows), so no Eq. (8) reference
 
     def _build(self) -> None:
         P = self.params
@@ -106,7 +107,7 @@ class ContactPointOCP(LegoWheelOCP):
         lam = ca.reshape(u[0:12], 3, 4)
         uj, roll = u[12:24], u[24:28]
         r = P.wheel_radius
-        centres, v_dot, omega_dot = self.rigid_body(p, theta, omega, qj, lam)
+        centres, v_dot, omega_dot = self.rigid_body(p, theta, omega, qj, lam, normal, None)  # no I_dot here
         xdot = ca.vertcat(v_dot, omega_dot, v, euler_rates_zyx(theta, omega), uj)
         x_next = x + self.dt * xdot
         ex, ey = self.terrain_frame(theta, normal)

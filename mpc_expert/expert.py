@@ -96,9 +96,17 @@ class MPCExpert:
             ground; when on, the WBC also holds the reference height and a level trunk in every
             phase, not the plan's first-node pose.
         balance_gains: :class:`~mpc_expert.balance.BalanceGains`.
+        plan: ``"mpc"`` (solve the OCP every MPC tick) or ``"frozen"``, the ablation's plan (every
+            node the measured state, gravity shared by the wheels in contact; ``scripts/ablate_mpc.py``).
+        drive: with sliding wheels, who makes the motion. ``"wbc"`` (default): the WBC tracks the
+            velocity reference with Eq. (8)'s ``1 - s`` adapted online and pins the tires' current
+            forces; the MPC supplies normal forces. ``"mpc"``: the MPC plans the slide (saturating
+            tire, R = 1000 on joint velocities) and the WBC tracks the plan: its state, its contact
+            forces (tangential ones pinned) and wheel torques, its joint velocities and wheel
+            accelerations as feed-forward.
 
     A ``schedule`` that lifts wheels is for velocity mode (in trajectory mode it raises). With one
-    and no ``ocp``, the OCP's R on joint velocities is 1000 instead of the paper's 80 000: the
+    (or ``drive="mpc"``) and no ``ocp``, the OCP's R on joint velocities is 1000 instead of the paper's 80 000: the
     swing legs must move fast (trot seeds 1 and 8 fell within 7 s with 80 000, 10/10 trotted 10 s
     with 1000).
     """
@@ -107,7 +115,7 @@ class MPCExpert:
                  heading_gain: float = 1.0, ocp: LegoWheelOCP | None = None,
                  mode: str = "auto", plan_options: PlanOptions | None = None,
                  wheel_contact: str = "auto", balance: bool | None = None,
-                 balance_gains: BalanceGains | None = None) -> None:
+                 balance_gains: BalanceGains | None = None, plan: str = "mpc", drive: str = "wbc") -> None:
         u: LegoWheelEnv = env.unwrapped
         if not isinstance(u, LegoWheelEnv):
             raise TypeError(f"MPCExpert needs a LegoWheel environment, got {type(u).__name__}")
@@ -127,23 +135,35 @@ class MPCExpert:
             raise ValueError(f"wheel_contact must be 'auto', 'rolling' or 'slip', got {wheel_contact!r}")
         self.wheel_contact = wheel_contact
         slip = wheel_contact == "slip"
-        # on the obstacle tasks the ground is estimated as a plane through the wheels (the slope)
-        if ocp is None and lifts:
+        if drive not in ("wbc", "mpc"):
+            raise ValueError(f"drive must be 'wbc' or 'mpc', got {drive!r}")
+        if drive == "mpc" and not slip:
+            raise ValueError("drive='mpc' is for sliding wheels in velocity mode (wheel_contact='slip': flat ground, "
+                             f"slope); got wheel_contact={wheel_contact!r}")
+        self.drive = drive
+        if ocp is None:
+            # drive="mpc": the saturating tire, whose plan slides the wheels (the plan turns the
+            # vehicle); otherwise the paper's linear tire
             R = default_R()
-            R[12:20] = 1000.0
-            ocp = LegoWheelOCP(R=R)
+            if lifts or drive == "mpc":
+                R[12:20] = 1000.0
+            ocp = LegoWheelOCP(R=R, tire_model="saturating" if drive == "mpc" else "linear")
+        # on the obstacle tasks the ground is estimated as a plane through the wheels (the slope)
         self.mpc = LegoWheelMPC(ocp, schedule=schedule, ground="flat" if u.command_size == 2 else "plane")
         # with sliding wheels nothing but the joint task holds the legs' posture (weight 0.1: the
         # trunk rolled 0.025 rad in a spot turn; 0.01: the legs splayed and it sank 8 cm)
         weights = WbcWeights(joints=1.0) if slip else None
         self.wbc = WholeBodyController(weights=weights, wheel_radius=u.info.wheel_radius_m,
                                        torque_limit=u.info.torque_limit_Nm)
+        if plan not in ("mpc", "frozen"):
+            raise ValueError(f"plan must be 'mpc' or 'frozen', got {plan!r}")
+        self.plan_source = plan
         self.mpc_period = 1.0 / mpc_rate
         self.heading_gain = heading_gain
         self.track_plan_in_wbc = True
         self.wheel_position_gain = 6.0  # 1/s (3/s: 12/20 stair climbs, the rest tipped)
         self.goal_slowdown_m = 1.0
-        self.slip_time_constant = 0.3  # s, of the (1 - s) adaptation (wheel_contact="slip")
+        self.slip_time_constant = 0.3  # s, of the (1 - s) adaptation (wheel_contact="slip", drive="wbc")
         self.degraded = u.control_mode == "torque" and u.control_freq < 500
         self.mpc_rate_effective = min(mpc_rate, u.control_freq)
         self.timing = {"mpc_s": [], "wbc_s": []}
@@ -263,11 +283,14 @@ class MPCExpert:
             if isinstance(self.mpc.reference, VelocityReference):
                 self.mpc.set_command(*self._command())
             x = state_from_mujoco(m, d)
-            slip = self.wheel_contact == "slip"
-            if slip and isinstance(self.mpc.reference, VelocityReference):
+            by_reference = self.wheel_contact == "slip" and self.drive == "wbc"
+            if by_reference and isinstance(self.mpc.reference, VelocityReference):
                 self._adapt_slip(x)
-            self.mpc.solve(x, t)
-            if (slip or self.balance is not None) and isinstance(self.mpc.reference, VelocityReference):
+            if self.plan_source == "frozen":
+                self.mpc.hold(x, t)
+            else:
+                self.mpc.solve(x, t)
+            if (by_reference or self.balance is not None) and isinstance(self.mpc.reference, VelocityReference):
                 # the reference at this call (attitude level on flat ground, parallel to the
                 # estimated ground plane; yaw and yaw rate), for the WBC targets below
                 xr, _ = self.mpc.reference(np.array([t, t + self.mpc.ocp.dt]), x, self.mpc.schedule)
@@ -292,7 +315,7 @@ class MPCExpert:
             heading = np.array([math.cos(xs[11]), math.sin(xs[11])])
             err = heading @ (pos[:2] - self.env.wheel_positions()[:, :2].T)
             xs[20:24] += self.wheel_position_gain * err / self.mpc.ocp.params.wheel_radius
-        elif self.wheel_contact == "slip" and self._velocity_ref_state is not None:
+        elif self.wheel_contact == "slip" and self.drive == "wbc" and self._velocity_ref_state is not None:
             # sliding wheels: the WBC tracks the velocity reference's height, attitude, yaw (rate),
             # posture and slip-compensated Eq. (22) wheel speeds; the MPC supplies the normal forces
             # (the tangential ones are the tires')
@@ -415,8 +438,24 @@ class MPCExpert:
             q=xs[12:20], qd=us[12:20], wheel_speed=xs[20:24], wheel_acc=us[20:24],
             forces=lam, wheel_torque=us[24:28], stance=stance, swing_z=swing_z, swing_vz=swing_vz,
             swing_x=swing_x, swing_vx=swing_vx,
-            tire_forces=np.stack([u.tires.fx, u.tires.fy], axis=1) if self.wheel_contact == "slip" else None,
+            tire_forces=self._tire_force_targets(lam) if self.wheel_contact == "slip" else None,
             contact_normals=u.tires.contact_normal)
+
+    def _tire_force_targets(self, lam: np.ndarray) -> np.ndarray:
+        """The tangential forces (4 x 2, heading frame) the WBC pins for sliding wheels: with
+        ``drive="mpc"`` the plan's contact forces ``lam`` (3 x 4, world) in each wheel's heading
+        frame (axle x normal); with ``drive="wbc"`` the tires' current forces."""
+        u = self.env
+        if self.drive == "wbc":
+            return np.stack([u.tires.fx, u.tires.fy], axis=1)
+        axle = u.data.xmat[u.trunk_id].reshape(3, 3)[:, 1]
+        normals = u.tires.contact_normal
+        out = np.empty((4, 2))
+        for i in range(4):
+            ex = np.cross(axle, normals[i])
+            ex /= max(np.linalg.norm(ex), 1e-9)
+            out[i] = ex @ lam[:, i], np.cross(normals[i], ex) @ lam[:, i]
+        return out
 
     # -- figures -----------------------------------------------------------------------------
     def stats(self) -> dict[str, Any]:

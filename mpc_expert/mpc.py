@@ -22,7 +22,7 @@ from legowheel_gym import robot
 from mpc_expert.modes import ModeSchedule
 from mpc_expert.params import vehicle_params
 from mpc_expert.problem import NX, LegoWheelOCP
-from mpc_expert.reference import VelocityReference, standing_com_height
+from mpc_expert.reference import VelocityReference, input_reference, standing_com_height
 from mpc_expert.solver import Plan, SolveStatus, SqpSolver
 
 __all__ = ["LegoWheelMPC", "state_from_mujoco", "standing_state"]
@@ -73,7 +73,8 @@ class LegoWheelMPC:
         self.schedule = schedule or ModeSchedule.stance()
         info = robot.vehicle_info(robot.load_spec().compile())
         self.com_height = standing_com_height(self.ocp.params, info.standing_height_m)
-        self.reference = reference or VelocityReference(self.ocp.params, self.com_height)
+        tire = self.ocp.tire if self.ocp.tire_model == "saturating" else None  # Eq. (8) with the model's slip
+        self.reference = reference or VelocityReference(self.ocp.params, self.com_height, tire=tire)
         self.plan: Plan | None = None
         self._last_t: float | None = None
         self.status_counts: Counter = Counter()
@@ -130,6 +131,23 @@ class LegoWheelMPC:
         self._last_t = t
         self.solve_times.append(time.perf_counter() - start)
         return plan
+
+    def hold(self, x: np.ndarray, t: float) -> Plan:
+        """The ablation's frozen plan in place of a solve: every node the measured state ``x``, the
+        inputs gravity shared equally by the wheels in contact, everything else zero. The ground
+        estimate and the bookkeeping are a solve's (status ``"frozen"``)."""
+        x = np.asarray(x, dtype=float)
+        if x.shape != (NX,) or not np.all(np.isfinite(x)):
+            raise ValueError(f"MPC state must be a finite ({NX},) vector, got shape {x.shape}")
+        if self.ground == "plane" and not hasattr(self.reference, "wheel_heights") and hasattr(self.reference, "ground_plane"):
+            self.reference.ground_plane = self.estimate_ground_plane(x)[1]
+        times = t + np.arange(self.ocp.num_nodes + 1) * self.ocp.dt
+        stance = self.schedule.flags_array(times[:-1])
+        self.plan = Plan(times, np.tile(x, (len(times), 1)), input_reference(self.ocp.params, stance), stance,
+                         status="frozen")
+        self.status_counts["frozen"] += 1
+        self._last_t = t
+        return self.plan
 
     def estimate_ground_plane(self, x: np.ndarray) -> tuple[np.ndarray, tuple[float, float, float]]:
         """Perception-free ground estimate: the plane ``z = a + b x + c y`` through the wheel

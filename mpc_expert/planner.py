@@ -685,7 +685,8 @@ def _optimise(plan: "TerrainPlan", P: VehicleParams) -> None:
     o = plan.options
     start = time.perf_counter()
     N = max(int(round(plan.duration / o.nlp_dt)), 2)
-    ocp = LegoWheelOCP(params=P, horizon_s=N * o.nlp_dt, num_nodes=N, joint_barrier=Barrier(*o.nlp_joint_barrier))
+    ocp = LegoWheelOCP(params=P, horizon_s=N * o.nlp_dt, num_nodes=N, joint_barrier=Barrier(*o.nlp_joint_barrier),
+                       tire_model="linear")
     solver = SqpSolver(ocp, tolerance=1e-3)  # stops once steps and violation are small
     ref = PlanReference(plan, t0=0.0)
     times = np.arange(N + 1) * ocp.dt

@@ -8,8 +8,8 @@ by leg), joint velocities, wheel accelerations, wheel torques.
 
 Dynamics (Eq. 17): ``v_dot, omega_dot`` from the single rigid body (Eqs. 1-2),
 ``p_dot = v``, ``theta_dot = T(theta)^-1 omega``, ``q_j_dot = u_j``, ``w_dot = a``; discretised
-with explicit Euler at the node spacing. (The ``B J_com^omega u`` term of Eq. 17, the body
-rotation induced by leg motion, is dropped.)
+with explicit Euler at the node spacing. Eq. (2)'s ``I_dot omega`` is kept; the ``B J_com^omega u``
+term of Eq. 17, the angular momentum of the leg motion itself, is dropped (not yet measured).
 
 Constraints per leg, chosen by the contact mode (the switched system):
 
@@ -19,22 +19,22 @@ Constraints per leg, chosen by the contact mode (the switched system):
   wheel dynamics Eq. (6), ``(T - I_w a) / r_w = F_x``. The ``(z - z_ref) / tau`` term
   (Baumgarte stabilisation, ``tau = height_time_constant``) is ours: with velocities alone
   the Euler-discretised heights drift, and a wheel planned "in contact" hovered 6 mm up;
-* stance: tire equalities Eq. (7) in the terrain frame ``tR_w`` (heading projected on the ground
-  plane, lateral, ground normal; flat ground: yaw only),
-  ``F_x = C_x s``, ``F_y = C_y alpha`` (``tire_model="linear"``, the paper's, default), or with
-  the combined force saturating smoothly at ``mu F_z`` along the slip direction like the
-  simulator's tire (``tire_model="saturating"``, experimental):
-  ``F = C s / sqrt(1 + |C s|^2 / (mu F_z)^2)`` with ``C s = (C_x s, C_y alpha)``. The linear
-  model cannot skid-steer: turning needs sliding wheels, and with the friction cone as a
-  separate inequality the plan stays in the linear range and does not turn (measured: 0.002
-  rad/s for 0.3 commanded). The saturating one turns at large commands (1.9 rad/s for 2.5)
-  but not at small ones (stick-slip is non-convex), and the trot solve stalls with it. The
-  rows are multiplied through by the denominator, ``F sqrt(V^2 + v_low^2 [+ |C v_slip|^2 /
-  (mu F_z)^2]) = C v_slip`` with ``v_slip = (w r - V_x, -V_y)``, in N m/s: dividing by a speed
-  that passes near zero made the residual after a Newton step hundreds of N in trot;
+* stance: tire equalities Eq. (7) in the simulator's heading frame (``e_x = axle x n``,
+  ``e_y = n x e_x``), on the slip velocity of the contact point's material (at ``-r n`` from the
+  wheel centre, with the wheel's true spin; :func:`~mpc_expert.models.kinematics.contact_point_velocity`),
+  either ``F_x = C_x s``, ``F_y = C_y alpha`` (``tire_model="linear"``, the paper's), or with the
+  combined force saturating smoothly at ``mu F_z`` along the slip direction like the simulator's
+  tire (``tire_model="saturating"``, the default): ``F = C s / sqrt(1 + |C s|^2 / (mu F_z)^2)``.
+  The linear model cannot skid-steer: turning needs sliding wheels, and with the friction cone as
+  a separate inequality the plan stays in the linear range (0.002 rad/s for 0.3 commanded). The
+  saturating one plans the slide; its slip is taken at the end of the node interval (implicit
+  Euler: a slow slide is stiff, and explicit Euler at 40 ms kept the wheels stuck), and its
+  friction-cone barrier is replaced by ``mu F_z >= 0`` (the law limits itself). The rows are
+  multiplied through by the denominator, in N m/s: dividing by a speed that passes near zero
+  made the residual after a Newton step hundreds of N in trot;
 * swing: zero force Eq. (39), ``lambda = 0``;
-* inequalities, soft: friction cone Eq. (37) in stance, in the terrain frame,
-  ``mu F_n - sqrt(F_x^2 + F_y^2 + eps^2) >= 0``;
+* inequalities, soft: friction cone Eq. (37) in stance (linear tire),
+  ``mu F_n - sqrt(F_x^2 + F_y^2 + eps^2) >= 0``, or ``mu F_n >= 0`` (saturating tire);
   wheel torque limits ``|T| <= 33.5 N m``; joint limits.
 
 Equalities are enforced exactly by projection in the solver; inequalities enter the cost as
@@ -52,7 +52,8 @@ import casadi as ca
 import numpy as np
 
 from legowheel_gym.tire import TireParams
-from mpc_expert.models.kinematics import euler_rates_zyx, wheel_centres_world, wheel_velocity_world
+from mpc_expert.models.kinematics import (contact_point_velocity, euler_rates_zyx, wheel_axle_world, wheel_centres_world,
+                                          wheel_velocity_world)
 from mpc_expert.models.rigid_body import srbd_accelerations
 from mpc_expert.models.tire import tire_residuals
 from mpc_expert.models.wheel_dynamics import wheel_dynamics_residual
@@ -133,7 +134,7 @@ class LegoWheelOCP:
     torque_barrier: Barrier = field(default_factory=lambda: Barrier(0.1, 5.0))
     joint_barrier: Barrier = field(default_factory=lambda: Barrier(0.1, 0.1))
     cone_eps: float = 0.5
-    tire_model: str = "linear"
+    tire_model: str = "saturating"
     height_time_constant: float = 0.08
 
     def __post_init__(self) -> None:
@@ -165,36 +166,70 @@ class LegoWheelOCP:
         uj, acc, torque = u[U.uj], u[U.a], u[U.T]
         r = P.wheel_radius
 
-        centres, v_dot, omega_dot = self.rigid_body(p, theta, omega, qj, lam)
+        centres, v_dot, omega_dot = self.rigid_body(p, theta, omega, qj, lam, normal, uj)
         xdot = ca.vertcat(v_dot, omega_dot, v, euler_rates_zyx(theta, omega), uj, acc)
         x_next = x + self.dt * xdot
 
-        ex, ey = self.terrain_frame(theta, normal)
+        ex, ey = self.wheel_frame(theta, normal)
+        saturating = self.tire_model == "saturating"
+        # the sliding tire's slip at the end of the node interval (implicit Euler): a slow slide
+        # is stiff (dF/dv ~ mu F_z / |v_slip|, about 60/s on the trunk at 0.3 rad/s), and
+        # explicit Euler at 40 ms made it unstable, so the plan kept its wheels stuck instead
+        self.slip_velocities = self._slip_velocities_function()
+        slip_at = self.slip_velocities(x_next if saturating else x, uj, normal)
         eq, ineq = [], []
         for i in range(4):
             vel = wheel_velocity_world(P, i, v, omega, theta, qj, uj)
             fx, fy, fz = ca.dot(ex, lam[:, i]), ca.dot(ey, lam[:, i]), ca.dot(normal, lam[:, i])
-            fmax = tire.mu * ca.sqrt(fz**2 + self.cone_eps**2) if self.tire_model == "saturating" else None
-            res_x, res_y = tire_residuals(tire, fx, fy, ca.dot(ex, vel), ca.dot(ey, vel), w[i], r, fmax)
+            fmax = tire.mu * ca.sqrt(fz**2 + self.cone_eps**2) if saturating else None  # Eq. (37)
+            res_x, res_y = tire_residuals(tire, fx, fy, slip_at[0, i], slip_at[1, i], slip_at[2, i], fmax)
             eq += [self.normal_velocity_row(normal, vel, centres[:, i], vz_ref[i], z_ref[i]),  # Eqs. (38)/(40)
                    wheel_dynamics_residual(P, torque[i], acc[i], fx),    # Eq. (6)
                    res_x, res_y,                                         # Eq. (7)
                    lam[0, i], lam[1, i], lam[2, i]]                      # Eq. (39)
-            ineq.append(self.friction_cone(fx, fy, fz))
+            # the saturating tire stays inside its cone by itself: only the normal force's sign is
+            # a constraint (the smoothed cone row is negative at full slide, and its barrier held
+            # the plan off the slide a skid-steer turn needs: 0.01 rad/s planned for 0.3)
+            ineq.append(tire.mu * fz if saturating else self.friction_cone(fx, fy, fz))
         lim = P.torque_limit
         ineq_t = ca.vertcat(lim - torque, lim + torque)
         self._finish_build(x, u, wheel_ref, x_next, xdot, centres, eq, ineq + [ineq_t, self.joint_limits(qj)],
                            _EQ_PER_LEG, [(self.friction_barrier, slice(0, 4)), (self.torque_barrier, slice(4, 12)),
                                          (self.joint_barrier, slice(12, 28))])
 
+    def _slip_velocities_function(self) -> ca.Function:
+        """``(x, uj, n) -> 3 x 4``: per wheel the centre's speed along the heading and the slip
+        velocities ``-(v_c . e_x)``, ``-(v_c . e_y)`` of its contact point (Eq. 7's inputs)."""
+        P = self.params
+        x = ca.SX.sym("x", NX)
+        uj = ca.SX.sym("uj", 8)
+        n = ca.SX.sym("n", 3)
+        v, omega, theta, qj, w = x[X.v], x[X.omega], x[X.theta], x[X.q], x[X.w]
+        ex, ey = self.wheel_frame(theta, n)
+        cols = []
+        for i in range(4):
+            vel = wheel_velocity_world(P, i, v, omega, theta, qj, uj)
+            vc = contact_point_velocity(P, i, v, omega, theta, qj, uj, w[i], n)
+            cols.append(ca.vertcat(ca.dot(ex, vel), -ca.dot(ex, vc), -ca.dot(ey, vc)))
+        return ca.Function("slip_velocities", [x, uj, n], [ca.horzcat(*cols)])
+
     # -- shared by this problem and the contact-point one (mpc_expert.contact_point) ---------
-    def rigid_body(self, p, theta, omega, qj, lam):
-        """Wheel centres (3 x 4, world) and Eqs. (1)-(2) with the forces at the contact points."""
+    def rigid_body(self, p, theta, omega, qj, lam, normal, uj):
+        """Wheel centres (3 x 4, world) and Eqs. (1)-(2) with the forces at the contact points
+        (a wheel radius from the centres along the ground normal ``normal``)."""
         P = self.params
         centres = wheel_centres_world(P, p, theta, qj)
-        arms = centres - ca.repmat(p, 1, 4) - ca.repmat(ca.DM([0, 0, P.wheel_radius]), 1, 4)  # contact points
-        v_dot, omega_dot = srbd_accelerations(P, theta, omega, qj, lam, arms)
+        arms = centres - ca.repmat(p, 1, 4) - ca.repmat(P.wheel_radius * normal, 1, 4)  # contact points
+        v_dot, omega_dot = srbd_accelerations(P, theta, omega, qj, lam, arms, uj)
         return centres, v_dot, omega_dot
+
+    @staticmethod
+    def wheel_frame(theta, normal):
+        """The tire frame of Eq. (7), as the simulator's: heading ``e_x = axle x n`` (normalised)
+        and lateral ``e_y = n x e_x``, with the axle the trunk's y axis."""
+        ex = ca.cross(wheel_axle_world(theta), normal)
+        ex = ex / ca.norm_2(ex)
+        return ex, ca.cross(normal, ex)
 
     @staticmethod
     def terrain_frame(theta, normal):
@@ -230,27 +265,31 @@ class LegoWheelOCP:
         self.node_values = ca.Function("node_values", args, [outs[0], outs[3], outs[6]], opts).map(self.num_nodes)
         self.node_single = ca.Function("node_single", args, outs, opts)
         self.wheel_centres = ca.Function("wheel_centres", [x], [centres])
-        self.xdot = ca.Function("xdot", [x, u], [xdot])
+        flat = ca.DM.zeros(wheel_ref.shape[0])
+        flat[-1] = 1.0  # the wheel reference's ground normal, last: z
+        self.xdot = ca.Function("xdot", [x, u], [ca.substitute(xdot, wheel_ref, flat)])  # on flat ground
         self.n_eq_leg = n_eq_leg
         self.n_g = 4 * n_eq_leg
         self.n_h = int(h.shape[0])
         self._barrier_slices = barriers  # (barrier, rows of h) pairs
 
     # -- constraint selection ----------------------------------------------------------------
-    @staticmethod
-    def active_rows(stance: np.ndarray, first_node: bool = False) -> np.ndarray:
+    def active_rows(self, stance: np.ndarray, first_node: bool = False) -> np.ndarray:
         """Indices of the equality rows active for contact flags ``stance`` (4 bools).
 
-        At the first node (the measured state) the tire rows are left out: there the slip is
-        that of the measurement, and at low speed, where the tire equality is a stiff damper
-        (``C_x / v_low`` = 6000 N per m/s), 1 cm/s of velocity noise demanded 60 N per wheel
-        and drove the real-time iteration unstable on the simulator.
+        With the linear tire the first node's (the measured state's) tire rows are left out:
+        there the slip is that of the measurement, and at low speed, where the tire equality is
+        a stiff damper (``C_x / v_low`` = 6000 N per m/s), 1 cm/s of velocity noise demanded
+        60 N per wheel and drove the real-time iteration unstable on the simulator. The
+        saturating tire keeps them: its slip is taken at the node's end (implicit), and its
+        first forces are the ones the whole-body controller is given.
         """
         rows = []
+        drop_tire = first_node and self.tire_model != "saturating"
         for i, s in enumerate(stance):
             base = i * _EQ_PER_LEG
             if s:
-                keep = (_EQ_NORMAL_VEL, _EQ_WHEEL) if first_node else _STANCE_ROWS
+                keep = (_EQ_NORMAL_VEL, _EQ_WHEEL) if drop_tire else _STANCE_ROWS
             else:
                 keep = _SWING_ROWS
             rows += [base + k for k in keep]

@@ -290,7 +290,10 @@ class SqpSolver:
                 if step["status"] != "ok":
                     plan.status = SolveStatus.LINE_SEARCH_FAILED
                     break
-                if step["step_norm"] < self.tolerance and step["violation"] < self.tolerance:
+                stalled = len(plan.history) > 1 and abs(plan.history[-2]["merit"] - step["merit"]) <= 1e-10 * abs(step["merit"])
+                if step["violation"] < self.tolerance and (step["step_norm"] < self.tolerance or stalled):
+                    # converged: a small step, or a merit that no longer moves (the Gauss-Newton
+                    # steps of a feasible plan then circle within rounding of the optimum)
                     plan.status = SolveStatus.CONVERGED
                     break
             else:

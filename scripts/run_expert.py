@@ -149,7 +149,6 @@ def rollout(args, seed: int, out: Path, video: bool) -> dict:
         "max_abs_roll_rad": float(np.max(np.abs(log["roll"]))),
         "max_abs_pitch_rad": float(np.max(np.abs(log["pitch"]))),
         "max_wheel_lift_m": float(np.max(log["lift"])),
-        "turn_efficiency_end": float(expert.mpc.reference.turn_efficiency) if hasattr(expert.mpc.reference, "turn_efficiency") else None,
         "energy_J": float(info["energy_J"]), "terminated": bool(terminated), **expert.stats(),
     }
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))

@@ -187,3 +187,45 @@ def test_a_lifting_schedule_is_refused_in_trajectory_mode():
     trench.reset(seed=0)
     with pytest.raises(ValueError, match="velocity mode"):
         MPCExpert(trench, schedule=ModeSchedule.trot(period=1.0, t0=1.0))
+
+
+def _mean_yaw_rate(plan, drive_mode, steps=750):
+    env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0, friction=0.6)
+    u = env.unwrapped
+    obs, _ = env.reset(seed=1)
+    u.set_command(0.0, 2.5)
+    expert = MPCExpert(env, plan=plan, drive=drive_mode)
+    rates = []
+    for _ in range(steps):  # 1.5 s
+        action, _ = expert.predict(obs)
+        obs, _, terminated, _, info = env.step(action)
+        assert not terminated
+        rates.append(info["wz"])
+    return float(np.mean(rates[-250:])), expert
+
+
+def test_with_the_wbc_tracking_the_plan_a_frozen_plan_does_not_turn():
+    """The ablation (scripts/ablate_mpc.py): with drive="mpc" the WBC tracks the MPC's plan, so
+    the spot turn is the plan's; a frozen plan (measured state, gravity shared) leaves it standing."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("ablate_mpc", Path(__file__).parents[1] / "scripts" / "ablate_mpc.py")
+    ablate = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ablate)
+    turning, expert = _mean_yaw_rate("mpc", "mpc")
+    assert expert.mpc.ocp.tire_model == "saturating"
+    frozen, frozen_expert = _mean_yaw_rate("frozen", "mpc")
+    assert turning > 1.5 and abs(frozen) < 0.3
+    assert frozen_expert.stats()["mpc_status"] == {"frozen": frozen_expert.stats()["mpc_calls"]}
+    assert ablate.degraded("spot_turn", {"command_rad_s": 2.5}, {"terminated": False, "mean_yaw_rate_last_5s_rad_s": frozen})
+
+
+def test_bad_plan_and_drive_options_are_refused():
+    env = gym.make("LegoWheel-Flat-v0")
+    with pytest.raises(ValueError, match="plan must be"):
+        MPCExpert(env, plan="idle")
+    with pytest.raises(ValueError, match="drive must be"):
+        MPCExpert(env, drive="autopilot")
+    with pytest.raises(ValueError, match="drive='mpc'"):
+        MPCExpert(env, drive="mpc", wheel_contact="rolling")

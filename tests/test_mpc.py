@@ -1,11 +1,14 @@
 """The MPC: derivatives against finite differences, offline solves, trot, bad input."""
 
+import casadi as ca
 import numpy as np
 import pytest
 
+from legowheel_gym.tire import TireParams
 from mpc_expert.modes import LF_RH, RF_LH, STANCE, ModeSchedule, SwingProfile, contact_flags, mode_number
 from mpc_expert.models.skid_steer import wheel_speed_reference
 from mpc_expert.mpc import LegoWheelMPC, standing_state
+from mpc_expert.params import vehicle_params
 from mpc_expert.problem import NU, NX, Barrier, LegoWheelOCP
 from mpc_expert.reference import input_reference
 from mpc_expert.solver import SolveStatus
@@ -13,7 +16,9 @@ from mpc_expert.solver import SolveStatus
 
 @pytest.fixture(scope="module")
 def ocp():
-    return LegoWheelOCP()
+    # the paper's linear tire (rolling wheels: trajectory mode and the trot use it); the
+    # saturating one, the default, has its own tests below
+    return LegoWheelOCP(tire_model="linear")
 
 
 @pytest.fixture(scope="module")
@@ -220,21 +225,79 @@ def test_yaw_wrapping_across_pi_is_unwrapped(ocp, x_stand):
     assert plan.x[0, 11] == pytest.approx(np.pi + 0.005)
 
 
-def test_saturating_tire_option_turns_in_place():
-    # the experimental saturating tire lets the plan skid-steer: a spot-turn command is
-    # followed (nominal closed loop, the MPC's own model as plant), and its forces stay in the cone
-    ocp = LegoWheelOCP(tire_model="saturating")
-    x = standing_state(ocp)
+def _nominal_plant(ocp):
+    """The MPC's own model as the plant: Eq. (17) with the plan's normal forces, joint velocities
+    and wheel accelerations, and the tangential forces of the saturating tire at the state."""
+    from mpc_expert.models.tire import saturating_denominator
+
+    x, u = ca.SX.sym("x", NX), ca.SX.sym("u", NU)
+    n = ca.DM([0.0, 0.0, 1.0])
+    ex, ey = ocp.wheel_frame(x[9:12], n)
+    slip = ocp.slip_velocities(x, u[12:20], n)
+    tire, cols = ocp.tire, []
+    for i in range(4):
+        fz = ca.fmax(u[3 * i + 2], 0.0)
+        cs = ca.vertcat(tire.cx_N * slip[1, i], tire.cy_N_per_rad * slip[2, i])
+        den = saturating_denominator(ca.sqrt(slip[0, i] ** 2 + tire.low_speed_m_s**2), ca.sumsqr(cs),
+                                     tire.mu * ca.sqrt(fz**2 + ocp.cone_eps**2))
+        cols.append(cs[0] / den * ex + cs[1] / den * ey + fz * n)
+    return ca.Function("plant", [x, u], [ocp.xdot(x, ca.vertcat(ca.vec(ca.horzcat(*cols)), u[12:]))])
+
+
+@pytest.mark.parametrize("vx", [0.0, 0.5])
+def test_the_plan_skid_steers_its_own_model_to_the_yaw_rate_command(vx):
+    """The MPC's plan itself turns the vehicle (mu = 0.5): in a nominal loop, the MPC's own model
+    as plant, the planned and the achieved yaw rate meet the command within 5 %."""
+    ocp = LegoWheelOCP(tire=TireParams(mu=0.5))  # the saturating tire: a skid-steer turn slides
+    plant = _nominal_plant(ocp)
+    for wz in (0.3, 1.0, 2.5):
+        mpc = LegoWheelMPC(ocp)
+        mpc.set_command(vx, wz)
+        x = standing_state(ocp)
+        achieved, planned = [], []
+        for k in range(250):
+            plan = mpc.solve(x, k * 0.01)
+            for _ in range(5):
+                x = x + 0.002 * np.asarray(plant(x, plan.u[0])).ravel()
+            if k >= 150:
+                achieved.append(x[5])
+                planned.append(plan.x[1:, 5].mean())
+        assert np.mean(achieved) == pytest.approx(wz, rel=0.05), (vx, wz)
+        assert np.mean(planned) == pytest.approx(wz, rel=0.05), (vx, wz)
+        assert abs(np.cos(x[11]) * x[0] + np.sin(x[11]) * x[1] - vx) < 0.05
+
+
+def test_the_linear_tire_cannot_plan_the_turn():
+    """The paper's linear tire with the cone apart keeps the plan in the linear range: no turn."""
+    ocp = LegoWheelOCP(tire_model="linear")
     mpc = LegoWheelMPC(ocp)
-    mpc.set_command(0.0, 2.5)
-    for k in range(150):
-        plan = mpc.solve(x, k * 0.01)
-        x = x + 0.01 * np.asarray(ocp.xdot(x, plan.u[0])).ravel()
-    assert x[5] > 1.0
-    lam = plan.u[0, :12].reshape(4, 3)
-    assert (np.hypot(lam[:, 0], lam[:, 1]) <= 0.5 * lam[:, 2] + 1.0).all()
+    mpc.set_command(0.0, 1.0)
+    plan = mpc.solve_offline(standing_state(ocp))
+    assert abs(plan.x[1:, 5].mean()) < 0.2
     with pytest.raises(ValueError, match="tire_model"):
         LegoWheelOCP(tire_model="magic")
+
+
+def test_steady_turn_slides_and_balances_its_forces():
+    """Eq. (8) with the tire's steady slip: in place the wheels' speed split is about
+    (a^2 + b^2) / b^2 times Eq. (22)'s (a square footprint slides half of it away), and the tire
+    forces supply the centripetal force with no yaw moment."""
+    from mpc_expert.models.skid_steer import steady_turn
+    from mpc_expert.reference import standing_contacts
+
+    P = vehicle_params()
+    xy, loads = standing_contacts(P)
+    tire = TireParams(mu=0.5)
+    w, vy, f = steady_turn(xy, loads, tire, P.total_mass, P.wheel_radius, 0.0, 1.0)
+    w22 = wheel_speed_reference(0.0, 1.0, P.wheel_radius, P.track_width)
+    a2, b2 = np.mean(xy[:, 0] ** 2), np.mean(xy[:, 1] ** 2)
+    assert (w[1] - w[0]) / (w22[1] - w22[0]) == pytest.approx((a2 + b2) / b2, rel=0.1)
+    for vx, wz in ((0.5, 1.0), (0.5, 2.5), (-0.3, -1.5)):
+        w, vy, f = steady_turn(xy, loads, tire, P.total_mass, P.wheel_radius, vx, wz, com_height_m=0.23)
+        assert f[:, 1].sum() == pytest.approx(P.total_mass * vx * wz, abs=1e-6)
+        assert f[:, 0].sum() == pytest.approx(-P.total_mass * vy * wz, abs=1e-6)
+        assert (xy[:, 0] * f[:, 1] - xy[:, 1] * f[:, 0]).sum() == pytest.approx(0.0, abs=1e-6)
+        assert np.all(np.hypot(f[:, 0], f[:, 1]) < tire.mu * (loads + 15))  # inside the (shifted) cones
 
 
 def test_ground_plane_estimate_follows_the_wheels(ocp, x_stand):

@@ -138,7 +138,92 @@ def test_mpc_tire_matches_the_simulators_steady_state():
         s = a = 0.0
         for _ in range(5000):
             fx, fy, s, a = tire_step(vx, vx - w * r, vy, 60.0, s, a, p, 0.002)
-        res = [float(v) for v in tire_residuals(p, fx, fy, vx, vy, w, r)]
+        res = [float(v) for v in tire_residuals(p, fx, fy, vx, w * r - vx, -vy)]
         # the MPC smooths |V| to sqrt(V^2 + 0.1^2): equal to the simulator up to (0.1/V)^2
         scale = p.cx_N * max(abs(slip), abs(vy)) * vx
         assert abs(res[0]) < 0.01 * scale and abs(res[1]) < 0.01 * scale
+
+
+def _contact_functions():
+    """casadi functions of the MPC's contact-point velocity, tire frame and slips, per wheel."""
+    from mpc_expert.models.kinematics import contact_point_velocity
+    from mpc_expert.models.tire import slips
+    from mpc_expert.problem import LegoWheelOCP
+    from legowheel_gym.tire import TireParams
+
+    sym = [ca.SX.sym(n_, k) for n_, k in (("v", 3), ("w", 3), ("th", 3), ("q", 8), ("u", 8), ("ws", 4), ("n", 3))]
+    v, omega, theta, qj, uj, ws, n = sym
+    ex, ey = LegoWheelOCP.wheel_frame(theta, n)
+    outs = []
+    for i in range(4):
+        vc = contact_point_velocity(PARAMS, i, v, omega, theta, qj, uj, ws[i], n)
+        vel = wheel_velocity_world(PARAMS, i, v, omega, theta, qj, uj)
+        s, a = slips(TireParams(), ca.dot(ex, vel), -ca.dot(ex, vc), -ca.dot(ey, vc))
+        outs.append(ca.vertcat(vc, s, a))
+    return ca.Function("contact", sym, [ca.horzcat(*outs), ex, ey])
+
+
+def test_contact_point_velocity_and_slips_match_the_simulators():
+    """The MPC's tire inputs (contact-point velocity with the wheel's true spin, the heading
+    frame axle x n, slip ratio and angle) against the simulator's, from MuJoCo's sensors."""
+    from legowheel_gym.tire import TireParams
+
+    fun = _contact_functions()
+    veh = VEHICLES["legowheel"]
+    wheel_dofs = [MODEL.joint(j).dofadr[0] for j in robot.WHEEL_JOINTS]
+    adr = {k: [MODEL.sensor(f"{leg}_wheel_{k}").adr[0] for leg in robot.LEGS] for k in ("axle", "linvel", "angvel")}
+    low = TireParams().low_speed_m_s
+    rng = np.random.default_rng(5)
+    r = PARAMS.wheel_radius
+    for data in random_states(50, seed=3):
+        n = rng.normal(size=3) * [0.4, 0.4, 0.0] + [0, 0, 1]
+        n /= np.linalg.norm(n)
+        R = data.xmat[TRUNK].reshape(3, 3)
+        jcom = np.zeros((3, MODEL.nv))
+        mujoco.mj_jacSubtreeCom(MODEL, data, jcom, TRUNK)
+        out, ex, ey = (np.array(o) for o in fun(jcom @ data.qvel, R @ data.qvel[3:6], zyx(R), data.qpos[veh.leg_q],
+                                                data.qvel[veh.leg_v], data.qvel[wheel_dofs], n))
+        for i in range(4):
+            sd = data.sensordata
+            axle, vc, wv = (sd[adr[k][i]:adr[k][i] + 3] for k in ("axle", "linvel", "angvel"))
+            e_x = np.cross(axle, n)
+            e_x /= np.linalg.norm(e_x)
+            e_y = np.cross(n, e_x)
+            vp = vc + np.cross(wv, -r * n)  # the simulator's contact-point velocity
+            den = np.hypot(vc @ e_x, low)
+            np.testing.assert_allclose(out[0:3, i], vp, atol=1e-6)
+            np.testing.assert_allclose(ex[:, 0], e_x, atol=1e-6)
+            np.testing.assert_allclose(ey[:, 0], e_y, atol=1e-6)
+            np.testing.assert_allclose(out[3:5, i], [-(vp @ e_x) / den, -(vp @ e_y) / den], atol=1e-6)
+
+
+def test_inertia_rate_matches_mujoco():
+    """``I_W_dot`` of Eq. (2) (gyroscopic part plus ``dI/dq q_dot``) against a finite difference of
+    MuJoCo's composite inertia along the motion."""
+    def world_inertia(data):
+        com = data.subtree_com[TRUNK]
+        total = np.zeros((3, 3))
+        for b in range(1, MODEL.nbody):
+            Rb = data.ximat[b].reshape(3, 3)
+            d = data.xipos[b] - com
+            total += Rb @ np.diag(MODEL.body_inertia[b]) @ Rb.T + MODEL.body_mass[b] * (d @ d * np.eye(3) - np.outer(d, d))
+        return total
+
+    q = ca.SX.sym("q", 8)
+    u = ca.SX.sym("u", 8)
+    I_b = composite_inertia(PARAMS, q)
+    rate = ca.Function("rate", [q, u], [ca.reshape(ca.jacobian(ca.vec(I_b), q) @ u, 3, 3)])
+    veh = VEHICLES["legowheel"]
+    h = 1e-6
+    for data in random_states(20, seed=4):
+        R = data.xmat[TRUNK].reshape(3, 3)
+        omega = R @ data.qvel[3:6]
+        W = np.array([[0, -omega[2], omega[1]], [omega[2], 0, -omega[0]], [-omega[1], omega[0], 0]])
+        I0 = world_inertia(data)
+        model_rate = W @ I0 - I0 @ W + R @ np.array(rate(data.qpos[veh.leg_q], data.qvel[veh.leg_v])) @ R.T
+        d1 = mujoco.MjData(MODEL)
+        d1.qpos[:] = data.qpos
+        mujoco.mj_integratePos(MODEL, d1.qpos, data.qvel, h)
+        mujoco.mj_kinematics(MODEL, d1)
+        mujoco.mj_comPos(MODEL, d1)
+        np.testing.assert_allclose(model_rate, (world_inertia(d1) - I0) / h, atol=1e-4)

@@ -17,7 +17,8 @@ import numpy as np
 from mpc_expert.params import LegParams, VehicleParams
 
 __all__ = ["leg_angles", "rot_x", "rot_y", "rot_z", "rotation_zyx", "euler_rates_zyx", "leg_frames",
-           "wheel_centre_base", "com_base", "wheel_centres_world", "wheel_velocity_world"]
+           "wheel_centre_base", "com_base", "wheel_centres_world", "wheel_velocity_world", "wheel_axle_world",
+           "contact_point_velocity"]
 
 
 def rot_x(a):
@@ -116,3 +117,24 @@ def wheel_velocity_world(params: VehicleParams, i: int, v_com, omega, theta, qj,
     rel = wheel_centre_base(params.legs[i], hfe, kfe, haa) - com_base(params, qj)
     J = ca.jacobian(rel, qj)  # trunk-frame Jacobian of (b_i - c) w.r.t. the 8 (12) joint angles
     return v_com + ca.cross(omega, R @ rel) + R @ (J @ uj)
+
+
+def wheel_axle_world(theta):
+    """The wheels' axle direction (world): the trunk's y axis, as every leg joint pitches about it."""
+    return rotation_zyx(theta)[:, 1]
+
+
+def contact_point_velocity(params: VehicleParams, i: int, v_com, omega, theta, qj, uj, wheel_speed, normal):
+    """Velocity (world) of wheel ``i``'s material point at the contact, ``-r n`` from its centre.
+
+    The wheel's absolute angular velocity is the trunk's ``omega`` plus, about the axle, the
+    spin of every pitch joint between trunk and tyre: ``q_hfe_dot + q_kfe_dot + w``. The
+    simulator's tire (:mod:`legowheel_gym.tire`) uses the same point velocity, so the slip
+    follows the wheel's true spin, not the wheel joint's speed alone (a leg pitching at
+    2 rad/s moves the contact point by 0.15 m/s). Only for the LegoWheel (8 leg angles).
+    """
+    _, hfe, kfe = leg_angles(params, qj, i)
+    _, uh, uk = leg_angles(params, uj, i)
+    spin = omega + wheel_axle_world(theta) * (uh + uk + wheel_speed)
+    arm = -params.wheel_radius * normal
+    return wheel_velocity_world(params, i, v_com, omega, theta, qj, uj) + ca.cross(spin, arm)

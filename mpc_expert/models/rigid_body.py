@@ -1,9 +1,11 @@
 """Single rigid-body dynamics, paper Eqs. (1)-(2), with the composite inertia I(q).
 
-``m v_dot = m g + sum(lambda_i)`` and ``I_W omega_dot = sum(r_i x lambda_i) - omega x I_W omega``
-with ``I_W = R I(q) R^T`` the whole-body inertia about the CoM (the ``I_dot`` term of Eq. 2 is
-neglected, as the leg motion is slow against the body's; the MuJoCo comparison in the tests
-checks ``I(q)`` itself). Contact forces act at the contact points below the wheel centres.
+``m v_dot = m g + sum(lambda_i)`` and ``I_W omega_dot = sum(r_i x lambda_i) - I_W_dot omega``
+with ``I_W = R I(q) R^T`` the whole-body inertia about the CoM. Its rate has two parts:
+``I_W_dot omega = omega x I_W omega + R (dI/dq q_dot) R^T omega``, the gyroscopic term and the
+change of ``I(q)`` as the legs move (given the joint velocities ``uj``; the MuJoCo comparison
+in the tests checks ``I(q)`` itself). Contact forces act at the contact points, a wheel radius
+from the wheel centres along the ground normal.
 """
 
 from __future__ import annotations
@@ -31,16 +33,22 @@ def composite_inertia(params: VehicleParams, qj):
     return inertia
 
 
-def srbd_accelerations(params: VehicleParams, theta, omega, qj, forces, arms):
+def srbd_accelerations(params: VehicleParams, theta, omega, qj, forces, arms, uj=None):
     """Eqs. (1)-(2): CoM acceleration and angular acceleration (world).
 
     Args:
         forces: 3 x 4 contact forces (world); arms: 3 x 4 contact points relative to the CoM.
+        uj: joint velocities, for the ``I_dot`` term (symbolic ``qj`` needed); None drops it.
     """
     R = rotation_zyx(theta)
-    I_w = R @ composite_inertia(params, qj) @ R.T
+    I_b = composite_inertia(params, qj)
+    I_w = R @ I_b @ R.T
     total = forces[:, 0] + forces[:, 1] + forces[:, 2] + forces[:, 3]
     v_dot = ca.DM(params.gravity) + total / params.total_mass
     moment = sum((ca.cross(arms[:, i], forces[:, i]) for i in range(4)), ca.DM.zeros(3))
-    omega_dot = ca.solve(I_w, moment - ca.cross(omega, I_w @ omega))
+    rate = ca.cross(omega, I_w @ omega)
+    if uj is not None:
+        I_b_dot = ca.reshape(ca.jacobian(ca.vec(I_b), qj) @ uj, 3, 3)
+        rate = rate + R @ I_b_dot @ R.T @ omega
+    omega_dot = ca.solve(I_w, moment - rate)
     return v_dot, omega_dot

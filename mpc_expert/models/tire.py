@@ -13,7 +13,7 @@ import casadi as ca
 
 from legowheel_gym.tire import TireParams
 
-__all__ = ["tire_speed", "tire_residuals"]
+__all__ = ["tire_speed", "tire_residuals", "slips", "saturating_denominator"]
 
 
 def tire_speed(params: TireParams, v_forward):
@@ -21,17 +21,37 @@ def tire_speed(params: TireParams, v_forward):
     return ca.sqrt(v_forward**2 + params.low_speed_m_s**2)
 
 
-def tire_residuals(params: TireParams, fx, fy, v_forward, v_lateral, wheel_speed, radius, fmax=None):
+def tire_residuals(params: TireParams, fx, fy, v_forward, slip_x, slip_y, fmax=None):
     """Eq. (7) as two equality residuals, multiplied through by the slip denominator (N m/s).
 
-    ``F_x sqrt(V^2 + v_low^2) = C_x (w r - V_x)`` and ``F_y sqrt(...) = -C_y V_y``, i.e.
+    ``v_forward`` is the wheel centre's speed along the heading, ``slip_x``, ``slip_y`` minus the
+    contact point's velocity along the heading and lateral axes (``w r - V_x`` and ``-V_y`` for
+    a wheel that only spins about its axle; see
+    :func:`mpc_expert.models.kinematics.contact_point_velocity`).
+    ``F_x sqrt(V^2 + v_low^2) = C_x slip_x`` and ``F_y sqrt(...) = C_y slip_y``, i.e.
     ``F_x = C_x s``, ``F_y = C_y alpha`` with the smoothed slips. With ``fmax`` (``mu F_z``) the
-    combined force saturates along the slip direction: the denominator gains
-    ``|C v_slip|^2 / fmax^2`` and ``F = C s / sqrt(1 + |C s|^2 / fmax^2)``.
+    combined force saturates along the slip direction (:func:`saturating_denominator`).
     """
-    slip_x, slip_y = wheel_speed * radius - v_forward, -v_lateral  # slip velocities
-    den2 = tire_speed(params, v_forward) ** 2
+    den = tire_speed(params, v_forward)
     if fmax is not None:
-        den2 = den2 + ((params.cx_N * slip_x) ** 2 + (params.cy_N_per_rad * slip_y) ** 2) / fmax**2
-    den = ca.sqrt(den2)
+        den = saturating_denominator(den, (params.cx_N * slip_x) ** 2 + (params.cy_N_per_rad * slip_y) ** 2, fmax)
     return fx * den - params.cx_N * slip_x, fy * den - params.cy_N_per_rad * slip_y
+
+
+def saturating_denominator(speed, cs_squared, fmax, sqrt=ca.sqrt):
+    """The slip denominator of the saturating tire: ``F = C v_slip / den`` with
+    ``den = sqrt(V^2 + |C v_slip|^2 / fmax^2)``, ``V`` the smoothed speed, i.e.
+    ``F = C s / sqrt(1 + |C s|^2 / fmax^2)``.
+
+    Below the cone ``F = C s`` (Eq. 7); far beyond it ``|F| -> fmax`` along the slip (Eq. 37).
+    (A sharper knee, ``(1 + |C s / fmax|^4)^(1/4)``, is closer to the simulator's hard clip but
+    its steady turn disagreed with the plan by 6 % at 2.5 rad/s.) ``sqrt``: ``numpy.sqrt`` for
+    numbers, casadi's for symbols.
+    """
+    return sqrt(speed**2 + cs_squared / fmax**2)
+
+
+def slips(params: TireParams, v_forward, slip_x, slip_y):
+    """The smoothed slip ratio and slip angle of Eq. (7): ``slip / sqrt(V_x^2 + v_low^2)``."""
+    den = tire_speed(params, v_forward)
+    return slip_x / den, slip_y / den
