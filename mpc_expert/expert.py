@@ -17,10 +17,18 @@ Wheel contact (``wheel_contact``, ``"auto"`` picks by task):
 * ``"rolling"`` (trench, stairs): the WBC's wheels roll without slipping along their heading
   (hard rows), the lateral force is free; the MPC's plan (and in trajectory mode the offline
   plan's pose) is tracked.
-* ``"slip"`` (flat ground, slope): skid steering slides the wheels, and
-  the MPC's linear tire (Eq. 7 with the friction cone apart) cannot plan a slide: its plan turned
-  0.00 rad/s for 0.3 commanded, and tracking it made the WBC shuffle the legs instead of turning.
-  So the WBC's tangential contact forces are pinned to the tires' current ones (it chooses normal
+* ``"slip"`` (flat ground, slope): skid steering slides the wheels. Who makes the motion is
+  ``drive``:
+
+  - ``"mpc"``: the MPC plans the slide with its saturating tire and a steady-turn reference
+    (:class:`~mpc_expert.reference.VelocityReference`), and the WBC tracks the plan: its state,
+    its contact forces (tangential ones pinned, normal ones with weight 100: at 0.01 the trunk
+    sank 10 cm in 4 s of spot turn, as nothing else holds it), its wheel torques, and its joint
+    velocities and wheel accelerations as feed-forward. A frozen plan then does not move the
+    vehicle (``scripts/ablate_mpc.py``).
+  - ``"wbc"`` (default): the paper's linear tire, which cannot plan a slide (its plan turned
+    0.00 rad/s for 0.3 commanded; tracking it made the WBC shuffle the legs instead of turning).
+    The WBC's tangential contact forces are pinned to the tires' current ones (it chooses normal
   forces, accelerations and torques around them), and it tracks the velocity reference itself:
   height, level attitude, yaw and yaw rate, the standing posture (joint weight 1: nothing else
   holds the legs when the wheels slide) and Eq. (22)'s wheel speeds with the turning and forward
@@ -29,7 +37,8 @@ Wheel contact (``wheel_contact``, ``"auto"`` picks by task):
   forces and the vertical feed-forward; its joint-velocity and wheel-acceleration plan is not
   used (tracked, it drove a 1.5 Hz surge of +-0.1 m/s at 0.5 m/s). On the slope the reference
   is the estimated ground plane's (height, roll and pitch), tracked the same way: |roll| stays
-  below 0.01 rad where the rolling model let it drift to 0.2 rad.
+  below 0.01 rad where the rolling model let it drift to 0.2 rad. Here the MPC carries little
+  weight: a frozen plan does as well (``scripts/ablate_mpc.py``).
 
 At control rates below 500 Hz the WBC runs once per step and its torques are held for the
 step (zero-order hold): the feedback bandwidth drops with the rate (see ``degraded``).
@@ -68,11 +77,12 @@ from mpc_expert.modes import LF_RH, RF_LH, STANCE, ModeSchedule
 from mpc_expert.mpc import LegoWheelMPC, state_from_mujoco
 from mpc_expert.planner import (PlanInfeasible, PlanOptions, PlanReference, plan_at_start_line, plan_for_terrain,
                                 resolve_plan_options)
-from mpc_expert.problem import LegoWheelOCP, default_R
+from mpc_expert.problem import U, X, LegoWheelOCP, default_Q, default_R
 from mpc_expert.reference import VelocityReference
 from mpc_expert.wbc import WbcTarget, WbcWeights, WholeBodyController
 
 __all__ = ["MPCExpert"]
+
 
 
 class MPCExpert:
@@ -144,15 +154,12 @@ class MPCExpert:
         if ocp is None:
             # drive="mpc": the saturating tire, whose plan slides the wheels (the plan turns the
             # vehicle); otherwise the paper's linear tire
-            R = default_R()
-            if lifts or drive == "mpc":
-                R[12:20] = 1000.0
-            ocp = LegoWheelOCP(R=R, tire_model="saturating" if drive == "mpc" else "linear")
+            ocp = self._default_ocp(lifts, drive)
         # on the obstacle tasks the ground is estimated as a plane through the wheels (the slope)
         self.mpc = LegoWheelMPC(ocp, schedule=schedule, ground="flat" if u.command_size == 2 else "plane")
         # with sliding wheels nothing but the joint task holds the legs' posture (weight 0.1: the
         # trunk rolled 0.025 rad in a spot turn; 0.01: the legs splayed and it sank 8 cm)
-        weights = WbcWeights(joints=1.0) if slip else None
+        weights = WbcWeights(joints=1.0, forces=100.0 if drive == "mpc" else 0.01) if slip else None
         self.wbc = WholeBodyController(weights=weights, wheel_radius=u.info.wheel_radius_m,
                                        torque_limit=u.info.torque_limit_Nm)
         if plan not in ("mpc", "frozen"):
@@ -212,6 +219,20 @@ class MPCExpert:
         self._user_schedule = self.mpc.schedule
         self._velocity_reference = self.mpc.reference
         self.reset()
+
+    @staticmethod
+    def _default_ocp(lifts: bool, drive: str) -> LegoWheelOCP:
+        """The OCP for a schedule that lifts wheels (or not) and a ``drive``: the paper's Q and R,
+        except R = 1000 on joint velocities when wheels lift or the MPC drives, and with
+        ``drive="mpc"`` the saturating tire and Q = 100 on wheel speeds (1000 held the plan to
+        the steady-turn wheel speeds, whose geometry is the standing posture's: the spot turn
+        settled 6 % fast; 10 let it settle 18 % slow)."""
+        Q, R = default_Q(), default_R()
+        if lifts or drive == "mpc":
+            R[U.uj] = 1000.0
+        if drive == "mpc":
+            Q[X.w] = 100.0
+        return LegoWheelOCP(Q=Q, R=R, tire_model="saturating" if drive == "mpc" else "linear")
 
     def reset(self) -> None:
         """Forget the plan and the warm start (call at every episode start)."""

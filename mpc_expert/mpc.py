@@ -25,7 +25,9 @@ from mpc_expert.problem import NX, LegoWheelOCP
 from mpc_expert.reference import VelocityReference, input_reference, standing_com_height
 from mpc_expert.solver import Plan, SolveStatus, SqpSolver
 
-__all__ = ["LegoWheelMPC", "state_from_mujoco", "standing_state"]
+__all__ = ["LegoWheelMPC", "state_from_mujoco", "standing_state", "VELOCITY_RAMP"]
+
+VELOCITY_RAMP = (5.0, 8.0)  # m/s^2, rad/s^2: how fast the sliding tire's reference takes a new command
 
 
 def state_from_mujoco(model: mujoco.MjModel, data: mujoco.MjData, jac_buffer: np.ndarray | None = None) -> np.ndarray:
@@ -73,8 +75,11 @@ class LegoWheelMPC:
         self.schedule = schedule or ModeSchedule.stance()
         info = robot.vehicle_info(robot.load_spec().compile())
         self.com_height = standing_com_height(self.ocp.params, info.standing_height_m)
-        tire = self.ocp.tire if self.ocp.tire_model == "saturating" else None  # Eq. (8) with the model's slip
-        self.reference = reference or VelocityReference(self.ocp.params, self.com_height, tire=tire)
+        # the saturating tire: Eq. (8) with the model's steady slip, reached along a ramp
+        sliding = self.ocp.tire_model == "saturating"
+        self.reference = reference or VelocityReference(self.ocp.params, self.com_height,
+                                                        tire=self.ocp.tire if sliding else None,
+                                                        accel_limits=VELOCITY_RAMP if sliding else None)
         self.plan: Plan | None = None
         self._last_t: float | None = None
         self.status_counts: Counter = Counter()
@@ -91,6 +96,8 @@ class LegoWheelMPC:
         self.solver.has_solution = False
         self.plan = None
         self._last_t = None
+        if hasattr(self.reference, "reset"):
+            self.reference.reset()
 
     def solve(self, x: np.ndarray, t: float, iterations: int = 1, ground_height: float | None = None,
               cold_start_iterations: int = 20) -> Plan:

@@ -12,8 +12,12 @@ trench and stairs issue fills it) interpolates a full-state plan given at its ow
 
 from __future__ import annotations
 
+import math
+
 import casadi as ca
 import numpy as np
+
+from legowheel_gym.tire import TireParams
 
 from mpc_expert.models.kinematics import com_base, leg_angles, wheel_centre_base
 from mpc_expert.models.skid_steer import steady_turn, wheel_speed_reference
@@ -59,13 +63,24 @@ class VelocityReference:
     Eq. (8)'s ``V_x tan(beta)``: the reference the plan can meet. Without it, Eq. (22)'s speeds
     with its turning and forward parts divided by ``turn_efficiency`` and ``drive_efficiency``
     (1: no slip) and no sideslip.
+
+    ``accel_limits`` (m/s^2, rad/s^2): the reference reaches a new command along a ramp at these
+    rates (a command filter, started from the first call's measured speeds), and the horizon
+    continues the ramp; the steady-turn wheel speeds, sideslip and forces follow it, linearly
+    between the ramp's current value and the command. A 2.5 rad/s step at once asked the plan for
+    13 rad/s more wheel speed in one node, and the real-time iteration's step then broke the tire
+    rows by 5e4 N m/s and the line search refused it. None: the command at once.
     """
 
     def __init__(self, params: VehicleParams, com_height: float, vx: float = 0.0, wz: float = 0.0,
-                 tire=None) -> None:
+                 tire: TireParams | None = None, accel_limits: tuple[float, float] | None = None) -> None:
         self.params = params
         self.com_height = float(com_height)
         self.tire = tire
+        if accel_limits is not None and not (len(accel_limits) == 2 and all(a > 0 for a in accel_limits)):
+            raise ValueError(f"accel_limits must be two positive rates (m/s^2, rad/s^2), got {accel_limits!r}")
+        self.accel_limits = accel_limits
+        self._ramp: tuple[float, float, float] | None = None  # (time, vx, wz) of the command filter
         self._contacts = standing_contacts(params) if tire is not None else None
         self._turn_cache: dict[tuple[float, float], tuple[np.ndarray, float, np.ndarray]] = {}
         # without ``tire``: Eq. (8)'s (1 - s) of the turning and the forward part, set from outside
@@ -81,14 +96,44 @@ class VelocityReference:
             raise ValueError(f"command must be finite, got vx={vx}, wz={wz}")
         self.vx, self.wz = float(vx), float(wz)
 
-    def steady_state(self) -> tuple[np.ndarray, float, np.ndarray]:
-        """The command's reference wheel speeds (4, rad/s), lateral CoM velocity (m/s) and tire
-        forces (4 x 2, heading frame, N)."""
+    def reset(self) -> None:
+        """Forget the command filter (an episode start)."""
+        self._ramp = None
+
+    def node_commands(self, times: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per node ``(vx, wz)`` of the ramp towards the command and the ramp's progress (0 at its
+        value at ``times[0]``, 1 at the command); without ``accel_limits`` the command throughout."""
+        t = np.asarray(times, dtype=float) - times[0]
+        ones = np.ones_like(t)
+        if self.accel_limits is None:
+            return self.vx * ones, self.wz * ones, ones
+        if self._ramp is None:  # start from the measured speeds
+            yaw = x0[X.theta][2]
+            self._ramp = (float(times[0]), math.cos(yaw) * x0[0] + math.sin(yaw) * x0[1], float(x0[5]))
+        t_ramp, v0, w0 = self._ramp
+        dt = max(float(times[0]) - t_ramp, 0.0)
+        av, aw = self.accel_limits
+        v0 = _approach(v0, self.vx, av * dt)
+        w0 = _approach(w0, self.wz, aw * dt)
+        self._ramp = (float(times[0]), v0, w0)
+        vk, wk = _approach(v0, self.vx, av * t), _approach(w0, self.wz, aw * t)
+        dv, dw = abs(self.vx - v0), abs(self.wz - w0)
+        progress = np.maximum(np.abs(vk - v0) / dv if dv > 1e-9 else ones,
+                              np.abs(wk - w0) / dw if dw > 1e-9 else ones)
+        if dv > 1e-9 and dw > 1e-9:  # the slower component decides
+            progress = np.minimum(np.abs(vk - v0) / dv, np.abs(wk - w0) / dw)
+        return vk, wk, progress
+
+    def steady_state(self, vx: float | None = None, wz: float | None = None) -> tuple[np.ndarray, float, np.ndarray]:
+        """The reference wheel speeds (4, rad/s), lateral CoM velocity (m/s) and tire forces
+        (4 x 2, heading frame, N) of the command, or of ``(vx, wz)``."""
         P = self.params
+        vx = self.vx if vx is None else vx
+        wz = self.wz if wz is None else wz
         if self.tire is None:
-            return wheel_speed_reference(self.vx / self.drive_efficiency, self.wz / self.turn_efficiency,
+            return wheel_speed_reference(vx / self.drive_efficiency, wz / self.turn_efficiency,
                                          P.wheel_radius, P.track_width), 0.0, np.zeros((4, 2))
-        key = (round(self.vx, 4), round(self.wz, 4))
+        key = (round(vx, 3), round(wz, 3))
         if key not in self._turn_cache:
             if len(self._turn_cache) > 1000:  # bounded: commands are continuous on the goal tasks
                 self._turn_cache.clear()
@@ -97,40 +142,66 @@ class VelocityReference:
                                                 com_height_m=self.com_height)
         return self._turn_cache[key]
 
+    def _node_steady_states(self, times: np.ndarray, x0: np.ndarray):
+        """Per node: commands ``vx, wz`` and the steady turn's wheel speeds (n x 4), sideslip (n)
+        and tire forces (n x 4 x 2), between the ramp's value and the command's."""
+        vk, wk, progress = self.node_commands(times, x0)
+        w1, vy1, f1 = self.steady_state()
+        if np.all(progress >= 1.0):
+            n = len(vk)
+            return vk, wk, np.tile(w1, (n, 1)), np.full(n, vy1), np.tile(f1, (n, 1, 1))
+        w0, vy0, f0 = self.steady_state(float(vk[0]), float(wk[0]))
+        lam = progress[:, None]
+        return vk, wk, w0 + lam * (w1 - w0), vy0 + progress * (vy1 - vy0), f0 + lam[:, :, None] * (f1 - f0)
+
     def __call__(self, times: np.ndarray, x0: np.ndarray, schedule: ModeSchedule) -> tuple[np.ndarray, np.ndarray]:
         P = self.params
-        xr = self.trunk_reference(times, x0)
+        vk, wk, w, vy, f = self._node_steady_states(times, x0)
+        xr = self.trunk_reference(times, x0, (vk, wk, vy))
         xr[:, X.q] = P.q_stand
-        w, _, f = self.steady_state()
         xr[:, X.w] = w
         stance = schedule.flags_array(np.asarray(times))
         ur = input_reference(P, stance)
-        if np.any(f):  # the turn's sliding tire forces (a skid-steer turn slides every wheel)
+        if self.tire is not None:  # the turn's sliding tire forces (a skid-steer turn slides every wheel)
+            t = np.asarray(times, dtype=float)
+            accel = np.gradient(vk, t) if len(t) > 1 else np.zeros_like(vk)
+            fx = f[:, :, 0] + (P.total_mass * accel / 4)[:, None]  # and the ramp's acceleration, shared
+            wheel_acc = np.gradient(w, t, axis=0) if len(t) > 1 else np.zeros_like(w)
             full = np.all(stance, axis=1, keepdims=True)
             c, s = np.cos(xr[:, 11])[:, None], np.sin(xr[:, 11])[:, None]
-            ur[:, 0:12:3] = full * (c * f[:, 0] - s * f[:, 1])
-            ur[:, 1:12:3] = full * (s * f[:, 0] + c * f[:, 1])
-            ur[:, 24:28] = full * P.wheel_radius * f[:, 0]  # Eq. (6) at a steady spin
+            ur[:, 0:12:3] = full * (c * fx - s * f[:, :, 1])
+            ur[:, 1:12:3] = full * (s * fx + c * f[:, :, 1])
+            ur[:, 20:24] = wheel_acc
+            ur[:, 24:28] = full * P.wheel_radius * fx + P.wheel_inertia * wheel_acc  # Eq. (6)
         return xr, ur
 
-    def trunk_reference(self, times: np.ndarray, x0: np.ndarray) -> np.ndarray:
+    def trunk_reference(self, times: np.ndarray, x0: np.ndarray, node_speeds=None) -> np.ndarray:
         """``x_ref`` with its first 12 entries (CoM velocity, angular velocity, position, Euler
-        angles: Eqs. 19-20 and the level or ground-plane attitude) filled, the rest zero."""
+        angles: Eqs. 19-20 and the level or ground-plane attitude) filled, the rest zero.
+        ``node_speeds``: per node ``(vx, wz, vy)`` (default: the command and its sideslip)."""
         P = self.params
         t = np.asarray(times, dtype=float) - times[0]
-        yaw = x0[X.theta][2] + self.wz * t
-        vx, wz = self.vx, self.wz
-        vy = self.steady_state()[1]
-        c, s = np.cos(yaw), np.sin(yaw)
+        if node_speeds is None:
+            vy = self.steady_state()[1]
+            node_speeds = (np.full(len(t), self.vx), np.full(len(t), self.wz), np.full(len(t), vy))
+        vx, wz, vy = node_speeds
         xr = np.zeros((len(t), NX))
+        if np.ptp(vx) == 0 and np.ptp(wz) == 0 and np.ptp(vy) == 0:  # constant: Eqs. (19)-(20) exactly
+            vx, wz, vy = float(vx[0]), float(wz[0]), float(vy[0])
+            yaw = x0[X.theta][2] + wz * t
+            c, s = np.cos(yaw), np.sin(yaw)
+            if abs(wz) > 1e-9:
+                dx = (vx * (s - s[0]) + vy * (c - c[0])) / wz
+                dy = (-vx * (c - c[0]) + vy * (s - s[0])) / wz
+            else:
+                dx, dy = (vx * c[0] - vy * s[0]) * t, (vx * s[0] + vy * c[0]) * t
+        else:  # a ramp: integrate node by node (trapezoids)
+            yaw = x0[X.theta][2] + _cumulative(wz, t)
+            c, s = np.cos(yaw), np.sin(yaw)
+            dx, dy = _cumulative(vx * c - vy * s, t), _cumulative(vx * s + vy * c, t)
         xr[:, 0] = vx * c - vy * s
         xr[:, 1] = vx * s + vy * c
         xr[:, 5] = wz
-        if abs(wz) > 1e-9:
-            dx = (vx * (s - s[0]) + vy * (c - c[0])) / wz
-            dy = (-vx * (c - c[0]) + vy * (s - s[0])) / wz
-        else:
-            dx, dy = (vx * c[0] - vy * s[0]) * t, (vx * s[0] + vy * c[0]) * t
         xr[:, 6] = x0[X.p][0] + dx
         xr[:, 7] = x0[X.p][1] + dy
         xr[:, 8] = self.com_height
@@ -146,6 +217,18 @@ class VelocityReference:
             xr[:, 10] = np.arctan2(nh_x, n[2])
             xr[:, 9] = -np.arctan2(nh_y, n[2])
         return xr
+
+
+def _approach(start, target: float, step):
+    """``start`` moved towards ``target`` by at most ``step`` (scalars or arrays of steps)."""
+    return start + np.clip(target - start, -step, step)
+
+
+def _cumulative(rate: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The integral of ``rate`` over ``t`` from ``t[0]`` (trapezoids), one value per node."""
+    out = np.zeros_like(t)
+    out[1:] = np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t))
+    return out
 
 
 class TrajectoryReference:

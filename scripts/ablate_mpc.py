@@ -7,6 +7,8 @@ shares gravity equally among the wheels in contact; every other input is zero. I
 is as good with it as with the real MPC, the MPC did not drive it. Manoeuvres (torque mode,
 500 Hz, seed 0, no observation noise):
 
+A frozen run that tips is degraded in every manoeuvre (its other figures cover less time).
+
 * ``spot_turn``: in place at 2.5 rad/s from t = 1 s, mu = 0.6, 8 s; the mean yaw rate over the
   last 5 s. Degraded: below half the command, or tipped.
 * ``fig4``: Fig. 4's random (vx, wz) commands (``scripts/run_expert.py --schedule fig4``);
@@ -150,7 +152,10 @@ RUNNERS = {"spot_turn": spot_turn, "fig4": fig4, "slope": slope, "trot": trot, "
 
 
 def degraded(name: str, mpc: dict, frozen: dict) -> bool:
-    """The issue's criteria: is the frozen plan measurably worse than the MPC?"""
+    """Is the frozen plan measurably worse than the MPC? A frozen run that tipped (ended early)
+    always is; otherwise the criteria of the module docstring."""
+    if frozen["terminated"] and not mpc.get("terminated", False):
+        return True
     if name == "spot_turn":
         return frozen["terminated"] or frozen["mean_yaw_rate_last_5s_rad_s"] < 0.5 * mpc["command_rad_s"]
     if name == "fig4":
@@ -183,7 +188,18 @@ HEADLINE = {"spot_turn": ("mean_yaw_rate_last_5s_rad_s", "mean yaw rate, last 5 
             "fig9": ("rise_time_90pct_s", "rise time to 90 % of 0.8 m/s (s)")}
 
 
+DRIVES = {"wbc": "`MPCExpert(env)` (the default): the WBC tracks the velocity reference, pins the tires' current "
+                 "forces and adapts Eq. (8)'s slip online; the MPC (linear tire) supplies normal forces.",
+          "mpc": "`MPCExpert(env, drive=\"mpc\")`: the MPC plans the slide (saturating tire, steady-turn reference) "
+                 "and the WBC tracks the plan's state, forces, torques and feed-forward."}
+
+
 def _fmt(metrics: dict, keys) -> str:
+    """The headline figures; a run that tipped says when (its figures cover only that time)."""
+    if metrics.get("terminated") and "simulated_s" in metrics:
+        return f"tipped at {metrics['simulated_s']:.2f} s"
+    if metrics.get("terminated"):
+        return "tipped"
     keys = (keys,) if isinstance(keys, str) else keys
     vals = [metrics[k] for k in keys]
     return " / ".join(str(v) if isinstance(v, bool) else f"{v:.3f}" for v in vals)
@@ -195,7 +211,8 @@ def markdown(results: dict, command: str) -> str:
              "measured state, gravity shared by the wheels in contact, all else zero). Torque mode, "
              "500 Hz, seed 0.", "", f"Regenerate: `{command}`", ""]
     for drive, rows in results.items():
-        lines += [f"## drive = `{drive}`", "", "| manoeuvre | metric | MPC | frozen plan | degraded |", "|---|---|---|---|---|"]
+        lines += [f"## drive = `{drive}`", "", DRIVES[drive], "",
+                  "| manoeuvre | metric | MPC | frozen plan | degraded |", "|---|---|---|---|---|"]
         for name, r in rows.items():
             keys, label = HEADLINE[name]
             lines.append(f"| {name} | {label} | {_fmt(r['mpc'], keys)} | {_fmt(r['frozen'], keys)} | "

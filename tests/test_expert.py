@@ -189,36 +189,41 @@ def test_a_lifting_schedule_is_refused_in_trajectory_mode():
         MPCExpert(trench, schedule=ModeSchedule.trot(period=1.0, t0=1.0))
 
 
-def _mean_yaw_rate(plan, drive_mode, steps=750):
+def _spot_turn(plan, drive_mode, steps=750):
+    """Mean yaw rate over the last 0.5 s of a 1.5 s spot turn at 2.5 rad/s, whether it tipped, the expert."""
     env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0, friction=0.6)
     u = env.unwrapped
     obs, _ = env.reset(seed=1)
     u.set_command(0.0, 2.5)
     expert = MPCExpert(env, plan=plan, drive=drive_mode)
-    rates = []
-    for _ in range(steps):  # 1.5 s
+    rates, terminated = [], False
+    for _ in range(steps):
         action, _ = expert.predict(obs)
         obs, _, terminated, _, info = env.step(action)
-        assert not terminated
         rates.append(info["wz"])
-    return float(np.mean(rates[-250:])), expert
+        if terminated:
+            break
+    return float(np.mean(rates[-250:])), terminated, expert
 
 
 def test_with_the_wbc_tracking_the_plan_a_frozen_plan_does_not_turn():
     """The ablation (scripts/ablate_mpc.py): with drive="mpc" the WBC tracks the MPC's plan, so
-    the spot turn is the plan's; a frozen plan (measured state, gravity shared) leaves it standing."""
+    the spot turn is the plan's; with a frozen plan (measured state, gravity shared) the vehicle
+    does not turn, and tips (nothing holds it: the equal shares do not match its CoM)."""
     import importlib.util
     from pathlib import Path
 
     spec = importlib.util.spec_from_file_location("ablate_mpc", Path(__file__).parents[1] / "scripts" / "ablate_mpc.py")
     ablate = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(ablate)
-    turning, expert = _mean_yaw_rate("mpc", "mpc")
+    turning, tipped, expert = _spot_turn("mpc", "mpc")
     assert expert.mpc.ocp.tire_model == "saturating"
-    frozen, frozen_expert = _mean_yaw_rate("frozen", "mpc")
-    assert turning > 1.5 and abs(frozen) < 0.3
+    assert turning > 1.5 and not tipped
+    frozen, frozen_tipped, frozen_expert = _spot_turn("frozen", "mpc")
+    assert frozen_tipped or abs(frozen) < 0.3
     assert frozen_expert.stats()["mpc_status"] == {"frozen": frozen_expert.stats()["mpc_calls"]}
-    assert ablate.degraded("spot_turn", {"command_rad_s": 2.5}, {"terminated": False, "mean_yaw_rate_last_5s_rad_s": frozen})
+    assert ablate.degraded("spot_turn", {"command_rad_s": 2.5, "terminated": False},
+                           {"terminated": frozen_tipped, "mean_yaw_rate_last_5s_rad_s": frozen})
 
 
 def test_bad_plan_and_drive_options_are_refused():
@@ -229,3 +234,26 @@ def test_bad_plan_and_drive_options_are_refused():
         MPCExpert(env, drive="autopilot")
     with pytest.raises(ValueError, match="drive='mpc'"):
         MPCExpert(env, drive="mpc", wheel_contact="rolling")
+
+
+def test_the_mpc_drives_a_speed_step_and_a_skid_steer_turn():
+    """drive="mpc": the WBC tracks the MPC's plan (no reference or slip integrator of its own);
+    1 m/s straight, then 0.5 m/s at 1.5 rad/s, each within 5 % after settling, the trunk level."""
+    env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0)
+    u = env.unwrapped
+    obs, _ = env.reset(seed=4)
+    expert = MPCExpert(env, drive="mpc")
+    log = []
+    for k in range(2750):  # 5.5 s
+        t = k / 500
+        u.set_command(*((1.0, 0.0) if t < 2.5 else (0.5, 1.5)))
+        action, _ = expert.predict(obs)
+        obs, _, terminated, _, info = env.step(action)
+        assert not terminated
+        log.append((t, info["vx"], info["wz"], info["roll"], u.data.qpos[2]))
+    t, vx, wz, roll, z = np.array(log).T
+    straight, turning = (t > 1.5) & (t < 2.5), t > 4.5
+    assert np.all(np.abs(vx[straight] - 1.0) < 0.05)
+    assert np.all(np.abs(vx[turning] - 0.5) < 0.05) and np.all(np.abs(wz[turning] - 1.5) < 0.075)
+    assert np.max(np.abs(roll)) < 0.05 and np.ptp(z) < 0.02
+    assert expert.stats()["wbc_failures"] == 0
