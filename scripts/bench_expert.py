@@ -39,7 +39,7 @@ TROT = "trot 0.3 m/s"  # the LegoWheel expert only: ModeSchedule.trot(period=1.0
 
 
 def run(command: tuple[float, float], seconds: float, warmup_s: float = 1.0,
-        vehicle: str = "legowheel", trot: bool = False) -> dict[str, float]:
+        vehicle: str = "legowheel", trot: bool = False, drive: str = "wbc") -> dict[str, float]:
     env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0,
                    episode_duration_s=warmup_s + seconds + 1, vehicle=vehicle)
     u = env.unwrapped
@@ -48,7 +48,8 @@ def run(command: tuple[float, float], seconds: float, warmup_s: float = 1.0,
     if vehicle == "haa":
         expert = ContactPointController(env, gains=ImpedanceGains(kd_wheel=3.0 if command[1] else 1.0))
     else:
-        expert = MPCExpert(env, schedule=ModeSchedule.trot(period=1.0, t0=warmup_s, swing_height=0.1) if trot else None)
+        trot_schedule = ModeSchedule.trot(period=1.0, t0=warmup_s, swing_height=0.1)
+        expert = MPCExpert(env, schedule=trot_schedule) if trot else MPCExpert(env, drive=drive)
     for _ in range(int(warmup_s * 500)):  # the cold start and the spin-up are not timed
         action, _ = expert.predict(obs)
         obs, *_ = env.step(action)
@@ -75,12 +76,22 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--vehicle", choices=["legowheel", "haa"], default="legowheel",
                         help="legowheel: the MPC expert; haa: the HAA robot's contact-point controller")
+    parser.add_argument("--drive", nargs="+", choices=["wbc", "mpc"], default=["wbc", "mpc"],
+                        help="the LegoWheel expert's drive (MPCExpert(drive=...)) for the manoeuvres on sliding wheels")
     args = parser.parse_args()
-    names = [n for n in MANOEUVRES if args.vehicle == "legowheel" or n != TROT]
-    results: dict[str, list[dict[str, float]]] = {name: [] for name in names}
+    jobs = {}  # row label -> (manoeuvre, drive)
+    for name in MANOEUVRES:
+        if name == TROT:
+            if args.vehicle == "legowheel":
+                jobs[name] = (name, "wbc")
+            continue
+        for drive in (args.drive if args.vehicle == "legowheel" else ["wbc"]):
+            jobs[name if args.vehicle == "haa" else f"{name}, drive={drive}"] = (name, drive)
+    results: dict[str, list[dict[str, float]]] = {label: [] for label in jobs}
     for _ in range(args.rounds):
-        for name in names:
-            results[name].append(run(MANOEUVRES[name], args.seconds, vehicle=args.vehicle, trot=name == TROT))
+        for label, (name, drive) in jobs.items():
+            results[label].append(run(MANOEUVRES[name], args.seconds, vehicle=args.vehicle, trot=name == TROT,
+                                      drive=drive))
     print(f"{args.vehicle}: closed loop (simulation + MPC 100 Hz + WBC 500 Hz), {args.rounds} rounds of {args.seconds:g} s, "
           f"medians; CPU affinity: {len(os.sched_getaffinity(0))} core(s)\n")
     print("| manoeuvre | real-time factor (min-max) | MPC ms | WBC ms | environment alone, × real time | simulation's share of the loop |")

@@ -329,3 +329,28 @@ def test_slip_efficiencies_divide_the_eq22_wheel_speeds(ocp, x_stand):
     w = ref(times, x_stand, schedule)[0][0, 20:24]
     np.testing.assert_allclose(w, wheel_speed_reference(0.5, 4.0, P.wheel_radius, P.track_width))
     assert w[1] - w[0] == pytest.approx(2 * 4.0 * P.track_width / (2 * P.wheel_radius))  # twice the no-slip split
+
+
+def test_compiled_node_functions_equal_casadis_virtual_machine(ocp):
+    """The solver's derivatives as compiled C (mpc_expert.codegen) are casadi's own numbers."""
+    reference = LegoWheelOCP(tire_model="linear", compile=False)
+    rng = np.random.default_rng(0)
+    args = [rng.normal(size=(NX, 25)), rng.normal(size=(NU, 25)), rng.normal(size=(11, 25))]
+    for fast, slow in ((ocp.node_derivatives, reference.node_derivatives), (ocp.node_values, reference.node_values)):
+        assert fast.is_a("External")  # compiled (this machine has a C compiler)
+        for a, b in zip(fast(*args), slow(*args)):
+            np.testing.assert_allclose(np.array(a), np.array(b), rtol=1e-12, atol=1e-12)
+
+
+def test_without_a_compiler_the_virtual_machine_is_used_with_a_warning(tmp_path, monkeypatch):
+    from mpc_expert import codegen
+
+    monkeypatch.setenv("LEGOWHEEL_CACHE", str(tmp_path))
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-compiler"))
+    monkeypatch.setattr(codegen, "_warned", False)
+    x = ca.SX.sym("x", 2)
+    fun = ca.Function("twice", [x], [2 * x])
+    with pytest.warns(UserWarning, match="virtual machine"):
+        out = codegen.compiled(fun)
+    assert out is fun and float(out([1.0, 2.0])[1]) == 4.0
+    assert not list(tmp_path.rglob("*.so"))

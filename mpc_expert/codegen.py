@@ -1,0 +1,74 @@
+"""casadi functions compiled to C once and cached on disk, with the virtual machine as fallback.
+
+casadi evaluates an ``SX`` function in its virtual machine; the MPC's per-iteration derivative
+evaluation (all nodes, one mapped call) took 5.1 ms that way and 0.70 ms as compiled C (gcc
+-O1; the same numbers bit for bit). :func:`compiled` generates the C source, compiles it with
+the system's C compiler into a shared library named by a hash of the function, and loads it
+with ``casadi.external``. A later process finds the library in the cache and loads it at once.
+
+Cache folder: ``$LEGOWHEEL_CACHE`` or ``~/.cache/legowheel``, subfolder ``casadi``. Without a
+working compiler (``$CC``, else ``cc``) it warns once and returns the function unchanged: the
+results are the same, about 7 times slower.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import warnings
+from pathlib import Path
+
+import casadi as ca
+
+__all__ = ["compiled", "cache_dir"]
+
+_FLAGS = ("-O1", "-shared", "-fPIC")
+_warned = False
+
+
+def cache_dir() -> Path:
+    """Where the compiled libraries live."""
+    root = os.environ.get("LEGOWHEEL_CACHE") or Path.home() / ".cache" / "legowheel"
+    return Path(root) / "casadi"
+
+
+def _library_path(fun: ca.Function) -> Path:
+    key = hashlib.sha1((fun.serialize() + ca.__version__ + " ".join(_FLAGS)).encode()).hexdigest()[:20]
+    return cache_dir() / f"{fun.name()}_{key}.so"
+
+
+def _build(fun: ca.Function, target: Path) -> None:
+    """Generate and compile ``fun`` into ``target`` (written under a temporary name, then moved,
+    so that processes building the same library at once do not see a half-written file)."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if compiler is None:
+        raise RuntimeError("no C compiler (set CC, or install gcc)")
+    with tempfile.TemporaryDirectory() as tmp:
+        generator = ca.CodeGenerator(f"{fun.name()}.c", {"with_header": False})
+        generator.add(fun)
+        generator.generate(tmp + os.sep)
+        partial = target.with_suffix(f".{os.getpid()}.tmp")
+        subprocess.run([compiler, *_FLAGS, "-o", str(partial), str(Path(tmp) / f"{fun.name()}.c"), "-lm"],
+                       check=True, capture_output=True, timeout=600)
+        os.replace(partial, target)
+
+
+def compiled(fun: ca.Function) -> ca.Function:
+    """``fun`` as compiled C (built on first use, then cached), or ``fun`` itself with a warning
+    when no library can be built or loaded."""
+    global _warned
+    target = _library_path(fun)
+    try:
+        if not target.exists():
+            _build(fun, target)
+        return ca.external(fun.name(), str(target))
+    except (OSError, RuntimeError, subprocess.SubprocessError) as err:
+        if not _warned:
+            warnings.warn(f"mpc_expert: could not compile {fun.name()} ({err}); using casadi's virtual machine, "
+                          "about 7x slower", stacklevel=3)
+            _warned = True
+        return fun
