@@ -20,13 +20,13 @@ Wheel contact (``wheel_contact``, ``"auto"`` picks by task):
 * ``"slip"`` (flat ground, slope): skid steering slides the wheels. Who makes the motion is
   ``drive``:
 
-  - ``"mpc"``: the MPC plans the slide with its saturating tire and a steady-turn reference
+  - ``"mpc"`` (the default on flat ground): the MPC plans the slide with its saturating tire and a steady-turn reference
     (:class:`~mpc_expert.reference.VelocityReference`), and the WBC tracks the plan: its state,
     its contact forces (tangential ones pinned, normal ones with weight 100: at 0.01 the trunk
     sank 10 cm in 4 s of spot turn, as nothing else holds it), its wheel torques, and its joint
     velocities and wheel accelerations as feed-forward. A frozen plan then does not move the
     vehicle (``scripts/ablate_mpc.py``).
-  - ``"wbc"`` (default): the paper's linear tire, which cannot plan a slide (its plan turned
+  - ``"wbc"`` (the default on the slope): the paper's linear tire, which cannot plan a slide (its plan turned
     0.00 rad/s for 0.3 commanded; tracking it made the WBC shuffle the legs instead of turning).
     The WBC's tangential contact forces are pinned to the tires' current ones (it chooses normal
   forces, accelerations and torques around them), and it tracks the velocity reference itself:
@@ -72,6 +72,7 @@ from typing import Any
 import numpy as np
 
 from legowheel_gym.base import LegoWheelEnv
+from legowheel_gym.tire import TireParams
 from mpc_expert.balance import BalanceGains, SupportLineBalance
 from mpc_expert.modes import LF_RH, RF_LH, STANCE, ModeSchedule
 from mpc_expert.mpc import LegoWheelMPC, state_from_mujoco
@@ -108,7 +109,10 @@ class MPCExpert:
         balance_gains: :class:`~mpc_expert.balance.BalanceGains`.
         plan: ``"mpc"`` (solve the OCP every MPC tick) or ``"frozen"``, the ablation's plan (every
             node the measured state, gravity shared by the wheels in contact; ``scripts/ablate_mpc.py``).
-        drive: with sliding wheels, who makes the motion. ``"wbc"`` (default): the WBC tracks the
+        drive: with sliding wheels, who makes the motion: ``"auto"`` (default) is ``"mpc"`` on
+            ``LegoWheel-Flat-v0`` in torque mode at 500 Hz and ``"wbc"`` elsewhere (on the slope
+            ``"mpc"`` crossed 8 of 10 seeds, with |roll| up to 0.14 rad; in PD mode at 50 Hz it
+            reached only 0.87-0.93 m/s 1-2 s after a 1 m/s step). ``"wbc"``: the WBC tracks the
             velocity reference with Eq. (8)'s ``1 - s`` adapted online and pins the tires' current
             forces; the MPC supplies normal forces. ``"mpc"``: the MPC plans the slide (saturating
             tire, R = 1000 on joint velocities) and the WBC tracks the plan: its state, its contact
@@ -125,7 +129,7 @@ class MPCExpert:
                  heading_gain: float = 1.0, ocp: LegoWheelOCP | None = None,
                  mode: str = "auto", plan_options: PlanOptions | None = None,
                  wheel_contact: str = "auto", balance: bool | None = None,
-                 balance_gains: BalanceGains | None = None, plan: str = "mpc", drive: str = "wbc") -> None:
+                 balance_gains: BalanceGains | None = None, plan: str = "mpc", drive: str = "auto") -> None:
         u: LegoWheelEnv = env.unwrapped
         if not isinstance(u, LegoWheelEnv):
             raise TypeError(f"MPCExpert needs a LegoWheel environment, got {type(u).__name__}")
@@ -145,8 +149,10 @@ class MPCExpert:
             raise ValueError(f"wheel_contact must be 'auto', 'rolling' or 'slip', got {wheel_contact!r}")
         self.wheel_contact = wheel_contact
         slip = wheel_contact == "slip"
-        if drive not in ("wbc", "mpc"):
-            raise ValueError(f"drive must be 'wbc' or 'mpc', got {drive!r}")
+        if drive not in ("auto", "wbc", "mpc"):
+            raise ValueError(f"drive must be 'auto', 'wbc' or 'mpc', got {drive!r}")
+        if drive == "auto":  # the MPC drives on flat ground at 500 Hz torque control (see the Args)
+            drive = "mpc" if slip and u.command_size == 2 and not self._zero_order_hold(u) else "wbc"
         if drive == "mpc" and not slip:
             raise ValueError("drive='mpc' is for sliding wheels in velocity mode (wheel_contact='slip': flat ground, "
                              f"slope); got wheel_contact={wheel_contact!r}")
@@ -154,7 +160,7 @@ class MPCExpert:
         if ocp is None:
             # drive="mpc": the saturating tire, whose plan slides the wheels (the plan turns the
             # vehicle); otherwise the paper's linear tire
-            ocp = self._default_ocp(lifts, drive)
+            ocp = self._default_ocp(lifts, drive, u.tire_params)
         # on the obstacle tasks the ground is estimated as a plane through the wheels (the slope)
         self.mpc = LegoWheelMPC(ocp, schedule=schedule, ground="flat" if u.command_size == 2 else "plane")
         # with sliding wheels nothing but the joint task holds the legs' posture (weight 0.1: the
@@ -221,18 +227,26 @@ class MPCExpert:
         self.reset()
 
     @staticmethod
-    def _default_ocp(lifts: bool, drive: str) -> LegoWheelOCP:
+    def _zero_order_hold(env: LegoWheelEnv) -> bool:
+        """Whether the WBC's torques are held for longer than a 500 Hz tick (PD mode, or a lower rate)."""
+        return env.control_mode != "torque" or env.control_freq < 500
+
+    @staticmethod
+    def _default_ocp(lifts: bool, drive: str, tire: TireParams) -> LegoWheelOCP:
         """The OCP for a schedule that lifts wheels (or not) and a ``drive``: the paper's Q and R,
         except R = 1000 on joint velocities when wheels lift or the MPC drives, and with
-        ``drive="mpc"`` the saturating tire and Q = 100 on wheel speeds (1000 held the plan to
-        the steady-turn wheel speeds, whose geometry is the standing posture's: the spot turn
-        settled 6 % fast; 10 let it settle 18 % slow)."""
+        ``drive="mpc"`` the saturating tire with the environment's parameters ``tire`` (mu and
+        stiffnesses; the default drive keeps the MPC's default tire) and Q = 100 on wheel speeds
+        (1000 held the plan to the steady-turn wheel speeds, whose geometry is the standing
+        posture's: the spot turn settled 6 % fast; 10 let it settle 18 % slow)."""
         Q, R = default_Q(), default_R()
         if lifts or drive == "mpc":
             R[U.uj] = 1000.0
         if drive == "mpc":
             Q[X.w] = 100.0
-        return LegoWheelOCP(Q=Q, R=R, tire_model="saturating" if drive == "mpc" else "linear")
+        if drive == "mpc":
+            return LegoWheelOCP(Q=Q, R=R, tire=tire, tire_model="saturating")
+        return LegoWheelOCP(Q=Q, R=R, tire_model="linear")
 
     def reset(self) -> None:
         """Forget the plan and the warm start (call at every episode start)."""

@@ -83,6 +83,7 @@ class LegoWheelMPC:
         self.plan: Plan | None = None
         self._last_t: float | None = None
         self.status_counts: Counter = Counter()
+        self._seeded_command: tuple[float, float] | None = None  # the command of the last reference seed
         self.solve_times: list[float] = []
 
     def set_command(self, vx: float, wz: float) -> None:
@@ -96,6 +97,7 @@ class LegoWheelMPC:
         self.solver.has_solution = False
         self.plan = None
         self._last_t = None
+        self._seeded_command = None
         if hasattr(self.reference, "reset"):
             self.reference.reset()
 
@@ -117,6 +119,8 @@ class LegoWheelMPC:
             x[11] += 2 * math.pi * round((self.solver.x[0, 11] - x[11]) / (2 * math.pi))
         if self._last_t is not None:
             self.solver.shift(t - self._last_t)
+        if self._command_changed() and self.solver.has_solution:
+            self._seed_from_reference(x, t)
         backup = (self.solver.x.copy(), self.solver.u.copy(), self.solver.has_solution)
         if not self.solver.has_solution:
             iterations = max(iterations, cold_start_iterations)
@@ -155,6 +159,25 @@ class LegoWheelMPC:
         self.status_counts["frozen"] += 1
         self._last_t = t
         return self.plan
+
+    def _command_changed(self) -> bool:
+        """Whether the sliding reference's command moved since the last call (by more than 0.2 m/s
+        or 0.5 rad/s)."""
+        ref = self.reference
+        if not (isinstance(ref, VelocityReference) and ref.accel_limits is not None):
+            return False
+        now, before = (ref.vx, ref.wz), self._seeded_command
+        self._seeded_command = now
+        return before is not None and (abs(now[0] - before[0]) > 0.2 or abs(now[1] - before[1]) > 0.5)
+
+    def _seed_from_reference(self, x: np.ndarray, t: float) -> None:
+        """Warm start from the reference instead of the shifted plan. A plan turning one way,
+        shifted, stayed a local minimum for 0.3 s after the command reversed the turn (the one
+        real-time iteration a call could not leave it, and passed through not turning at all)."""
+        times = t + np.arange(self.ocp.num_nodes + 1) * self.ocp.dt
+        xr, ur = self.reference(times, x, self.schedule)
+        self.solver.x[1:] = xr[1:]
+        self.solver.u[:] = ur[:-1]
 
     def estimate_ground_plane(self, x: np.ndarray) -> tuple[np.ndarray, tuple[float, float, float]]:
         """Perception-free ground estimate: the plane ``z = a + b x + c y`` through the wheel

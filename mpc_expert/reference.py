@@ -20,6 +20,7 @@ import numpy as np
 from legowheel_gym.tire import TireParams
 
 from mpc_expert.models.kinematics import com_base, leg_angles, wheel_centre_base
+from mpc_expert.models.rigid_body import composite_inertia
 from mpc_expert.models.skid_steer import steady_turn, wheel_speed_reference
 from mpc_expert.modes import ModeSchedule
 from mpc_expert.params import VehicleParams
@@ -82,6 +83,11 @@ class VelocityReference:
         self.accel_limits = accel_limits
         self._ramp: tuple[float, float, float] | None = None  # (time, vx, wz) of the command filter
         self._contacts = standing_contacts(params) if tire is not None else None
+        self._left = np.array([True, False, True, False])  # LF, RF, LH, RH
+        if tire is not None:
+            xy = self._contacts[0]
+            self._half_track = 0.5 * float(xy[self._left, 1].mean() - xy[~self._left, 1].mean())
+            self._yaw_inertia = float(np.array(ca.DM(composite_inertia(params, params.q_stand)))[2, 2])
         self._turn_cache: dict[tuple[float, float], tuple[np.ndarray, float, np.ndarray]] = {}
         # without ``tire``: Eq. (8)'s (1 - s) of the turning and the forward part, set from outside
         # (the expert's drive="wbc" adapts them online; 1 = Eq. 22's no-slip reference)
@@ -117,11 +123,10 @@ class VelocityReference:
         w0 = _approach(w0, self.wz, aw * dt)
         self._ramp = (float(times[0]), v0, w0)
         vk, wk = _approach(v0, self.vx, av * t), _approach(w0, self.wz, aw * t)
-        dv, dw = abs(self.vx - v0), abs(self.wz - w0)
-        progress = np.maximum(np.abs(vk - v0) / dv if dv > 1e-9 else ones,
-                              np.abs(wk - w0) / dw if dw > 1e-9 else ones)
-        if dv > 1e-9 and dw > 1e-9:  # the slower component decides
-            progress = np.minimum(np.abs(vk - v0) / dv, np.abs(wk - w0) / dw)
+        # the progress of the components still ramping; of both, the slower one decides
+        fractions = [np.abs(k - start) / gap for k, start, gap in ((vk, v0, abs(self.vx - v0)), (wk, w0, abs(self.wz - w0)))
+                     if gap > 1e-9]
+        progress = np.minimum.reduce(fractions) if fractions else ones
         return vk, wk, progress
 
     def steady_state(self, vx: float | None = None, wz: float | None = None) -> tuple[np.ndarray, float, np.ndarray]:
@@ -165,7 +170,12 @@ class VelocityReference:
         if self.tire is not None:  # the turn's sliding tire forces (a skid-steer turn slides every wheel)
             t = np.asarray(times, dtype=float)
             accel = np.gradient(vk, t) if len(t) > 1 else np.zeros_like(vk)
-            fx = f[:, :, 0] + (P.total_mass * accel / 4)[:, None]  # and the ramp's acceleration, shared
+            yaw_accel = np.gradient(wk, t) if len(t) > 1 else np.zeros_like(wk)
+            # and the ramp's accelerations: m a shared by the wheels, I_zz alpha as a left/right
+            # difference of their longitudinal forces (f_right - f_left = I_zz alpha / (2 b))
+            side = np.where(self._left, -1.0, 1.0) / (4 * self._half_track)
+            fx = (f[:, :, 0] + (P.total_mass * accel / 4)[:, None]
+                  + (self._yaw_inertia * yaw_accel)[:, None] * side[None, :])
             wheel_acc = np.gradient(w, t, axis=0) if len(t) > 1 else np.zeros_like(w)
             full = np.all(stance, axis=1, keepdims=True)
             c, s = np.cos(xr[:, 11])[:, None], np.sin(xr[:, 11])[:, None]

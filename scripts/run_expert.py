@@ -105,7 +105,7 @@ def rollout(args, seed: int, out: Path, video: bool) -> dict:
     u = env.unwrapped
     obs, _ = env.reset(seed=seed)
     segments = schedule(args.schedule, args.seconds, seed)
-    expert = MPCExpert(env, wheel_contact=args.wheel_contact,
+    expert = MPCExpert(env, wheel_contact=args.wheel_contact, drive=args.drive,
                        schedule=trot_schedule() if args.schedule.startswith("trot") else None)
     log = {k: [] for k in ("t", "vx_cmd", "wz_cmd", "vx", "wz", "z", "roll", "pitch", "lift")}
     frames, start = [], time.perf_counter()
@@ -136,7 +136,7 @@ def rollout(args, seed: int, out: Path, video: bool) -> dict:
     hold = t >= segments[-1][0] + 2.0  # the last segment, after two seconds to get there
     metrics = {
         "task": "LegoWheel-Flat-v0", "schedule": args.schedule, "seed": seed, "friction": args.friction,
-        "wheel_contact": expert.wheel_contact,
+        "wheel_contact": expert.wheel_contact, "drive": expert.drive,
         "simulated_s": float(t[-1]), "wall_s": wall, "real_time_factor": float(t[-1] / wall),
         "rms_vx_error_m_s": float(np.sqrt(np.mean((vx - vc) ** 2))),
         "rms_wz_error_rad_s": float(np.sqrt(np.mean((wz - wc) ** 2))),
@@ -177,7 +177,8 @@ def flat_summary(args, rows: list[dict]) -> list[str]:
     lines = [f"# MPC expert, LegoWheel-Flat-v0, schedule `{args.schedule}`, mu = {args.friction:g}, {args.seeds} seeds",
              "", f"Command: `python scripts/run_expert.py --schedule {args.schedule} --seeds {args.seeds} "
              f"--seconds {args.seconds:g} --friction {args.friction:g} --workers {args.workers} --out {args.out}"
-             + (f" --wheel-contact {args.wheel_contact}" if args.wheel_contact != "auto" else "") + "`", "",
+             + (f" --wheel-contact {args.wheel_contact}" if args.wheel_contact != "auto" else "")
+             + (f" --drive {args.drive}" if args.drive != "auto" else "") + "`", "",
              "Settling: time after the command change until the measured value stays within 5 % of the "
              "command (at least 0.05 m/s or rad/s) up to the next change, vx / wz. Last segment: its "
              "range after two seconds.", "",
@@ -221,7 +222,7 @@ def rollout_goal(args, seed: int, out: Path, video: bool) -> dict:
                    render_mode="rgb_array" if video else None, width=480, height=360, **extra)
     u = env.unwrapped
     obs, _ = env.reset(seed=seed)
-    expert = MPCExpert(env, wheel_contact=args.wheel_contact)
+    expert = MPCExpert(env, wheel_contact=args.wheel_contact, drive=args.drive)
     log = {k: [] for k in ("t", "com", "wheels", "phase", "roll", "pitch", "com_ref", "wheels_ref")}
     frames, start = [], time.perf_counter()
     n = env.spec.max_episode_steps or 10**6
@@ -257,6 +258,7 @@ def rollout_goal(args, seed: int, out: Path, video: bool) -> dict:
     in_plan = np.array([p == "plan" for p in log["phase"]])
     metrics = {
         "task": TASK_IDS[args.task], "seed": seed, "mode": expert.mode, "wheel_contact": expert.wheel_contact,
+        "drive": expert.drive,
         "plan_error": expert.plan_error,
         "success": bool(info["success"]), "time_to_success_s": t_success,
         "terminated": bool(terminated), "diverged": bool(info.get("diverged", False)),
@@ -341,6 +343,8 @@ def main() -> None:
     parser.add_argument("--friction", type=float, default=0.5, help="flat: ground friction")
     parser.add_argument("--wheel-contact", choices=["auto", "rolling", "slip"], default="auto",
                         help="the expert's wheel contact model (see mpc_expert/expert.py)")
+    parser.add_argument("--drive", choices=["auto", "wbc", "mpc"], default="auto",
+                        help="MPCExpert(drive=...): with sliding wheels, the MPC's plan (mpc) or the WBC's references (wbc)")
     parser.add_argument("--seconds", type=float, default=12.0)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--seeds", type=int, default=0, help="run seeds 0..N-1 and write summary.md")

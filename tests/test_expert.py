@@ -40,21 +40,24 @@ def test_expert_velocity_step_settles_within_5_percent():
     assert stats["wbc_calls"] == 1000
 
 
-def test_expert_spot_turns_at_2_5_rad_s_with_sliding_wheels():
-    """Skid steering: Eq. (22)'s no-slip wheel speeds turn the vehicle at about half the command;
-    the slip-adapted reference and the tire-force contacts reach it and hold the trunk."""
+@pytest.mark.parametrize("drive_mode", ["mpc", "wbc"])
+def test_expert_spot_turns_at_2_5_rad_s_with_sliding_wheels(drive_mode):
+    """Skid steering: Eq. (22)'s no-slip wheel speeds turn the vehicle at about half the command.
+    drive="mpc" (the default): the plan slides the wheels (steady-turn reference); drive="wbc":
+    the slip-adapted reference and the tire-force contacts. Both reach it and hold the trunk."""
     env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0, friction=0.6)
     u = env.unwrapped
     obs, _ = env.reset(seed=0)
     u.set_command(0.0, 2.5)
-    expert = MPCExpert(env)
-    assert expert.wheel_contact == "slip"  # the flat task's default
+    expert = MPCExpert(env, drive="auto" if drive_mode == "mpc" else drive_mode)
+    assert expert.wheel_contact == "slip" and expert.drive == drive_mode  # the flat task's default: slip, mpc
     wz = []
     vx, z = drive(env, expert, obs, 1250, wz)  # 2.5 s
     assert np.all(np.abs(np.array(wz[-250:]) - 2.5) < 0.125)  # the last 0.5 s within 5 %
     assert np.all(np.abs(vx[-250:]) < 0.05)  # in place
     assert min(z) > 0.31  # the trunk (0.322 standing) does not sink
-    assert 0.3 < expert.mpc.reference.turn_efficiency < 0.8  # Eq. (8)'s (1 - s) of a sliding turn
+    if drive_mode == "wbc":
+        assert 0.3 < expert.mpc.reference.turn_efficiency < 0.8  # Eq. (8)'s (1 - s) of a sliding turn
     assert expert.stats()["wbc_failures"] == 0
 
 
@@ -257,3 +260,25 @@ def test_the_mpc_drives_a_speed_step_and_a_skid_steer_turn():
     assert np.all(np.abs(vx[turning] - 0.5) < 0.05) and np.all(np.abs(wz[turning] - 1.5) < 0.075)
     assert np.max(np.abs(roll)) < 0.05 and np.ptp(z) < 0.02
     assert expert.stats()["wbc_failures"] == 0
+
+
+def test_the_mpc_plans_with_the_environments_friction():
+    """drive="mpc" plans with the environment's tire (mu = 0.2 here): it accelerates to 1 m/s and
+    the wheels settle at the rolling speed (planned with mu = 0.5 they still spun at 53 rad/s,
+    4x the rolling speed, after 2 s, and the speed had overshot to 1.6 m/s)."""
+    env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0, friction=0.2)
+    u = env.unwrapped
+    obs, _ = env.reset(seed=0)
+    expert = MPCExpert(env, drive="mpc")
+    assert expert.mpc.ocp.tire.mu == pytest.approx(0.2)
+    u.set_command(1.0, 0.0)
+    vx, spin = [], []
+    for _ in range(1250):  # 2.5 s
+        action, _ = expert.predict(obs)
+        obs, _, terminated, _, info = env.step(action)
+        assert not terminated
+        vx.append(info["vx"])
+        spin.append(np.max(np.abs(u.data.qvel[u.wheel_dadr])))
+    rolling = 1.0 / u.info.wheel_radius_m
+    assert np.all(np.abs(np.array(vx[-250:]) - 1.0) < 0.05) and max(vx) < 1.1
+    assert max(spin[-250:]) < 1.05 * rolling and max(spin) < 2 * rolling

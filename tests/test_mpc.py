@@ -354,3 +354,28 @@ def test_without_a_compiler_the_virtual_machine_is_used_with_a_warning(tmp_path,
         out = codegen.compiled(fun)
     assert out is fun and float(out([1.0, 2.0])[1]) == 4.0
     assert not list(tmp_path.rglob("*.so"))
+
+
+def test_the_sliding_reference_ramps_to_a_new_command_and_its_wheel_speeds_follow_the_ramp():
+    from mpc_expert.mpc import VELOCITY_RAMP
+    from mpc_expert.reference import VelocityReference
+
+    P = vehicle_params()
+    ref = VelocityReference(P, 0.228, tire=TireParams(), accel_limits=VELOCITY_RAMP)
+    x = np.zeros(NX)
+    x[0], x[5] = 0.7, 1.6  # driving at 0.7 m/s, turning left
+    ref.set_command(0.7, 1.6)
+    times = np.arange(26) * 0.04
+    schedule = ModeSchedule.stance()
+    start = ref(times, x, schedule)[0]
+    ref.set_command(0.7, -2.3)  # only the yaw rate changes
+    xr = ref(times, x, schedule)[0]
+    ramp = np.clip(1.6 - VELOCITY_RAMP[1] * (times - times[0]), -2.3, None)
+    np.testing.assert_allclose(xr[:, 5], ramp, atol=1e-9)
+    np.testing.assert_allclose(xr[0, 20:24], start[0, 20:24], atol=1e-6)  # the wheels start where they were
+    final = ref.steady_state()[0]
+    np.testing.assert_allclose(xr[-1, 20:24], final, atol=1e-6)
+    lam = (1.6 - xr[5, 5]) / 3.9  # halfway along the ramp, halfway between the wheel speeds
+    np.testing.assert_allclose(xr[5, 20:24], start[0, 20:24] + lam * (final - start[0, 20:24]), atol=1e-6)
+    with pytest.raises(ValueError, match="accel_limits"):
+        VelocityReference(P, 0.228, tire=TireParams(), accel_limits=(1.0, -1.0))
