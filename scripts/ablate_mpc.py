@@ -20,8 +20,8 @@ A frozen run that tips is degraded in every manoeuvre (its other figures cover l
 * ``fig9``: a 0.8 m/s step at t = 0.5 s, 3 s; rise time to 90 %. Degraded: no rise, or at least 2x.
 
 ``--drive``: ``wbc`` (the WBC tracks the velocity reference and pins the tires' current forces;
-the MPC supplies the normal forces), ``mpc`` (the WBC tracks the MPC's plan: its state, contact
-forces, wheel torques and feed-forward). Writes ``<out>/ablation.json``
+the MPC supplies the normal forces; the default on the slope), ``mpc`` (the WBC tracks the MPC's
+plan: its state, contact forces, wheel torques and feed-forward; the default on flat ground). Writes ``<out>/ablation.json``
 (``{drive: {manoeuvre: {"mpc": metrics, "frozen": metrics, "degraded": bool}}}``) and
 ``<out>/ablation.md``.
 """
@@ -188,10 +188,11 @@ HEADLINE = {"spot_turn": ("mean_yaw_rate_last_5s_rad_s", "mean yaw rate, last 5 
             "fig9": ("rise_time_90pct_s", "rise time to 90 % of 0.8 m/s (s)")}
 
 
-DRIVES = {"wbc": "`MPCExpert(env)` (the default): the WBC tracks the velocity reference, pins the tires' current "
-                 "forces and adapts Eq. (8)'s slip online; the MPC (linear tire) supplies normal forces.",
-          "mpc": "`MPCExpert(env, drive=\"mpc\")`: the MPC plans the slide (saturating tire, steady-turn reference) "
-                 "and the WBC tracks the plan's state, forces, torques and feed-forward."}
+DRIVES = {"wbc": "`MPCExpert(env, drive=\"wbc\")` (the default on the slope and in the trot): the WBC tracks the "
+                 "velocity reference, pins the tires' current forces and adapts Eq. (8)'s slip online; the MPC "
+                 "(linear tire) supplies normal forces.",
+          "mpc": "`MPCExpert(env, drive=\"mpc\")` (the default on flat ground): the MPC plans the slide (saturating "
+                 "tire, steady-turn reference) and the WBC tracks the plan's state, forces, torques and feed-forward."}
 
 
 def _fmt(metrics: dict, keys) -> str:
