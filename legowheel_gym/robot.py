@@ -27,6 +27,7 @@ __all__ = [
     "IMU_SITE",
     "load_spec",
     "euler_zyx",
+    "composite_inertia_world",
     "haa_variant_xml",
     "HAA_ASSET_PATH",
     "VehicleInfo",
@@ -113,6 +114,19 @@ def euler_zyx(R: np.ndarray) -> tuple[float, float, float]:
     pitch = -math.asin(max(-1.0, min(1.0, R[2, 0])))
     yaw = math.atan2(R[1, 0], R[0, 0])
     return roll, pitch, yaw
+
+
+def composite_inertia_world(model: mujoco.MjModel, data: mujoco.MjData, root: int) -> np.ndarray:
+    """Inertia (3 x 3, world frame) of every body about the CoM of ``root``'s subtree, as if
+    rigid, summed from MuJoCo's body frames (after ``mj_kinematics`` and ``mj_comPos``; the
+    vehicle is the model's only tree of bodies)."""
+    com = data.subtree_com[root]
+    total = np.zeros((3, 3))
+    for b in range(1, model.nbody):
+        R = data.ximat[b].reshape(3, 3)
+        r = data.xipos[b] - com
+        total += R @ np.diag(model.body_inertia[b]) @ R.T + model.body_mass[b] * (r @ r * np.eye(3) - np.outer(r, r))
+    return total
 
 
 def load_spec(path: str | Path = ASSET_PATH) -> mujoco.MjSpec:

@@ -10,7 +10,7 @@ Dynamics (Eq. 17): ``v_dot, omega_dot`` from the single rigid body (Eqs. 1-2),
 ``p_dot = v``, ``theta_dot = T(theta)^-1 omega``, ``q_j_dot = u_j``, ``w_dot = a``; discretised
 with explicit Euler at the node spacing. Eq. (2)'s ``I_dot omega`` is kept. The ``B J_com^omega u``
 term of Eq. 17, the angular momentum of the leg motion itself, is dropped; measured in MuJoCo
-(``scripts/measure_leg_momentum.py``): in the 2.5 rad/s spot turn its rate is RMS 0.2 N m, as
+(``scripts/measure_leg_momentum.py``): in the 2.5 rad/s spot turn its rate is RMS 0.02 N m, as
 small as the kept rigid-body rate, but in the trot at 0.3 m/s it is RMS 1.2 N m about pitch
 (peaks 12 N m), four times the kept term. Negligible for driving, not for the trot.
 

@@ -24,19 +24,9 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 import legowheel_gym  # noqa: E402,F401
+from legowheel_gym import robot  # noqa: E402
 from mpc_expert.expert import MPCExpert  # noqa: E402
 from mpc_expert.modes import ModeSchedule  # noqa: E402
-
-
-def world_inertia(model: mujoco.MjModel, data: mujoco.MjData, root: int) -> np.ndarray:
-    """Whole-body inertia about the CoM (world frame), as if rigid."""
-    com = data.subtree_com[root]
-    total = np.zeros((3, 3))
-    for b in range(1, model.nbody):
-        R = data.ximat[b].reshape(3, 3)
-        r = data.xipos[b] - com
-        total += R @ np.diag(model.body_inertia[b]) @ R.T + model.body_mass[b] * (r @ r * np.eye(3) - np.outer(r, r))
-    return total
 
 
 def measure(schedule: ModeSchedule | None, command: tuple[float, float], seconds: float) -> dict:
@@ -50,7 +40,7 @@ def measure(schedule: ModeSchedule | None, command: tuple[float, float], seconds
         action, _ = expert.predict(obs)
         obs, _, _, _, _ = env.step(action)
         mujoco.mj_subtreeVel(u.model, u.data)
-        I = world_inertia(u.model, u.data, u.trunk_id)
+        I = robot.composite_inertia_world(u.model, u.data, u.trunk_id)
         omega = u.data.xmat[u.trunk_id].reshape(3, 3) @ u.data.qvel[3:6]
         rigid.append(I @ omega)
         legs.append(u.data.subtree_angmom[u.trunk_id] - rigid[-1])

@@ -74,11 +74,7 @@ def test_wheel_centres_com_and_inertia_match_mujoco(vehicle):
         wheels = as_np(wheel_centres_world(params, com, theta, qj))
         np.testing.assert_allclose(wheels.T, data.site_xpos[sites], atol=1e-6)
         # composite inertia about the CoM, summed from MuJoCo's own body frames
-        inertia = np.zeros((3, 3))
-        for b in range(1, model.nbody):
-            Rb = data.ximat[b].reshape(3, 3)
-            d = data.xipos[b] - com
-            inertia += Rb @ np.diag(model.body_inertia[b]) @ Rb.T + model.body_mass[b] * (d @ d * np.eye(3) - np.outer(d, d))
+        inertia = robot.composite_inertia_world(model, data, trunk)
         np.testing.assert_allclose(R @ as_np(composite_inertia(params, qj)) @ R.T, inertia, atol=1e-9)
 
 
@@ -200,15 +196,6 @@ def test_contact_point_velocity_and_slips_match_the_simulators():
 def test_inertia_rate_matches_mujoco():
     """``I_W_dot`` of Eq. (2) (gyroscopic part plus ``dI/dq q_dot``) against a finite difference of
     MuJoCo's composite inertia along the motion."""
-    def world_inertia(data):
-        com = data.subtree_com[TRUNK]
-        total = np.zeros((3, 3))
-        for b in range(1, MODEL.nbody):
-            Rb = data.ximat[b].reshape(3, 3)
-            d = data.xipos[b] - com
-            total += Rb @ np.diag(MODEL.body_inertia[b]) @ Rb.T + MODEL.body_mass[b] * (d @ d * np.eye(3) - np.outer(d, d))
-        return total
-
     q = ca.SX.sym("q", 8)
     u = ca.SX.sym("u", 8)
     I_b = composite_inertia(PARAMS, q)
@@ -219,11 +206,11 @@ def test_inertia_rate_matches_mujoco():
         R = data.xmat[TRUNK].reshape(3, 3)
         omega = R @ data.qvel[3:6]
         W = np.array([[0, -omega[2], omega[1]], [omega[2], 0, -omega[0]], [-omega[1], omega[0], 0]])
-        I0 = world_inertia(data)
+        I0 = robot.composite_inertia_world(MODEL, data, TRUNK)
         model_rate = W @ I0 - I0 @ W + R @ np.array(rate(data.qpos[veh.leg_q], data.qvel[veh.leg_v])) @ R.T
         d1 = mujoco.MjData(MODEL)
         d1.qpos[:] = data.qpos
         mujoco.mj_integratePos(MODEL, d1.qpos, data.qvel, h)
         mujoco.mj_kinematics(MODEL, d1)
         mujoco.mj_comPos(MODEL, d1)
-        np.testing.assert_allclose(model_rate, (world_inertia(d1) - I0) / h, atol=1e-4)
+        np.testing.assert_allclose(model_rate, (robot.composite_inertia_world(MODEL, d1, TRUNK) - I0) / h, atol=1e-4)
