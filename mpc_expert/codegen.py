@@ -1,20 +1,22 @@
 """casadi functions compiled to C once and cached on disk, with the virtual machine as fallback.
 
 casadi evaluates an ``SX`` function in its virtual machine; the MPC's per-iteration derivative
-evaluation (all nodes, one mapped call) took 5.1 ms that way and 0.70 ms as compiled C (gcc
--O1; the same numbers bit for bit). :func:`compiled` generates the C source, compiles it with
+evaluation (all nodes, one mapped call) took 5.1 ms that way and 0.56 ms as compiled C (gcc
+-O1; the same numbers). :func:`compiled` generates the C source, compiles it with
 the system's C compiler into a shared library named by a hash of the function, and loads it
 with ``casadi.external``. A later process finds the library in the cache and loads it at once.
 
 Cache folder: ``$LEGOWHEEL_CACHE`` or ``~/.cache/legowheel``, subfolder ``casadi``. Without a
 working compiler (``$CC``, else ``cc``) it warns once and returns the function unchanged: the
-results are the same, about 7 times slower.
+results are the same, about 9 times slower.
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
+import platform
+import shlex
 import shutil
 import subprocess
 import tempfile
@@ -35,8 +37,20 @@ def cache_dir() -> Path:
     return Path(root) / "casadi"
 
 
+def _compiler() -> list[str]:
+    """The C compiler's command (``$CC`` may carry arguments), or an empty list."""
+    cc = os.environ.get("CC")
+    if cc:
+        return shlex.split(cc)
+    found = shutil.which("cc") or shutil.which("gcc")
+    return [found] if found else []
+
+
 def _library_path(fun: ca.Function) -> Path:
-    key = hashlib.sha1((fun.serialize() + ca.__version__ + " ".join(_FLAGS)).encode()).hexdigest()[:20]
+    """Named by the function, casadi's version, the flags, the compiler and the machine, so that
+    a cache shared across them never loads a library built for another."""
+    stamp = " ".join([ca.__version__, *_FLAGS, *_compiler(), platform.machine(), platform.system()])
+    key = hashlib.sha1((fun.serialize() + stamp).encode()).hexdigest()[:20]
     return cache_dir() / f"{fun.name()}_{key}.so"
 
 
@@ -44,17 +58,22 @@ def _build(fun: ca.Function, target: Path) -> None:
     """Generate and compile ``fun`` into ``target`` (written under a temporary name, then moved,
     so that processes building the same library at once do not see a half-written file)."""
     target.parent.mkdir(parents=True, exist_ok=True)
-    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    if compiler is None:
+    compiler = _compiler()
+    if not compiler:
         raise RuntimeError("no C compiler (set CC, or install gcc)")
     with tempfile.TemporaryDirectory() as tmp:
         generator = ca.CodeGenerator(f"{fun.name()}.c", {"with_header": False})
         generator.add(fun)
         generator.generate(tmp + os.sep)
-        partial = target.with_suffix(f".{os.getpid()}.tmp")
-        subprocess.run([compiler, *_FLAGS, "-o", str(partial), str(Path(tmp) / f"{fun.name()}.c"), "-lm"],
-                       check=True, capture_output=True, timeout=600)
-        os.replace(partial, target)
+        handle, partial = tempfile.mkstemp(suffix=".tmp", dir=target.parent)
+        os.close(handle)
+        try:
+            subprocess.run([*compiler, *_FLAGS, "-o", partial, str(Path(tmp) / f"{fun.name()}.c"), "-lm"],
+                           check=True, capture_output=True, timeout=600)
+            os.replace(partial, target)
+        finally:
+            if os.path.exists(partial):
+                os.remove(partial)
 
 
 def compiled(fun: ca.Function) -> ca.Function:
@@ -69,6 +88,6 @@ def compiled(fun: ca.Function) -> ca.Function:
     except (OSError, RuntimeError, subprocess.SubprocessError) as err:
         if not _warned:
             warnings.warn(f"mpc_expert: could not compile {fun.name()} ({err}); using casadi's virtual machine, "
-                          "about 7x slower", stacklevel=3)
+                          "about 9x slower", stacklevel=3)
             _warned = True
         return fun

@@ -24,8 +24,8 @@ Wheel contact (``wheel_contact``, ``"auto"`` picks by task):
     (:class:`~mpc_expert.reference.VelocityReference`), and the WBC tracks the plan: its state,
     its contact forces (tangential ones pinned, normal ones with weight 100: at 0.01 the trunk
     sank 10 cm in 4 s of spot turn, as nothing else holds it), its wheel torques, and its joint
-    velocities and wheel accelerations as feed-forward. A frozen plan then does not move the
-    vehicle (``scripts/ablate_mpc.py``).
+    velocities and wheel accelerations as feed-forward. With a frozen plan the vehicle then
+    tips within 0.75 s (``scripts/ablate_mpc.py``).
   - ``"wbc"`` (the default on the slope): the paper's linear tire, which cannot plan a slide (its plan turned
     0.00 rad/s for 0.3 commanded; tracking it made the WBC shuffle the legs instead of turning).
     The WBC's tangential contact forces are pinned to the tires' current ones (it chooses normal
@@ -83,7 +83,6 @@ from mpc_expert.reference import VelocityReference
 from mpc_expert.wbc import WbcTarget, WbcWeights, WholeBodyController
 
 __all__ = ["MPCExpert"]
-
 
 
 class MPCExpert:
@@ -244,15 +243,14 @@ class MPCExpert:
             R[U.uj] = 1000.0
         if drive == "mpc":
             Q[X.w] = 100.0
-        if drive == "mpc":
             return LegoWheelOCP(Q=Q, R=R, tire=tire, tire_model="saturating")
         return LegoWheelOCP(Q=Q, R=R, tire_model="linear")
 
     def reset(self) -> None:
         """Forget the plan and the warm start (call at every episode start)."""
-        self.mpc.reset()
         self._velocity_reference.turn_efficiency = self._velocity_reference.drive_efficiency = 1.0
-        self.mpc.reference = self._velocity_reference
+        self.mpc.set_reference(self._velocity_reference)
+        self.mpc.reset()
         self.mpc.schedule = self._user_schedule
         self._next_mpc = -1.0
         self._plan_t = 0.0
@@ -282,11 +280,11 @@ class MPCExpert:
                                   f"({error}); tracking the straight-ahead plan", stacklevel=2)
                 com_y = float(u.data.subtree_com[u.trunk_id][1])
                 self._plan_ref = PlanReference(self.plan, t0, y_offset=com_y - float(self.plan.x_ref[0, 7]))
-                self.mpc.reference = self._plan_ref
+                self.mpc.set_reference(self._plan_ref)
                 self.mpc.schedule = self._plan_ref.schedule()
                 self.phase = "plan"
         elif self.phase == "plan" and t >= self._plan_ref.t_end:
-            self.mpc.reference = self._velocity_reference
+            self.mpc.set_reference(self._velocity_reference)
             self.mpc.schedule = ModeSchedule.stance()
             self.phase = "velocity"
 

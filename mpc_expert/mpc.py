@@ -83,7 +83,7 @@ class LegoWheelMPC:
         self.plan: Plan | None = None
         self._last_t: float | None = None
         self.status_counts: Counter = Counter()
-        self._seeded_command: tuple[float, float] | None = None  # the command of the last reference seed
+        self._last_command: tuple[float, float] | None = None  # the velocity command of the last call
         self.solve_times: list[float] = []
 
     def set_command(self, vx: float, wz: float) -> None:
@@ -97,9 +97,17 @@ class LegoWheelMPC:
         self.solver.has_solution = False
         self.plan = None
         self._last_t = None
-        self._seeded_command = None
+        self._last_command = None
         if hasattr(self.reference, "reset"):
             self.reference.reset()
+
+    def set_reference(self, reference) -> None:
+        """Switch the reference (e.g. velocity mode after a terrain plan), forgetting the old
+        one's command and the new one's command filter: it ramps again from the measured speeds."""
+        self.reference = reference
+        self._last_command = None
+        if hasattr(reference, "reset"):
+            reference.reset()
 
     def solve(self, x: np.ndarray, t: float, iterations: int = 1, ground_height: float | None = None,
               cold_start_iterations: int = 20) -> Plan:
@@ -166,8 +174,8 @@ class LegoWheelMPC:
         ref = self.reference
         if not (isinstance(ref, VelocityReference) and ref.accel_limits is not None):
             return False
-        now, before = (ref.vx, ref.wz), self._seeded_command
-        self._seeded_command = now
+        now, before = (ref.vx, ref.wz), self._last_command
+        self._last_command = now
         return before is not None and (abs(now[0] - before[0]) > 0.2 or abs(now[1] - before[1]) > 0.5)
 
     def _seed_from_reference(self, x: np.ndarray, t: float) -> None:

@@ -126,7 +126,7 @@ class LegoWheelOCP:
     Builds casadi functions once (``node_derivatives`` and ``node_values``, mapped over the
     horizon) that the solver calls every iteration; nothing is rebuilt per call. With
     ``compile`` (default) those two are compiled C (:mod:`mpc_expert.codegen`, cached on disk;
-    7x faster than casadi's virtual machine, the same numbers).
+    9x faster than casadi's virtual machine, the same numbers).
     """
 
     params: VehicleParams = field(default_factory=vehicle_params)

@@ -24,7 +24,7 @@ from mpc_expert.models.rigid_body import composite_inertia
 from mpc_expert.models.skid_steer import steady_turn, wheel_speed_reference
 from mpc_expert.modes import ModeSchedule
 from mpc_expert.params import VehicleParams
-from mpc_expert.problem import NU, NX, X
+from mpc_expert.problem import NU, NX, U, X
 
 __all__ = ["standing_com_height", "standing_contacts", "input_reference", "VelocityReference", "TrajectoryReference"]
 
@@ -80,13 +80,13 @@ class VelocityReference:
         self.tire = tire
         if accel_limits is not None and not (len(accel_limits) == 2 and all(a > 0 for a in accel_limits)):
             raise ValueError(f"accel_limits must be two positive rates (m/s^2, rad/s^2), got {accel_limits!r}")
+        if accel_limits is not None and tire is None:
+            raise ValueError("accel_limits needs tire: the ramp's forces and wheel speeds are the steady turn's")
         self.accel_limits = accel_limits
         self._ramp: tuple[float, float, float] | None = None  # (time, vx, wz) of the command filter
         self._contacts = standing_contacts(params) if tire is not None else None
-        self._left = np.array([True, False, True, False])  # LF, RF, LH, RH
         if tire is not None:
-            xy = self._contacts[0]
-            self._half_track = 0.5 * float(xy[self._left, 1].mean() - xy[~self._left, 1].mean())
+            self._left = self._contacts[0][:, 1] > 0.0
             self._yaw_inertia = float(np.array(ca.DM(composite_inertia(params, params.q_stand)))[2, 2])
         self._turn_cache: dict[tuple[float, float], tuple[np.ndarray, float, np.ndarray]] = {}
         # without ``tire``: Eq. (8)'s (1 - s) of the turning and the forward part, set from outside
@@ -115,7 +115,8 @@ class VelocityReference:
             return self.vx * ones, self.wz * ones, ones
         if self._ramp is None:  # start from the measured speeds
             yaw = x0[X.theta][2]
-            self._ramp = (float(times[0]), math.cos(yaw) * x0[0] + math.sin(yaw) * x0[1], float(x0[5]))
+            v = x0[X.v]
+            self._ramp = (float(times[0]), math.cos(yaw) * v[0] + math.sin(yaw) * v[1], float(x0[X.omega][2]))
         t_ramp, v0, w0 = self._ramp
         dt = max(float(times[0]) - t_ramp, 0.0)
         av, aw = self.accel_limits
@@ -155,7 +156,9 @@ class VelocityReference:
         if np.all(progress >= 1.0):
             n = len(vk)
             return vk, wk, np.tile(w1, (n, 1)), np.full(n, vy1), np.tile(f1, (n, 1, 1))
-        w0, vy0, f0 = self.steady_state(float(vk[0]), float(wk[0]))
+        # the ramp's start on a 0.05 grid: the interpolation is approximate anyway, and a steady
+        # turn solved afresh at every call cost 1.5-2.5 ms during a ramp
+        w0, vy0, f0 = self.steady_state(round(float(vk[0]) * 20) / 20, round(float(wk[0]) * 20) / 20)
         lam = progress[:, None]
         return vk, wk, w0 + lam * (w1 - w0), vy0 + progress * (vy1 - vy0), f0 + lam[:, :, None] * (f1 - f0)
 
@@ -173,7 +176,7 @@ class VelocityReference:
             yaw_accel = np.gradient(wk, t) if len(t) > 1 else np.zeros_like(wk)
             # and the ramp's accelerations: m a shared by the wheels, I_zz alpha as a left/right
             # difference of their longitudinal forces (f_right - f_left = I_zz alpha / (2 b))
-            side = np.where(self._left, -1.0, 1.0) / (4 * self._half_track)
+            side = np.where(self._left, -1.0, 1.0) / (2 * P.track_width)
             fx = (f[:, :, 0] + (P.total_mass * accel / 4)[:, None]
                   + (self._yaw_inertia * yaw_accel)[:, None] * side[None, :])
             wheel_acc = np.gradient(w, t, axis=0) if len(t) > 1 else np.zeros_like(w)
@@ -181,8 +184,8 @@ class VelocityReference:
             c, s = np.cos(xr[:, 11])[:, None], np.sin(xr[:, 11])[:, None]
             ur[:, 0:12:3] = full * (c * fx - s * f[:, :, 1])
             ur[:, 1:12:3] = full * (s * fx + c * f[:, :, 1])
-            ur[:, 20:24] = wheel_acc
-            ur[:, 24:28] = full * P.wheel_radius * fx + P.wheel_inertia * wheel_acc  # Eq. (6)
+            ur[:, U.a] = wheel_acc
+            ur[:, U.T] = full * P.wheel_radius * fx + P.wheel_inertia * wheel_acc  # Eq. (6)
         return xr, ur
 
     def trunk_reference(self, times: np.ndarray, x0: np.ndarray, node_speeds=None) -> np.ndarray:

@@ -7,8 +7,6 @@ shares gravity equally among the wheels in contact; every other input is zero. I
 is as good with it as with the real MPC, the MPC did not drive it. Manoeuvres (torque mode,
 500 Hz, seed 0, no observation noise):
 
-A frozen run that tips is degraded in every manoeuvre (its other figures cover less time).
-
 * ``spot_turn``: in place at 2.5 rad/s from t = 1 s, mu = 0.6, 8 s; the mean yaw rate over the
   last 5 s. Degraded: below half the command, or tipped.
 * ``fig4``: Fig. 4's random (vx, wz) commands (``scripts/run_expert.py --schedule fig4``);
@@ -18,6 +16,8 @@ A frozen run that tips is degraded in every manoeuvre (its other figures cover l
 * ``trot``: 0.3 m/s trotting for 8 s (``drive="wbc"`` only: the trot rolls its wheels);
   tipped, max |roll| and |pitch|. Degraded: tipped, or |roll| or |pitch| at least 3x.
 * ``fig9``: a 0.8 m/s step at t = 0.5 s, 3 s; rise time to 90 %. Degraded: no rise, or at least 2x.
+
+A frozen run that tips is degraded in every manoeuvre (its other figures cover less time).
 
 ``--drive``: ``wbc`` (the WBC tracks the velocity reference and pins the tires' current forces;
 the MPC supplies the normal forces; the default on the slope), ``mpc`` (the WBC tracks the MPC's
@@ -157,7 +157,7 @@ def degraded(name: str, mpc: dict, frozen: dict) -> bool:
     if frozen["terminated"] and not mpc.get("terminated", False):
         return True
     if name == "spot_turn":
-        return frozen["terminated"] or frozen["mean_yaw_rate_last_5s_rad_s"] < 0.5 * mpc["command_rad_s"]
+        return frozen["mean_yaw_rate_last_5s_rad_s"] < 0.5 * mpc["command_rad_s"]
     if name == "fig4":
         return (frozen["rms_vx_error_m_s"] >= 2 * mpc["rms_vx_error_m_s"]
                 or frozen["rms_wz_error_rad_s"] >= 2 * mpc["rms_wz_error_rad_s"])
@@ -188,9 +188,10 @@ HEADLINE = {"spot_turn": ("mean_yaw_rate_last_5s_rad_s", "mean yaw rate, last 5 
             "fig9": ("rise_time_90pct_s", "rise time to 90 % of 0.8 m/s (s)")}
 
 
-DRIVES = {"wbc": "`MPCExpert(env, drive=\"wbc\")` (the default on the slope and in the trot): the WBC tracks the "
-                 "velocity reference, pins the tires' current forces and adapts Eq. (8)'s slip online; the MPC "
-                 "(linear tire) supplies normal forces.",
+DRIVES = {"wbc": "`MPCExpert(env, drive=\"wbc\")` (the default on the slope): the WBC tracks the velocity "
+                 "reference, pins the tires' current forces and adapts Eq. (8)'s slip online; the MPC (linear "
+                 "tire) supplies normal forces. The trot rolls its wheels (no drive): the WBC and the "
+                 "support-line balance (mpc_expert/balance.py) make its motion.",
           "mpc": "`MPCExpert(env, drive=\"mpc\")` (the default on flat ground): the MPC plans the slide (saturating "
                  "tire, steady-turn reference) and the WBC tracks the plan's state, forces, torques and feed-forward."}
 

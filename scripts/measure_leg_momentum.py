@@ -39,6 +39,7 @@ def measure(schedule: ModeSchedule | None, command: tuple[float, float], seconds
         u.set_command(*command)
         action, _ = expert.predict(obs)
         obs, _, _, _, _ = env.step(action)
+        mujoco.mj_comVel(u.model, u.data)  # cvel of the new state (the step leaves the previous one)
         mujoco.mj_subtreeVel(u.model, u.data)
         I = robot.composite_inertia_world(u.model, u.data, u.trunk_id)
         omega = u.data.xmat[u.trunk_id].reshape(3, 3) @ u.data.qvel[3:6]

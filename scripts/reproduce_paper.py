@@ -207,7 +207,7 @@ TABLE1_RUNS = {
     # all-stance driving with the trot's controller (rolling wheels, R = 1000 on joint velocities,
     # reference height and level trunk): the same trot scheduled to start after the window
     "stance, trot's controller": ModeSchedule.trot(period=1.0, t0=100.0, t_end=200.0, swing_height=0.1),
-    "stance, default expert": None,  # MPCExpert(env): sliding wheels, the paper's R
+    "stance, default expert": None,  # MPCExpert(env): on flat ground the MPC drives (drive="mpc")
 }
 
 

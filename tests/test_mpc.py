@@ -225,46 +225,18 @@ def test_yaw_wrapping_across_pi_is_unwrapped(ocp, x_stand):
     assert plan.x[0, 11] == pytest.approx(np.pi + 0.005)
 
 
-def _nominal_plant(ocp):
-    """The MPC's own model as the plant: Eq. (17) with the plan's normal forces, joint velocities
-    and wheel accelerations, and the tangential forces of the saturating tire at the state."""
-    from mpc_expert.models.tire import saturating_denominator
-
-    x, u = ca.SX.sym("x", NX), ca.SX.sym("u", NU)
-    n = ca.DM([0.0, 0.0, 1.0])
-    ex, ey = ocp.wheel_frame(x[9:12], n)
-    slip = ocp.slip_velocities(x, u[12:20], n)
-    tire, cols = ocp.tire, []
-    for i in range(4):
-        fz = ca.fmax(u[3 * i + 2], 0.0)
-        cs = ca.vertcat(tire.cx_N * slip[1, i], tire.cy_N_per_rad * slip[2, i])
-        den = saturating_denominator(ca.sqrt(slip[0, i] ** 2 + tire.low_speed_m_s**2), ca.sumsqr(cs),
-                                     tire.mu * ca.sqrt(fz**2 + ocp.cone_eps**2))
-        cols.append(cs[0] / den * ex + cs[1] / den * ey + fz * n)
-    return ca.Function("plant", [x, u], [ocp.xdot(x, ca.vertcat(ca.vec(ca.horzcat(*cols)), u[12:]))])
-
-
 @pytest.mark.parametrize("vx", [0.0, 0.5])
 def test_the_plan_skid_steers_its_own_model_to_the_yaw_rate_command(vx):
     """The MPC's plan itself turns the vehicle (mu = 0.5): in a nominal loop, the MPC's own model
-    as plant, the planned and the achieved yaw rate meet the command within 5 %."""
+    as plant (mpc_expert.nominal), the planned and the achieved yaw rate meet the command within 5 %."""
+    from mpc_expert.nominal import turn_in_loop
+
     ocp = LegoWheelOCP(tire=TireParams(mu=0.5))  # the saturating tire: a skid-steer turn slides
-    plant = _nominal_plant(ocp)
     for wz in (0.3, 1.0, 2.5):
-        mpc = LegoWheelMPC(ocp)
-        mpc.set_command(vx, wz)
-        x = standing_state(ocp)
-        achieved, planned = [], []
-        for k in range(250):
-            plan = mpc.solve(x, k * 0.01)
-            for _ in range(5):
-                x = x + 0.002 * np.asarray(plant(x, plan.u[0])).ravel()
-            if k >= 150:
-                achieved.append(x[5])
-                planned.append(plan.x[1:, 5].mean())
-        assert np.mean(achieved) == pytest.approx(wz, rel=0.05), (vx, wz)
-        assert np.mean(planned) == pytest.approx(wz, rel=0.05), (vx, wz)
-        assert abs(np.cos(x[11]) * x[0] + np.sin(x[11]) * x[1] - vx) < 0.05
+        r = turn_in_loop(ocp, vx, wz, seconds=2.5)
+        assert r["achieved_rad_s"] == pytest.approx(wz, rel=0.05), (vx, wz)
+        assert r["planned_rad_s"] == pytest.approx(wz, rel=0.05), (vx, wz)
+        assert abs(r["speed_m_s"] - vx) < 0.05
 
 
 def test_the_linear_tire_cannot_plan_the_turn():
@@ -331,6 +303,8 @@ def test_slip_efficiencies_divide_the_eq22_wheel_speeds(ocp, x_stand):
     assert w[1] - w[0] == pytest.approx(2 * 4.0 * P.track_width / (2 * P.wheel_radius))  # twice the no-slip split
 
 
+@pytest.mark.skipif(not __import__("shutil").which("cc") and not __import__("shutil").which("gcc"),
+                    reason="no C compiler: the virtual machine is used (its own test below)")
 def test_compiled_node_functions_equal_casadis_virtual_machine(ocp):
     """The solver's derivatives as compiled C (mpc_expert.codegen) are casadi's own numbers."""
     reference = LegoWheelOCP(tire_model="linear", compile=False)
