@@ -282,3 +282,14 @@ def test_the_mpc_plans_with_the_environments_friction():
     rolling = 1.0 / u.info.wheel_radius_m
     assert np.all(np.abs(np.array(vx[-250:]) - 1.0) < 0.05) and max(vx) < 1.1
     assert max(spin[-250:]) < 1.05 * rolling and max(spin) < 2 * rolling
+
+
+def test_the_public_names_import_from_the_package():
+    import mpc_expert
+    from mpc_expert import MPCExpert as Exported
+
+    assert Exported is MPCExpert
+    for name in mpc_expert.__all__:
+        assert getattr(mpc_expert, name).__doc__
+    with pytest.raises(AttributeError, match="no attribute"):
+        mpc_expert.NoSuchThing  # noqa: B018
