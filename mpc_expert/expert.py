@@ -110,7 +110,7 @@ class MPCExpert:
             node the measured state, gravity shared by the wheels in contact; ``scripts/ablate_mpc.py``).
         drive: with sliding wheels, who makes the motion: ``"auto"`` (default) is ``"mpc"`` on
             ``LegoWheel-Flat-v0`` in torque mode at 500 Hz and ``"wbc"`` elsewhere (on the slope
-            ``"mpc"`` crossed 8 of 10 seeds, with |roll| up to 0.14 rad; in PD mode at 50 Hz it
+            ``"mpc"`` crossed 10 of 10 seeds but rolled up to 0.13 rad; in PD mode at 50 Hz it
             reached only 0.87-0.93 m/s 1-2 s after a 1 m/s step). ``"wbc"``: the WBC tracks the
             velocity reference with Eq. (8)'s ``1 - s`` adapted online and pins the tires' current
             forces; the MPC supplies normal forces. ``"mpc"``: the MPC plans the slide (saturating
