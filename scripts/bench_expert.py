@@ -19,8 +19,10 @@ BLAS threads are pinned to one: on one core OpenBLAS's worker threads cost ~5 % 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import time
+from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -55,9 +57,12 @@ def run(command: tuple[float, float], seconds: float, warmup_s: float = 1.0,
         obs, *_ = env.step(action)
     expert.timing = {"mpc_s": [], "wbc_s": []}
     steps = int(seconds * 500)
+    longest = 0.0
     start = time.perf_counter()
     for _ in range(steps):
+        tick = time.perf_counter()
         action, _ = expert.predict(obs)
+        longest = max(longest, time.perf_counter() - tick)
         obs, *_ = env.step(action)
     loop = time.perf_counter() - start
     start = time.perf_counter()
@@ -67,7 +72,7 @@ def run(command: tuple[float, float], seconds: float, warmup_s: float = 1.0,
     stats = expert.stats()
     env.close()
     return {"rtf": seconds / loop, "sim_rtf": seconds / sim, "mpc_ms": stats["mpc_median_ms"],
-            "wbc_ms": stats["wbc_median_ms"], "sim_share": sim / loop}
+            "wbc_ms": stats["wbc_median_ms"], "sim_share": sim / loop, "max_predict_ms": 1e3 * longest}
 
 
 def main() -> None:
@@ -78,6 +83,8 @@ def main() -> None:
                         help="legowheel: the MPC expert; haa: the HAA robot's contact-point controller")
     parser.add_argument("--drive", nargs="+", choices=["wbc", "mpc"], default=["wbc", "mpc"],
                         help="the LegoWheel expert's drive (MPCExpert(drive=...)) for the manoeuvres on sliding wheels")
+    parser.add_argument("--json", type=Path, default=None,
+                        help='also write {"manoeuvres": {name: {"rtf", "mpc_ms", "wbc_ms", "max_predict_ms"}}} here')
     args = parser.parse_args()
     jobs = {}  # row label -> (manoeuvre, drive)
     for name in MANOEUVRES:
@@ -94,13 +101,20 @@ def main() -> None:
                                       drive=drive))
     print(f"{args.vehicle}: closed loop (simulation + MPC 100 Hz + WBC 500 Hz), {args.rounds} rounds of {args.seconds:g} s, "
           f"medians; CPU affinity: {len(os.sched_getaffinity(0))} core(s)\n")
-    print("| manoeuvre | real-time factor (min-max) | MPC ms | WBC ms | environment alone, × real time | simulation's share of the loop |")
-    print("|---|---|---|---|---|---|")
+    print("| manoeuvre | real-time factor (min-max) | MPC ms | WBC ms | longest predict() ms | environment alone, × real time "
+          "| simulation's share of the loop |")
+    print("|---|---|---|---|---|---|---|")
+    summary = {}
     for name, rows in results.items():
         med = {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
         lo, hi = min(r["rtf"] for r in rows), max(r["rtf"] for r in rows)
+        longest = max(r["max_predict_ms"] for r in rows)
         print(f"| {name} | {med['rtf']:.2f} ({lo:.2f}-{hi:.2f}) | {med['mpc_ms']:.2f} | {med['wbc_ms']:.3f} | "
-              f"{med['sim_rtf']:.1f} | {100 * med['sim_share']:.1f} % |")
+              f"{longest:.1f} | {med['sim_rtf']:.1f} | {100 * med['sim_share']:.1f} % |")
+        summary[name] = {"rtf": med["rtf"], "mpc_ms": med["mpc_ms"], "wbc_ms": med["wbc_ms"], "max_predict_ms": longest}
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"manoeuvres": summary}, indent=2))
 
 
 if __name__ == "__main__":
