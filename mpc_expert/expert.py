@@ -451,6 +451,7 @@ class MPCExpert:
                     wheels: tuple[np.ndarray, np.ndarray] | None = None) -> WbcTarget:
         u, d, P = self.env, self.env.data, self.mpc.ocp.params
         trunk = u.trunk_id
+        sliding = self.wheel_contact == "slip"
         com_offset = d.subtree_com[trunk] - d.xpos[trunk]
         lam = us[0:12].reshape(4, 3).T
         stance = np.array(self.mpc.schedule.flags_array(np.array([t]))[0], dtype=bool)
@@ -471,24 +472,10 @@ class MPCExpert:
             q=xs[12:20], qd=us[12:20], wheel_speed=xs[20:24], wheel_acc=us[20:24],
             forces=lam, wheel_torque=us[24:28], stance=stance, swing_z=swing_z, swing_vz=swing_vz,
             swing_x=swing_x, swing_vx=swing_vx,
-            tire_forces=self._tire_force_targets(lam) if self.wheel_contact == "slip" else None,
+            # sliding wheels: drive="mpc" pins the plan's tangential forces, "wbc" the tires' current ones
+            tire_forces=np.stack([u.tires.fx, u.tires.fy], axis=1) if sliding and self.drive == "wbc" else None,
+            pin_forces=sliding and self.drive == "mpc",
             contact_normals=u.tires.contact_normal)
-
-    def _tire_force_targets(self, lam: np.ndarray) -> np.ndarray:
-        """The tangential forces (4 x 2, heading frame) the WBC pins for sliding wheels: with
-        ``drive="mpc"`` the plan's contact forces ``lam`` (3 x 4, world) in each wheel's heading
-        frame (axle x normal); with ``drive="wbc"`` the tires' current forces."""
-        u = self.env
-        if self.drive == "wbc":
-            return np.stack([u.tires.fx, u.tires.fy], axis=1)
-        axle = u.data.xmat[u.trunk_id].reshape(3, 3)[:, 1]
-        normals = u.tires.contact_normal
-        out = np.empty((4, 2))
-        for i in range(4):
-            ex = np.cross(axle, normals[i])
-            ex /= max(np.linalg.norm(ex), 1e-9)
-            out[i] = ex @ lam[:, i], np.cross(normals[i], ex) @ lam[:, i]
-        return out
 
     # -- figures -----------------------------------------------------------------------------
     def stats(self) -> dict[str, Any]:

@@ -116,27 +116,19 @@ class LegoWheelMPC:
         Without a warm start (first call, after :meth:`reset`) it iterates up to
         ``cold_start_iterations`` times: one real-time iteration from a flat guess is poor.
         """
-        x = np.asarray(x, dtype=float)
-        if x.shape != (NX,):
-            raise ValueError(f"MPC state must have shape ({NX},), got {x.shape}")
-        if not np.all(np.isfinite(x)):
-            raise ValueError(f"MPC state contains NaN or inf at indices {np.flatnonzero(~np.isfinite(x)).tolist()}")
+        x = self._checked_state(x)
         start = time.perf_counter()
         if self.solver.has_solution:  # measured yaw is in (-pi, pi]; the plan's is continuous
             x = x.copy()
             x[11] += 2 * math.pi * round((self.solver.x[0, 11] - x[11]) / (2 * math.pi))
         if self._last_t is not None:
             self.solver.shift(t - self._last_t)
+        normal = self._update_ground(x)
         if self._command_changed() and self.solver.has_solution:
             self._seed_from_reference(x, t)
         backup = (self.solver.x.copy(), self.solver.u.copy(), self.solver.has_solution)
         if not self.solver.has_solution:
             iterations = max(iterations, cold_start_iterations)
-        normal = None
-        if self.ground == "plane" and not hasattr(self.reference, "wheel_heights"):
-            normal, plane = self.estimate_ground_plane(x)
-            if hasattr(self.reference, "ground_plane"):
-                self.reference.ground_plane = plane
         plan = self.solver.solve(x, t, self.reference, self.schedule, max_iterations=iterations,
                                  ground_height=ground_height, ground_normal=normal)
         good = np.all(np.isfinite(plan.u)) and np.all(np.isfinite(plan.x)) and plan.status != SolveStatus.NUMERICAL_ERROR
@@ -155,18 +147,39 @@ class LegoWheelMPC:
         """The ablation's frozen plan in place of a solve: every node the measured state ``x``, the
         inputs gravity shared equally by the wheels in contact, everything else zero. The ground
         estimate and the bookkeeping are a solve's (status ``"frozen"``)."""
-        x = np.asarray(x, dtype=float)
-        if x.shape != (NX,) or not np.all(np.isfinite(x)):
-            raise ValueError(f"MPC state must be a finite ({NX},) vector, got shape {x.shape}")
-        if self.ground == "plane" and not hasattr(self.reference, "wheel_heights") and hasattr(self.reference, "ground_plane"):
-            self.reference.ground_plane = self.estimate_ground_plane(x)[1]
-        times = t + np.arange(self.ocp.num_nodes + 1) * self.ocp.dt
+        x = self._checked_state(x)
+        self._update_ground(x)
+        times = self._node_times(t)
         stance = self.schedule.flags_array(times[:-1])
         self.plan = Plan(times, np.tile(x, (len(times), 1)), input_reference(self.ocp.params, stance), stance,
                          status="frozen")
         self.status_counts["frozen"] += 1
         self._last_t = t
         return self.plan
+
+    @staticmethod
+    def _checked_state(x) -> np.ndarray:
+        """``x`` as a float vector; a wrong shape or a NaN/inf raises ``ValueError`` naming it."""
+        x = np.asarray(x, dtype=float)
+        if x.shape != (NX,):
+            raise ValueError(f"MPC state must have shape ({NX},), got {x.shape}")
+        if not np.all(np.isfinite(x)):
+            raise ValueError(f"MPC state contains NaN or inf at indices {np.flatnonzero(~np.isfinite(x)).tolist()}")
+        return x
+
+    def _update_ground(self, x: np.ndarray) -> np.ndarray | None:
+        """With ``ground="plane"`` in velocity mode: the ground plane through the wheels, given to
+        the reference; returns its normal (None: flat, or a reference with its own wheel heights)."""
+        if self.ground != "plane" or hasattr(self.reference, "wheel_heights"):
+            return None
+        normal, plane = self.estimate_ground_plane(x)
+        if hasattr(self.reference, "ground_plane"):
+            self.reference.ground_plane = plane
+        return normal
+
+    def _node_times(self, t: float) -> np.ndarray:
+        """The horizon's node times from ``t``."""
+        return t + np.arange(self.ocp.num_nodes + 1) * self.ocp.dt
 
     def _command_changed(self) -> bool:
         """Whether the sliding reference's command moved since the last call (by more than 0.2 m/s
@@ -182,8 +195,7 @@ class LegoWheelMPC:
         """Warm start from the reference instead of the shifted plan. A plan turning one way,
         shifted, stayed a local minimum for 0.3 s after the command reversed the turn (the one
         real-time iteration a call could not leave it, and passed through not turning at all)."""
-        times = t + np.arange(self.ocp.num_nodes + 1) * self.ocp.dt
-        xr, ur = self.reference(times, x, self.schedule)
+        xr, ur = self.reference(self._node_times(t), x, self.schedule)
         self.solver.x[1:] = xr[1:]
         self.solver.u[:] = ur[:-1]
 

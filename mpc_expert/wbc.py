@@ -93,6 +93,9 @@ class WbcTarget:
             tires deliver; wheel speeds then act through the tires' slip (the wheel-speed task),
             not through a force the QP picks. Lateral only: the wheel rolls, and the QP cannot
             lean on a lateral force the tire does not deliver.
+        pin_forces: pin each stance wheel's tangential components to those of ``forces`` in its
+            heading frame instead (both components; ``tire_forces`` is then ignored): the MPC's
+            planned tire forces, when its plan slides the wheels.
         lateral_no_slip: also hold a stance wheel's lateral contact acceleration at zero (hard
             row): the contact-point model of the conventional HAA robot, whose 12 x 22 stance
             Jacobian has full rank. Without HAA the 12 x 18 one has rank 11: standing still the
@@ -132,6 +135,7 @@ class WbcTarget:
     swing_x: np.ndarray | None = None
     swing_vx: np.ndarray | None = None
     tire_forces: np.ndarray | None = None
+    pin_forces: bool = False
     lateral_no_slip: bool = False
     balance: tuple[np.ndarray, float] | None = None
     base_horizontal: bool = True
@@ -309,8 +313,12 @@ class WholeBodyController:
         A_rows.append(eom)
         b_rows.append(-h)
         pinned = np.zeros((4, 2), dtype=bool)  # tangential components pinned to the tires'
-        if t.tire_forces is not None:
-            pinned = np.isfinite(np.asarray(t.tire_forces, dtype=float)) & np.asarray(t.stance, dtype=bool)[:, None]
+        tire_forces = t.tire_forces
+        if t.pin_forces:  # the target forces' tangential components, in each contact's heading frame
+            forces = np.asarray(t.forces, dtype=float)
+            tire_forces = np.array([[exs[i] @ forces[:, i], eys[i] @ forces[:, i]] for i in range(4)])
+        if tire_forces is not None:
+            pinned = np.isfinite(np.asarray(tire_forces, dtype=float)) & np.asarray(t.stance, dtype=bool)[:, None]
         for i in range(4):
             if t.stance[i]:
                 rows = (normals[i],) if pinned[i, 0] else (normals[i], exs[i])
@@ -326,7 +334,7 @@ class WholeBodyController:
                         row = np.zeros(n)
                         row[nv + 3 * i: nv + 3 * i + 3] = d
                         A_rows.append(row[None])
-                        b_rows.append(np.array([float(t.tire_forces[i][k])]))
+                        b_rows.append(np.array([float(tire_forces[i][k])]))
             else:
                 row = np.zeros((3, n))
                 row[:, nv + 3 * i: nv + 3 * i + 3] = np.eye(3)
