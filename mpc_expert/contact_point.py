@@ -54,6 +54,7 @@ from mpc_expert.mpc import LegoWheelMPC, state_from_mujoco
 from mpc_expert.params import VehicleParams, vehicle_params
 from mpc_expert.problem import NU, NX, LegoWheelOCP, default_Q
 from mpc_expert.reference import VelocityReference, input_reference
+from mpc_expert.timing import ControllerTiming
 from mpc_expert.wbc import PinocchioRobot, WbcTarget, WholeBodyController
 
 __all__ = ["haa_vehicle_params", "ContactPointOCP", "ContactPointReference", "contact_point_state",
@@ -224,7 +225,7 @@ class ContactPointController:
         self.lateral_free = lateral_free
         self.yaw_rate_loop = yaw_rate_loop
         self.mpc_period = 1.0 / mpc_rate
-        self.timing = {"mpc_s": [], "wbc_s": []}
+        self.timing = ControllerTiming()
         self.reset()
 
     def reset(self) -> None:
@@ -263,7 +264,7 @@ class ContactPointController:
             self.mpc.solve(x, t)
             self._plan_t = t
             self._next_mpc = (math.floor(t / self.mpc_period + 1e-9) + 1) * self.mpc_period
-            self.timing["mpc_s"].append(time.perf_counter() - start)
+            self.timing.mpc.add(time.perf_counter() - start)
         start = time.perf_counter()
         plan = self.mpc.plan
         tp = t - self._plan_t + plan.times[0]
@@ -278,7 +279,7 @@ class ContactPointController:
         out = np.empty(16)
         out[:12] = tau[:12] + kp * (xs[12:24] - qj) + kd * (us[12:24] - qdj)
         out[12:] = self.gains.kd_wheel * (w_cmd - d.qvel[u.wheel_dadr])
-        self.timing["wbc_s"].append(time.perf_counter() - start)
+        self.timing.wbc.add(time.perf_counter() - start)
         lim = u.info.torque_limit_Nm
         return (np.clip(out, -lim, lim) / lim).astype(np.float32), state
 
@@ -322,8 +323,6 @@ class ContactPointController:
             contact_normals=u.tires.contact_normal, lateral_no_slip=not free)
 
     def stats(self) -> dict[str, Any]:
-        """Per-call timing (median ms) and solver status counts."""
-        med = lambda v: float(np.median(v) * 1e3) if v else float("nan")  # noqa: E731
-        return {"mpc_median_ms": med(self.timing["mpc_s"]), "wbc_median_ms": med(self.timing["wbc_s"]),
-                "mpc_calls": len(self.timing["mpc_s"]), "wbc_calls": len(self.timing["wbc_s"]),
+        """Per-call timing (median over the last calls and maximum, ms) and solver status counts."""
+        return {**self.timing.stats(),
                 "mpc_status": dict(Counter(self.mpc.status_counts)), "wbc_failures": self.wbc.failures}

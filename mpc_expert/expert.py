@@ -75,11 +75,12 @@ from legowheel_gym.base import LegoWheelEnv
 from legowheel_gym.tire import TireParams
 from mpc_expert.balance import BalanceGains, SupportLineBalance
 from mpc_expert.modes import LF_RH, RF_LH, STANCE, ModeSchedule
-from mpc_expert.mpc import LegoWheelMPC, state_from_mujoco
+from mpc_expert.mpc import LegoWheelMPC, StateReader
 from mpc_expert.planner import (PlanInfeasible, PlanOptions, PlanReference, plan_at_start_line, plan_for_terrain,
                                 resolve_plan_options)
 from mpc_expert.problem import U, X, LegoWheelOCP, default_Q, default_R
 from mpc_expert.reference import VelocityReference
+from mpc_expert.timing import ControllerTiming
 from mpc_expert.wbc import WbcTarget, WbcWeights, WholeBodyController
 
 __all__ = ["MPCExpert"]
@@ -178,7 +179,8 @@ class MPCExpert:
         self.slip_time_constant = 0.3  # s, of the (1 - s) adaptation (wheel_contact="slip", drive="wbc")
         self.degraded = u.control_mode == "torque" and u.control_freq < 500
         self.mpc_rate_effective = min(mpc_rate, u.control_freq)
-        self.timing = {"mpc_s": [], "wbc_s": []}
+        self.timing = ControllerTiming()
+        self._read_state = StateReader(u.model)
         self.pd_targets = self.pd_clipped = 0  # leg PD targets given / clipped to the action range
         auto = mode == "auto"
         if auto:
@@ -315,7 +317,7 @@ class MPCExpert:
             start = time.perf_counter()
             if isinstance(self.mpc.reference, VelocityReference):
                 self.mpc.set_command(*self._command())
-            x = state_from_mujoco(m, d)
+            x = self._read_state(d)
             by_reference = self.wheel_contact == "slip" and self.drive == "wbc"
             if by_reference and isinstance(self.mpc.reference, VelocityReference):
                 self._adapt_slip(x)
@@ -332,7 +334,7 @@ class MPCExpert:
             # next call on the fixed grid k * period (no drift when period is not a whole
             # number of control steps); below mpc_rate of control, that is every step
             self._next_mpc = (math.floor(t / self.mpc_period + 1e-9) + 1) * self.mpc_period
-            self.timing["mpc_s"].append(time.perf_counter() - start)
+            self.timing.mpc.add(time.perf_counter() - start)
         plan = self.mpc.plan
         tp = t - self._plan_t + plan.times[0]
         xs = plan.state_at(tp)
@@ -366,7 +368,7 @@ class MPCExpert:
         if self.balance is not None:
             # the reference height, a level trunk, and the reference's yaw and yaw rate (the plan's
             # first node is the measured pose, and the MPC's rolling tire cannot plan a turn)
-            x_now = state_from_mujoco(m, d)  # the measured state, for the heading and the balance
+            x_now = self._read_state(d)  # the measured state, for the heading and the balance
             xs = xs.copy()
             xs[8] = self._velocity_reference.com_height
             xs[9:11] = 0.0
@@ -395,7 +397,7 @@ class MPCExpert:
             target = self.balance.apply(target, x_now, u.wheel_positions(), vx_cmd, u.dt, u.tires.fy)
         q, v = self.wbc.robot.from_mujoco(m, d)
         tau = self.wbc.compute(q, v, target, u.tire_params.mu)
-        self.timing["wbc_s"].append(time.perf_counter() - start)
+        self.timing.wbc.add(time.perf_counter() - start)
         if u.control_mode == "pd":
             return self._pd_targets(tau), state
         return (tau / u.info.torque_limit_Nm).astype(np.float32), state
@@ -479,10 +481,8 @@ class MPCExpert:
 
     # -- figures -----------------------------------------------------------------------------
     def stats(self) -> dict[str, Any]:
-        """Per-call timing (median ms) and solver status counts."""
-        med = lambda v: float(np.median(v) * 1e3) if v else float("nan")  # noqa: E731
-        return {"mpc_median_ms": med(self.timing["mpc_s"]), "wbc_median_ms": med(self.timing["wbc_s"]),
-                "mpc_calls": len(self.timing["mpc_s"]), "wbc_calls": len(self.timing["wbc_s"]),
+        """Per-call timing (median over the last calls and maximum, ms) and solver status counts."""
+        return {**self.timing.stats(),
                 "mpc_status": dict(self.mpc.status_counts), "wbc_failures": self.wbc.failures,
                 "replan_failures": self.replan_failures,
                 "balance_ticks": 0 if self.balance is None else self.balance.active_ticks,

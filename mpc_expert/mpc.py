@@ -24,26 +24,46 @@ from mpc_expert.params import vehicle_params
 from mpc_expert.problem import NX, LegoWheelOCP
 from mpc_expert.reference import VelocityReference, input_reference, standing_com_height
 from mpc_expert.solver import Plan, SolveStatus, SqpSolver
+from mpc_expert.timing import CallTimes
 
-__all__ = ["LegoWheelMPC", "state_from_mujoco", "standing_state", "VELOCITY_RAMP"]
+__all__ = ["LegoWheelMPC", "StateReader", "state_from_mujoco", "standing_state", "VELOCITY_RAMP"]
 
 VELOCITY_RAMP = (5.0, 8.0)  # m/s^2, rad/s^2: how fast the sliding tire's reference takes a new command
 
 
-def state_from_mujoco(model: mujoco.MjModel, data: mujoco.MjData, jac_buffer: np.ndarray | None = None) -> np.ndarray:
+class StateReader:
+    """Reads the MPC state (Eq. 15) from a MuJoCo simulation of ``model``, with its body and joint
+    addresses looked up once (the lookups by name were most of a read's 26 us)."""
+
+    def __init__(self, model: mujoco.MjModel) -> None:
+        self.model = model
+        self.trunk = model.body(robot.TRUNK_BODY).id
+        self.leg_qadr = np.array([model.joint(j).qposadr[0] for j in robot.LEG_JOINTS])
+        self.wheel_dadr = np.array([model.joint(j).dofadr[0] for j in robot.WHEEL_JOINTS])
+        self.leg_dadr = np.array([model.joint(j).dofadr[0] for j in robot.LEG_JOINTS])
+        self._jac = np.zeros((3, model.nv))
+
+    def __call__(self, data: mujoco.MjData) -> np.ndarray:
+        """The state of ``data`` (after ``mj_forward`` or a step)."""
+        mujoco.mj_jacSubtreeCom(self.model, data, self._jac, self.trunk)
+        R = data.xmat[self.trunk].reshape(3, 3)
+        x = np.empty(NX)
+        x[0:3] = self._jac @ data.qvel
+        x[3:6] = R @ data.qvel[3:6]
+        x[6:9] = data.subtree_com[self.trunk]
+        x[9:12] = robot.euler_zyx(R)
+        x[12:20] = data.qpos[self.leg_qadr]
+        x[20:24] = data.qvel[self.wheel_dadr]
+        return x
+
+    def leg_velocities(self, data: mujoco.MjData) -> np.ndarray:
+        """The leg joints' velocities, in the state's joint order (the MPC's ``uj``)."""
+        return data.qvel[self.leg_dadr]
+
+
+def state_from_mujoco(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
     """The MPC state (Eq. 15) of the vehicle in a MuJoCo simulation (after ``mj_forward``)."""
-    trunk = model.body(robot.TRUNK_BODY).id
-    jac = np.zeros((3, model.nv)) if jac_buffer is None else jac_buffer
-    mujoco.mj_jacSubtreeCom(model, data, jac, trunk)
-    R = data.xmat[trunk].reshape(3, 3)
-    x = np.empty(NX)
-    x[0:3] = jac @ data.qvel
-    x[3:6] = R @ data.qvel[3:6]
-    x[6:9] = data.subtree_com[trunk]
-    x[9:12] = robot.euler_zyx(R)
-    x[12:20] = [data.qpos[model.joint(j).qposadr[0]] for j in robot.LEG_JOINTS]
-    x[20:24] = [data.qvel[model.joint(j).dofadr[0]] for j in robot.WHEEL_JOINTS]
-    return x
+    return StateReader(model)(data)
 
 
 def standing_state(ocp: LegoWheelOCP, trunk_height: float | None = None) -> np.ndarray:
@@ -84,7 +104,8 @@ class LegoWheelMPC:
         self._last_t: float | None = None
         self.status_counts: Counter = Counter()
         self._last_command: tuple[float, float] | None = None  # the velocity command of the last call
-        self.solve_times: list[float] = []
+        self.solve_times = CallTimes()  # wall time of each solve (bounded window)
+        self.ground_normal = np.array([0.0, 0.0, 1.0])  # of the last call's ground estimate (world)
 
     def set_command(self, vx: float, wz: float) -> None:
         """Velocity-mode command: forward speed (m/s) and yaw rate (rad/s)."""
@@ -140,7 +161,7 @@ class LegoWheelMPC:
         self.status_counts[plan.status] += 1
         self.plan = plan
         self._last_t = t
-        self.solve_times.append(time.perf_counter() - start)
+        self.solve_times.add(time.perf_counter() - start)
         return plan
 
     def hold(self, x: np.ndarray, t: float) -> Plan:
@@ -171,10 +192,12 @@ class LegoWheelMPC:
         """With ``ground="plane"`` in velocity mode: the ground plane through the wheels, given to
         the reference; returns its normal (None: flat, or a reference with its own wheel heights)."""
         if self.ground != "plane" or hasattr(self.reference, "wheel_heights"):
+            self.ground_normal = np.array([0.0, 0.0, 1.0])
             return None
         normal, plane = self.estimate_ground_plane(x)
         if hasattr(self.reference, "ground_plane"):
             self.reference.ground_plane = plane
+        self.ground_normal = normal
         return normal
 
     def _node_times(self, t: float) -> np.ndarray:

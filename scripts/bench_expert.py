@@ -55,7 +55,7 @@ def run(command: tuple[float, float], seconds: float, warmup_s: float = 1.0,
     for _ in range(int(warmup_s * 500)):  # the cold start and the spin-up are not timed
         action, _ = expert.predict(obs)
         obs, *_ = env.step(action)
-    expert.timing = {"mpc_s": [], "wbc_s": []}
+    expert.timing.reset()
     steps = int(seconds * 500)
     longest = 0.0
     start = time.perf_counter()
