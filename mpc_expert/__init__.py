@@ -6,7 +6,8 @@
 
 Public names (imported on first use, so that ``import mpc_expert`` stays light):
 
-* :class:`MPCExpert` — MPC + WBC as an SB3-style policy (:mod:`mpc_expert.expert`).
+* :class:`MPCExpert` — MPC + WBC as an SB3-style policy (:mod:`mpc_expert.expert`), and
+  :class:`ExpertConfig`, its settings in one JSON-round-trippable dataclass (:mod:`mpc_expert.config`).
 * :class:`ContactPointController` — the HAA robot's conventional controller (:mod:`mpc_expert.contact_point`).
 * :class:`ModeSchedule` — contact-mode schedules and gaits (:mod:`mpc_expert.modes`).
 * :class:`PlanOptions`, :class:`PlanInfeasible` — trajectory-mode planning (:mod:`mpc_expert.planner`).
@@ -20,6 +21,7 @@ import importlib
 
 _EXPORTS = {
     "MPCExpert": "mpc_expert.expert",
+    "ExpertConfig": "mpc_expert.config",
     "ContactPointController": "mpc_expert.contact_point",
     "ImpedanceGains": "mpc_expert.contact_point",
     "ModeSchedule": "mpc_expert.modes",

@@ -73,7 +73,8 @@ import numpy as np
 
 from legowheel_gym.base import LegoWheelEnv
 from legowheel_gym.tire import TireParams
-from mpc_expert.balance import BalanceGains, SupportLineBalance
+from mpc_expert.balance import SupportLineBalance
+from mpc_expert.config import ExpertConfig
 from mpc_expert.modes import LF_RH, RF_LH, STANCE, ModeSchedule
 from mpc_expert.mpc import LegoWheelMPC, StateReader
 from mpc_expert.planner import (PlanInfeasible, PlanOptions, PlanReference, plan_at_start_line, plan_for_terrain,
@@ -91,33 +92,36 @@ class MPCExpert:
 
     Args:
         env: a LegoWheel environment, wrapped or not.
-        mpc_rate: MPC calls per second of simulated time (paper: 100).
+        config: an :class:`~mpc_expert.config.ExpertConfig` (default: its defaults); any of its
+            fields may also be given as a keyword, which overrides the config's value (an unknown
+            keyword raises ``TypeError`` naming it). The settings, in short:
+
+            * ``mode``: ``"auto"``, ``"velocity"`` or ``"trajectory"`` (see the module docstring).
+            * ``plan_options``: trajectory mode's planner overrides of the terrain's defaults, by
+              :class:`PlanOptions` field (JSON-friendly; lists become tuples).
+            * ``wheel_contact``: ``"auto"`` is ``"rolling"`` on the trench and stairs (trajectory
+              mode) and with a ``schedule`` that lifts wheels (trot), ``"slip"`` otherwise.
+            * ``balance``: balance on diagonal wheel pairs (:mod:`mpc_expert.balance`); ``None``
+              (auto): on ``LegoWheel-Flat-v0`` when the ``schedule`` has diagonal phases (a warning
+              when such a schedule cannot have it). It needs rolling wheels and velocity mode on
+              flat ground; when on, the WBC also holds the reference height and a level trunk in
+              every phase, not the plan's first-node pose. ``balance_gains`` are its gains.
+            * ``plan``: ``"mpc"`` (solve the OCP every MPC tick) or ``"frozen"``, the ablation's
+              plan (every node the measured state, gravity shared by the wheels in contact;
+              ``scripts/ablate_mpc.py``).
+            * ``drive``: with sliding wheels, who makes the motion: ``"auto"`` is ``"mpc"`` on
+              ``LegoWheel-Flat-v0`` in torque mode at 500 Hz and ``"wbc"`` elsewhere (on the slope
+              ``"mpc"`` crossed 10 of 10 seeds but rolled up to 0.13 rad; in PD mode at 50 Hz it
+              reached only 0.87-0.93 m/s 1-2 s after a 1 m/s step). ``"wbc"``: the WBC tracks the
+              velocity reference with Eq. (8)'s ``1 - s`` adapted online and pins the tires'
+              current forces; the MPC supplies normal forces. ``"mpc"``: the MPC plans the slide
+              (saturating tire, R = 1000 on joint velocities) and the WBC tracks the plan: its
+              state, its contact forces (tangential ones pinned) and wheel torques, its joint
+              velocities and wheel accelerations as feed-forward.
+            * ``mpc_rate``, ``heading_gain``, ``goal_slowdown_m``, ``wheel_position_gain``,
+              ``slip_time_constant``, ``track_plan_in_wbc``: see :class:`~mpc_expert.config.ExpertConfig`.
         schedule: contact-mode schedule (default all-stance driving).
-        heading_gain: yaw-rate command per rad of bearing error on the goal tasks.
-        mode: ``"auto"``, ``"velocity"`` or ``"trajectory"`` (see the module docstring).
-        plan_options: planner settings for trajectory mode: a :class:`PlanOptions`, or a dict of
-            overrides of the terrain's defaults (JSON-friendly, e.g. from a script's command line;
-            lists become tuples); default: the terrain's defaults at the task's target speed.
-        wheel_contact: ``"auto"``, ``"rolling"`` or ``"slip"`` (see the module docstring);
-            ``"auto"`` is ``"rolling"`` on the trench and stairs (trajectory mode) and with a
-            ``schedule`` that lifts wheels (trot), ``"slip"`` otherwise (flat ground and slope).
-        balance: balance on diagonal wheel pairs (:mod:`mpc_expert.balance`); ``None`` (auto):
-            on ``LegoWheel-Flat-v0`` when the ``schedule`` has diagonal phases (a warning when
-            such a schedule cannot have it). It needs rolling wheels and velocity mode on flat
-            ground; when on, the WBC also holds the reference height and a level trunk in every
-            phase, not the plan's first-node pose.
-        balance_gains: :class:`~mpc_expert.balance.BalanceGains`.
-        plan: ``"mpc"`` (solve the OCP every MPC tick) or ``"frozen"``, the ablation's plan (every
-            node the measured state, gravity shared by the wheels in contact; ``scripts/ablate_mpc.py``).
-        drive: with sliding wheels, who makes the motion: ``"auto"`` (default) is ``"mpc"`` on
-            ``LegoWheel-Flat-v0`` in torque mode at 500 Hz and ``"wbc"`` elsewhere (on the slope
-            ``"mpc"`` crossed 10 of 10 seeds but rolled up to 0.13 rad; in PD mode at 50 Hz it
-            reached only 0.87-0.93 m/s 1-2 s after a 1 m/s step). ``"wbc"``: the WBC tracks the
-            velocity reference with Eq. (8)'s ``1 - s`` adapted online and pins the tires' current
-            forces; the MPC supplies normal forces. ``"mpc"``: the MPC plans the slide (saturating
-            tire, R = 1000 on joint velocities) and the WBC tracks the plan: its state, its contact
-            forces (tangential ones pinned) and wheel torques, its joint velocities and wheel
-            accelerations as feed-forward.
+        ocp: the MPC's problem (default: chosen by the schedule and the drive, see below).
 
     A ``schedule`` that lifts wheels is for velocity mode (in trajectory mode it raises). With one
     (or ``drive="mpc"``) and no ``ocp``, the OCP's R on joint velocities is 1000 instead of the paper's 80 000: the
@@ -125,11 +129,13 @@ class MPCExpert:
     with 1000).
     """
 
-    def __init__(self, env: Any, mpc_rate: float = 100.0, schedule: ModeSchedule | None = None,
-                 heading_gain: float = 1.0, ocp: LegoWheelOCP | None = None,
-                 mode: str = "auto", plan_options: PlanOptions | None = None,
-                 wheel_contact: str = "auto", balance: bool | None = None,
-                 balance_gains: BalanceGains | None = None, plan: str = "mpc", drive: str = "auto") -> None:
+    def __init__(self, env: Any, config: ExpertConfig | None = None, *, schedule: ModeSchedule | None = None,
+                 ocp: LegoWheelOCP | None = None, **settings: Any) -> None:
+        if config is not None and not isinstance(config, ExpertConfig):
+            raise TypeError(f"config must be an ExpertConfig, got {type(config).__name__}")
+        self.config = config = (config or ExpertConfig()).with_overrides(**settings)
+        mode, wheel_contact, drive, plan = config.mode, config.wheel_contact, config.drive, config.plan
+        balance = config.balance
         u: LegoWheelEnv = env.unwrapped
         if not isinstance(u, LegoWheelEnv):
             raise TypeError(f"MPCExpert needs a LegoWheel environment, got {type(u).__name__}")
@@ -145,12 +151,8 @@ class MPCExpert:
                              "takes its contact schedule from the plan and drives in stance before and after it")
         if wheel_contact == "auto":  # rolling where a terrain plan is tracked or wheels lift, slip elsewhere
             wheel_contact = "rolling" if u.terrain.name in ("trench", "stairs") or lifts else "slip"
-        if wheel_contact not in ("rolling", "slip"):
-            raise ValueError(f"wheel_contact must be 'auto', 'rolling' or 'slip', got {wheel_contact!r}")
         self.wheel_contact = wheel_contact
         slip = wheel_contact == "slip"
-        if drive not in ("auto", "wbc", "mpc"):
-            raise ValueError(f"drive must be 'auto', 'wbc' or 'mpc', got {drive!r}")
         if drive == "auto":  # the MPC drives on flat ground at 500 Hz torque control (see the Args)
             drive = "mpc" if slip and u.command_size == 2 and not self._zero_order_hold(u) else "wbc"
         if drive == "mpc" and not slip:
@@ -168,25 +170,16 @@ class MPCExpert:
         weights = WbcWeights(joints=1.0, forces=100.0 if drive == "mpc" else 0.01) if slip else None
         self.wbc = WholeBodyController(weights=weights, wheel_radius=u.info.wheel_radius_m,
                                        torque_limit=u.info.torque_limit_Nm)
-        if plan not in ("mpc", "frozen"):
-            raise ValueError(f"plan must be 'mpc' or 'frozen', got {plan!r}")
         self.plan_source = plan
-        self.mpc_period = 1.0 / mpc_rate
-        self.heading_gain = heading_gain
-        self.track_plan_in_wbc = True
-        self.wheel_position_gain = 6.0  # 1/s (3/s: 12/20 stair climbs, the rest tipped)
-        self.goal_slowdown_m = 1.0
-        self.slip_time_constant = 0.3  # s, of the (1 - s) adaptation (wheel_contact="slip", drive="wbc")
+        self.mpc_period = 1.0 / config.mpc_rate
         self.degraded = u.control_mode == "torque" and u.control_freq < 500
-        self.mpc_rate_effective = min(mpc_rate, u.control_freq)
+        self.mpc_rate_effective = min(config.mpc_rate, u.control_freq)
         self.timing = ControllerTiming()
         self._read_state = StateReader(u.model)
         self.pd_targets = self.pd_clipped = 0  # leg PD targets given / clipped to the action range
         auto = mode == "auto"
         if auto:
             mode = "trajectory" if u.terrain.name in ("trench", "stairs") else "velocity"
-        if mode not in ("velocity", "trajectory"):
-            raise ValueError(f"mode must be 'auto', 'velocity' or 'trajectory', got {mode!r}")
         if mode == "trajectory" and slip:
             raise ValueError("wheel_contact='slip' is for velocity mode; trajectory mode tracks its plan "
                              "with rolling wheels (wheel_contact='rolling' or 'auto')")
@@ -195,7 +188,7 @@ class MPCExpert:
         self.plan_error: str | None = None
         self.replan_failures = 0
         if mode == "trajectory":
-            plan_options = resolve_plan_options(u.terrain, plan_options,
+            plan_options = resolve_plan_options(u.terrain, config.plan_options,
                                                 speed=float(getattr(u, "target_speed", PlanOptions.speed)))
             self.plan_options = plan_options
             try:
@@ -219,7 +212,7 @@ class MPCExpert:
         elif balance and (self.mode != "velocity" or u.command_size != 2 or slip):
             raise ValueError("balance=True needs velocity mode on LegoWheel-Flat-v0 with rolling wheels "
                              f"(mode={self.mode!r}, terrain={u.terrain.name!r}, wheel_contact={self.wheel_contact!r})")
-        self.balance = SupportLineBalance(u.model, u.data, self.mpc.ocp.params, balance_gains) if balance else None
+        self.balance = SupportLineBalance(u.model, u.data, self.mpc.ocp.params, config.balance_gains) if balance else None
         if self.balance is not None:
             self.wbc.w.base = self.balance.gains.base_weight
         self._base_plan = self.plan
@@ -294,7 +287,7 @@ class MPCExpert:
     def _command(self) -> tuple[float, float]:
         u = self.env
         if self.phase == "approach":  # drive straight at the plan's speed, heading along +x
-            return float(self.plan.options.speed), float(-self.heading_gain * u.roll_pitch_yaw()[2])
+            return float(self.plan.options.speed), float(-self.config.heading_gain * u.roll_pitch_yaw()[2])
         cmd = u.command_vector()
         if cmd.size == 2:
             return float(cmd[0]), float(cmd[1])
@@ -302,7 +295,7 @@ class MPCExpert:
         if dx <= 0.0:  # at or past the goal: stop there (the episode runs on to its time limit)
             return 0.0, 0.0
         # slow down over the last metre (the stairs' landing ends 1.2 m past the goal)
-        return float(speed * min(1.0, dx / self.goal_slowdown_m)), float(self.heading_gain * np.arctan2(dy, dx))
+        return float(speed * min(1.0, dx / self.config.goal_slowdown_m)), float(self.config.heading_gain * np.arctan2(dy, dx))
 
     # -- policy ------------------------------------------------------------------------------
     def predict(self, obs: Any = None, state: Any = None, episode_start: Any = None,
@@ -341,7 +334,7 @@ class MPCExpert:
         us = plan.input_at(tp)
         start = time.perf_counter()
         wheels = self._plan_ref.wheels_at(tp) if self.phase == "plan" else None  # planned wheel paths
-        if self.phase == "plan" and self.track_plan_in_wbc:
+        if self.phase == "plan" and self.config.track_plan_in_wbc:
             # the WBC tracks the offline plan's pose and posture; the MPC supplies forces and torques
             xs = self._plan_ref(np.array([tp]), xs, None)[0][0]
             # rolling wheels: the planned speed plus a correction of the wheel's position error
@@ -349,7 +342,7 @@ class MPCExpert:
             pos = wheels[0]
             heading = np.array([math.cos(xs[11]), math.sin(xs[11])])
             err = heading @ (pos[:2] - self.env.wheel_positions()[:, :2].T)
-            xs[20:24] += self.wheel_position_gain * err / self.mpc.ocp.params.wheel_radius
+            xs[20:24] += self.config.wheel_position_gain * err / self.mpc.ocp.params.wheel_radius
         elif self.wheel_contact == "slip" and self.drive == "wbc" and self._velocity_ref_state is not None:
             # sliding wheels: the WBC tracks the velocity reference's height, attitude, yaw (rate),
             # posture and slip-compensated Eq. (22) wheel speeds; the MPC supplies the normal forces
@@ -416,7 +409,7 @@ class MPCExpert:
         ref = self._velocity_reference
         yaw = float(x[11])
         v_heading = math.cos(yaw) * float(x[0]) + math.sin(yaw) * float(x[1])
-        rate = self.mpc_period / self.slip_time_constant
+        rate = self.mpc_period / self.config.slip_time_constant
         turning = abs(ref.wz) >= 0.2
         for attr, cmd, measured in (("turn_efficiency", ref.wz, float(x[5])), ("drive_efficiency", ref.vx, v_heading)):
             gain = 1.0 / getattr(ref, attr)
