@@ -1,0 +1,80 @@
+"""Gymnasium conventions: import-string entry points, the time limit in the spec, make from a
+spec."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.envs.registration import EnvSpec, load_env_creator
+
+from legowheel_gym import ENV_IDS
+
+
+RESET = "reset"
+
+
+def step_many(env, actions):
+    """Per step: the observation, reward, flags and every numeric info value, for exact comparison."""
+    out = []
+    for a in actions:
+        obs, reward, terminated, truncated, info = env.step(a)
+        numeric = {k: np.asarray(v) for k, v in info.items() if not isinstance(v, str)}
+        out.append((obs, reward, terminated, truncated, numeric))
+        if terminated or truncated:
+            out.append((RESET, env.reset()[0]))  # unseeded: continues the env's own streams
+    return out
+
+
+def resets(steps):
+    return sum(1 for step in steps if step[0] is RESET)
+
+
+def assert_same_steps(a, b):
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        assert len(x) == len(y)
+        for u, v in zip(x, y):
+            if isinstance(u, dict):
+                assert u.keys() == v.keys()
+                for k in u:
+                    np.testing.assert_array_equal(u[k], v[k], err_msg=k)
+            else:
+                np.testing.assert_array_equal(u, v)
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_entry_points_are_import_strings(env_id):
+    spec = gym.spec(env_id)
+    assert isinstance(spec.entry_point, str)
+    assert callable(load_env_creator(spec.entry_point))
+    env = gym.make(env_id)
+    assert env.spec.entry_point == spec.entry_point
+    assert EnvSpec.from_json(env.spec.to_json()) == env.spec  # a spec with a callable would not serialise
+
+
+@pytest.mark.parametrize("freq", [50, 500])
+def test_spec_max_episode_steps_is_the_duration_and_truncation_follows_it(freq):
+    env = gym.make("LegoWheel-Flat-v0", control_freq=freq, episode_duration_s=0.06)
+    u = env.unwrapped
+    steps = env.spec.max_episode_steps
+    assert steps == round(u.episode_duration_s * u.control_freq)
+    env.reset(seed=0)
+    for k in range(1, steps + 1):
+        _, _, terminated, truncated, _ = env.step(np.zeros(12))
+        assert not terminated
+        assert truncated == (k == steps)
+    default = gym.make("LegoWheel-Stairs-v0", control_freq=freq)
+    assert default.spec.max_episode_steps == round(type(default.unwrapped).default_episode_duration_s * freq)
+
+
+def test_make_from_spec_rebuilds_the_same_environment():
+    env = gym.make("LegoWheel-Trench-v0", control_freq=100, episode_duration_s=0.1, friction=0.7,
+                   reward_scales={"progress": 2.0})
+    for rebuilt in (gym.make(env.spec), gym.make(EnvSpec.from_json(env.spec.to_json()))):
+        assert rebuilt.spec == env.spec
+        assert rebuilt.unwrapped.friction == 0.7 and rebuilt.unwrapped.reward_scales["progress"] == 2.0
+        actions = np.random.default_rng(0).uniform(-1, 1, (12, 12))
+        env.reset(seed=3)
+        rebuilt.reset(seed=3)
+        first, second = step_many(env, actions), step_many(rebuilt, actions)
+        assert resets(first) == 1  # the 10-step limit was reached
+        assert_same_steps(first, second)
