@@ -41,6 +41,10 @@ forces), ``env.unwrapped.terrain`` (dimensions and ``height(x, y)``), and
 ``env.unwrapped.privileged_state()``, a dict of copies. ``get_full_state()`` /
 ``set_full_state()`` save and restore everything a step depends on.
 
+Pickling (``pickle``, ``cloudpickle``) stores the constructor's arguments, ``spec``, the full
+state and the random generators; the copy is rebuilt from them and continues bit for bit (its
+``np_random_seed`` reads -1, Gymnasium's value for a generator that was set directly).
+
 Termination: the trunk tilts more than ``max_tilt_rad`` (``info["tipped"]``), the trunk touches
 the terrain (``info["body_contact"]``), or the simulation diverges (``info["diverged"]``: NaN or
 huge values; the step then returns the last good observation). Truncation comes from the time
@@ -61,7 +65,7 @@ from typing import Any
 
 import mujoco
 import numpy as np
-from gymnasium import spaces, utils
+from gymnasium import spaces
 from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 
 from legowheel_gym import robot
@@ -89,7 +93,7 @@ _OBS_NOISE_STD = {
 }
 
 
-class LegoWheelEnv(MujocoEnv, utils.EzPickle):
+class LegoWheelEnv(MujocoEnv):
     """Base class of the LegoWheel tasks (see the module docstring for the shared manual).
 
     Args (shared by every task):
@@ -157,8 +161,9 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         task_kwargs = dict(_task_kwargs or {})
         if _terrain is None:
             raise TypeError("LegoWheelEnv is a base class: build a task (legowheel_gym.tasks)")
-        utils.EzPickle.__init__(
-            self, control_mode=control_mode, control_freq=control_freq, friction=friction,
+        # what pickling rebuilds the environment from (see __getstate__)
+        self._init_kwargs: dict[str, Any] = dict(
+            control_mode=control_mode, control_freq=control_freq, friction=friction,
             tire_cx=tire_cx, tire_cy=tire_cy, tire_relaxation_length=tire_relaxation_length,
             obs_noise=obs_noise, height_scan=height_scan, reset_noise_scale=reset_noise_scale,
             start_jitter_m=start_jitter_m, heading_jitter_rad=heading_jitter_rad,
@@ -520,6 +525,27 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         self._rpy = self.roll_pitch_yaw()
         self._set_task_state(state["task"])
         self._last_obs = self._get_obs(noise=False)
+
+    # -- pickling ----------------------------------------------------------------------------
+    def __getstate__(self) -> dict[str, Any]:
+        """The constructor's arguments and, once reset, the full state: MuJoCo's model and data,
+        the numba kernels and the renderer cannot be pickled, so unpickling rebuilds them."""
+        state: dict[str, Any] = {"kwargs": self._init_kwargs, "spec": self.spec, "full_state": None}
+        if self._last_obs is not None:  # reset (or restored) at least once
+            # the generators themselves, not only their positions: an unseeded reset spawns
+            # the noise stream from np_random's seed sequence
+            state.update(full_state=self.get_full_state(), np_random=self.np_random,
+                         noise_rng=self._noise_rng, last_obs=self._last_obs)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        type(self).__init__(self, **state["kwargs"])
+        self.spec = state["spec"]
+        if state["full_state"] is not None:
+            self.set_full_state(state["full_state"])
+            self.np_random = state["np_random"]
+            self._noise_rng = state["noise_rng"]
+            self._last_obs = state["last_obs"]
 
     # -- reset -------------------------------------------------------------------------------
     def reset_model(self) -> np.ndarray:

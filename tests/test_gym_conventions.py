@@ -1,6 +1,9 @@
 """Gymnasium conventions: import-string entry points, the time limit in the spec, make from a
-spec."""
+spec, pickling."""
 
+import pickle
+
+import cloudpickle
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -78,3 +81,31 @@ def test_make_from_spec_rebuilds_the_same_environment():
         first, second = step_many(env, actions), step_many(rebuilt, actions)
         assert resets(first) == 1  # the 10-step limit was reached
         assert_same_steps(first, second)
+
+
+@pytest.mark.parametrize("dumps, loads", [(pickle.dumps, pickle.loads), (cloudpickle.dumps, cloudpickle.loads)],
+                         ids=["pickle", "cloudpickle"])
+@pytest.mark.parametrize("env_id, kwargs", [
+    ("LegoWheel-Flat-v0", {"command_period_s": 0.1, "episode_duration_s": 0.3}),
+    ("LegoWheel-Trench-v0", {"control_mode": "torque", "control_freq": 100, "episode_duration_s": 0.15}),
+])
+def test_unpickled_environment_continues_bit_for_bit(dumps, loads, env_id, kwargs):
+    env = gym.make(env_id, **kwargs)
+    env.reset(seed=11)
+    rng = np.random.default_rng(1)
+    step_many(env, rng.uniform(-1, 1, (7, 12)))
+    copy = loads(dumps(env))
+    assert copy.spec == env.spec
+    assert copy.unwrapped.model is not env.unwrapped.model
+    # across a command resample, the time limit and an unseeded reset
+    actions = rng.uniform(-1, 1, (25, 12))
+    first = step_many(env, actions)
+    assert resets(first) >= 1
+    assert_same_steps(first, step_many(copy, actions))
+
+
+def test_environment_pickles_before_its_first_reset():
+    env = gym.make("LegoWheel-Flat-v0", friction=0.8)
+    copy = pickle.loads(pickle.dumps(env))
+    assert copy.unwrapped.friction == 0.8
+    np.testing.assert_array_equal(copy.reset(seed=2)[0], env.reset(seed=2)[0])
