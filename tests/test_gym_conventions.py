@@ -1,13 +1,15 @@
 """Gymnasium conventions: import-string entry points, the time limit in the spec, make from a
-spec, pickling."""
+spec, pickling, vector environments and video recording."""
 
 import pickle
 
 import cloudpickle
 import gymnasium as gym
+import imageio.v3 as iio
 import numpy as np
 import pytest
 from gymnasium.envs.registration import EnvSpec, load_env_creator
+from gymnasium.wrappers import RecordVideo
 
 from legowheel_gym import ENV_IDS
 
@@ -109,3 +111,45 @@ def test_environment_pickles_before_its_first_reset():
     copy = pickle.loads(pickle.dumps(env))
     assert copy.unwrapped.friction == 0.8
     np.testing.assert_array_equal(copy.reset(seed=2)[0], env.reset(seed=2)[0])
+
+
+@pytest.mark.parametrize("mode, vector_kwargs", [("sync", {}), ("async", {"context": "spawn"})])
+def test_make_vec_matches_single_environments(mode, vector_kwargs):
+    kwargs = {"control_freq": 100, "episode_duration_s": 0.05}
+    vec = gym.make_vec("LegoWheel-Flat-v0", num_envs=2, vectorization_mode=mode,
+                       vector_kwargs=vector_kwargs, **kwargs)
+    try:
+        obs, _ = vec.reset(seed=[4, 5])
+        actions = np.random.default_rng(2).uniform(-1, 1, (5, 2, 12))
+        steps = [vec.step(a) for a in actions]
+    finally:
+        vec.close()
+    for i, seed in enumerate((4, 5)):
+        single = gym.make("LegoWheel-Flat-v0", **kwargs)
+        np.testing.assert_array_equal(obs[i], single.reset(seed=seed)[0])
+        for a, (v_obs, v_reward, _, v_truncated, _) in zip(actions, steps):
+            s_obs, s_reward, _, s_truncated, _ = single.step(a[i])
+            np.testing.assert_array_equal(v_obs[i], s_obs)
+            assert v_reward[i] == s_reward and v_truncated[i] == s_truncated
+        assert v_truncated[i]  # the last of the 5 steps hit the limit
+
+
+def test_record_video_writes_an_mp4(tmp_path):
+    env = gym.make("LegoWheel-Flat-v0", render_mode="rgb_array", width=160, height=120, episode_duration_s=0.2)
+    env = RecordVideo(env, str(tmp_path / "videos"), episode_trigger=lambda episode: True, name_prefix="flat")
+    env.reset(seed=0)
+    steps = 0
+    truncated = False
+    while not truncated:
+        _, _, terminated, truncated, _ = env.step(np.zeros(12))
+        assert not terminated
+        steps += 1
+    env.close()
+    videos = list((tmp_path / "videos").glob("flat-episode-0.mp4"))
+    assert len(videos) == 1
+    frames = iio.imread(videos[0])
+    assert iio.immeta(videos[0])["fps"] == env.metadata["render_fps"] == 50
+    # RecordVideo keeps the reset frame and one per step; moviepy may drop the last one
+    assert steps <= len(frames) <= steps + 1
+    assert frames.shape[1:] == (120, 160, 3)
+    assert frames.std() > 1.0  # not a blank image
