@@ -25,16 +25,20 @@ from pathlib import Path
 
 import casadi as ca
 
-__all__ = ["compiled", "cache_dir"]
+__all__ = ["compiled", "cache_dir", "cache_root"]
 
 _FLAGS = ("-O1", "-shared", "-fPIC")
 _warned = False
 
 
+def cache_root() -> Path:
+    """The package's cache folder: ``$LEGOWHEEL_CACHE`` or ``~/.cache/legowheel``."""
+    return Path(os.environ.get("LEGOWHEEL_CACHE") or Path.home() / ".cache" / "legowheel")
+
+
 def cache_dir() -> Path:
     """Where the compiled libraries live."""
-    root = os.environ.get("LEGOWHEEL_CACHE") or Path.home() / ".cache" / "legowheel"
-    return Path(root) / "casadi"
+    return cache_root() / "casadi"
 
 
 def _compiler() -> list[str]:

@@ -86,8 +86,14 @@ class PlanFeatures(gym.ObservationWrapper):
         self._table = np.hstack([plan.x_ref, plan.wheels[:, 0, :], plan.wheels[:, 2, :], plan.stance.astype(float)])
 
     def reset(self, **kwargs):
+        from mpc_expert.planner import prepare_start_plans
+
         self._use(self.base_plan, None)
-        return super().reset(**kwargs)
+        result = super().reset(**kwargs)
+        # plan ahead for this episode's heading, as the expert does: the hand-over never plans
+        u = self.env.unwrapped
+        prepare_start_plans(u.terrain, self.options, float(u.roll_pitch_yaw()[2]))
+        return result
 
     def features(self) -> np.ndarray:
         u = self.env.unwrapped
@@ -99,7 +105,7 @@ class PlanFeatures(gym.ObservationWrapper):
             from mpc_expert.planner import plan_at_start_line
 
             new, t0, _ = plan_at_start_line(u.terrain, self.options, self.base_plan, float(u.roll_pitch_yaw()[2]),
-                                            t, front_x)
+                                            t, front_x, compute=False)
             self._use(new, t0)
         started = self._t0 is not None
         tp = min(max(t - self._t0, 0.0), self._duration) if started else 0.0

@@ -78,7 +78,7 @@ from mpc_expert.config import ExpertConfig
 from mpc_expert.modes import LF_RH, RF_LH, STANCE, ModeSchedule
 from mpc_expert.mpc import LegoWheelMPC, StateReader
 from mpc_expert.planner import (PlanInfeasible, PlanOptions, PlanReference, plan_at_start_line, plan_for_terrain,
-                                resolve_plan_options)
+                                prepare_start_plans, resolve_plan_options)
 from mpc_expert.problem import U, X, LegoWheelOCP, default_Q, default_R
 from mpc_expert.reference import VelocityReference
 from mpc_expert.timing import ControllerTiming
@@ -258,6 +258,24 @@ class MPCExpert:
         self._trot_yaw: float | None = None  # the trot's heading reference (balance on)
         if self.balance is not None:
             self.balance.reset()
+        if self.mode == "trajectory":
+            # plan ahead for this episode's heading (seconds, once per 5 mrad of heading, then
+            # cached on disk): the hand-over at the start line only looks the plan up
+            error = prepare_start_plans(self.env.terrain, self.plan_options, float(self.env.roll_pitch_yaw()[2]))
+            if error is not None:
+                warnings.warn(f"MPCExpert: no plan for this episode's heading ({error}); the straight-ahead "
+                              "plan will be tracked", stacklevel=2)
+        if self.plan_source == "mpc":
+            self._cold_start()
+
+    def _cold_start(self) -> None:
+        """Solve the first plan from the current state now, so that the first ``predict()`` is a
+        warm-started real-time iteration (the cold start's iterations, and loading the compiled
+        kernels in a new process, took 0.1-0.6 s inside the first call)."""
+        u = self.env
+        if isinstance(self.mpc.reference, VelocityReference):
+            self.mpc.set_command(*self._command())
+        self.mpc.solve(self._read_state(u.data), u._steps * u.dt)
 
     def _update_phase(self, t: float) -> None:
         """Trajectory mode: hand over to the plan at its start point, back to velocity mode after."""
@@ -265,14 +283,15 @@ class MPCExpert:
         if self.phase == "approach":
             front_x = float(u.wheel_positions()[:2, 0].mean())
             if front_x >= self.plan.start_front_x:
-                # re-plan for the heading actually reached (planner.plan_at_start_line; the
-                # student's PlanFeatures hands over the same way)
+                # the plan for the heading actually reached, prepared at reset (planner.plan_at_start_line;
+                # the student's PlanFeatures hands over the same way)
                 yaw = float(u.roll_pitch_yaw()[2])
-                self.plan, t0, error = plan_at_start_line(u.terrain, self.plan_options, self._base_plan, yaw, t, front_x)
+                self.plan, t0, error = plan_at_start_line(u.terrain, self.plan_options, self._base_plan, yaw, t,
+                                                          front_x, compute=False)
                 if error is not None:  # the straight-ahead plan checked at construction
                     self.replan_failures += 1
-                    warnings.warn(f"MPCExpert: re-planning for the heading reached ({yaw:.3f} rad) failed "
-                                  f"({error}); tracking the straight-ahead plan", stacklevel=2)
+                    warnings.warn(f"MPCExpert: no plan for the heading reached ({yaw:.3f} rad): {error}; "
+                                  "tracking the straight-ahead plan", stacklevel=2)
                 com_y = float(u.data.subtree_com[u.trunk_id][1])
                 self._plan_ref = PlanReference(self.plan, t0, y_offset=com_y - float(self.plan.x_ref[0, 7]))
                 self.mpc.set_reference(self._plan_ref)

@@ -34,16 +34,24 @@ terrain (sphere against the height profile), the trunk box clear of the terrain,
 the support polygon of the stance wheels. A terrain the plan cannot handle raises
 :class:`PlanInfeasible` with the first violated check, the leg and the time.
 
-Plans are cached by terrain parameters and options (:func:`plan_for_terrain`), so repeated
-episodes on the same terrain do not re-plan.
+Plans are cached by terrain parameters, options and heading, in memory and on disk
+(:func:`plan_for_terrain`), so repeated episodes and later processes on the same terrain do not
+re-plan; :func:`prepare_start_plans` plans ahead for a heading, so that the hand-over at the
+start line (:func:`plan_at_start_line` with ``compute=False``) never plans inside a control call.
 """
 
 from __future__ import annotations
 
 import functools
+import hashlib
 import math
+import os
+import pickle
+import tempfile
 import time
+import warnings
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -54,7 +62,7 @@ from mpc_expert.params import VehicleParams, vehicle_params
 from mpc_expert.problem import NX
 from mpc_expert.reference import input_reference
 
-__all__ = ["resolve_plan_options", "plan_at_start_line", "PlanOptions", "PlanInfeasible", "Foothold", "TerrainPlan", "PlanReference", "footholds",
+__all__ = ["resolve_plan_options", "plan_at_start_line", "prepare_start_plans", "cached_plan", "clear_plan_cache", "START_LINE_HEADINGS", "PlanOptions", "PlanInfeasible", "Foothold", "TerrainPlan", "PlanReference", "footholds",
            "plan_crossing", "plan_for_terrain"]
 
 _FRONT = (0, 1)
@@ -732,10 +740,88 @@ def _schedule_from(events: list[tuple[float, int]]) -> ModeSchedule:
     return ModeSchedule(times, modes, SwingProfile(0.0))
 
 
-@functools.lru_cache(maxsize=256)
-def _cached(terrain_key: tuple, options: PlanOptions, x_goal: float | None, yaw: float):
+_MEMORY_PLANS = 256  # plans (or refusals) kept in memory; the disk keeps every one
+_plans: dict[tuple, "TerrainPlan | PlanInfeasible"] = {}
+_disk_warned = False
+
+
+@functools.cache
+def _code_stamp() -> str:
+    """A hash of everything a plan depends on besides its arguments: this package's and the
+    terrain's sources, the vehicle's MJCF and the solver libraries' versions. A plan cached on
+    disk by another version of any of them is never loaded."""
+    import casadi
+
+    import legowheel_gym
+
+    roots = [Path(__file__).resolve().parent, Path(legowheel_gym.__file__).resolve().parent]
+    files = sorted(f for root in roots for pattern in ("**/*.py", "**/*.xml") for f in root.glob(pattern))
+    files += sorted(Path(legowheel_gym.__file__).resolve().parents[1].joinpath("assets").glob("*.xml"))
+    digest = hashlib.sha1(f"{casadi.__version__} {np.__version__}".encode())
+    for f in files:
+        digest.update(f.read_bytes())
+    return digest.hexdigest()
+
+
+def _disk_path(key: tuple) -> Path:
+    from mpc_expert.codegen import cache_root
+
+    name = hashlib.sha1((repr(key) + _code_stamp()).encode()).hexdigest()[:24]
+    return cache_root() / "plans" / f"{name}.pkl"
+
+
+def _remember(key: tuple, value: "TerrainPlan | PlanInfeasible") -> None:
+    _plans[key] = value
+    while len(_plans) > _MEMORY_PLANS:
+        _plans.pop(next(iter(_plans)))
+
+
+def _lookup(key: tuple) -> "TerrainPlan | PlanInfeasible | None":
+    """A plan (or the refusal) computed before, in this process or on disk; None if never."""
+    if key in _plans:
+        return _plans[key]
+    path = _disk_path(key)
+    try:
+        with open(path, "rb") as f:
+            value = pickle.load(f)
+    except FileNotFoundError:
+        return None
+    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError):
+        return None  # unreadable: planned again and overwritten
+    _remember(key, value)
+    return value
+
+
+def _store(key: tuple, value: "TerrainPlan | PlanInfeasible") -> None:
+    """Keep ``value`` in memory and on disk (written under a temporary name, then moved, so that
+    processes planning the same terrain at once never read half a file)."""
+    global _disk_warned
+    _remember(key, value)
+    path = _disk_path(key)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        handle, partial = tempfile.mkstemp(suffix=".tmp", dir=path.parent)
+        with os.fdopen(handle, "wb") as f:
+            pickle.dump(value, f, protocol=pickle.HIGHEST_PROTOCOL)
+        os.replace(partial, path)
+    except OSError as err:
+        if not _disk_warned:
+            warnings.warn(f"mpc_expert: cannot cache plans on disk ({err}); plans are kept in memory only",
+                          stacklevel=3)
+            _disk_warned = True
+
+
+def _plan_key(terrain, options: PlanOptions | None, x_goal: float | None, yaw: float,
+              yaw_resolution: float) -> tuple:
+    terrain_key = tuple(sorted(terrain.as_dict().items()))
+    yaw_q = round(round(float(yaw) / yaw_resolution) * yaw_resolution, 6)
+    return terrain_key, options or PlanOptions.for_terrain(terrain), x_goal, yaw_q
+
+
+def _plan_from_key(key: tuple) -> TerrainPlan:
     from legowheel_gym import terrain as terrains
 
+    terrain_key, options, x_goal, yaw = key
     params = dict(terrain_key)
     kind = params.pop("type")
     cls = {"trench": terrains.Trench, "stairs": terrains.Stairs}.get(kind)
@@ -748,10 +834,38 @@ def plan_for_terrain(terrain, options: PlanOptions | None = None, x_goal: float 
                      yaw: float = 0.0, yaw_resolution: float = 0.005) -> TerrainPlan:
     """The plan for ``terrain`` (a :class:`legowheel_gym.terrain.Trench` or ``Stairs``) from heading
     ``yaw`` (rounded to ``yaw_resolution``), cached by the terrain's parameters, the options and
-    the rounded heading: repeated episodes on the same terrain do not re-plan."""
-    key = tuple(sorted(terrain.as_dict().items()))
-    yaw_q = round(float(yaw) / yaw_resolution) * yaw_resolution
-    return _cached(key, options or PlanOptions.for_terrain(terrain), x_goal, round(yaw_q, 6))
+    the rounded heading, in memory and on disk (``$LEGOWHEEL_CACHE`` or ``~/.cache/legowheel``,
+    folder ``plans``; keyed also by a hash of the package's code and the vehicle's MJCF): repeated
+    episodes and later processes do not re-plan. A refusal (:class:`PlanInfeasible`) is cached too."""
+    key = _plan_key(terrain, options, x_goal, yaw, yaw_resolution)
+    found = _lookup(key)
+    if found is None:
+        try:
+            found = _plan_from_key(key)
+        except PlanInfeasible as err:
+            found = err
+        _store(key, found)
+    if isinstance(found, PlanInfeasible):
+        raise PlanInfeasible(*found.args)
+    return found
+
+
+def clear_plan_cache(disk: bool = False) -> None:
+    """Forget the plans kept in memory (and, with ``disk``, delete the ones on disk)."""
+    from mpc_expert.codegen import cache_root
+
+    _plans.clear()
+    if disk:
+        for path in (cache_root() / "plans").glob("*.pkl"):
+            path.unlink(missing_ok=True)
+
+
+def cached_plan(terrain, options: PlanOptions | None = None, x_goal: float | None = None, yaw: float = 0.0,
+                yaw_resolution: float = 0.005) -> TerrainPlan | None:
+    """The plan :func:`plan_for_terrain` would return, if it has been computed before (in this
+    process or on disk); None if not, or if the terrain was refused. Never plans."""
+    found = _lookup(_plan_key(terrain, options, x_goal, yaw, yaw_resolution))
+    return found if isinstance(found, TerrainPlan) else None
 
 
 def resolve_plan_options(terrain, plan_options: "PlanOptions | dict | None", speed: float) -> PlanOptions:
@@ -767,18 +881,29 @@ def resolve_plan_options(terrain, plan_options: "PlanOptions | dict | None", spe
     return PlanOptions.for_terrain(terrain, **overrides)
 
 
+START_LINE_HEADINGS = (0.0, 0.005, -0.005, 0.01, -0.01, 0.02, -0.02)
+"""Heading offsets (rad) tried, in order, for the plan of the heading reached at the start line."""
+
+
 def plan_at_start_line(terrain, options: PlanOptions, base: TerrainPlan, yaw: float, t: float,
-                       front_x: float) -> tuple[TerrainPlan, float, str | None]:
+                       front_x: float, compute: bool = True) -> tuple[TerrainPlan, float, str | None]:
     """The hand-over to a plan when the front wheels reach its start line at time ``t``.
 
-    Re-plans for the heading reached (cached per 5 mrad; the edges run along y, so with a yaw
+    The plan for the heading reached (cached per 5 mrad; the edges run along y, so with a yaw
     each wheel meets them at its own distance), trying the nearest headings first, and falls
-    back to ``base`` (the straight-ahead plan). Returns the plan, its start time on the caller's
-    clock (``t`` less the time since the front wheels passed the plan's start line at its
-    speed) and the first re-planning error (None when re-planning worked).
+    back to ``base`` (the straight-ahead plan). With ``compute=False`` it only takes plans
+    computed before (:func:`prepare_start_plans`; a plan takes 2-11 s, too long for a control
+    call). Returns the plan, its start time on the caller's clock (``t`` less the time since
+    the front wheels passed the plan's start line at its speed) and the first error (None when
+    a plan for the heading was found).
     """
     plan, errors = None, []
-    for dyaw in (0.0, 0.005, -0.005, 0.01, -0.01, 0.02, -0.02):
+    for dyaw in START_LINE_HEADINGS:
+        if not compute:
+            plan = cached_plan(terrain, options, yaw=yaw + dyaw)
+            if plan is not None:
+                break
+            continue
         try:
             plan = plan_for_terrain(terrain, options, yaw=yaw + dyaw)
             break
@@ -786,8 +911,24 @@ def plan_at_start_line(terrain, options: PlanOptions, base: TerrainPlan, yaw: fl
             errors.append(str(err))
     if plan is None:
         plan = base
+        if not compute:
+            errors.append(f"no plan prepared within 0.02 rad of the heading {yaw:.3f} rad")
     t0 = t - (front_x - plan.start_front_x) / max(plan.options.speed, 1e-3)
     return plan, t0, (errors[0] if plan is base and errors else None)
+
+
+def prepare_start_plans(terrain, options: PlanOptions, yaw: float) -> str | None:
+    """Plan ahead (or find cached) the crossing from heading ``yaw``, or the nearest heading of
+    :data:`START_LINE_HEADINGS` that is feasible, so that :func:`plan_at_start_line` with
+    ``compute=False`` finds it. Returns the first refusal's reason when none is feasible."""
+    errors = []
+    for dyaw in START_LINE_HEADINGS:
+        try:
+            plan_for_terrain(terrain, options, yaw=yaw + dyaw)
+            return None
+        except PlanInfeasible as err:
+            errors.append(str(err))
+    return errors[0]
 
 
 class PlanReference:

@@ -139,3 +139,42 @@ def test_expert_picks_trajectory_mode_and_hands_over_to_the_plan():
     assert fallback.mode == "velocity" and fallback.plan_error
     with pytest.raises(ValueError, match="mode"):
         MPCExpert(env, mode="walk")
+
+
+def test_plans_are_cached_on_disk_and_the_hand_over_never_plans(tmp_path, monkeypatch):
+    """A plan (and a refusal) survives the in-memory cache on disk; a corrupt file is planned
+    again; the start-line hand-over without planning takes only prepared plans."""
+    from mpc_expert.planner import (cached_plan, clear_plan_cache, plan_at_start_line, prepare_start_plans)
+
+    monkeypatch.setenv("LEGOWHEEL_CACHE", str(tmp_path))
+    clear_plan_cache()
+    terrain, options = Trench(length_m=0.12), PlanOptions(optimise=False)
+    assert cached_plan(terrain, options) is None
+    plan = plan_for_terrain(terrain, options)
+    files = list((tmp_path / "plans").glob("*.pkl"))
+    assert len(files) == 1
+    clear_plan_cache()
+    loaded = cached_plan(terrain, options)
+    assert loaded is not None and loaded is not plan
+    np.testing.assert_array_equal(loaded.x_ref, plan.x_ref)
+    assert loaded.planning_time_s == plan.planning_time_s  # read back, not planned again
+    files[0].write_bytes(b"not a pickle")
+    clear_plan_cache()
+    assert cached_plan(terrain, options) is None
+    np.testing.assert_array_equal(plan_for_terrain(terrain, options).x_ref, plan.x_ref)
+    # a refusal is cached as well
+    too_long = Trench(length_m=0.6)
+    for _ in range(2):
+        with pytest.raises(PlanInfeasible):
+            plan_for_terrain(too_long, options)
+    assert len(list((tmp_path / "plans").glob("*.pkl"))) == 2
+    # the hand-over: a heading nobody planned for falls back to the base plan, and says so
+    yaw = 0.043
+    same, _, error = plan_at_start_line(terrain, options, plan, yaw, t=1.0, front_x=plan.start_front_x,
+                                        compute=False)
+    assert same is plan and "no plan prepared" in error
+    assert prepare_start_plans(terrain, options, yaw) is None
+    turned, _, error = plan_at_start_line(terrain, options, plan, yaw + 0.001, t=1.0, front_x=plan.start_front_x,
+                                          compute=False)
+    assert error is None and turned is not plan and turned is cached_plan(terrain, options, yaw=yaw)
+    clear_plan_cache()
