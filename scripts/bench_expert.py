@@ -10,7 +10,15 @@ manoeuvres; the figures are medians over rounds (this machine is noisy, ±5 % be
 BLAS threads are pinned to one: on one core OpenBLAS's worker threads cost ~5 % here.
 
     python scripts/bench_expert.py [--seconds 4] [--rounds 3] [--vehicle legowheel|haa]
+                                   [--episodes trench stairs] [--json PATH]
     taskset -c 0 python scripts/bench_expert.py   # on one core
+
+Also, for the LegoWheel expert: whole episodes of the trench and stairs (torque mode, 500 Hz,
+seed 0, from ``reset`` to success or the time limit), with the expert's construction and reset
+(planning, cached on disk after the first run) timed apart and included in a second
+real-time factor; and the throughput for data: expert labels per second (``predict`` alone, the
+distillation setting: PD mode at 50 Hz on the trench) and student environment steps per second
+(``env.step`` plus an SB3 ``MlpPolicy`` forward pass, same environment).
 
 ``--vehicle haa``: the HAA robot under the conventional contact-point controller
 (:class:`~mpc_expert.contact_point.ContactPointController`, wheel kd 1 straight, 3 turning).
@@ -75,6 +83,62 @@ def run(command: tuple[float, float], seconds: float, warmup_s: float = 1.0,
             "wbc_ms": stats["wbc_median_ms"], "sim_share": sim / loop, "max_predict_ms": 1e3 * longest}
 
 
+def run_episode(env_id: str, seed: int = 0) -> dict[str, float]:
+    """One whole episode of the expert: setup (construction + reset: planning) and the loop."""
+    env = gym.make(env_id, control_mode="torque", control_freq=500, obs_noise=0.0)
+    obs, _ = env.reset(seed=seed)
+    start = time.perf_counter()
+    expert = MPCExpert(env)
+    setup = time.perf_counter() - start
+    steps, longest, done, info = 0, 0.0, False, {}
+    start = time.perf_counter()
+    while not done:
+        tick = time.perf_counter()
+        action, _ = expert.predict(obs)
+        longest = max(longest, time.perf_counter() - tick)
+        obs, _, terminated, truncated, info = env.step(action)
+        steps += 1
+        done = terminated or truncated or bool(info.get("success"))
+    loop = time.perf_counter() - start
+    simulated = steps * env.unwrapped.dt
+    stats = expert.stats()
+    env.close()
+    return {"rtf": simulated / loop, "rtf_with_setup": simulated / (loop + setup), "setup_s": setup,
+            "simulated_s": simulated, "success": bool(info.get("success")), "mpc_ms": stats["mpc_median_ms"],
+            "wbc_ms": stats["wbc_median_ms"], "max_predict_ms": 1e3 * longest}
+
+
+def throughput(seconds: float, env_id: str = "LegoWheel-Trench-v0") -> dict[str, float]:
+    """Expert labels per second and student environment steps per second (PD mode, 50 Hz)."""
+    from stable_baselines3 import PPO
+
+    env = gym.make(env_id, control_mode="pd", control_freq=50)
+    obs, _ = env.reset(seed=0)
+    expert = MPCExpert(env)
+    labels, spent = 0, 0.0
+    while spent < seconds:
+        start = time.perf_counter()
+        action, _ = expert.predict(obs)
+        spent += time.perf_counter() - start
+        labels += 1
+        obs, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            obs, _ = env.reset()
+            expert.reset()
+    student = PPO("MlpPolicy", env, device="cpu", seed=0)
+    obs, _ = env.reset(seed=0)
+    steps, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        action, _ = student.predict(obs, deterministic=True)
+        obs, _, terminated, truncated, _ = env.step(action)
+        steps += 1
+        if terminated or truncated:
+            obs, _ = env.reset()
+    student_rate = steps / (time.perf_counter() - start)
+    env.close()
+    return {"expert_labels_per_s": labels / spent, "student_env_steps_per_s": student_rate}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=4.0, help="timed simulated seconds per run")
@@ -83,8 +147,13 @@ def main() -> None:
                         help="legowheel: the MPC expert; haa: the HAA robot's contact-point controller")
     parser.add_argument("--drive", nargs="+", choices=["wbc", "mpc"], default=["wbc", "mpc"],
                         help="the LegoWheel expert's drive (MPCExpert(drive=...)) for the manoeuvres on sliding wheels")
+    parser.add_argument("--episodes", nargs="*", choices=["trench", "stairs"], default=["trench", "stairs"],
+                        help="whole episodes of these tasks (LegoWheel expert only; none: skip)")
+    parser.add_argument("--throughput-seconds", type=float, default=5.0,
+                        help="seconds of expert labelling and of student stepping timed (0: skip)")
     parser.add_argument("--json", type=Path, default=None,
-                        help='also write {"manoeuvres": {name: {"rtf", "mpc_ms", "wbc_ms", "max_predict_ms"}}} here')
+                        help='also write {"manoeuvres": {name: {"rtf", "mpc_ms", "wbc_ms", "max_predict_ms", ...}}, '
+                             '"throughput": {...}} here')
     args = parser.parse_args()
     jobs = {}  # row label -> (manoeuvre, drive)
     for name in MANOEUVRES:
@@ -112,9 +181,23 @@ def main() -> None:
         print(f"| {name} | {med['rtf']:.2f} ({lo:.2f}-{hi:.2f}) | {med['mpc_ms']:.2f} | {med['wbc_ms']:.3f} | "
               f"{longest:.1f} | {med['sim_rtf']:.1f} | {100 * med['sim_share']:.1f} % |")
         summary[name] = {"rtf": med["rtf"], "mpc_ms": med["mpc_ms"], "wbc_ms": med["wbc_ms"], "max_predict_ms": longest}
+    out = {"manoeuvres": summary}
+    if args.vehicle == "legowheel" and args.episodes:
+        print("\n| episode | real-time factor | with setup | setup s | simulated s | success | MPC ms | WBC ms "
+              "| longest predict() ms |")
+        print("|---|---|---|---|---|---|---|---|---|")
+        for task in args.episodes:
+            r = run_episode(legowheel_gym.TASK_IDS[task])
+            print(f"| {task} | {r['rtf']:.2f} | {r['rtf_with_setup']:.2f} | {r['setup_s']:.1f} | {r['simulated_s']:.1f} | "
+                  f"{r['success']} | {r['mpc_ms']:.2f} | {r['wbc_ms']:.3f} | {r['max_predict_ms']:.1f} |")
+            summary[task] = r
+    if args.vehicle == "legowheel" and args.throughput_seconds > 0:
+        out["throughput"] = tp = throughput(args.throughput_seconds)
+        print(f"\nthroughput (trench, PD mode, 50 Hz): {tp['expert_labels_per_s']:.0f} expert labels/s, "
+              f"{tp['student_env_steps_per_s']:.0f} student env steps/s (env.step + SB3 MlpPolicy)")
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"manoeuvres": summary}, indent=2))
+        args.json.write_text(json.dumps(out, indent=2))
 
 
 if __name__ == "__main__":
