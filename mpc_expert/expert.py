@@ -248,6 +248,7 @@ class MPCExpert:
         self.mpc.reset()
         self.mpc.schedule = self._user_schedule
         self._next_mpc = -1.0
+        self._prepared: tuple[float, np.ndarray] | None = None  # (time, state) of the plan made at reset
         self._plan_t = 0.0
         self._ground = None
         self._plan_ref: PlanReference | None = None
@@ -265,17 +266,19 @@ class MPCExpert:
             if error is not None:
                 warnings.warn(f"MPCExpert: no plan for this episode's heading ({error}); the straight-ahead "
                               "plan will be tracked", stacklevel=2)
-        if self.plan_source == "mpc":
-            self._cold_start()
+        self._plan_now()
 
-    def _cold_start(self) -> None:
-        """Solve the first plan from the current state now, so that the first ``predict()`` is a
-        warm-started real-time iteration (the cold start's iterations, and loading the compiled
-        kernels in a new process, took 0.1-0.6 s inside the first call)."""
+    def _plan_now(self) -> None:
+        """The first MPC call, from the current state, now: its cold start (20 iterations, and in
+        a new process the loading of the compiled kernels) took 0.1-0.6 s inside the first
+        ``predict()``. That call uses this plan if the environment has not moved since; else it
+        plans afresh, as without this."""
         u = self.env
-        if isinstance(self.mpc.reference, VelocityReference):
-            self.mpc.set_command(*self._command())
-        self.mpc.solve(self._read_state(u.data), u._steps * u.dt)
+        t = u._steps * u.dt
+        if self.mode == "trajectory":
+            self._update_phase(t)
+        self._mpc_tick(t)
+        self._prepared = (t, self._read_state(u.data))
 
     def _update_phase(self, t: float) -> None:
         """Trajectory mode: hand over to the plan at its start point, back to velocity mode after."""
@@ -325,28 +328,11 @@ class MPCExpert:
         t = u._steps * u.dt
         if self.mode == "trajectory":
             self._update_phase(t)
+        if self._prepared is not None and not self._prepared_for(t):
+            self.reset()  # the environment moved since the expert's reset (reset before env.reset?)
+        self._prepared = None
         if t >= self._next_mpc - 1e-9:
-            start = time.perf_counter()
-            if isinstance(self.mpc.reference, VelocityReference):
-                self.mpc.set_command(*self._command())
-            x = self._read_state(d)
-            by_reference = self.wheel_contact == "slip" and self.drive == "wbc"
-            if by_reference and isinstance(self.mpc.reference, VelocityReference):
-                self._adapt_slip(x)
-            if self.plan_source == "frozen":
-                self.mpc.hold(x, t)
-            else:
-                self.mpc.solve(x, t)
-            if (by_reference or self.balance is not None) and isinstance(self.mpc.reference, VelocityReference):
-                # the reference at this call (attitude level on flat ground, parallel to the
-                # estimated ground plane; yaw and yaw rate), for the WBC targets below
-                xr, _ = self.mpc.reference(np.array([t, t + self.mpc.ocp.dt]), x, self.mpc.schedule)
-                self._velocity_ref_state = (t, xr[0].copy())
-            self._plan_t = t
-            # next call on the fixed grid k * period (no drift when period is not a whole
-            # number of control steps); below mpc_rate of control, that is every step
-            self._next_mpc = (math.floor(t / self.mpc_period + 1e-9) + 1) * self.mpc_period
-            self.timing.mpc.add(time.perf_counter() - start)
+            self._mpc_tick(t)
         plan = self.mpc.plan
         tp = t - self._plan_t + plan.times[0]
         xs = plan.state_at(tp)
@@ -413,6 +399,37 @@ class MPCExpert:
         if u.control_mode == "pd":
             return self._pd_targets(tau), state
         return (tau / u.info.torque_limit_Nm).astype(np.float32), state
+
+    def _mpc_tick(self, t: float) -> None:
+        """One MPC call at time ``t``: the command, the measured state, the plan (solved or
+        frozen) and the velocity reference's state at ``t`` for the WBC targets."""
+        d = self.env.data
+        start = time.perf_counter()
+        if isinstance(self.mpc.reference, VelocityReference):
+            self.mpc.set_command(*self._command())
+        x = self._read_state(d)
+        by_reference = self.wheel_contact == "slip" and self.drive == "wbc"
+        if by_reference and isinstance(self.mpc.reference, VelocityReference):
+            self._adapt_slip(x)
+        if self.plan_source == "frozen":
+            self.mpc.hold(x, t)
+        else:
+            self.mpc.solve(x, t)
+        if (by_reference or self.balance is not None) and isinstance(self.mpc.reference, VelocityReference):
+            # the reference at this call (attitude level on flat ground, parallel to the
+            # estimated ground plane; yaw and yaw rate), for the WBC targets below
+            xr, _ = self.mpc.reference(np.array([t, t + self.mpc.ocp.dt]), x, self.mpc.schedule)
+            self._velocity_ref_state = (t, xr[0].copy())
+        self._plan_t = t
+        # next call on the fixed grid k * period (no drift when period is not a whole
+        # number of control steps); below mpc_rate of control, that is every step
+        self._next_mpc = (math.floor(t / self.mpc_period + 1e-9) + 1) * self.mpc_period
+        self.timing.mpc.add(time.perf_counter() - start)
+
+    def _prepared_for(self, t: float) -> bool:
+        """Whether the plan made at reset is for this time and state (no step since)."""
+        t0, x0 = self._prepared
+        return abs(t - t0) < 1e-12 and np.array_equal(self._read_state(self.env.data), x0)
 
     def _adapt_slip(self, x: np.ndarray) -> None:
         """Eq. (8)'s ``1 - s``, adapted online so that the measured yaw rate and speed meet the command.

@@ -293,3 +293,31 @@ def test_the_public_names_import_from_the_package():
         assert getattr(mpc_expert, name).__doc__
     with pytest.raises(AttributeError, match="no attribute"):
         mpc_expert.NoSuchThing  # noqa: B018
+
+
+def test_reset_makes_the_first_plan_and_predict_uses_it_only_for_the_same_state():
+    """The first MPC call (its cold start) happens at reset; the first predict() reuses that plan
+    when the environment has not moved, and plans afresh when it has (expert reset before env reset)."""
+    env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0)
+    obs, _ = env.reset(seed=0)
+    expert = MPCExpert(env)
+    assert expert.stats()["mpc_calls"] == 1
+    plan = expert.mpc.plan
+    expert.predict(obs)
+    assert expert.stats()["mpc_calls"] == 1 and expert.mpc.plan is plan
+    expert.reset()
+    obs, _ = env.reset(seed=1)  # the other order: the plan made at reset is stale
+    expert.predict(obs)
+    assert expert.stats()["mpc_calls"] == 3 and expert.mpc.plan is not plan
+    np.testing.assert_allclose(expert.mpc.plan.x[0, 6:9], env.unwrapped.data.subtree_com[env.unwrapped.trunk_id])
+
+
+def test_trajectory_mode_prepares_the_episode_heading_at_reset():
+    from mpc_expert.planner import cached_plan
+
+    env = gym.make("LegoWheel-Trench-v0", control_mode="torque", control_freq=500)
+    env.reset(seed=2)
+    expert = MPCExpert(env)
+    yaw = float(env.unwrapped.roll_pitch_yaw()[2])
+    assert abs(yaw) > 0.005  # the start heading is jittered
+    assert cached_plan(env.unwrapped.terrain, expert.plan_options, yaw=yaw) is not None
