@@ -18,6 +18,7 @@ import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
+from mpc_expert.anti_slip import AntiSlipGains
 from mpc_expert.balance import BalanceGains
 from mpc_expert.planner import PlanOptions
 
@@ -55,6 +56,8 @@ class ExpertConfig:
         slip_time_constant: s, of the online ``1 - s`` adaptation (``drive="wbc"``).
         track_plan_in_wbc: trajectory mode: the WBC tracks the offline plan's pose and posture
             (off: the MPC's predicted pose).
+        anti_slip: Eq. (35)'s anti-slip control of the wheel torques
+            (:class:`~mpc_expert.anti_slip.AntiSlipGains`, on by default), or ``None`` for none.
     """
 
     mpc_rate: float = 100.0
@@ -70,6 +73,7 @@ class ExpertConfig:
     wheel_position_gain: float = 6.0
     slip_time_constant: float = 0.3
     track_plan_in_wbc: bool = True
+    anti_slip: AntiSlipGains | None = field(default_factory=AntiSlipGains)
 
     def __post_init__(self) -> None:
         for name, allowed in _CHOICES.items():
@@ -89,6 +93,10 @@ class ExpertConfig:
             object.__setattr__(self, "balance_gains", _from_fields(BalanceGains, self.balance_gains, "balance_gains"))
         if not isinstance(self.balance_gains, BalanceGains):
             raise ValueError(f"ExpertConfig.balance_gains must be a BalanceGains, got {self.balance_gains!r}")
+        if isinstance(self.anti_slip, dict):
+            object.__setattr__(self, "anti_slip", _from_fields(AntiSlipGains, self.anti_slip, "anti_slip"))
+        if not (self.anti_slip is None or isinstance(self.anti_slip, AntiSlipGains)):
+            raise ValueError(f"ExpertConfig.anti_slip must be an AntiSlipGains or None, got {self.anti_slip!r}")
         object.__setattr__(self, "plan_options", _plan_overrides(self.plan_options))
 
     # -- JSON --------------------------------------------------------------------------------

@@ -73,7 +73,9 @@ import numpy as np
 
 from legowheel_gym.base import LegoWheelEnv
 from legowheel_gym.tire import TireParams
+from mpc_expert.anti_slip import AntiSlip, unplanned_slip
 from mpc_expert.balance import SupportLineBalance
+from mpc_expert.codegen import compiled
 from mpc_expert.config import ExpertConfig
 from mpc_expert.modes import LF_RH, RF_LH, STANCE, ModeSchedule
 from mpc_expert.mpc import LegoWheelMPC, StateReader
@@ -176,6 +178,10 @@ class MPCExpert:
         self.mpc_rate_effective = min(config.mpc_rate, u.control_freq)
         self.timing = ControllerTiming()
         self._read_state = StateReader(u.model)
+        self.anti_slip = AntiSlip(config.anti_slip) if config.anti_slip is not None else None
+        if self.anti_slip is not None:
+            fn = self.mpc.ocp.slip_velocities
+            self._slip_velocities = compiled(fn) if self.mpc.ocp.compile else fn
         self.pd_targets = self.pd_clipped = 0  # leg PD targets given / clipped to the action range
         auto = mode == "auto"
         if auto:
@@ -259,6 +265,8 @@ class MPCExpert:
         self._trot_yaw: float | None = None  # the trot's heading reference (balance on)
         if self.balance is not None:
             self.balance.reset()
+        if self.anti_slip is not None:
+            self.anti_slip.reset()
         if self.mode == "trajectory":
             # plan ahead for this episode's heading (seconds, once per 5 mrad of heading, then
             # cached on disk): the hand-over at the start line only looks the plan up
@@ -395,6 +403,8 @@ class MPCExpert:
             target = self.balance.apply(target, x_now, u.wheel_positions(), vx_cmd, u.dt, u.tires.fy)
         q, v = self.wbc.robot.from_mujoco(m, d)
         tau = self.wbc.compute(q, v, target, u.tire_params.mu)
+        if self.anti_slip is not None:
+            tau[8:] = self._anti_slip_torques(tau[8:], self._intended_wheel_speeds(target), target.stance)
         self.timing.wbc.add(time.perf_counter() - start)
         if u.control_mode == "pd":
             return self._pd_targets(tau), state
@@ -415,7 +425,8 @@ class MPCExpert:
             self.mpc.hold(x, t)
         else:
             self.mpc.solve(x, t)
-        if (by_reference or self.balance is not None) and isinstance(self.mpc.reference, VelocityReference):
+        if (by_reference or self.balance is not None or self.anti_slip is not None) and isinstance(
+                self.mpc.reference, VelocityReference):
             # the reference at this call (attitude level on flat ground, parallel to the
             # estimated ground plane; yaw and yaw rate), for the WBC targets below
             xr, _ = self.mpc.reference(np.array([t, t + self.mpc.ocp.dt]), x, self.mpc.schedule)
@@ -425,6 +436,24 @@ class MPCExpert:
         # number of control steps); below mpc_rate of control, that is every step
         self._next_mpc = (math.floor(t / self.mpc_period + 1e-9) + 1) * self.mpc_period
         self.timing.mpc.add(time.perf_counter() - start)
+
+    def _intended_wheel_speeds(self, target: WbcTarget) -> np.ndarray:
+        """The wheel speeds the controller means: with ``drive="mpc"`` the velocity reference's (the
+        plan starts at the measured state, a spinning wheel included), else the WBC's targets
+        (the reference's, the terrain plan's, or the balance's)."""
+        if self.drive == "mpc" and self.phase == "velocity" and self._velocity_ref_state is not None:
+            return self._velocity_ref_state[1][20:24]
+        return target.wheel_speed
+
+    def _anti_slip_torques(self, wheel_torque: np.ndarray, intended: np.ndarray, stance: np.ndarray) -> np.ndarray:
+        """Eq. (35) on the torques of the wheels in stance, for each one's slip beyond its
+        ``intended`` speed (the wheel centres' speeds along their headings from the measured state;
+        a lifted wheel has no slip)."""
+        u = self.env
+        x = self._read_state(u.data)
+        sv = np.asarray(self._slip_velocities(x, self._read_state.leg_velocities(u.data), np.array([0.0, 0.0, 1.0])))
+        slip = unplanned_slip(x[20:24], intended, sv[0], u.info.wheel_radius_m, self.anti_slip.gains.min_speed)
+        return self.anti_slip.apply(wheel_torque, np.where(stance, slip, 0.0), u.dt, u.info.torque_limit_Nm)
 
     def _prepared_for(self, t: float) -> bool:
         """Whether the plan made at reset is for this time and state (no step since)."""
@@ -515,4 +544,5 @@ class MPCExpert:
                 "mpc_status": dict(self.mpc.status_counts), "wbc_failures": self.wbc.failures,
                 "replan_failures": self.replan_failures,
                 "balance_ticks": 0 if self.balance is None else self.balance.active_ticks,
+                "anti_slip_ticks": 0 if self.anti_slip is None else self.anti_slip.active_ticks,
                 "pd_clipped_fraction": self.pd_clipped / self.pd_targets if self.pd_targets else 0.0}

@@ -44,3 +44,14 @@ def test_the_expert_takes_a_config_and_keyword_overrides():
         MPCExpert(env, speed=1.0)
     with pytest.raises(TypeError, match="config must be an ExpertConfig"):
         MPCExpert(env, {"drive": "mpc"})
+
+
+def test_anti_slip_settings_round_trip_and_can_be_turned_off():
+    from mpc_expert import AntiSlipGains
+
+    config = ExpertConfig(anti_slip=AntiSlipGains(kp=2.0))
+    assert ExpertConfig.from_json(config.to_json()) == config
+    off = ExpertConfig.from_dict({"anti_slip": None})
+    assert off.anti_slip is None and ExpertConfig.from_json(off.to_json()) == off
+    with pytest.raises(ValueError, match=r"unknown anti_slip field\(s\) \['kd'\]"):
+        ExpertConfig.from_dict({"anti_slip": {"kd": 1.0}})
