@@ -25,13 +25,14 @@ MPC's (0.01), torque regularisation (1e-4); on a diagonal wheel pair (the trot,
 normal (1000). Weighted rather than hierarchical: one QP per tick, as in
 legged_control. One QP object per number of equality rows (it depends on the contact mode),
 each built once and warm-started; a failed solve returns the previous torques (or zero) and is
-counted in ``failures``.
+counted in ``failures``. The QP's numbers are written each tick by compiled kernels
+(:mod:`mpc_expert.wbc_qp`) into arrays allocated once: what is left in Python is Pinocchio's
+kinematics and proxsuite's solve.
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import mujoco
 import numpy as np
@@ -39,6 +40,7 @@ import pinocchio as pin
 import proxsuite
 
 from legowheel_gym import robot
+from mpc_expert.wbc_qp import Kinematics, QpLayout, WbcQp, all_finite, clipped
 
 __all__ = ["WbcWeights", "WbcTarget", "PinocchioRobot", "WholeBodyController"]
 
@@ -146,20 +148,6 @@ class WbcTarget:
 _SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """3-vector cross product (``np.cross`` costs ~20 us a call: a tenth of a WBC tick)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-
-
-def _rpy_matrix(rpy: np.ndarray) -> np.ndarray:
-    cr, sr = math.cos(rpy[0]), math.sin(rpy[0])
-    cp, sp = math.cos(rpy[1]), math.sin(rpy[1])
-    cy, sy = math.cos(rpy[2]), math.sin(rpy[2])
-    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                     [-sp, cp * sr, cp * cr]])
-
-
 class PinocchioRobot:
     """Pinocchio's model of the vehicle, parsed from the MJCF, with MuJoCo conversions.
 
@@ -213,20 +201,23 @@ class WholeBodyController:
         self.nv = self.robot.nv
         self.n_leg = len(self.robot.leg_v)
         self.na = len(self.robot.act_v)
-        self.n = self.nv + 12 + self.na
+        layout = QpLayout(nv=self.nv, leg_v=tuple(self.robot.leg_v), wheel_v=tuple(self.robot.wheel_v))
+        self.n = layout.n
+        self._data = WbcQp(layout, tuple(f.name for f in fields(WbcWeights)), torque_limit)
+        self._forces = slice(layout.force0, layout.torque0)
+        self._torques = slice(layout.torque0, layout.n)
         self._qps: dict[int, proxsuite.proxqp.dense.QP] = {}
         self._initialized: set[int] = set()
         self.failures = 0
-        self.retries = 0  # solves retried with a fresh QP object (see _solve)
+        self.retries = 0  # solves retried with a fresh QP object (see _solve_qp)
         self.solves = 0
         self.last_tau = np.zeros(self.na)
         self.last_forces = np.zeros((3, 4))
         self.last_balance = (float("nan"), float("nan"))  # (planned, requested) balance acceleration
         self._trunk_frame = self.robot.model.getFrameId("trunk")
-        S = np.zeros((self.na, self.nv))
-        for i, dof in enumerate(self.robot.act_v):
-            S[i, dof] = 1.0
-        self.S = S
+        self._zero_acc = np.zeros(self.nv)
+        self._no_com_drift = np.zeros(3)
+        self._wheel_centres = np.zeros((4, 3))
 
     def _qp(self, n_eq: int, n_in: int):
         qp = self._qps.get(n_eq)  # keyed by n_eq: one object per active-row count
@@ -242,217 +233,59 @@ class WholeBodyController:
     def compute(self, q: np.ndarray, v: np.ndarray, target: WbcTarget, mu: float) -> np.ndarray:
         """Torques for one tick; never raises on a failed QP (returns the previous torques).
         A target of the wrong size for this vehicle raises ``ValueError``."""
-        for name, shape in (("q", (self.n_leg,)), ("qd", (self.n_leg,)), ("wheel_speed", (4,)), ("wheel_acc", (4,)),
-                            ("wheel_torque", (4,)), ("stance", (4,)), ("forces", (3, 4))):
-            if np.shape(getattr(target, name)) != shape:
-                raise ValueError(f"WbcTarget.{name} must have shape {shape} for this vehicle "
-                                 f"({self.n_leg} leg joints), got {np.shape(getattr(target, name))}")
+        self._data.set_target(target)
         self.solves += 1
         try:
-            tau = self._solve(q, v, target, mu)
+            tau = self._solve(np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(v, dtype=float), target, mu)
         except (RuntimeError, ValueError, np.linalg.LinAlgError):
             tau = None
-        if tau is None or not np.all(np.isfinite(tau)):
+        if tau is None or not all_finite(tau):
             self.failures += 1
             return self.last_tau.copy()
         self.last_tau = tau
         return tau
 
-    def _solve(self, q, v, t: WbcTarget, mu):
-        if not math.isfinite(float(q.sum() + v.sum())):
-            return None
-        rm, rd, nv, w = self.robot.model, self.robot.data, self.nv, self.w
+    def _kinematics(self, q: np.ndarray, v: np.ndarray, with_com: bool, with_centres: bool) -> Kinematics:
+        """Pinocchio's dynamics and wheel Jacobians at ``(q, v)``; the CoM's Jacobian and drift
+        ``with_com``, the wheel centres ``with_centres`` (each SE3 read costs ~1 us)."""
+        rm, rd = self.robot.model, self.robot.data
         pin.computeAllTerms(rm, rd, q, v)
         pin.computeJointJacobiansTimeVariation(rm, rd, q, v)
         pin.updateFramePlacements(rm, rd)
-        M, h = rd.M, rd.nle
-        R = rd.oMf[self._trunk_frame].rotation
-        nz = np.array([0.0, 0.0, 1.0])
-        # contact-point Jacobians (world-aligned) and their drift terms
-        Jc, dJv = [], []
-        Jw_lin, dJw_lin = [], []  # the wheel centres' linear Jacobians and their time variation
-        for fid in self.robot.wheel_frames:
-            J = pin.getFrameJacobian(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)
-            dJ = pin.getFrameJacobianTimeVariation(rm, rd, fid, pin.LOCAL_WORLD_ALIGNED)
-            Jw_lin.append(J[:3])
-            dJw_lin.append(dJ[:3])
-            k = len(Jc)
-            n_k = nz if t.contact_normals is None else np.asarray(t.contact_normals[k], dtype=float)
-            off = -self.r * n_k  # contact point relative to the wheel centre
-            skew = np.array([[0, -off[2], off[1]], [off[2], 0, -off[0]], [-off[1], off[0], 0]])
-            Jp = J[:3] - skew @ J[3:]
-            dJp = dJ[:3] - skew @ dJ[3:]
-            Jc.append(Jp)
-            dJv.append(dJp @ v)
-        yaw = math.atan2(R[1, 0], R[0, 0])
-        ex0 = np.array([math.cos(yaw), math.sin(yaw), 0.0])
-        ey0 = np.array([-math.sin(yaw), math.cos(yaw), 0.0])
-        normals, exs, eys = [], [], []
-        for i in range(4):  # each contact's frame: normal, heading (axle x normal), lateral
-            ni = nz if t.contact_normals is None else np.asarray(t.contact_normals[i], dtype=float)
-            if t.contact_normals is None:
-                exi, eyi = ex0, ey0
-            else:
-                axle = rd.oMf[self.robot.wheel_frames[i]].rotation[:, 1]
-                exi = _cross(axle, ni)
-                exi = exi / max(math.sqrt(float(exi @ exi)), 1e-9)
-                eyi = _cross(ni, exi)
-            normals.append(ni)
-            exs.append(exi)
-            eys.append(eyi)
-        na, nl = self.na, self.n_leg
-        n, iq, if_, it = self.n, slice(0, nv), slice(nv, nv + 12), slice(nv + 12, nv + 12 + na)
+        frames = self.robot.wheel_frames
+        jacobians = tuple([pin.getFrameJacobian(rm, rd, f, pin.LOCAL_WORLD_ALIGNED) for f in frames])
+        rates = tuple([pin.getFrameJacobianTimeVariation(rm, rd, f, pin.LOCAL_WORLD_ALIGNED) for f in frames])
+        if with_centres:
+            for i, f in enumerate(frames):
+                self._wheel_centres[i] = rd.oMf[f].translation
+        com_drift = self._no_com_drift
+        if with_com:  # the CoM's acceleration at qdd = 0 (computeAllTerms left rd.Jcom)
+            pin.centerOfMass(rm, rd, q, v, self._zero_acc)
+            com_drift = rd.acom[0]
+        return Kinematics(rd.M, rd.nle, rd.oMf[self._trunk_frame].rotation, jacobians, rates, self._wheel_centres,
+                          rd.Jcom, com_drift)
 
-        # equalities
-        A_rows, b_rows = [], []
-        eom = np.zeros((nv, n))
-        eom[:, iq] = M
-        for i in range(4):
-            eom[:, nv + 3 * i: nv + 3 * i + 3] = -Jc[i].T
-        eom[:, it] = -self.S.T
-        A_rows.append(eom)
-        b_rows.append(-h)
-        pinned = np.zeros((4, 2), dtype=bool)  # tangential components pinned to the tires'
-        tire_forces = t.tire_forces
-        if t.pin_forces:  # the target forces' tangential components, in each contact's heading frame
-            forces = np.asarray(t.forces, dtype=float)
-            tire_forces = np.array([[exs[i] @ forces[:, i], eys[i] @ forces[:, i]] for i in range(4)])
-        if tire_forces is not None:
-            pinned = np.isfinite(np.asarray(tire_forces, dtype=float)) & np.asarray(t.stance, dtype=bool)[:, None]
-        for i in range(4):
-            if t.stance[i]:
-                rows = (normals[i],) if pinned[i, 0] else (normals[i], exs[i])
-                if t.lateral_no_slip and not pinned[i, 1]:  # the contact-point model (HAA robot)
-                    rows = rows + (eys[i],)
-                for d in rows:
-                    row = np.zeros(n)
-                    row[iq] = d @ Jc[i]
-                    A_rows.append(row[None])
-                    b_rows.append(np.array([-d @ dJv[i]]))
-                for k, d in enumerate((exs[i], eys[i])):  # the tire's tangential forces, not the QP's
-                    if pinned[i, k]:
-                        row = np.zeros(n)
-                        row[nv + 3 * i: nv + 3 * i + 3] = d
-                        A_rows.append(row[None])
-                        b_rows.append(np.array([float(tire_forces[i][k])]))
-            else:
-                row = np.zeros((3, n))
-                row[:, nv + 3 * i: nv + 3 * i + 3] = np.eye(3)
-                A_rows.append(row)
-                b_rows.append(np.zeros(3))
-        A = np.vstack(A_rows)
-        b = np.concatenate(b_rows)
+    def _solve(self, q: np.ndarray, v: np.ndarray, t: WbcTarget, mu: float) -> np.ndarray | None:
+        if not (all_finite(q) and all_finite(v)):
+            return None
+        # a wheel's centre enters only its position tasks: swinging, or a planned x (trajectory mode)
+        with_centres = t.swing_x is not None or not all(t.stance)
+        data = self._data
+        data.assemble(self._kinematics(q, v, t.balance is not None, with_centres), q, v, mu, self.r, self.w)
+        z = self._solve_qp(data)
+        if z is None:
+            return None
+        if t.balance is not None:  # (planned, requested) acceleration of the balance task
+            self.last_balance = (float(data.balance_row @ z + data.balance_drift), float(t.balance[1]))
+        self.last_forces = z[self._forces].reshape(4, 3).T.copy()
+        return clipped(z[self._torques], self.torque_limit)
 
-        # inequalities: friction pyramids (all legs; trivial for swing legs with f = 0), torques
-        C = np.zeros((4 * 5 + na, n))
-        lo = np.full(len(C), -1e20)
-        up = np.zeros(len(C))
-        for i in range(4):
-            base = nv + 3 * i
-            ni = normals[i]
-            for k, (d, s) in enumerate(((exs[i], 1), (exs[i], -1), (eys[i], 1), (eys[i], -1))):
-                C[5 * i + k, base:base + 3] = s * d - mu * ni  # s f.d - mu f_n <= 0
-            C[5 * i + 4, base:base + 3] = -ni  # -f_n <= 0
-            for k in range(2):
-                if pinned[i, k]:  # a pinned tangential component: the tire holds its cone
-                    up[5 * i + 2 * k: 5 * i + 2 * k + 2] = 1e20
-        C[20:, it] = np.eye(na)
-        lo[20:], up[20:] = -self.torque_limit, self.torque_limit
-
-        # weighted tasks: H = sum w J^T J, g = -sum w J^T b
-        H = np.zeros((n, n))
-        g = np.zeros(n)
-
-        def task(J, target, weight):
-            nonlocal H, g
-            H += weight * J.T @ J
-            g -= weight * J.T @ target
-
-        vb_world = R @ v[0:3]
-        omega_world = R @ v[3:6]
-        p = q[0:3]
-        # base linear: classical acceleration R (a + omega x v_body)
-        a_des = t.base_acc + w.kp_base * (t.base_pos - p) + w.kd_base * (t.base_vel - vb_world)
-        Jb = np.zeros((3, n))
-        Jb[:, 0:3] = R
-        rows = slice(0, 3) if t.base_horizontal else slice(2, 3)
-        task(Jb[rows], (a_des - R @ _cross(v[3:6], v[0:3]))[rows], w.base)
-        # base angular
-        R_des = _rpy_matrix(t.base_rpy)
-        E = R_des @ R.T
-        rot_err = 0.5 * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
-        al_des = t.base_omega_dot + w.kp_base * rot_err + w.kd_base * (t.base_omega - omega_world)
-        Ja = np.zeros((3, n))
-        Ja[:, 3:6] = R
-        task(Ja, al_des, w.base)
-        # leg joints and wheels
-        Jj = np.zeros((nl, n))
-        for k, dof in enumerate(self.robot.leg_v):
-            Jj[k, dof] = 1.0
-        qj = np.array([q[idx + 1] for idx in self.robot.leg_v])  # q index = v index + 1 (quaternion)
-        qdj = v[self.robot.leg_v]
-        # per leg (HFE, KFE rows; HAA too on the HAA variant): a swinging leg's posture is its swing task's; there the joint
-        # task is only the 0.01 regulariser (at weight 1 it held the leg straight and the trunk
-        # rose instead of the wheel)
-        jw = np.sqrt(np.repeat(np.where(np.asarray(t.stance, dtype=bool), w.joints, min(w.joints, 0.01)), nl // 4))
-        task(jw[:, None] * Jj, jw * (w.kp_joint * (t.q - qj) + w.kd_joint * (t.qd - qdj)), 1.0)
-        Jw = np.zeros((4, n))
-        for k, dof in enumerate(self.robot.wheel_v):
-            Jw[k, dof] = 1.0
-        ww = np.sqrt(np.ones(4) if t.wheel_weights is None else np.asarray(t.wheel_weights, dtype=float))
-        task(ww[:, None] * Jw, ww * (t.wheel_acc + w.kd_wheel * (t.wheel_speed - v[self.robot.wheel_v])), w.wheels)
-        if t.balance is not None:
-            # balance about a support line: the CoM's horizontal acceleration relative to the
-            # stance wheel centres, along the line's normal
-            nb = np.zeros(3)
-            nb[:2] = t.balance[0]
-            pin.centerOfMass(rm, rd, q, v, np.zeros(nv))
-            row = np.zeros((1, n))
-            row[0, iq] = nb @ rd.Jcom
-            drift = float(nb @ rd.acom[0])
-            st = np.flatnonzero(np.asarray(t.stance, dtype=bool))
-            for i in st:
-                row[0, iq] -= nb @ Jw_lin[i] / len(st)
-                drift -= float(nb @ dJw_lin[i] @ v) / len(st)
-            task(row, np.array([float(t.balance[1]) - drift]), w.balance)
-            balance_row = (row, drift)
-        def wheel_axis_task(i, axis, pos, vel, kp, kd, weight):
-            """Wheel centre ``i`` along the world unit vector ``axis`` towards the coordinate ``pos``
-            and speed ``vel`` along it (PD on accelerations)."""
-            fid = self.robot.wheel_frames[i]
-            J = axis @ Jw_lin[i]
-            dJ = axis @ dJw_lin[i]
-            row = np.zeros((1, n))
-            row[0, iq] = J
-            acc = kp * (pos - axis @ rd.oMf[fid].translation) + kd * (vel - J @ v)
-            task(row, np.array([acc - dJ @ v]), weight)
-
-        x_axis = np.array([1.0, 0.0, 0.0]) if t.swing_x_axis is None else np.array([t.swing_x_axis[0], t.swing_x_axis[1], 0.0])
-        z_axis = np.array([0.0, 0.0, 1.0])
-
-        for i in range(4):
-            has_x = t.swing_x is not None and math.isfinite(float(t.swing_x[i]))  # NaN: no x task
-            if t.stance[i]:
-                # trajectory mode: a wheel in contact rolls to its planned x (the plan's stops and
-                # wheelbase changes; nothing else holds a rolling wheel to a place)
-                if has_x:
-                    wheel_axis_task(i, x_axis, t.swing_x[i], t.swing_vx[i], w.kp_stance_x, w.kd_stance_x, w.stance_x)
-                continue
-            # swing wheels: the centre's height (and in trajectory mode or trotting its x) on the swing path
-            wheel_axis_task(i, z_axis, t.swing_z[i], t.swing_vz[i], w.kp_swing, w.kd_swing, w.swing)
-            if has_x:
-                wheel_axis_task(i, x_axis, t.swing_x[i], t.swing_vx[i], w.kp_swing, w.kd_swing, w.swing)
-        # contact forces and torques
-        Jf = np.zeros((12, n))
-        Jf[:, if_] = np.eye(12)
-        task(Jf, np.asarray(t.forces).T.ravel(), w.forces)
-        Jt = np.zeros((na, n))
-        Jt[:, it] = np.eye(na)
-        tau_ref = np.concatenate([np.zeros(nl), t.wheel_torque])
-        task(Jt, tau_ref, w.torque)
-
-        qp = self._qp(len(A), len(C))
+    def _solve_qp(self, data: WbcQp) -> np.ndarray | None:
+        """The QP's solution, warm-started from the last one with as many equality rows; None if
+        proxsuite does not solve it."""
+        H, g, A, b, C, lo, up = data.H, data.g, data.A, data.b, data.C, data.lo, data.up
         key = len(A)
+        qp = self._qp(key, len(C))
         if key not in self._initialized:
             qp.init(H, g, A, b, C, lo, up)
             self._initialized.add(key)
@@ -466,13 +299,9 @@ class WholeBodyController:
             # feasible); re-initialising the same object did not help
             self.retries += 1
             del self._qps[key]
-            qp = self._qp(len(A), len(C))
+            qp = self._qp(key, len(C))
             qp.init(H, g, A, b, C, lo, up)
             qp.solve()
         if qp.results.info.status != _SOLVED:
             return None
-        z = qp.results.x
-        if t.balance is not None:  # (planned, requested) acceleration of the balance task
-            self.last_balance = (float((balance_row[0] @ z)[0] + balance_row[1]), float(t.balance[1]))
-        self.last_forces = z[if_].reshape(4, 3).T.copy()
-        return np.clip(z[it], -self.torque_limit, self.torque_limit)
+        return qp.results.x
