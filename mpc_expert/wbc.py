@@ -174,6 +174,10 @@ class PinocchioRobot:
         self.wheel_v = [int(mj.joint(j).dofadr[0]) for j in robot.WHEEL_JOINTS]
         self.act_v = self.leg_v + self.wheel_v  # actuated dofs in action order
         self.nv = self.model.nv
+        self.trunk_frame = self.model.getFrameId("trunk")
+        self._zero_acc = np.zeros(self.nv)
+        self._no_com_drift = np.zeros(3)
+        self._wheel_centres = np.zeros((len(self.wheel_frames), 3))
 
     def from_mujoco(self, m: mujoco.MjModel, d: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         """Pinocchio ``(q, v)`` of the MuJoCo state (same joint order, checked at build)."""
@@ -186,6 +190,32 @@ class PinocchioRobot:
         R = d.xmat[m.body(robot.TRUNK_BODY).id].reshape(3, 3)
         v[0:3] = R.T @ d.qvel[0:3]
         return q, v
+
+    def kinematics(self, q: np.ndarray, v: np.ndarray, with_com: bool = False,
+                   with_centres: bool = False) -> Kinematics:
+        """What the WBC's QP needs at ``(q, v)`` (Pinocchio's): the dynamics and the wheel
+        Jacobians; the CoM's Jacobian and drift ``with_com``, the wheel centres ``with_centres``
+        (each placement read costs ~1 us; else they are stale). Views into ``self.data``, valid
+        until the next call."""
+        rm, rd = self.model, self.data
+        # these three, not computeAllTerms (which adds energies, centroidal terms, the CoM): 2 us less
+        pin.crba(rm, rd, q)
+        pin.nonLinearEffects(rm, rd, q, v)
+        pin.computeJointJacobiansTimeVariation(rm, rd, q, v)
+        pin.updateFramePlacements(rm, rd)
+        frames = self.wheel_frames
+        jacobians = tuple([pin.getFrameJacobian(rm, rd, f, pin.LOCAL_WORLD_ALIGNED) for f in frames])
+        rates = tuple([pin.getFrameJacobianTimeVariation(rm, rd, f, pin.LOCAL_WORLD_ALIGNED) for f in frames])
+        if with_centres:
+            for i, f in enumerate(frames):
+                self._wheel_centres[i] = rd.oMf[f].translation
+        com_drift = self._no_com_drift
+        if with_com:  # the CoM's Jacobian and its acceleration at qdd = 0
+            pin.jacobianCenterOfMass(rm, rd, q)
+            pin.centerOfMass(rm, rd, q, v, self._zero_acc)
+            com_drift = rd.acom[0]
+        return Kinematics(rd.M, rd.nle, rd.oMf[self.trunk_frame].rotation, jacobians, rates, self._wheel_centres,
+                          rd.Jcom, com_drift)
 
 
 class WholeBodyController:
@@ -203,7 +233,7 @@ class WholeBodyController:
         self.na = len(self.robot.act_v)
         layout = QpLayout(nv=self.nv, leg_v=tuple(self.robot.leg_v), wheel_v=tuple(self.robot.wheel_v))
         self.n = layout.n
-        self._data = WbcQp(layout, tuple(f.name for f in fields(WbcWeights)), torque_limit)
+        self._problem = WbcQp(layout, tuple(f.name for f in fields(WbcWeights)), torque_limit)
         self._forces = slice(layout.force0, layout.torque0)
         self._torques = slice(layout.torque0, layout.n)
         self._qps: dict[int, proxsuite.proxqp.dense.QP] = {}
@@ -214,10 +244,6 @@ class WholeBodyController:
         self.last_tau = np.zeros(self.na)
         self.last_forces = np.zeros((3, 4))
         self.last_balance = (float("nan"), float("nan"))  # (planned, requested) balance acceleration
-        self._trunk_frame = self.robot.model.getFrameId("trunk")
-        self._zero_acc = np.zeros(self.nv)
-        self._no_com_drift = np.zeros(3)
-        self._wheel_centres = np.zeros((4, 3))
 
     def _qp(self, n_eq: int, n_in: int):
         qp = self._qps.get(n_eq)  # keyed by n_eq: one object per active-row count
@@ -233,7 +259,7 @@ class WholeBodyController:
     def compute(self, q: np.ndarray, v: np.ndarray, target: WbcTarget, mu: float) -> np.ndarray:
         """Torques for one tick; never raises on a failed QP (returns the previous torques).
         A target of the wrong size for this vehicle raises ``ValueError``."""
-        self._data.set_target(target)
+        self._problem.set_target(target)
         self.solves += 1
         try:
             tau = self._solve(np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(v, dtype=float), target, mu)
@@ -245,45 +271,25 @@ class WholeBodyController:
         self.last_tau = tau
         return tau
 
-    def _kinematics(self, q: np.ndarray, v: np.ndarray, with_com: bool, with_centres: bool) -> Kinematics:
-        """Pinocchio's dynamics and wheel Jacobians at ``(q, v)``; the CoM's Jacobian and drift
-        ``with_com``, the wheel centres ``with_centres`` (each SE3 read costs ~1 us)."""
-        rm, rd = self.robot.model, self.robot.data
-        pin.computeAllTerms(rm, rd, q, v)
-        pin.computeJointJacobiansTimeVariation(rm, rd, q, v)
-        pin.updateFramePlacements(rm, rd)
-        frames = self.robot.wheel_frames
-        jacobians = tuple([pin.getFrameJacobian(rm, rd, f, pin.LOCAL_WORLD_ALIGNED) for f in frames])
-        rates = tuple([pin.getFrameJacobianTimeVariation(rm, rd, f, pin.LOCAL_WORLD_ALIGNED) for f in frames])
-        if with_centres:
-            for i, f in enumerate(frames):
-                self._wheel_centres[i] = rd.oMf[f].translation
-        com_drift = self._no_com_drift
-        if with_com:  # the CoM's acceleration at qdd = 0 (computeAllTerms left rd.Jcom)
-            pin.centerOfMass(rm, rd, q, v, self._zero_acc)
-            com_drift = rd.acom[0]
-        return Kinematics(rd.M, rd.nle, rd.oMf[self._trunk_frame].rotation, jacobians, rates, self._wheel_centres,
-                          rd.Jcom, com_drift)
-
     def _solve(self, q: np.ndarray, v: np.ndarray, t: WbcTarget, mu: float) -> np.ndarray | None:
         if not (all_finite(q) and all_finite(v)):
             return None
         # a wheel's centre enters only its position tasks: swinging, or a planned x (trajectory mode)
         with_centres = t.swing_x is not None or not all(t.stance)
-        data = self._data
-        data.assemble(self._kinematics(q, v, t.balance is not None, with_centres), q, v, mu, self.r, self.w)
-        z = self._solve_qp(data)
+        problem = self._problem
+        problem.assemble(self.robot.kinematics(q, v, t.balance is not None, with_centres), q, v, mu, self.r, self.w)
+        z = self._solve_qp(problem)
         if z is None:
             return None
         if t.balance is not None:  # (planned, requested) acceleration of the balance task
-            self.last_balance = (float(data.balance_row @ z + data.balance_drift), float(t.balance[1]))
+            self.last_balance = (float(problem.balance_row @ z + problem.balance_drift), float(t.balance[1]))
         self.last_forces = z[self._forces].reshape(4, 3).T.copy()
         return clipped(z[self._torques], self.torque_limit)
 
-    def _solve_qp(self, data: WbcQp) -> np.ndarray | None:
+    def _solve_qp(self, problem: WbcQp) -> np.ndarray | None:
         """The QP's solution, warm-started from the last one with as many equality rows; None if
         proxsuite does not solve it."""
-        H, g, A, b, C, lo, up = data.H, data.g, data.A, data.b, data.C, data.lo, data.up
+        H, g, A, b, C, lo, up = problem.H, problem.g, problem.A, problem.b, problem.C, problem.lo, problem.up
         key = len(A)
         qp = self._qp(key, len(C))
         if key not in self._initialized:

@@ -95,7 +95,7 @@ class Kinematics(NamedTuple):
     """What the QP needs of Pinocchio at one state (frames world-aligned, ``LOCAL_WORLD_ALIGNED``).
 
     Attributes:
-        mass_matrix: (nv, nv) joint-space inertia ``M``.
+        mass_matrix: (nv, nv) joint-space inertia ``M`` (its upper triangle is read).
         nonlinear_effects: (nv,) ``h`` (Coriolis, centrifugal, gravity).
         trunk_rotation: (3, 3) the trunk frame's orientation.
         wheel_jacobians: four (6, nv) wheel-centre Jacobians (linear rows first).
@@ -150,6 +150,13 @@ def target_offsets(n_leg: int) -> np.ndarray:
 
 
 @njit(cache=True)
+def _zero(x):
+    """``x[:] = 0`` for a 1-d ``x`` (a loop compiles in a fraction of slice assignment's time)."""
+    for k in range(x.shape[0]):
+        x[k] = 0.0
+
+
+@njit(cache=True)
 def _cross(a, b, out):
     out[0] = a[1] * b[2] - a[2] * b[1]
     out[1] = a[2] * b[0] - a[0] * b[2]
@@ -183,7 +190,8 @@ def _contact_frame(J, wheel_dof, n, has_normal, cos_yaw, sin_yaw, frame):
     """``frame`` rows NORMAL, HEADING, LATERAL of a wheel with contact normal ``n``: with a given
     normal the heading is axle x normal (the axle: the wheel joint's world axis, its column of
     the angular Jacobian), else (flat ground) the trunk's yaw."""
-    frame[NORMAL] = n
+    for k in range(3):
+        frame[NORMAL, k] = n[k]
     if has_normal:
         heading = np.empty(3)
         _cross(J[3:6, wheel_dof], n, heading)
@@ -226,11 +234,13 @@ def _contact_model(R, wheel_jacobians, wheel_jacobian_rates, wheel_v, v, normals
 
 @njit(cache=True)
 def _equations_of_motion(M, h, Jc, act_v, force0, torque0, A, b):
-    """Rows ``0..nv-1``: ``M qdd - sum_i Jc_i^T f_i - S^T tau = -h``."""
+    """Rows ``0..nv-1``: ``M qdd - sum_i Jc_i^T f_i - S^T tau = -h``. Only ``M``'s upper triangle
+    is read: Pinocchio's CRBA guarantees no more."""
     nv = h.shape[0]
     for r in range(nv):
-        A[r, :] = 0.0
-        A[r, :nv] = M[r]
+        _zero(A[r])
+        for c in range(nv):
+            A[r, c] = M[r, c] if r <= c else M[c, r]
         for i in range(N_WHEELS):
             for k in range(3):
                 A[r, force0 + 3 * i + k] = -Jc[i, k, r]
@@ -242,7 +252,7 @@ def _equations_of_motion(M, h, Jc, act_v, force0, torque0, A, b):
 @njit(cache=True)
 def _acceleration_row(direction, Jc, dJv, A, b, row):
     """One hard row: the contact point's acceleration along ``direction`` is zero."""
-    A[row, :] = 0.0
+    _zero(A[row])
     nv = Jc.shape[1]
     for c in range(nv):
         A[row, c] = direction[0] * Jc[0, c] + direction[1] * Jc[1, c] + direction[2] * Jc[2, c]
@@ -252,7 +262,7 @@ def _acceleration_row(direction, Jc, dJv, A, b, row):
 @njit(cache=True)
 def _force_row(direction, value, col, A, b, row):
     """One hard row: the contact force (columns ``col..col+2``) along ``direction`` is ``value``."""
-    A[row, :] = 0.0
+    _zero(A[row])
     for k in range(3):
         A[row, col + k] = direction[k]
     b[row] = value
@@ -282,7 +292,7 @@ def _stance_rows(frame, Jc, dJv, tangential, pinned, lateral_no_slip, col, A, b,
 def _swing_rows(col, A, b, row) -> int:
     """A wheel in the air: ``f = 0``. Returns the next row."""
     for k in range(3):
-        A[row, :] = 0.0
+        _zero(A[row])
         A[row, col + k] = 1.0
         b[row] = 0.0
         row += 1
@@ -430,7 +440,7 @@ def _balance_task(H, g, v, com_jacobian, com_drift, wheel_jacobians, wheel_jacob
     nb = np.empty(3)
     nb[0], nb[1], nb[2] = normal_xy[0], normal_xy[1], 0.0
     nv = v.shape[0]
-    row[:] = 0.0
+    _zero(row)
     for c in range(nv):
         row[c] = nb[0] * com_jacobian[0, c] + nb[1] * com_jacobian[1, c] + nb[2] * com_jacobian[2, c]
     drift = _dot3(nb, com_drift)
@@ -510,8 +520,9 @@ def _tasks(q, v, trunk_rotation, wheel_jacobians, wheel_jacobian_rates, wheel_ce
     """Write the weighted tasks' ``H`` and ``g`` (see :mod:`mpc_expert.wbc`), summed in the order
     base, posture, balance, wheel centres, regularisation. Returns the balance task's drift (0
     without one); ``balance_row`` receives its row. ``w``: the weights (a record)."""
-    H[:, :] = 0.0
-    g[:] = 0.0
+    for a in range(H.shape[0]):
+        _zero(H[a])
+    _zero(g)
     _base_tasks(H, g, q, v, trunk_rotation, base_pos, base_vel, base_acc, base_rpy, base_omega, base_omega_dot,
                 base_horizontal, w)
     _posture_tasks(H, g, q, v, q_ref, qd_ref, wheel_speed, wheel_acc, wheel_weights, stance, leg_v, wheel_v, w)
@@ -525,8 +536,9 @@ def _tasks(q, v, trunk_rotation, wheel_jacobians, wheel_jacobian_rates, wheel_ce
     return drift
 
 
-@njit(cache=True)
+@njit("float64[::1](float64[::1], int64[::1], int64)", cache=True)
 def _field(target, offsets, field):
+    """One field of the packed target (the signature stops numba compiling one copy per field)."""
     return target[offsets[field]:offsets[field + 1]]
 
 
@@ -547,7 +559,7 @@ def assemble_qp(q, v, mass_matrix, nonlinear_effects, trunk_rotation, wheel_jaco
     flags = _field(target, offsets, FLAGS)
     stance = _field(target, offsets, STANCE) != 0.0
     x_axis = np.zeros(3)
-    x_axis[:2] = _field(target, offsets, X_AXIS)
+    x_axis[0], x_axis[1] = _field(target, offsets, X_AXIS)
     Jc, dJv = np.empty((N_WHEELS, 3, nv)), np.empty((N_WHEELS, 3))
     frames = np.empty((N_WHEELS, 3, 3))
     tangential, pinned = np.empty((N_WHEELS, 2)), np.empty((N_WHEELS, 2), dtype=np.bool_)

@@ -1,5 +1,7 @@
 """The whole-body controller: Pinocchio's model against MuJoCo, statics, limits, fallback."""
 
+from dataclasses import fields
+
 import gymnasium as gym
 import mujoco
 import numpy as np
@@ -8,7 +10,8 @@ import pytest
 
 import legowheel_gym  # noqa: F401
 from legowheel_gym import robot
-from mpc_expert.wbc import PinocchioRobot, WbcTarget, WholeBodyController
+from mpc_expert.wbc import PinocchioRobot, WbcTarget, WbcWeights, WholeBodyController
+from mpc_expert.wbc_qp import QpLayout, WbcQp, all_finite, clipped
 
 VEHICLES = pytest.mark.parametrize("vehicle", ["legowheel", "haa"])
 
@@ -172,3 +175,185 @@ def test_lateral_no_slip_holds_the_contact_points_sideways():
         lateral[hard] = float(np.max(np.abs(acc)))
     assert lateral[True] < 1e-3
     assert lateral[False] > 0.1
+
+
+def reference_qp(wbc, q, v, t, mu):
+    """The WBC's QP ``(H, g, A, b, C, lo, up)`` assembled in plain NumPy, term by term from the
+    module docstring of :mod:`mpc_expert.wbc` (the compiled kernels must equal it to rounding)."""
+    pr, w, r = wbc.robot, wbc.w, wbc.r
+    rm, rd = pr.model, pr.data
+    nv, na, nl = wbc.nv, wbc.na, wbc.n_leg
+    n, f0, t0 = nv + 12 + na, nv, nv + 12
+    pin.computeAllTerms(rm, rd, q, v)
+    pin.computeJointJacobiansTimeVariation(rm, rd, q, v)
+    pin.updateFramePlacements(rm, rd)
+    R = rd.oMf[rm.getFrameId("trunk")].rotation
+    J6 = [pin.getFrameJacobian(rm, rd, f, pin.LOCAL_WORLD_ALIGNED) for f in pr.wheel_frames]
+    dJ6 = [pin.getFrameJacobianTimeVariation(rm, rd, f, pin.LOCAL_WORLD_ALIGNED) for f in pr.wheel_frames]
+    normals = np.tile([0.0, 0.0, 1.0], (4, 1)) if t.contact_normals is None else np.asarray(t.contact_normals)
+    skew = lambda a: np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])  # noqa: E731
+    Jc = [J[:3] - skew(-r * nk) @ J[3:] for J, nk in zip(J6, normals)]
+    dJv = [(dJ[:3] - skew(-r * nk) @ dJ[3:]) @ v for dJ, nk in zip(dJ6, normals)]
+    yaw = np.arctan2(R[1, 0], R[0, 0])
+    ex, ey = [], []
+    for i in range(4):
+        if t.contact_normals is None:
+            ex.append(np.array([np.cos(yaw), np.sin(yaw), 0.0]))
+        else:
+            e = np.cross(rd.oMf[pr.wheel_frames[i]].rotation[:, 1], normals[i])
+            ex.append(e / np.linalg.norm(e))
+        ey.append(np.cross(normals[i], ex[i]) if t.contact_normals is not None
+                  else np.array([-np.sin(yaw), np.cos(yaw), 0.0]))
+    stance = np.asarray(t.stance, dtype=bool)
+    tire = t.tire_forces
+    if t.pin_forces:
+        tire = np.array([[ex[i] @ t.forces[:, i], ey[i] @ t.forces[:, i]] for i in range(4)])
+    pinned = np.zeros((4, 2), bool) if tire is None else np.isfinite(tire) & stance[:, None]
+    A, b = [np.zeros((nv, n))], [-rd.nle]
+    A[0][:, :nv] = rd.M
+    for i in range(4):
+        A[0][:, f0 + 3 * i:f0 + 3 * i + 3] = -Jc[i].T
+    for j, dof in enumerate(pr.act_v):
+        A[0][dof, t0 + j] = -1.0
+    for i in range(4):
+        if not stance[i]:
+            A.append(np.zeros((3, n)))
+            A[-1][:, f0 + 3 * i:f0 + 3 * i + 3] = np.eye(3)
+            b.append(np.zeros(3))
+            continue
+        dirs = [normals[i]] + ([] if pinned[i, 0] else [ex[i]]) + ([ey[i]] if t.lateral_no_slip and not pinned[i, 1] else [])
+        for d in dirs:
+            A.append(np.concatenate([d @ Jc[i], np.zeros(n - nv)])[None])
+            b.append([-d @ dJv[i]])
+        for k, d in enumerate((ex[i], ey[i])):
+            if pinned[i, k]:
+                A.append(np.zeros((1, n)))
+                A[-1][0, f0 + 3 * i:f0 + 3 * i + 3] = d
+                b.append([tire[i][k]])
+    C = np.zeros((20 + na, n))
+    lo, up = np.full(20 + na, -1e20), np.zeros(20 + na)
+    for i in range(4):
+        cols = slice(f0 + 3 * i, f0 + 3 * i + 3)
+        for k, (d, s) in enumerate(((ex[i], 1), (ex[i], -1), (ey[i], 1), (ey[i], -1))):
+            C[5 * i + k, cols] = s * d - mu * normals[i]
+            up[5 * i + k] = 1e20 if pinned[i, k // 2] else 0.0
+        C[5 * i + 4, cols] = -normals[i]
+    C[20:, t0:] = np.eye(na)
+    lo[20:], up[20:] = -wbc.torque_limit, wbc.torque_limit
+    H, g = np.zeros((n, n)), np.zeros(n)
+
+    def task(J, target, weight):  # weight |J z - target|^2, J over the first J.shape[1] variables
+        m = J.shape[1]
+        H[:m, :m] += weight * J.T @ J
+        g[:m] -= weight * J.T @ target
+
+    a_lin = t.base_acc + w.kp_base * (t.base_pos - q[:3]) + w.kd_base * (t.base_vel - R @ v[:3]) - R @ np.cross(v[3:6], v[:3])
+    rows = slice(0, 3) if t.base_horizontal else slice(2, 3)
+    task(R[rows], a_lin[rows], w.base)
+    E = pin.rpy.rpyToMatrix(*t.base_rpy) @ R.T  # ZYX: Rz(yaw) Ry(pitch) Rx(roll)
+    rot_err = 0.5 * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
+    a_ang = t.base_omega_dot + w.kp_base * rot_err + w.kd_base * (t.base_omega - R @ v[3:6])
+    task(np.hstack([np.zeros((3, 3)), R]), a_ang, w.base)
+    sel = lambda dofs: np.eye(n)[list(dofs)]  # noqa: E731
+    jw = np.sqrt(np.repeat(np.where(stance, w.joints, min(w.joints, 0.01)), nl // 4))
+    q_legs = q[np.array(pr.leg_v) + 1]  # q has the quaternion's extra entry before the joints
+    task(jw[:, None] * sel(pr.leg_v), jw * (w.kp_joint * (t.q - q_legs) + w.kd_joint * (t.qd - v[pr.leg_v])), 1.0)
+    ww = np.sqrt(np.ones(4) if t.wheel_weights is None else t.wheel_weights)
+    task(ww[:, None] * sel(pr.wheel_v), ww * (t.wheel_acc + w.kd_wheel * (t.wheel_speed - v[pr.wheel_v])), w.wheels)
+    if t.balance is not None:
+        nb = np.array([*t.balance[0], 0.0])
+        pin.jacobianCenterOfMass(rm, rd, q)
+        pin.centerOfMass(rm, rd, q, v, np.zeros(nv))
+        st = np.flatnonzero(stance)
+        row = nb @ rd.Jcom - sum(nb @ J6[i][:3] for i in st) / len(st)
+        drift = nb @ rd.acom[0] - sum(nb @ dJ6[i][:3] @ v for i in st) / len(st)
+        task(row[None], np.array([t.balance[1] - drift]), w.balance)
+    x_axis = np.array([1.0, 0.0, 0.0]) if t.swing_x_axis is None else np.array([*t.swing_x_axis, 0.0])
+    swing_x = np.full(4, np.nan) if t.swing_x is None else t.swing_x
+
+    def axis_task(i, axis, pos, vel, kp, kd, weight):
+        J, dJ = axis @ J6[i][:3], axis @ dJ6[i][:3]
+        acc = kp * (pos - axis @ rd.oMf[pr.wheel_frames[i]].translation) + kd * (vel - J @ v)
+        task(J[None], np.array([acc - dJ @ v]), weight)
+
+    for i in range(4):
+        if stance[i] and np.isfinite(swing_x[i]):
+            axis_task(i, x_axis, swing_x[i], t.swing_vx[i], w.kp_stance_x, w.kd_stance_x, w.stance_x)
+        elif not stance[i]:
+            axis_task(i, np.array([0.0, 0.0, 1.0]), t.swing_z[i], t.swing_vz[i], w.kp_swing, w.kd_swing, w.swing)
+            if np.isfinite(swing_x[i]):
+                axis_task(i, x_axis, swing_x[i], t.swing_vx[i], w.kp_swing, w.kd_swing, w.swing)
+    task(sel(range(f0, t0)), t.forces.T.ravel(), w.forces)
+    task(sel(range(t0, n)), np.concatenate([np.zeros(nl), t.wheel_torque]), w.torque)
+    return H, g, np.vstack(A), np.concatenate(b), C, lo, up
+
+
+def random_target(rng, n_leg):
+    """A target with every option drawn at random (each optional field absent half the time)."""
+    maybe = lambda make: make() if rng.random() < 0.5 else None  # noqa: E731
+    normals = rng.normal([0.0, 0.0, 1.0], 0.2, size=(4, 3))
+    swing_x = rng.normal(size=4)
+    swing_x[rng.random(4) < 0.3] = np.nan  # no x task for those wheels
+    tire = rng.normal(0, 10, size=(4, 2))
+    tire[rng.random((4, 2)) < 0.3] = np.nan  # not pinned
+    stance = rng.random(4) < 0.7
+    stance[rng.integers(4)] = True  # the balance task needs a wheel on the ground
+    axis = rng.normal(size=2)
+    return WbcTarget(
+        base_pos=rng.normal(size=3), base_vel=rng.normal(size=3), base_acc=rng.normal(size=3),
+        base_rpy=rng.normal(0, 0.3, size=3), base_omega=rng.normal(size=3), base_omega_dot=rng.normal(size=3),
+        q=rng.normal(size=n_leg), qd=rng.normal(size=n_leg), wheel_speed=rng.normal(size=4),
+        wheel_acc=rng.normal(size=4), forces=rng.normal(0, 30, size=(3, 4)), wheel_torque=rng.normal(size=4),
+        stance=stance, swing_z=rng.normal(size=4), swing_vz=rng.normal(size=4),
+        contact_normals=maybe(lambda: normals / np.linalg.norm(normals, axis=1, keepdims=True)),
+        swing_x=(sx := maybe(lambda: swing_x)), swing_vx=None if sx is None else rng.normal(size=4),
+        tire_forces=maybe(lambda: tire), pin_forces=bool(rng.random() < 0.3), lateral_no_slip=bool(rng.random() < 0.5),
+        balance=maybe(lambda: (axis / np.linalg.norm(axis), float(rng.normal()))),
+        base_horizontal=bool(rng.random() < 0.7), wheel_weights=maybe(lambda: rng.uniform(0.1, 2.0, size=4)),
+        swing_x_axis=maybe(lambda: axis / np.linalg.norm(axis)))
+
+
+@VEHICLES
+def test_compiled_qp_matches_a_numpy_reference(vehicle):
+    """At random states and targets (every option), the kernels' QP is the plain-NumPy one."""
+    wbc = make_wbc(vehicle)
+    wbc.w.base, wbc.w.joints = 3.0, 0.5  # weights are read each tick (the expert sets the base's)
+    rm = wbc.robot.model
+    problem = WbcQp(QpLayout(wbc.nv, tuple(wbc.robot.leg_v), tuple(wbc.robot.wheel_v)),
+                    tuple(f.name for f in fields(WbcWeights)), wbc.torque_limit)
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        q = pin.randomConfiguration(rm, -np.ones(rm.nq), np.ones(rm.nq))
+        v = rng.normal(size=rm.nv)
+        t, mu = random_target(rng, wbc.n_leg), float(rng.uniform(0.3, 1.0))
+        problem.set_target(t)
+        problem.assemble(wbc.robot.kinematics(q, v, with_com=True, with_centres=True), q, v, mu, wbc.r, wbc.w)
+        expected = reference_qp(wbc, q, v, t, mu)
+        for name, got, ref in zip("H g A b C lo up".split(), (problem.H, problem.g, problem.A, problem.b, problem.C,
+                                                               problem.lo, problem.up), expected):
+            assert got.shape == ref.shape, name
+            np.testing.assert_allclose(got, ref, rtol=1e-10, atol=1e-10 * max(1.0, np.abs(ref).max()), err_msg=name)
+
+
+def test_clipped_and_all_finite_match_numpy():
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        x = rng.normal(0, 40, size=12)
+        x[rng.random(12) < 0.2] = np.nan
+        np.testing.assert_array_equal(clipped(x, 33.5), np.clip(x, -33.5, 33.5))
+        assert all_finite(x) == bool(np.isfinite(x).all())
+        assert all_finite(np.nan_to_num(x))
+
+
+def test_wrong_target_shapes_raise():
+    env = make_env()
+    env.reset(seed=0)
+    wbc = WholeBodyController()
+    q, v = wbc.robot.from_mujoco(env.model, env.data)
+    target = standing_target(env, np.tile([[0.0], [0.0], [37.0]], (1, 4)))
+    for name, bad in (("q", np.zeros(7)), ("base_pos", np.zeros((3, 1))), ("forces", np.zeros((4, 3))),
+                      ("stance", [True] * 5), ("contact_normals", np.zeros((4, 2)))):
+        wrong = WbcTarget(**{**vars(target), name: bad})
+        with pytest.raises(ValueError, match=f"WbcTarget.{name} must have shape"):
+            wbc.compute(q, v, wrong, mu=0.5)
+    assert wbc.solves == 0
