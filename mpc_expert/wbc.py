@@ -298,7 +298,8 @@ class WholeBodyController:
         else:
             qp.update(H, g, A, b, C, lo, up)
         qp.solve()
-        if qp.results.info.status != _SOLVED:
+        results = qp.results  # each attribute read builds a wrapper
+        if results.info.status != _SOLVED:
             # once more with a fresh object: one is shared by every contact mode with this many
             # rows, and warm-started from the other trot diagonal's solution it declared QPs
             # primal infeasible that a fresh object solves in 2 iterations (and an LP confirms
@@ -308,6 +309,7 @@ class WholeBodyController:
             qp = self._qp(key, len(C))
             qp.init(H, g, A, b, C, lo, up)
             qp.solve()
-        if qp.results.info.status != _SOLVED:
+            results = qp.results
+        if results.info.status != _SOLVED:
             return None
-        return qp.results.x
+        return results.x

@@ -157,6 +157,14 @@ def _zero(x):
 
 
 @njit(cache=True)
+def _zero_rows(X, first, last):
+    """``X[first:last] = 0`` for a 2-d ``X``, without a view per row."""
+    for r in range(first, last):
+        for c in range(X.shape[1]):
+            X[r, c] = 0.0
+
+
+@njit(cache=True)
 def _cross(a, b, out):
     out[0] = a[1] * b[2] - a[2] * b[1]
     out[1] = a[2] * b[0] - a[0] * b[2]
@@ -237,8 +245,8 @@ def _equations_of_motion(M, h, Jc, act_v, force0, torque0, A, b):
     """Rows ``0..nv-1``: ``M qdd - sum_i Jc_i^T f_i - S^T tau = -h``. Only ``M``'s upper triangle
     is read: Pinocchio's CRBA guarantees no more."""
     nv = h.shape[0]
+    _zero_rows(A, 0, nv)
     for r in range(nv):
-        _zero(A[r])
         for c in range(nv):
             A[r, c] = M[r, c] if r <= c else M[c, r]
         for i in range(N_WHEELS):
@@ -252,7 +260,7 @@ def _equations_of_motion(M, h, Jc, act_v, force0, torque0, A, b):
 @njit(cache=True)
 def _acceleration_row(direction, Jc, dJv, A, b, row):
     """One hard row: the contact point's acceleration along ``direction`` is zero."""
-    _zero(A[row])
+    _zero_rows(A, row, row + 1)
     nv = Jc.shape[1]
     for c in range(nv):
         A[row, c] = direction[0] * Jc[0, c] + direction[1] * Jc[1, c] + direction[2] * Jc[2, c]
@@ -262,7 +270,7 @@ def _acceleration_row(direction, Jc, dJv, A, b, row):
 @njit(cache=True)
 def _force_row(direction, value, col, A, b, row):
     """One hard row: the contact force (columns ``col..col+2``) along ``direction`` is ``value``."""
-    _zero(A[row])
+    _zero_rows(A, row, row + 1)
     for k in range(3):
         A[row, col + k] = direction[k]
     b[row] = value
@@ -292,7 +300,7 @@ def _stance_rows(frame, Jc, dJv, tangential, pinned, lateral_no_slip, col, A, b,
 def _swing_rows(col, A, b, row) -> int:
     """A wheel in the air: ``f = 0``. Returns the next row."""
     for k in range(3):
-        _zero(A[row])
+        _zero_rows(A, row, row + 1)
         A[row, col + k] = 1.0
         b[row] = 0.0
         row += 1
@@ -520,8 +528,7 @@ def _tasks(q, v, trunk_rotation, wheel_jacobians, wheel_jacobian_rates, wheel_ce
     """Write the weighted tasks' ``H`` and ``g`` (see :mod:`mpc_expert.wbc`), summed in the order
     base, posture, balance, wheel centres, regularisation. Returns the balance task's drift (0
     without one); ``balance_row`` receives its row. ``w``: the weights (a record)."""
-    for a in range(H.shape[0]):
-        _zero(H[a])
+    _zero_rows(H, 0, H.shape[0])
     _zero(g)
     _base_tasks(H, g, q, v, trunk_rotation, base_pos, base_vel, base_acc, base_rpy, base_omega, base_omega_dot,
                 base_horizontal, w)
