@@ -1,4 +1,5 @@
-"""The whole-body controller: Pinocchio's model against MuJoCo, statics, limits, fallback."""
+"""The whole-body controller: Pinocchio's model against MuJoCo, statics, limits, fallback, and its
+compiled QP against a plain-NumPy assembly."""
 
 from dataclasses import fields
 
@@ -177,38 +178,42 @@ def test_lateral_no_slip_holds_the_contact_points_sideways():
     assert lateral[False] > 0.1
 
 
-def reference_qp(wbc, q, v, t, mu):
-    """The WBC's QP ``(H, g, A, b, C, lo, up)`` assembled in plain NumPy, term by term from the
-    module docstring of :mod:`mpc_expert.wbc` (the compiled kernels must equal it to rounding)."""
-    pr, w, r = wbc.robot, wbc.w, wbc.r
-    rm, rd = pr.model, pr.data
-    nv, na, nl = wbc.nv, wbc.na, wbc.n_leg
-    n, f0, t0 = nv + 12 + na, nv, nv + 12
+def reference_contacts(wbc, q, v, t):
+    """Per wheel in plain NumPy: contact-point Jacobian and drift, frame (normal, heading,
+    lateral), pinned tangential forces (values, mask); and the wheel Jacobians."""
+    pr, rm, rd = wbc.robot, wbc.robot.model, wbc.robot.data
     pin.computeAllTerms(rm, rd, q, v)
     pin.computeJointJacobiansTimeVariation(rm, rd, q, v)
     pin.updateFramePlacements(rm, rd)
-    R = rd.oMf[rm.getFrameId("trunk")].rotation
     J6 = [pin.getFrameJacobian(rm, rd, f, pin.LOCAL_WORLD_ALIGNED) for f in pr.wheel_frames]
     dJ6 = [pin.getFrameJacobianTimeVariation(rm, rd, f, pin.LOCAL_WORLD_ALIGNED) for f in pr.wheel_frames]
     normals = np.tile([0.0, 0.0, 1.0], (4, 1)) if t.contact_normals is None else np.asarray(t.contact_normals)
     skew = lambda a: np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])  # noqa: E731
-    Jc = [J[:3] - skew(-r * nk) @ J[3:] for J, nk in zip(J6, normals)]
-    dJv = [(dJ[:3] - skew(-r * nk) @ dJ[3:]) @ v for dJ, nk in zip(dJ6, normals)]
+    Jc = [J[:3] - skew(-wbc.r * nk) @ J[3:] for J, nk in zip(J6, normals)]
+    dJv = [(dJ[:3] - skew(-wbc.r * nk) @ dJ[3:]) @ v for dJ, nk in zip(dJ6, normals)]
+    R = rd.oMf[rm.getFrameId("trunk")].rotation
     yaw = np.arctan2(R[1, 0], R[0, 0])
-    ex, ey = [], []
-    for i in range(4):
-        if t.contact_normals is None:
-            ex.append(np.array([np.cos(yaw), np.sin(yaw), 0.0]))
-        else:
-            e = np.cross(rd.oMf[pr.wheel_frames[i]].rotation[:, 1], normals[i])
-            ex.append(e / np.linalg.norm(e))
-        ey.append(np.cross(normals[i], ex[i]) if t.contact_normals is not None
-                  else np.array([-np.sin(yaw), np.cos(yaw), 0.0]))
-    stance = np.asarray(t.stance, dtype=bool)
+    if t.contact_normals is None:
+        ex = [np.array([np.cos(yaw), np.sin(yaw), 0.0])] * 4
+        ey = [np.array([-np.sin(yaw), np.cos(yaw), 0.0])] * 4
+    else:  # heading: axle (the wheel frame's y) x normal
+        ex = [np.cross(rd.oMf[f].rotation[:, 1], nk) for f, nk in zip(pr.wheel_frames, normals)]
+        ex = [e / np.linalg.norm(e) for e in ex]
+        ey = [np.cross(nk, e) for nk, e in zip(normals, ex)]
     tire = t.tire_forces
     if t.pin_forces:
         tire = np.array([[ex[i] @ t.forces[:, i], ey[i] @ t.forces[:, i]] for i in range(4)])
+    stance = np.asarray(t.stance, dtype=bool)
     pinned = np.zeros((4, 2), bool) if tire is None else np.isfinite(tire) & stance[:, None]
+    return J6, dJ6, Jc, dJv, (normals, ex, ey), tire, pinned
+
+
+def reference_constraints(wbc, contacts, t, mu):
+    """``A, b, C, lo, up`` in plain NumPy, as the module docstring of :mod:`mpc_expert.wbc` has them."""
+    pr, rd = wbc.robot, wbc.robot.data
+    nv, na = wbc.nv, wbc.na
+    n, f0, t0 = nv + 12 + na, nv, nv + 12
+    _, _, Jc, dJv, (normals, ex, ey), tire, pinned = contacts
     A, b = [np.zeros((nv, n))], [-rd.nle]
     A[0][:, :nv] = rd.M
     for i in range(4):
@@ -216,13 +221,14 @@ def reference_qp(wbc, q, v, t, mu):
     for j, dof in enumerate(pr.act_v):
         A[0][dof, t0 + j] = -1.0
     for i in range(4):
-        if not stance[i]:
+        if not t.stance[i]:  # f = 0
             A.append(np.zeros((3, n)))
             A[-1][:, f0 + 3 * i:f0 + 3 * i + 3] = np.eye(3)
             b.append(np.zeros(3))
             continue
-        dirs = [normals[i]] + ([] if pinned[i, 0] else [ex[i]]) + ([ey[i]] if t.lateral_no_slip and not pinned[i, 1] else [])
-        for d in dirs:
+        dirs = [normals[i]] + ([] if pinned[i, 0] else [ex[i]])
+        dirs += [ey[i]] if t.lateral_no_slip and not pinned[i, 1] else []
+        for d in dirs:  # no contact-point acceleration along d
             A.append(np.concatenate([d @ Jc[i], np.zeros(n - nv)])[None])
             b.append([-d @ dJv[i]])
         for k, d in enumerate((ex[i], ey[i])):
@@ -240,6 +246,16 @@ def reference_qp(wbc, q, v, t, mu):
         C[5 * i + 4, cols] = -normals[i]
     C[20:, t0:] = np.eye(na)
     lo[20:], up[20:] = -wbc.torque_limit, wbc.torque_limit
+    return np.vstack(A), np.concatenate(b), C, lo, up
+
+
+def reference_tasks(wbc, contacts, q, v, t):
+    """``H, g`` in plain NumPy: the weighted tasks of the module docstring of :mod:`mpc_expert.wbc`."""
+    pr, w = wbc.robot, wbc.w
+    rm, rd = pr.model, pr.data
+    nv, na, nl = wbc.nv, wbc.na, wbc.n_leg
+    n, f0, t0 = nv + 12 + na, nv, nv + 12
+    J6, dJ6 = contacts[:2]
     H, g = np.zeros((n, n)), np.zeros(n)
 
     def task(J, target, weight):  # weight |J z - target|^2, J over the first J.shape[1] variables
@@ -247,6 +263,7 @@ def reference_qp(wbc, q, v, t, mu):
         H[:m, :m] += weight * J.T @ J
         g[:m] -= weight * J.T @ target
 
+    R = rd.oMf[rm.getFrameId("trunk")].rotation
     a_lin = t.base_acc + w.kp_base * (t.base_pos - q[:3]) + w.kd_base * (t.base_vel - R @ v[:3]) - R @ np.cross(v[3:6], v[:3])
     rows = slice(0, 3) if t.base_horizontal else slice(2, 3)
     task(R[rows], a_lin[rows], w.base)
@@ -255,6 +272,7 @@ def reference_qp(wbc, q, v, t, mu):
     a_ang = t.base_omega_dot + w.kp_base * rot_err + w.kd_base * (t.base_omega - R @ v[3:6])
     task(np.hstack([np.zeros((3, 3)), R]), a_ang, w.base)
     sel = lambda dofs: np.eye(n)[list(dofs)]  # noqa: E731
+    stance = np.asarray(t.stance, dtype=bool)
     jw = np.sqrt(np.repeat(np.where(stance, w.joints, min(w.joints, 0.01)), nl // 4))
     q_legs = q[np.array(pr.leg_v) + 1]  # q has the quaternion's extra entry before the joints
     task(jw[:, None] * sel(pr.leg_v), jw * (w.kp_joint * (t.q - q_legs) + w.kd_joint * (t.qd - v[pr.leg_v])), 1.0)
@@ -262,7 +280,6 @@ def reference_qp(wbc, q, v, t, mu):
     task(ww[:, None] * sel(pr.wheel_v), ww * (t.wheel_acc + w.kd_wheel * (t.wheel_speed - v[pr.wheel_v])), w.wheels)
     if t.balance is not None:
         nb = np.array([*t.balance[0], 0.0])
-        pin.jacobianCenterOfMass(rm, rd, q)
         pin.centerOfMass(rm, rd, q, v, np.zeros(nv))
         st = np.flatnonzero(stance)
         row = nb @ rd.Jcom - sum(nb @ J6[i][:3] for i in st) / len(st)
@@ -285,7 +302,13 @@ def reference_qp(wbc, q, v, t, mu):
                 axis_task(i, x_axis, swing_x[i], t.swing_vx[i], w.kp_swing, w.kd_swing, w.swing)
     task(sel(range(f0, t0)), t.forces.T.ravel(), w.forces)
     task(sel(range(t0, n)), np.concatenate([np.zeros(nl), t.wheel_torque]), w.torque)
-    return H, g, np.vstack(A), np.concatenate(b), C, lo, up
+    return H, g
+
+
+def reference_qp(wbc, q, v, t, mu):
+    """The WBC's QP ``(H, g, A, b, C, lo, up)`` assembled in plain NumPy."""
+    contacts = reference_contacts(wbc, q, v, t)
+    return (*reference_tasks(wbc, contacts, q, v, t), *reference_constraints(wbc, contacts, t, mu))
 
 
 def random_target(rng, n_leg):
