@@ -178,6 +178,12 @@ class PinocchioRobot:
         self._zero_acc = np.zeros(self.nv)
         self._no_com_drift = np.zeros(3)
         self._wheel_centres = np.zeros((len(self.wheel_frames), 3))
+        # views of self.data, which Pinocchio updates in place: reading an attribute of data anew
+        # costs 0.2-1.5 us (rd.oMf[f] builds the frame vector's wrapper first)
+        d = self.data
+        self._mass_matrix, self._nonlinear_effects, self._com_jacobian, self._com_acc = d.M, d.nle, d.Jcom, d.acom[0]
+        self._trunk_placement = d.oMf[self.trunk_frame]
+        self._wheel_placements = [d.oMf[f] for f in self.wheel_frames]
 
     def from_mujoco(self, m: mujoco.MjModel, d: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         """Pinocchio ``(q, v)`` of the MuJoCo state (same joint order, checked at build)."""
@@ -195,8 +201,7 @@ class PinocchioRobot:
                    with_centres: bool = False) -> Kinematics:
         """What the WBC's QP needs at ``(q, v)`` (Pinocchio's): the dynamics and the wheel
         Jacobians; the CoM's Jacobian and drift ``with_com``, the wheel centres ``with_centres``
-        (each placement read costs ~1 us; else they are stale). Views into ``self.data``, valid
-        until the next call."""
+        (else they are stale). Views of ``self.data`` (allocated once), valid until the next call."""
         rm, rd = self.model, self.data
         # these three, not computeAllTerms (which adds energies, centroidal terms, the CoM): 2 us less
         pin.crba(rm, rd, q)
@@ -207,15 +212,15 @@ class PinocchioRobot:
         jacobians = tuple([pin.getFrameJacobian(rm, rd, f, pin.LOCAL_WORLD_ALIGNED) for f in frames])
         rates = tuple([pin.getFrameJacobianTimeVariation(rm, rd, f, pin.LOCAL_WORLD_ALIGNED) for f in frames])
         if with_centres:
-            for i, f in enumerate(frames):
-                self._wheel_centres[i] = rd.oMf[f].translation
+            for i, placement in enumerate(self._wheel_placements):
+                self._wheel_centres[i] = placement.translation
         com_drift = self._no_com_drift
         if with_com:  # the CoM's Jacobian and its acceleration at qdd = 0
             pin.jacobianCenterOfMass(rm, rd, q)
             pin.centerOfMass(rm, rd, q, v, self._zero_acc)
-            com_drift = rd.acom[0]
-        return Kinematics(rd.M, rd.nle, rd.oMf[self.trunk_frame].rotation, jacobians, rates, self._wheel_centres,
-                          rd.Jcom, com_drift)
+            com_drift = self._com_acc
+        return Kinematics(self._mass_matrix, self._nonlinear_effects, self._trunk_placement.rotation, jacobians, rates,
+                          self._wheel_centres, self._com_jacobian, com_drift)
 
 
 class WholeBodyController:
