@@ -5,11 +5,11 @@
 of :mod:`mpc_expert.wbc` — ``H, g`` (tasks), ``A z = b`` (dynamics, contacts), ``l <= C z <= u``
 (friction pyramids, torque limits) — into arrays allocated at construction. What never changes
 (the torque-limit rows, the lower bounds, the actuated-dof columns of the dynamics) is written
-once; each tick one numba call, :func:`assemble_qp`, rewrites the numbers that do. Its formulas
-and summation order are the former NumPy code's, so the QP matches it to rounding (a few ulp:
-NumPy's BLAS sums 3-term products in its own order). One call with few arguments because numba
-unboxes each argument (0.1-0.4 us apiece): the target's one-dimensional fields travel packed in
-one vector (:data:`TARGET_FIELDS`).
+once; each tick one numba call, :func:`assemble_qp`, rewrites the numbers that do. It equals a
+plain NumPy assembly of the same formulas to rounding (a few ulp: BLAS sums 3-term products in
+its own order; ``tests/test_wbc.py`` holds one and compares them at random states and targets).
+One call with few arguments because numba unboxes each argument (0.1-0.4 us apiece): the
+target's one-dimensional fields travel packed in one vector (:data:`TARGET_FIELDS`).
 
 Variables ``z = [qdd (nv), f (3 x 4, wheel by wheel), tau (legs, then wheels)]``.
 """
@@ -524,7 +524,7 @@ def _tasks(q, v, trunk_rotation, wheel_jacobians, wheel_jacobian_rates, wheel_ce
           base_pos, base_vel, base_acc, base_rpy, base_omega, base_omega_dot, q_ref, qd_ref, wheel_speed, wheel_acc,
           wheel_torque, forces, stance, swing_z, swing_vz, swing_x, swing_vx, x_axis, wheel_weights,
           base_horizontal, has_balance, balance_normal, balance_acc, leg_v, wheel_v, force0, torque0, w,
-           H, g, balance_row) -> float:
+          H, g, balance_row) -> float:
     """Write the weighted tasks' ``H`` and ``g`` (see :mod:`mpc_expert.wbc`), summed in the order
     base, posture, balance, wheel centres, regularisation. Returns the balance task's drift (0
     without one); ``balance_row`` receives its row. ``w``: the weights (a record)."""
@@ -623,8 +623,6 @@ class WbcQp:
         offsets = target_offsets(L.n_leg)
         self._target = np.zeros(offsets[-1])
         self._lengths = tuple(int(n) for n in np.diff(offsets))
-        self._forces = np.zeros((3, N_WHEELS))
-        self._normals = self._tire_forces = None
         # what a target's optional fields mean when absent
         self._vertical = np.tile([0.0, 0.0, 1.0], (N_WHEELS, 1))
         self._no_tire_forces = np.full((N_WHEELS, 2), np.nan)
@@ -632,6 +630,7 @@ class WbcQp:
         self._unit_weights = np.ones(N_WHEELS)
         self._world_x = np.array([1.0, 0.0])
         self._no_balance = (np.zeros(2), 0.0)
+        self._forces, self._normals, self._tire_forces = np.zeros((3, N_WHEELS)), self._vertical, self._no_tire_forces
 
     @property
     def A(self) -> np.ndarray:
