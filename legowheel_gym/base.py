@@ -249,6 +249,7 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         self.terrain.build(spec, self.friction)
         if self.control_mode == "pd":
             self._set_pd_actuators(spec)
+        TireModel.add_sensors(spec, list(robot.LEGS))
         spec.visual.global_.offwidth = max(640, self.width)
         spec.visual.global_.offheight = max(480, self.height)
         model = spec.compile()
@@ -375,16 +376,11 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
 
     # -- simulation --------------------------------------------------------------------------
     def _step_mujoco_simulation(self, ctrl: np.ndarray, n_frames: int) -> None:
-        m, d, tires = self.model, self.data, self.tires
+        m, d = self.model, self.data
         d.ctrl[:] = ctrl
-        energy = 0.0
         tau_sq = self._tau_sq
         tau_sq[:] = 0.0
-        for _ in range(n_frames):
-            mujoco.mj_step1(m, d)
-            tires.apply(d)
-            mujoco.mj_step2(m, d)
-            energy += tires.record_normal_forces(d, tau_sq)
+        energy = self.tires.step(m, d, n_frames, tau_sq)
         self._tau_rms = np.sqrt(tau_sq / n_frames)
         self._step_energy = energy * m.opt.timestep
         self._energy += self._step_energy

@@ -150,53 +150,35 @@ def tire_step(
                            *params.as_array().tolist(), float(dt))
 
 
-# columns of the per-wheel state array: slip states, forces, contact row, contact normal
-_S, _ALPHA, _FZ, _FX, _FY, _EFC, _NX, _NY, _NZ = range(9)
+# columns of the per-wheel state array: slip states, forces, contact normal
+_S, _ALPHA, _FZ, _FX, _FY, _NX, _NY, _NZ = range(8)
+# columns of the per-wheel address array: wheel body, then sensordata addresses
+_BODY, _POS, _AXLE, _LINVEL, _ANGVEL, _PATCH, _FORCE = range(7)
+# the patch sensor's data: found (count), then position and normal of the deepest contact
+_PATCH_FIELDS = ("FOUND", "POS", "NORMAL")
 
 
 @njit(cache=True)
-def _apply_kernel(ncon, geom, dist, efc_address, frame, pos, sensordata, ints, state, params, xfrc_applied):
+def _apply_kernel(sensordata, adr, state, params, xfrc_applied):
     """One substep of the tire model for every wheel; writes ``xfrc_applied`` rows in place.
 
-    ``ints`` packs, per wheel, ``[body id, 4 sensor addresses]`` then the geom-to-wheel map;
-    ``params`` is :meth:`TireParams.as_array` followed by the time step (fewer arguments: each
-    costs dispatch time every substep).
+    ``adr`` holds, per wheel, the body id and the sensordata addresses (columns ``_BODY`` ..
+    ``_FORCE``); ``params`` is :meth:`TireParams.as_array` followed by the time step.
     """
-    n = state.shape[0]
-    body_ids = ints[0:5 * n:5]
-    sensor_adr = ints[0:5 * n].reshape(n, 5)[:, 1:5]
-    geom_wheel = ints[5 * n:]
-    dt = params[6]
-    chosen = np.full(n, -1)
-    flip = np.zeros(n)
-    for w in range(n):
-        state[w, _EFC] = -1.0
-    for c in range(ncon):
-        g1 = geom[c, 0]
-        w = geom_wheel[g1]
-        sign = -1.0  # the contact normal points from geom1 to geom2: flip if the wheel is geom1
-        if w < 0:
-            w = geom_wheel[geom[c, 1]]
-            sign = 1.0
-        if w < 0 or efc_address[c] < 0:
-            continue
-        if chosen[w] < 0 or dist[c] < dist[chosen[w]]:
-            chosen[w] = c
-            flip[w] = sign
-            state[w, _EFC] = efc_address[c]
-    cx, cy, mu, sigma, c_low, v_low = params[0], params[1], params[2], params[3], params[4], params[5]
-    for w in range(n):
-        b = body_ids[w]
-        c = chosen[w]
+    cx, cy, mu, sigma, c_low, v_low, dt = params[0], params[1], params[2], params[3], params[4], params[5], params[6]
+    for w in range(state.shape[0]):
+        b = adr[w, _BODY]
         for j in range(6):
             xfrc_applied[b, j] = 0.0
-        if c < 0:
+        ac = adr[w, _PATCH]
+        if sensordata[ac] == 0.0:  # no contact found: the wheel is in the air
             state[w, _S] = state[w, _ALPHA] = state[w, _FX] = state[w, _FY] = 0.0
             continue
-        nx, ny, nz = flip[w] * frame[c, 0], flip[w] * frame[c, 1], flip[w] * frame[c, 2]
+        px, py, pz = sensordata[ac + 1], sensordata[ac + 2], sensordata[ac + 3]
+        # the sensor's normal points away from the wheel: the tire's points from the terrain to it
+        nx, ny, nz = -sensordata[ac + 4], -sensordata[ac + 5], -sensordata[ac + 6]
         state[w, _NX], state[w, _NY], state[w, _NZ] = nx, ny, nz
-        px, py, pz = pos[c, 0], pos[c, 1], pos[c, 2]
-        ap, aa, al, av = sensor_adr[w, 0], sensor_adr[w, 1], sensor_adr[w, 2], sensor_adr[w, 3]
+        ap, aa, al, av = adr[w, _POS], adr[w, _AXLE], adr[w, _LINVEL], adr[w, _ANGVEL]
         ox, oy, oz = sensordata[ap], sensordata[ap + 1], sensordata[ap + 2]
         ax, ay, az = sensordata[aa], sensordata[aa + 1], sensordata[aa + 2]
         vcx, vcy, vcz = sensordata[al], sensordata[al + 1], sensordata[al + 2]
@@ -236,12 +218,12 @@ def _apply_kernel(ncon, geom, dist, efc_address, frame, pos, sensordata, ints, s
 
 
 @njit(cache=True)
-def _record_kernel(efc_force, state, actuator_force, actuator_velocity, tau_sq):
+def _record_kernel(sensordata, adr, state, actuator_force, actuator_velocity, tau_sq):
     """Store each wheel's normal force after ``mj_step2``, add ``τ²`` to ``tau_sq``; return the
     motors' ``Σ|τ·ω|``, W."""
     for w in range(state.shape[0]):
-        a = int(state[w, _EFC])
-        state[w, _FZ] = efc_force[a] if a >= 0 else 0.0
+        found = sensordata[adr[w, _PATCH]] > 0.0
+        state[w, _FZ] = sensordata[adr[w, _FORCE]] if found else 0.0
     power = 0.0
     for i in range(actuator_force.shape[0]):
         power += abs(actuator_force[i] * actuator_velocity[i])
@@ -249,10 +231,22 @@ def _record_kernel(efc_force, state, actuator_force, actuator_velocity, tau_sq):
     return power
 
 
+def _contact_sensor(spec: mujoco.MjSpec, name: str, geom: str, fields: tuple[str, ...]) -> None:
+    """Add a contact sensor reporting ``fields`` of the deepest contact of ``geom``."""
+    sensor = spec.add_sensor()
+    sensor.name = name
+    sensor.type = mujoco.mjtSensor.mjSENS_CONTACT
+    sensor.objtype = mujoco.mjtObj.mjOBJ_GEOM
+    sensor.objname = geom
+    data = sum(1 << int(getattr(mujoco.mjtConDataField, f"mjCONDATA_{f}")) for f in fields)
+    sensor.intprm = [data, 1, 1]  # data fields, reduce = "mindist", one contact
+
+
 class TireModel:
     """Applies the tire forces of every wheel to a MuJoCo simulation, substep by substep.
 
-    Use it around a split step::
+    The model must carry the tire's contact sensors (:meth:`add_sensors`, before compiling).
+    Use :meth:`step` to advance the simulation, or split the steps yourself::
 
         mujoco.mj_step1(model, data)
         tires.apply(data)                          # tangential forces, into data.xfrc_applied
@@ -262,13 +256,15 @@ class TireModel:
     The normal force used in ``apply`` is the one MuJoCo computed for the same wheel in the
     previous substep (one substep of lag, 2 ms by default); everything else (contact point,
     normal, velocities) is that of the current substep. Wheel-centre position, axle and
-    velocities come from the model's ``{leg}_wheel_pos|axle|linvel|angvel`` sensors, which
-    MuJoCo evaluates in ``mj_step1``. Of several contacts of one wheel (a step edge), the
-    deepest is its tire patch; the others push along their normals only.
+    velocities come from the model's ``{leg}_wheel_pos|axle|linvel|angvel`` sensors, the tire
+    patch (contact point and normal) and its normal force from the ``{leg}_tire_patch`` and
+    ``{leg}_tire_force`` contact sensors, which MuJoCo evaluates in ``mj_step1`` and
+    ``mj_step2``. Of several contacts of one wheel (a step edge), the deepest is its tire
+    patch; the others push along their normals only.
 
-    The per-substep work is a numba kernel: a Python loop here cost ~15 us per substep, more
-    than MuJoCo's own step of this model (~11 us), and made the environments 4x slower than
-    raw stepping.
+    The per-substep work is a numba kernel reading only ``sensordata``: a Python loop here
+    cost ~15 us per substep, more than MuJoCo's own step of this model (~11 us), and reading
+    the contact list from Python cost ~1.5 us per substep.
 
     Read-outs after each substep (arrays of shape (n_wheels,)): ``fz`` (N), ``fx``, ``fy`` (N,
     in the wheel heading frame), ``slip_ratio``, ``slip_angle``, ``in_contact`` (bool).
@@ -280,20 +276,38 @@ class TireModel:
         self.dt = float(model.opt.timestep)
         self.n = len(legs)
         self.body_ids = np.array([model.body(f"{leg}_wheel").id for leg in legs], dtype=np.int64)
-        self._geom_wheel = np.full(model.ngeom, -1, dtype=np.int64)
-        for i, leg in enumerate(legs):
-            self._geom_wheel[model.geom(f"{leg}_wheel").id] = i
-        self._sensor_adr = np.array(
-            [[model.sensor(f"{leg}_wheel_{k}").adr[0] for k in ("pos", "axle", "linvel", "angvel")]
+        self._adr = np.array(
+            [[model.body(f"{leg}_wheel").id]
+             + [self._sensor_adr(model, f"{leg}_wheel_{k}") for k in ("pos", "axle", "linvel", "angvel")]
+             + [self._sensor_adr(model, f"{leg}_tire_{k}") for k in ("patch", "force")]
              for leg in legs], dtype=np.int64)
-        self._state = np.zeros((self.n, 9))
-        self._ints = np.concatenate([np.column_stack([self.body_ids, self._sensor_adr]).ravel(), self._geom_wheel])
+        self._state = np.zeros((self.n, 8))
         self.reset()
+
+    @staticmethod
+    def add_sensors(spec: mujoco.MjSpec, legs: list[str]) -> None:
+        """Add the contact sensors the tire model reads to a vehicle spec (before compiling).
+
+        Per leg, on the ``{leg}_wheel`` geom, for its deepest contact: ``{leg}_tire_patch``
+        (found, position, normal; evaluated with the positions) and ``{leg}_tire_force`` (the
+        contact force, whose first component is the normal force; evaluated with the forces).
+        """
+        for leg in legs:
+            _contact_sensor(spec, f"{leg}_tire_patch", f"{leg}_wheel", _PATCH_FIELDS)
+            _contact_sensor(spec, f"{leg}_tire_force", f"{leg}_wheel", ("FORCE",))
+
+    @staticmethod
+    def _sensor_adr(model: mujoco.MjModel, name: str) -> int:
+        try:
+            return int(model.sensor(name).adr[0])
+        except KeyError:
+            raise ValueError(
+                f"the model has no sensor {name!r}: the wheel sensors come with the vehicle MJCF, "
+                "the tire contact sensors from TireModel.add_sensors(spec, legs)") from None
 
     def reset(self) -> None:
         """Forget slip states and normal forces (call after resetting the simulation)."""
         self._state[:] = 0.0
-        self._state[:, _EFC] = -1.0
         self._state[:, _NZ] = 1.0
 
     def apply(self, data: mujoco.MjData) -> None:
@@ -301,9 +315,7 @@ class TireModel:
 
         Call after ``mj_step1`` (contacts and sensors are current) and before ``mj_step2``.
         """
-        c = data.contact
-        _apply_kernel(data.ncon, c.geom, c.dist, c.efc_address, c.frame, c.pos, data.sensordata,
-                      self._ints, self._state, self._params, data.xfrc_applied)
+        _apply_kernel(data.sensordata, self._adr, self._state, self._params, data.xfrc_applied)
 
     def record_normal_forces(self, data: mujoco.MjData, tau_sq: np.ndarray | None = None) -> float:
         """Store each wheel's contact normal force; call after ``mj_step2``.
@@ -313,7 +325,27 @@ class TireModel:
         """
         if tau_sq is None:
             tau_sq = np.zeros(data.actuator_force.shape[0])
-        return _record_kernel(data.efc_force, self._state, data.actuator_force, data.actuator_velocity, tau_sq)
+        return _record_kernel(data.sensordata, self._adr, self._state, data.actuator_force,
+                              data.actuator_velocity, tau_sq)
+
+    def step(self, model: mujoco.MjModel, data: mujoco.MjData, n_substeps: int, tau_sq: np.ndarray) -> float:
+        """Advance the simulation ``n_substeps`` steps with tire forces (split steps as above).
+
+        Adds the squared motor torques of every substep to ``tau_sq``; returns the sum over the
+        substeps of the motors' mechanical power ``Σ|τ·ω|``, W.
+        """
+        # the arrays are bound once: each attribute read costs ~0.1 us, ten substeps a step
+        sensordata, xfrc_applied = data.sensordata, data.xfrc_applied
+        force, velocity = data.actuator_force, data.actuator_velocity
+        adr, state, params = self._adr, self._state, self._params
+        step1, step2 = mujoco.mj_step1, mujoco.mj_step2
+        power = 0.0
+        for _ in range(n_substeps):
+            step1(model, data)
+            _apply_kernel(sensordata, adr, state, params, xfrc_applied)
+            step2(model, data)
+            power += _record_kernel(sensordata, adr, state, force, velocity, tau_sq)
+        return power
 
     # -- read-outs ----------------------------------------------------------------------------
     @property
