@@ -14,6 +14,7 @@ from dataclasses import asdict, dataclass, fields
 
 import mujoco
 import numpy as np
+from numba import njit
 
 __all__ = ["Terrain", "Flat", "Slope", "Trench", "Stairs", "TERRAIN_CONTYPE", "TERRAIN_CONAFFINITY"]
 
@@ -29,6 +30,47 @@ def _xy(x, y) -> tuple[np.ndarray, np.ndarray]:
     if x.shape != y.shape:
         x, y = np.broadcast_arrays(x, y)
     return x, y
+
+
+# The height kernels evaluate the numpy expressions of the original height functions point by
+# point, with numpy's comparisons (np.clip and np.minimum keep the second value on ties, so
+# the results match to the bit): a height scan of 45 points costs ~1 us instead of ~8 us.
+@njit(cache=True)
+def _slope_height(x, y, out, x0, x3, tan_up, tan_down, rise, half_width):
+    for i in range(x.shape[0]):
+        xi = x[i]
+        up = (xi - x0) * tan_up
+        down = (x3 - xi) * tan_down
+        z = up if up < down else down
+        z = z if z > 0.0 else 0.0
+        z = z if z < rise else rise
+        inside = xi > x0 and xi < x3 and abs(y[i]) <= half_width
+        out[i] = z if inside else 0.0
+
+
+@njit(cache=True)
+def _trench_height(x, out, x0, x1, depth):
+    for i in range(x.shape[0]):
+        out[i] = -depth if x[i] > x0 and x[i] < x1 else 0.0
+
+
+@njit(cache=True)
+def _stairs_height(x, y, out, x0, run, num_steps, rise, end, half_width):
+    for i in range(x.shape[0]):
+        xi = x[i]
+        k = np.floor((xi - x0) / run) + 1.0
+        k = k if k > 0.0 else 0.0
+        k = k if k < num_steps else num_steps
+        inside = xi < end and abs(y[i]) <= half_width
+        out[i] = k * rise if inside else 0.0
+
+
+def _flat_points(x, y) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``x, y`` broadcast and flattened (contiguous) for a kernel, and the output array of their
+    common shape (its flat view is what the kernel writes)."""
+    x, y = _xy(x, y)
+    out = np.empty(x.shape)
+    return np.ravel(x), np.ravel(y), out
 
 
 class Terrain:
@@ -156,14 +198,11 @@ class Slope(Terrain):
         return self._xs[3]
 
     def height(self, x, y):
-        x, y = _xy(x, y)
+        x, y, out = _flat_points(x, y)
         x0, x1, x2, x3 = self._xs
-        h = self.rise_m
-        up = (x - x0) * math.tan(math.radians(self.angle_deg))
-        down = (x3 - x) * math.tan(self.down_angle_rad)
-        z = np.clip(np.minimum(up, down), 0.0, h)
-        z = np.where((x > x0) & (x < x3), z, 0.0)
-        return np.where(np.abs(y) <= self.width_m / 2, z, 0.0)
+        _slope_height(x, y, out.reshape(-1), x0, x3, math.tan(math.radians(self.angle_deg)),
+                      math.tan(self.down_angle_rad), self.rise_m, self.width_m / 2)
+        return out
 
     def build(self, spec, friction):
         self._add_ground(spec, friction)
@@ -209,9 +248,9 @@ class Trench(Terrain):
         return self.start_x_m + self.length_m
 
     def height(self, x, y):
-        x, y = _xy(x, y)
-        inside = (x > self.start_x_m) & (x < self.start_x_m + self.length_m)
-        return np.where(inside, -self.depth_m, 0.0)
+        x, _, out = _flat_points(x, y)
+        _trench_height(x, out.reshape(-1), self.start_x_m, self.start_x_m + self.length_m, self.depth_m)
+        return out
 
     def build(self, spec, friction):
         x0, x1 = self.start_x_m, self.start_x_m + self.length_m
@@ -268,12 +307,11 @@ class Stairs(Terrain):
         return self.landing_start_x
 
     def height(self, x, y):
-        x, y = _xy(x, y)
-        k = np.floor((x - self.start_x_m) / self.run_m) + 1.0
-        k = np.clip(k, 0.0, self.num_steps)
+        x, y, out = _flat_points(x, y)
         end = self.landing_start_x + self.landing_m
-        z = np.where(x < end, k * self.rise_m, 0.0)
-        return np.where(np.abs(y) <= self.width_m / 2, z, 0.0)
+        _stairs_height(x, y, out.reshape(-1), self.start_x_m, self.run_m, float(self.num_steps), self.rise_m,
+                       end, self.width_m / 2)
+        return out
 
     def build(self, spec, friction):
         self._add_ground(spec, friction)
