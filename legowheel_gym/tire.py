@@ -231,6 +231,25 @@ def _record_kernel(sensordata, adr, state, actuator_force, actuator_velocity, ta
     return power
 
 
+@njit(cache=True)
+def _substep_kernel(sensordata, adr, state, params, xfrc_applied, actuator_force, actuator_velocity,
+                    velocity_before, tau_sq, record_before):
+    """One substep of :meth:`TireModel.step`, after ``mj_step1``, in one call.
+
+    With ``record_before``, first :func:`_record_kernel` for the substep before: its normal
+    forces (force-stage sensors) and actuator forces are still in ``data`` (``mj_step1``
+    computes neither), its actuator velocities were kept in ``velocity_before``. Then this
+    substep's velocities are kept and its tire forces applied. Returns the motors' power of the
+    substep before (0 without ``record_before``).
+    """
+    power = 0.0
+    if record_before:
+        power = _record_kernel(sensordata, adr, state, actuator_force, velocity_before, tau_sq)
+    velocity_before[:] = actuator_velocity
+    _apply_kernel(sensordata, adr, state, params, xfrc_applied)
+    return power
+
+
 def _contact_sensor(spec: mujoco.MjSpec, name: str, geom: str, fields: tuple[str, ...]) -> None:
     """Add a contact sensor reporting ``fields`` of the deepest contact of ``geom``."""
     sensor = spec.add_sensor()
@@ -334,18 +353,20 @@ class TireModel:
         Adds the squared motor torques of every substep to ``tau_sq``; returns the sum over the
         substeps of the motors' mechanical power ``Σ|τ·ω|``, W.
         """
-        # the arrays are bound once: each attribute read costs ~0.1 us, ten substeps a step
+        # the arrays are bound once: each attribute read costs ~0.1 us, ten substeps a step;
+        # one kernel call per substep records the substep before and applies this one
         sensordata, xfrc_applied = data.sensordata, data.xfrc_applied
         force, velocity = data.actuator_force, data.actuator_velocity
         adr, state, params = self._adr, self._state, self._params
+        velocity_before = np.empty_like(velocity)
         step1, step2 = mujoco.mj_step1, mujoco.mj_step2
         power = 0.0
-        for _ in range(n_substeps):
+        for i in range(n_substeps):
             step1(model, data)
-            _apply_kernel(sensordata, adr, state, params, xfrc_applied)
+            power += _substep_kernel(sensordata, adr, state, params, xfrc_applied, force, velocity,
+                                     velocity_before, tau_sq, i > 0)
             step2(model, data)
-            power += _record_kernel(sensordata, adr, state, force, velocity, tau_sq)
-        return power
+        return power + _record_kernel(sensordata, adr, state, force, velocity, tau_sq)
 
     # -- read-outs ----------------------------------------------------------------------------
     @property
