@@ -57,12 +57,14 @@ their RMS over the step's substeps.
 from __future__ import annotations
 
 import math
+import operator
 from typing import Any
 
 import mujoco
 import numpy as np
 from gymnasium import spaces, utils
 from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
+from numba import njit
 
 from legowheel_gym import robot
 from legowheel_gym.terrain import TERRAIN_CONAFFINITY, TERRAIN_CONTYPE, Terrain
@@ -87,6 +89,65 @@ _OBS_NOISE_STD = {
     "last_action": 0.0,
     "height_scan": 0.01,
 }
+_PROPRIO = ("gravity", "gyro", "linvel", "joint_pos", "joint_vel", "wheel_vel")
+"""The observation's first groups, in this order (what :func:`_observation` writes)."""
+
+
+@njit(cache=True)
+def _observation(buf, xmat_trunk, qvel, linvel, qpos, qpos_adr, qpos_ref, qvel_adr, noise, scale):
+    """The observation ``float32(buf + noise * scale)`` as a new array (``noise`` empty: no
+    noise), after writing the groups of :data:`_PROPRIO` into the head of ``buf``: gravity
+    (minus the trunk's up axis in the trunk frame), gyro, linvel, leg angles minus
+    ``qpos_ref``, then the joint speeds at ``qvel_adr`` (legs, then wheels)."""
+    for i in range(3):
+        buf[i] = -xmat_trunk[6 + i]
+        buf[3 + i] = qvel[3 + i]  # the free joint's angular velocity is in the trunk frame
+        buf[6 + i] = linvel[i]
+    k = 9
+    for i in range(qpos_adr.shape[0]):
+        buf[k + i] = qpos[qpos_adr[i]] - qpos_ref[i]
+    k += qpos_adr.shape[0]
+    for i in range(qvel_adr.shape[0]):
+        buf[k + i] = qvel[qvel_adr[i]]
+    out = np.empty(buf.shape[0], np.float32)
+    if noise.shape[0] == 0:
+        for i in range(buf.shape[0]):
+            out[i] = buf[i]
+    else:
+        for i in range(buf.shape[0]):
+            out[i] = buf[i] + noise[i] * scale[i]
+    return out
+
+
+@njit(cache=True)
+def _clip_unit(a, out):
+    """Clip ``a`` to [-1, 1] into ``out``; return whether every entry of ``a`` is finite."""
+    finite = True
+    for i in range(a.shape[0]):
+        x = a[i]
+        finite = finite and math.isfinite(x)
+        out[i] = min(max(x, -1.0), 1.0)
+    return finite
+
+
+@njit(cache=True)
+def _pd_targets(a, scale, leg_offset, low, high, ctrl):
+    """``ctrl = clip(a * scale (+ leg_offset for the first entries), low, high)``, in place."""
+    for i in range(a.shape[0]):
+        v = a[i] * scale[i]
+        if i < leg_offset.shape[0]:
+            v += leg_offset[i]
+        v = v if v > low[i] else low[i]
+        ctrl[i] = v if v < high[i] else high[i]
+
+
+@njit(cache=True)
+def _scan_points(x, y, c, s, local_x, local_y, px, py):
+    """World (x, y) of the scan grid ``local_x, local_y`` (trunk heading frame) of a trunk at
+    ``(x, y)`` with heading ``(cos, sin) = (c, s)``, into ``px, py``."""
+    for i in range(local_x.shape[0]):
+        px[i] = x + c * local_x[i] - s * local_y[i]
+        py[i] = y + s * local_x[i] + c * local_y[i]
 
 
 class LegoWheelEnv(MujocoEnv, utils.EzPickle):
@@ -316,30 +377,32 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
             raise RuntimeError("actuators in the MJCF are not in leg-joints-then-wheels order")
         self.stand_key = m.key("stand").id
         self.wheel_site_ids = [m.site(f"{leg}_wheel_center").id for leg in robot.LEGS]
+        self._wheel_sites = np.array(self.wheel_site_ids)  # an index array: no list conversion per read
         self._last_action = np.zeros(m.nu)
         self._energy = 0.0
         self._step_energy = 0.0
-        self._bad_warnings = np.array([int(w) for w in _BAD_WARNINGS])
+        self._bad_warnings = operator.itemgetter(*(int(w) for w in _BAD_WARNINGS))
         self._tau_sq = np.zeros(m.nu)
         self._tau_rms = np.zeros(m.nu)
         self._cos_max_tilt = math.cos(self.max_tilt_rad)
-        dt = m.opt.timestep * self.frame_skip
+        self._dt = dt = m.opt.timestep * self.frame_skip  # MujocoEnv.dt, without the property call
         self._reward_mult = {k: v if k in self.event_terms else v * dt for k, v in self.reward_scales.items()}
         self._reward_names = {k: f"reward_{k}" for k in self.reward_scales}
+        self._bind_views()
         self._rpy = (0.0, 0.0, 0.0)
+        self._linvel = np.zeros(3)
         self._noise_rng = np.random.default_rng(0)
         self._last_obs: np.ndarray | None = None
         self._time0 = 0.0
         self._steps = 0
         self._start_xy = np.zeros(2)
         gx, gy = np.meshgrid(np.linspace(-0.4, 1.0, 15), np.array([-0.21, 0.0, 0.21]), indexing="ij")
-        self._scan_local = np.stack([gx.ravel(), gy.ravel()], axis=1)
-        sizes = {
-            "gravity": 3, "gyro": 3, "linvel": 3, "joint_pos": self.n_leg, "joint_vel": self.n_leg, "wheel_vel": 4,
-            "command": self.command_size, "last_action": m.nu,
-        }
+        self._scan_x, self._scan_y = gx.ravel(), gy.ravel()  # the grid, trunk heading frame
+        self._scan_px, self._scan_py = np.zeros(gx.size), np.zeros(gx.size)  # ... and in the world
+        sizes = dict(zip(_PROPRIO, (3, 3, 3, self.n_leg, self.n_leg, 4)))
+        sizes.update({"command": self.command_size, "last_action": m.nu})
         if self.use_height_scan:
-            sizes["height_scan"] = len(self._scan_local)
+            sizes["height_scan"] = gx.size
         self.obs_layout: dict[str, slice] = {}
         i = 0
         for name, n in sizes.items():
@@ -349,6 +412,22 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         self._noise_scaled = self._noise_std * self.obs_noise
         self._obs_buf = np.zeros(i)
         self._noise_buf = np.zeros(i)
+        self._no_noise = np.zeros(0)
+        self._proprio_qvel_adr = np.concatenate([self.leg_dadr, self.wheel_dadr])
+        self._command_slice = self.obs_layout["command"]
+        self._last_action_slice = self.obs_layout["last_action"]
+        self._scan_slice = self.obs_layout.get("height_scan")
+
+    def _bind_views(self) -> None:
+        """Keep views of the ``data`` arrays that the step reads: each attribute read of
+        ``MjData`` builds a new array (~0.1 us), and a step reads dozens. They stay valid for
+        the life of ``data``, which MuJoCo resets in place."""
+        d = self.data
+        self._qpos, self._qvel, self._ctrl = d.qpos, d.qvel, d.ctrl
+        self._trunk_xmat = d.xmat[self.trunk_id]
+        self._site_xpos = d.site_xpos
+        self._actuator_force = d.actuator_force
+        self._warning_number = d.warning.number
 
     def obs_layout_size(self) -> int:
         """Length of the observation vector."""
@@ -356,57 +435,70 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
 
     # -- actions -----------------------------------------------------------------------------
     def _check_action(self, action: Any) -> np.ndarray:
+        """The action as a new float array clipped to [-1, 1]; a wrong shape, NaN or inf raise."""
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (self.model.nu,):
             raise ValueError(f"action has shape {a.shape}, expected ({self.model.nu},)")
-        if not np.isfinite(a).all():
+        clipped = np.empty_like(a)
+        if not _clip_unit(a, clipped):
             bad = "NaN" if np.isnan(a).any() else "inf"
             idx = np.flatnonzero(~np.isfinite(a)).tolist()
             raise ValueError(f"action contains {bad} at indices {idx} (actuators {[self.actuator_names[i] for i in idx]})")
-        return np.minimum(np.maximum(a, -1.0), 1.0)
+        return clipped
 
     def action_to_ctrl(self, a: np.ndarray) -> np.ndarray:
         """Map a normalised action in [-1, 1]^12 to MuJoCo ``ctrl`` for the control mode."""
-        if self.control_mode == "torque":
-            return a * self.info.torque_limit_Nm
-        ctrl = a * self._pd_scale
-        ctrl[: self.n_leg] += self.info.default_leg_qpos
-        np.clip(ctrl, self._ctrl_low, self._ctrl_high, out=ctrl)
+        ctrl = np.empty(self.model.nu)
+        self._write_ctrl(np.asarray(a, dtype=np.float64), ctrl)
         return ctrl
+
+    def _write_ctrl(self, a: np.ndarray, ctrl: np.ndarray) -> None:
+        """:meth:`action_to_ctrl` into ``ctrl`` (the step writes ``data.ctrl`` directly)."""
+        if self.control_mode == "torque":
+            np.multiply(a, self.info.torque_limit_Nm, out=ctrl)
+        else:
+            _pd_targets(a, self._pd_scale, self.info.default_leg_qpos, self._ctrl_low, self._ctrl_high, ctrl)
 
     # -- simulation --------------------------------------------------------------------------
     def _step_mujoco_simulation(self, ctrl: np.ndarray, n_frames: int) -> None:
-        m, d = self.model, self.data
-        d.ctrl[:] = ctrl
+        self._ctrl[:] = ctrl
+        self._simulate(n_frames)
+
+    def _simulate(self, n_frames: int) -> None:
+        """Advance ``n_frames`` substeps with the tire model from the current ``data.ctrl``;
+        keep the step's torque RMS and motor energy."""
+        m = self.model
         tau_sq = self._tau_sq
         tau_sq[:] = 0.0
-        energy = self.tires.step(m, d, n_frames, tau_sq)
-        self._tau_rms = np.sqrt(tau_sq / n_frames)
+        energy = self.tires.step(m, self.data, n_frames, tau_sq)
+        tau_sq /= n_frames
+        self._tau_rms = np.sqrt(tau_sq)
         self._step_energy = energy * m.opt.timestep
         self._energy += self._step_energy
 
     def _warning_counts(self) -> int:
-        return int(self.data.warning.number[self._bad_warnings].sum())
+        return sum(self._bad_warnings(self._warning_number.tolist()))
 
     def _diverged(self, warnings_before: int) -> bool:
         """MuJoCo flagged bad qpos/qvel/qacc (and reset itself), or velocities blew up."""
         if self._warning_counts() != warnings_before:
             return True
-        v = self.data.qvel
+        v = self._qvel
         speed2 = float(np.dot(v, v))  # NaN or inf anywhere makes this non-finite
         return not speed2 < 1e8
 
     def step(self, action: Any):
         a = self._check_action(action)
         before = self._warning_counts()
-        prev_xy = self.data.qpos[0:2].copy()
-        self._step_mujoco_simulation(self.action_to_ctrl(a), self.frame_skip)  # action checked above
+        prev_xy = self._qpos[0:2].tolist()
+        self._write_ctrl(a, self._ctrl)  # action checked above
+        self._simulate(self.frame_skip)
         self._steps += 1
         if self._diverged(before):
             self.tires.reset()
             obs = self._last_obs.copy()
             mujoco.mj_kinematics(self.model, self.data)  # MuJoCo reset the state
-            self._rpy = self.roll_pitch_yaw()
+            self._measure()
             info = self._get_info(tipped=False, body_contact=False)
             info.update({f"reward_{k}": 0.0 for k in self.reward_scales})
             info["diverged"] = True
@@ -416,20 +508,21 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         # from qvel for the same reason; the contact list stays that of the last substep)
         mujoco.mj_kinematics(self.model, self.data)
         mujoco.mj_comPos(self.model, self.data)  # subtree CoMs too (experts read them)
-        self._rpy = self.roll_pitch_yaw()
+        self._measure()
         tipped = self._tipped()
         body_contact = self._body_contact()
         terminated = tipped or body_contact
         self._task_update()
         terms = self._reward_terms(a, prev_xy, terminated)
         self._task_advance()
-        mult, names = self._reward_mult, self._reward_names
-        rewards = {names[k]: mult[k] * v for k, v in terms.items()}
-        reward = sum(rewards.values())
         self._last_action = a
         obs = self._get_obs()
         info = self._get_info(tipped=tipped, body_contact=body_contact)
-        info.update(rewards)
+        mult, names = self._reward_mult, self._reward_names
+        reward = 0
+        for k, v in terms.items():  # each scaled term into info, summed in the same order
+            info[names[k]] = scaled = mult[k] * v
+            reward += scaled
         if self.render_mode == "human":
             self.render()
         return obs, reward, terminated, False, info
@@ -447,8 +540,15 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         """Trunk roll, pitch, yaw (ZYX Euler angles), rad."""
         return robot.euler_zyx(self.trunk_rotation())
 
+    def _measure(self) -> None:
+        """Trunk angles and trunk-frame velocity of the current state, computed once for the
+        reward terms, the task and the observation."""
+        R = self._trunk_xmat.reshape(3, 3)
+        self._rpy = robot.euler_zyx(R)
+        self._linvel = self._qvel[0:3] @ R
+
     def _tipped(self) -> bool:
-        return bool(self.data.xmat[self.trunk_id, 8] < self._cos_max_tilt)
+        return bool(self._trunk_xmat[8] < self._cos_max_tilt)
 
     def _body_contact(self) -> bool:
         d = self.data
@@ -463,7 +563,7 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
 
     def wheel_positions(self) -> np.ndarray:
         """World positions of the 4 wheel centres, (4, 3)."""
-        return self.data.site_xpos[self.wheel_site_ids].copy()
+        return self._site_xpos[self._wheel_sites]  # fancy indexing copies
 
     def privileged_state(self) -> dict[str, Any]:
         """Copies of what only a simulator (or an expert) knows; see the module docstring."""
@@ -513,7 +613,7 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         self._start_xy = np.array(state["start_xy"], dtype=float)
         self.np_random.bit_generator.state = state["rng"]
         self._noise_rng.bit_generator.state = state["noise_rng"]
-        self._rpy = self.roll_pitch_yaw()
+        self._measure()
         self._set_task_state(state["task"])
         self._last_obs = self._get_obs(noise=False)
 
@@ -533,7 +633,7 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         self._step_energy = 0.0
         self._steps = 0
         self._start_xy = d.qpos[0:2].copy()
-        self._rpy = self.roll_pitch_yaw()
+        self._measure()
         # observation noise has its own stream, so that the task's draws (commands, starts)
         # do not depend on obs_noise
         self._noise_rng = self.np_random.spawn(1)[0]
@@ -571,28 +671,19 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
 
     # -- observation -------------------------------------------------------------------------
     def _get_obs(self, noise: bool = True) -> np.ndarray:
-        d, L, buf = self.data, self.obs_layout, self._obs_buf
-        buf[L["gravity"]] = d.xmat[self.trunk_id, 6:9]
-        buf[L["gravity"]] *= -1.0
-        buf[L["gyro"]] = d.qvel[3:6]  # the free joint's angular velocity is in the trunk frame
-        buf[L["linvel"]] = self.trunk_linvel()
-        buf[L["joint_pos"]] = d.qpos[self.leg_qadr]
-        buf[L["joint_pos"]] -= self.info.default_leg_qpos
-        buf[L["joint_vel"]] = d.qvel[self.leg_dadr]
-        buf[L["wheel_vel"]] = d.qvel[self.wheel_dadr]
-        buf[L["command"]] = self._task_obs()
-        buf[L["last_action"]] = self._last_action
+        """The observation of the state measured last (:meth:`_measure`), from one buffer."""
+        buf = self._obs_buf
+        buf[self._command_slice] = self._task_obs()
+        buf[self._last_action_slice] = self._last_action
         if self.use_height_scan:
-            buf[L["height_scan"]] = self.height_scan(self._rpy[2])
+            buf[self._scan_slice] = self.height_scan(self._rpy[2])
         if noise and self.obs_noise > 0:
             noise_buf = self._noise_buf
             self._noise_rng.standard_normal(out=noise_buf)
-            noise_buf *= self._noise_scaled
-            buf += noise_buf
-            obs = buf.astype(np.float32)
-            buf -= noise_buf
         else:
-            obs = buf.astype(np.float32)
+            noise_buf = self._no_noise
+        obs = _observation(buf, self._trunk_xmat, self._qvel, self._linvel, self._qpos, self.leg_qadr,
+                           self.info.default_leg_qpos, self._proprio_qvel_adr, noise_buf, self._noise_scaled)
         self._last_obs = obs
         return obs
 
@@ -600,20 +691,22 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         """Trunk height above the terrain at the scan grid, minus the standing height, m."""
         if yaw is None:
             yaw = self.roll_pitch_yaw()[2]
-        c, s = math.cos(yaw), math.sin(yaw)
-        base = self.data.qpos[0:3]
-        px = base[0] + c * self._scan_local[:, 0] - s * self._scan_local[:, 1]
-        py = base[1] + s * self._scan_local[:, 0] + c * self._scan_local[:, 1]
-        return base[2] - self.terrain.height(px, py) - self.info.standing_height_m
+        x, y, z = self._qpos[0:3].tolist()
+        px, py = self._scan_px, self._scan_py
+        _scan_points(x, y, math.cos(yaw), math.sin(yaw), self._scan_x, self._scan_y, px, py)
+        h = self.terrain.height(px, py)
+        np.subtract(z, h, out=h)
+        h -= self.info.standing_height_m
+        return h
 
     def _get_info(self, tipped: bool, body_contact: bool) -> dict[str, Any]:
-        d = self.data
+        x, y = self._qpos[0:2].tolist()
         roll, pitch, yaw = self._rpy
         info = {
-            "time_s": self._steps * self.dt,
-            "x_position": float(d.qpos[0]),
-            "y_position": float(d.qpos[1]),
-            "distance_m": float(d.qpos[0] - self._start_xy[0]),
+            "time_s": self._steps * self._dt,
+            "x_position": x,
+            "y_position": y,
+            "distance_m": x - float(self._start_xy[0]),
             "roll": roll,
             "pitch": pitch,
             "yaw": yaw,
@@ -621,8 +714,8 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
             "body_contact": body_contact,
             "diverged": False,
             "energy_J": self._energy,
-            "power_W": self._step_energy / self.dt,
-            "torque_Nm": d.actuator_force.copy(),
+            "power_W": self._step_energy / self._dt,
+            "torque_Nm": self._actuator_force.copy(),
             "torque_rms_Nm": self._tau_rms.copy(),
             "wheel_normal_force_N": self.tires.fz,
         }
@@ -665,14 +758,18 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
 
     # shared reward terms ----------------------------------------------------------------------
     def _common_penalties(self, action: np.ndarray) -> dict[str, float]:
-        d = self.data
-        gyro = d.qvel[3:6]
-        vel = self.trunk_linvel()
-        R = self.trunk_rotation()
+        gx, gy = self._qvel[3:5].tolist()
+        R = self._trunk_xmat
         return {
-            "lin_vel_z": float(vel[2] ** 2),
-            "ang_vel_xy": float(gyro[0] ** 2 + gyro[1] ** 2),
-            "orientation": float(R[2, 0] ** 2 + R[2, 1] ** 2),
-            "energy": self._step_energy / self.dt,
-            "action_rate": float(np.sum((action - self._last_action) ** 2)),
+            "lin_vel_z": float(self._linvel[2]) ** 2,
+            "ang_vel_xy": gx**2 + gy**2,
+            "orientation": float(R[6]) ** 2 + float(R[7]) ** 2,
+            "energy": self._step_energy / self._dt,
+            "action_rate": self._action_rate(action),
         }
+
+    def _action_rate(self, action: np.ndarray) -> float:
+        """``|a - a_prev|^2``."""
+        diff = action - self._last_action
+        diff *= diff
+        return float(np.add.reduce(diff))  # ndarray.sum without its Python wrapper

@@ -117,19 +117,22 @@ class FlatEnv(LegoWheelEnv):
 
     def _task_update(self) -> None:
         self._vel_now = vx, wz = self.measured_velocity()
-        self._sq_err += (np.array([vx, wz]) - self._command) ** 2
+        cx, cz = self._command.tolist()
+        ex, ez = vx - cx, wz - cz
+        sq_err = self._sq_err
+        sq_err[0] += ex * ex  # squared as numpy squares arrays (x * x, not pow)
+        sq_err[1] += ez * ez
 
     def _task_advance(self) -> None:
-        if self._steps * self.dt >= self._next_resample - 1e-9:
+        if self._steps * self._dt >= self._next_resample - 1e-9:
             self._sample_command()
             self._next_resample += self.command_period_s
 
     def measured_velocity(self) -> tuple[float, float]:
         """Forward speed in the heading frame (m/s) and world yaw rate (rad/s) of the trunk."""
-        d = self.data
-        R = d.xmat[self.trunk_id]
-        yaw = math.atan2(R[3], R[0])
-        v, w = d.qvel[0:6].tolist(), R.tolist()
+        w = self._trunk_xmat.tolist()
+        yaw = math.atan2(w[3], w[0])
+        v = self._qvel[0:6].tolist()
         vx = math.cos(yaw) * v[0] + math.sin(yaw) * v[1]
         wz = w[6] * v[3] + w[7] * v[4] + w[8] * v[5]  # body angular velocity to world z
         return vx, wz
@@ -150,14 +153,15 @@ class FlatEnv(LegoWheelEnv):
 
     # -- reward and status -------------------------------------------------------------------
     def _reward_terms(self, action, prev_xy, terminated):
-        d = self.data
         vx, wz = self._vel_now
         yaw = self._rpy[2]
-        vy = -math.sin(yaw) * d.qvel[0] + math.cos(yaw) * d.qvel[1]
+        qx, qy = self._qvel[0:2].tolist()
+        cx, cz = self._command.tolist()
+        vy = -math.sin(yaw) * qx + math.cos(yaw) * qy
         self._terminated = self._terminated or terminated
         terms = {
-            "tracking_lin_vel": math.exp(-((vx - self._command[0]) ** 2 + vy**2) / self.tracking_sigma),
-            "tracking_ang_vel": math.exp(-((wz - self._command[1]) ** 2) / self.tracking_sigma),
+            "tracking_lin_vel": math.exp(-((vx - cx) ** 2 + vy**2) / self.tracking_sigma),
+            "tracking_ang_vel": math.exp(-((wz - cz) ** 2) / self.tracking_sigma),
         }
         terms.update(self._common_penalties(action))
         terms["termination"] = float(terminated)
@@ -165,15 +169,17 @@ class FlatEnv(LegoWheelEnv):
 
     def _task_info(self) -> dict[str, Any]:
         n = max(self._steps, 1)
-        rms = np.sqrt(self._sq_err / n)
-        done = self._steps * self.dt >= self.episode_duration_s - 0.5 * self.dt
+        ex, ez = self._sq_err.tolist()
+        rms_vx, rms_wz = math.sqrt(ex / n), math.sqrt(ez / n)
+        dt = self._dt
+        done = self._steps * dt >= self.episode_duration_s - 0.5 * dt
         vx, wz = self._vel_now
         return {
             "command": self._command.copy(),
             "vx": vx,
             "wz": wz,
-            "rms_vx_error": float(rms[0]),
-            "rms_wz_error": float(rms[1]),
-            "success": bool(done and not self._terminated and rms[0] < self.success_vx_rms
-                            and rms[1] < self.success_wz_rms),
+            "rms_vx_error": rms_vx,
+            "rms_wz_error": rms_wz,
+            "success": bool(done and not self._terminated and rms_vx < self.success_vx_rms
+                            and rms_wz < self.success_wz_rms),
         }

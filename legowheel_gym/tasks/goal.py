@@ -61,10 +61,15 @@ class GoalTaskEnv(LegoWheelEnv):
         self.target_speed = float(target_speed)
         self.goal_margin_m = float(goal_margin_m)
 
+    def _bind(self) -> None:
+        super()._bind()
+        # the terrain is built: its feature (and so the goal) stays where it is
+        self._feature_end_x = self.terrain.feature_end_x
+
     @property
     def goal_xy(self) -> np.ndarray:
         """World (x, y) of the goal, m."""
-        return np.array([self.terrain.feature_end_x + self.goal_margin_m, 0.0])
+        return np.array([self._feature_end_x + self.goal_margin_m, 0.0])
 
     def _task_reset(self) -> None:
         self._success = False
@@ -86,23 +91,26 @@ class GoalTaskEnv(LegoWheelEnv):
 
     def _task_obs(self) -> np.ndarray:
         yaw = self._rpy[2]
-        dx, dy = self.goal_xy - self.data.qpos[0:2]
+        x, y = self._qpos[0:2].tolist()
+        gx, gy = self.goal_xy.tolist()
+        dx, dy = gx - x, gy - y
         c, s = math.cos(yaw), math.sin(yaw)
         return np.array([c * dx + s * dy, -s * dx + c * dy, self.target_speed])
 
     def _reward_terms(self, action, prev_xy, terminated):
-        d = self.data
         roll, _, yaw = self._rpy
-        speed = (d.qpos[0] - prev_xy[0]) / self.dt
-        gyro = d.qvel[3:6]
+        x, y = self._qpos[0:2].tolist()
+        speed = (x - prev_xy[0]) / self._dt
+        wx, wy = self._qvel[3:5].tolist()
+        v_max = self.target_speed
         return {
-            "progress": float(np.clip(speed, -self.target_speed, self.target_speed)),
-            "lateral": float(d.qpos[1] ** 2),
+            "progress": float(min(max(speed, -v_max), v_max)),  # np.clip without its wrapper (~2 us)
+            "lateral": y**2,
             "heading": yaw**2,
-            "ang_vel_xy": float(gyro[0] ** 2 + gyro[1] ** 2),
+            "ang_vel_xy": wx**2 + wy**2,
             "roll": roll**2,
-            "energy": self._step_energy / self.dt,
-            "action_rate": float(np.sum((action - self._last_action) ** 2)),
+            "energy": self._step_energy / self._dt,
+            "action_rate": self._action_rate(action),
             "termination": float(terminated),
             "success": float(self._success_now),
         }

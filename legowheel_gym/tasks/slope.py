@@ -48,5 +48,5 @@ class SlopeEnv(GoalTaskEnv):
         super().__init__(_terrain=terrain, _task_kwargs=task_kwargs, **kwargs)
 
     def _done_now(self) -> bool:
-        wheels = self.wheel_positions()
-        return bool((wheels[:, 0] > self.terrain.feature_end_x + self.info.wheel_radius_m).all())
+        past = self._feature_end_x + self.info.wheel_radius_m
+        return all(x > past for x in self._site_xpos[self._wheel_sites, 0].tolist())

@@ -48,8 +48,7 @@ class StairsEnv(GoalTaskEnv):
         super().__init__(_terrain=terrain, _task_kwargs=task_kwargs, **kwargs)
 
     def _done_now(self) -> bool:
-        wheels = self.wheel_positions()
         t = self.terrain
         r = self.info.wheel_radius_m
-        on_landing = (wheels[:, 0] > t.landing_start_x + r) & (wheels[:, 2] > t.top_height_m + r - 0.03)
-        return bool(on_landing.all())
+        past, above = t.landing_start_x + r, t.top_height_m + r - 0.03
+        return all(x > past and z > above for x, _, z in self._site_xpos[self._wheel_sites].tolist())

@@ -58,7 +58,7 @@ class TrenchEnv(GoalTaskEnv):
         t, r = self.terrain, self.info.wheel_radius_m
         x0, x1, sunk = t.start_x_m, t.start_x_m + t.length_m, r - self.entrapment_depth_m
         crossed = True
-        for x, _, z in self.data.site_xpos[self.wheel_site_ids].tolist():
+        for x, _, z in self._site_xpos[self._wheel_sites].tolist():
             if x0 < x < x1 and z < sunk:
                 self._flags["entrapped"] = True
             crossed = crossed and x > x1 + r
