@@ -6,14 +6,20 @@ same compiled model (no tire loop, no Python per substep) measured in the same r
 alternating rounds (medians), the ratio of the two, and Gymnasium's ``Ant-v5`` for reference.
 Single thread.
 
-    python scripts/bench_env.py [--seconds 3]
+    python scripts/bench_env.py [--seconds 3] [--json PATH]
+    taskset -c 1 python scripts/bench_env.py   # on one core
+
+``--json PATH`` also writes ``{"envs": {env_id: {"ratio", "env_steps_per_s", "substeps_per_s",
+"raw_steps_per_s"}}, "ant_v5_steps_per_s": s}``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import time
+from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -74,7 +80,7 @@ def bench_env(env_id: str, seconds: float) -> dict[str, float]:
 
     r = interleaved({"env": env_step, "raw": raw_step}, seconds)
     sub = u.frame_skip
-    return {"env_steps_s": r["env"], "substeps_s": r["env"] * sub, "raw_steps_s": r["raw"],
+    return {"env_steps_per_s": r["env"], "substeps_per_s": r["env"] * sub, "raw_steps_per_s": r["raw"],
             "ratio": r["env"] * sub / r["raw"]}
 
 
@@ -94,14 +100,21 @@ def bench_ant(seconds: float) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=3.0, help="measuring time per figure")
+    parser.add_argument("--json", type=Path, default=None,
+                        help='also write {"envs": {env_id: {"ratio", "env_steps_per_s", ...}}, ...} here')
     args = parser.parse_args()
     print(f"mujoco {mujoco.__version__}, gymnasium {gym.__version__}; 50 Hz control, 500 Hz simulation")
     print(f"{'environment':24s} {'env steps/s':>12s} {'substeps/s':>11s} {'raw mj_step/s':>14s} {'ratio':>6s}")
+    envs = {}
     for env_id in ENV_IDS:
-        r = bench_env(env_id, args.seconds)
-        print(f"{env_id:24s} {r['env_steps_s']:12.0f} {r['substeps_s']:11.0f} {r['raw_steps_s']:14.0f} {r['ratio']:6.2f}")
+        envs[env_id] = r = bench_env(env_id, args.seconds)
+        print(f"{env_id:24s} {r['env_steps_per_s']:12.0f} {r['substeps_per_s']:11.0f} {r['raw_steps_per_s']:14.0f} "
+              f"{r['ratio']:6.2f}")
     ant = bench_ant(args.seconds)
     print(f"{'Ant-v5 (reference)':24s} {ant:12.0f} {ant * 5:11.0f} {'':14s} {'':6s}  (frame_skip 5)")
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"envs": envs, "ant_v5_steps_per_s": ant}, indent=2))
 
 
 if __name__ == "__main__":
