@@ -399,6 +399,7 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         gx, gy = np.meshgrid(np.linspace(-0.4, 1.0, 15), np.array([-0.21, 0.0, 0.21]), indexing="ij")
         self._scan_x, self._scan_y = gx.ravel(), gy.ravel()  # the grid, trunk heading frame
         self._scan_px, self._scan_py = np.zeros(gx.size), np.zeros(gx.size)  # ... and in the world
+        self._scan_h = np.zeros(gx.size)
         sizes = dict(zip(_PROPRIO, (3, 3, 3, self.n_leg, self.n_leg, 4)))
         sizes.update({"command": self.command_size, "last_action": m.nu})
         if self.use_height_scan:
@@ -425,6 +426,7 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         d = self.data
         self._qpos, self._qvel, self._ctrl = d.qpos, d.qvel, d.ctrl
         self._trunk_xmat = d.xmat[self.trunk_id]
+        self._trunk_R = self._trunk_xmat.reshape(3, 3)
         self._site_xpos = d.site_xpos
         self._actuator_force = d.actuator_force
         self._warning_number = d.warning.number
@@ -543,7 +545,7 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
     def _measure(self) -> None:
         """Trunk angles and trunk-frame velocity of the current state, computed once for the
         reward terms, the task and the observation."""
-        R = self._trunk_xmat.reshape(3, 3)
+        R = self._trunk_R
         self._rpy = robot.euler_zyx(R)
         self._linvel = self._qvel[0:3] @ R
 
@@ -692,12 +694,10 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         if yaw is None:
             yaw = self.roll_pitch_yaw()[2]
         x, y, z = self._qpos[0:3].tolist()
-        px, py = self._scan_px, self._scan_py
+        px, py, h = self._scan_px, self._scan_py, self._scan_h
         _scan_points(x, y, math.cos(yaw), math.sin(yaw), self._scan_x, self._scan_y, px, py)
-        h = self.terrain.height(px, py)
-        np.subtract(z, h, out=h)
-        h -= self.info.standing_height_m
-        return h
+        self.terrain.heights_at(px, py, h)
+        return z - h - self.info.standing_height_m
 
     def _get_info(self, tipped: bool, body_contact: bool) -> dict[str, Any]:
         x, y = self._qpos[0:2].tolist()

@@ -65,14 +65,6 @@ def _stairs_height(x, y, out, x0, run, num_steps, rise, end, half_width):
         out[i] = k * rise if inside else 0.0
 
 
-def _flat_points(x, y) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``x, y`` broadcast and flattened (contiguous) for a kernel, and the output array of their
-    common shape (its flat view is what the kernel writes)."""
-    x, y = _xy(x, y)
-    out = np.empty(x.shape)
-    return np.ravel(x), np.ravel(y), out
-
-
 class Terrain:
     """Base class: a terrain is flat ground plus a feature; subclasses add the feature."""
 
@@ -96,7 +88,14 @@ class Terrain:
     def height(self, x: np.ndarray | float, y: np.ndarray | float) -> np.ndarray:
         """Height (m) of the terrain's top surface at world (x, y); broadcasts like numpy."""
         x, y = _xy(x, y)
-        return np.zeros(x.shape)
+        out = np.empty(x.shape)
+        self.heights_at(np.ravel(x), np.ravel(y), out.reshape(-1))
+        return out
+
+    def heights_at(self, x: np.ndarray, y: np.ndarray, out: np.ndarray) -> None:
+        """:meth:`height` at 1-D float arrays ``x, y`` of one length, written into ``out``: no
+        broadcasting and no allocation, for loops that ask every step (the height scan)."""
+        out[:] = 0.0
 
     def build(self, spec: mujoco.MjSpec, friction: float) -> None:
         """Add the terrain's geoms to ``spec.worldbody``."""
@@ -197,12 +196,10 @@ class Slope(Terrain):
     def feature_end_x(self) -> float:
         return self._xs[3]
 
-    def height(self, x, y):
-        x, y, out = _flat_points(x, y)
+    def heights_at(self, x, y, out):
         x0, x1, x2, x3 = self._xs
-        _slope_height(x, y, out.reshape(-1), x0, x3, math.tan(math.radians(self.angle_deg)),
-                      math.tan(self.down_angle_rad), self.rise_m, self.width_m / 2)
-        return out
+        _slope_height(x, y, out, x0, x3, math.tan(math.radians(self.angle_deg)), math.tan(self.down_angle_rad),
+                      self.rise_m, self.width_m / 2)
 
     def build(self, spec, friction):
         self._add_ground(spec, friction)
@@ -247,10 +244,8 @@ class Trench(Terrain):
     def feature_end_x(self) -> float:
         return self.start_x_m + self.length_m
 
-    def height(self, x, y):
-        x, _, out = _flat_points(x, y)
-        _trench_height(x, out.reshape(-1), self.start_x_m, self.start_x_m + self.length_m, self.depth_m)
-        return out
+    def heights_at(self, x, y, out):
+        _trench_height(x, out, self.start_x_m, self.start_x_m + self.length_m, self.depth_m)
 
     def build(self, spec, friction):
         x0, x1 = self.start_x_m, self.start_x_m + self.length_m
@@ -306,12 +301,10 @@ class Stairs(Terrain):
     def feature_end_x(self) -> float:
         return self.landing_start_x
 
-    def height(self, x, y):
-        x, y, out = _flat_points(x, y)
+    def heights_at(self, x, y, out):
         end = self.landing_start_x + self.landing_m
-        _stairs_height(x, y, out.reshape(-1), self.start_x_m, self.run_m, float(self.num_steps), self.rise_m,
-                       end, self.width_m / 2)
-        return out
+        _stairs_height(x, y, out, self.start_x_m, self.run_m, float(self.num_steps), self.rise_m, end,
+                       self.width_m / 2)
 
     def build(self, spec, friction):
         self._add_ground(spec, friction)

@@ -92,8 +92,7 @@ class GoalTaskEnv(LegoWheelEnv):
     def _task_obs(self) -> np.ndarray:
         yaw = self._rpy[2]
         x, y = self._qpos[0:2].tolist()
-        gx, gy = self.goal_xy.tolist()
-        dx, dy = gx - x, gy - y
+        dx, dy = self._feature_end_x + self.goal_margin_m - x, 0.0 - y  # goal_xy - (x, y)
         c, s = math.cos(yaw), math.sin(yaw)
         return np.array([c * dx + s * dy, -s * dx + c * dy, self.target_speed])
 
