@@ -417,7 +417,8 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         self._proprio_qvel_adr = np.concatenate([self.leg_dadr, self.wheel_dadr])
         self._command_slice = self.obs_layout["command"]
         self._last_action_slice = self.obs_layout["last_action"]
-        self._scan_slice = self.obs_layout.get("height_scan")
+        if self.use_height_scan:
+            self._scan_view = self._obs_buf[self.obs_layout["height_scan"]]
 
     def _bind_views(self) -> None:
         """Keep views of the ``data`` arrays that the step reads: each attribute read of
@@ -471,10 +472,10 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         keep the step's torque RMS and motor energy."""
         m = self.model
         tau_sq = self._tau_sq
-        tau_sq[:] = 0.0
+        tau_sq.fill(0.0)
         energy = self.tires.step(m, self.data, n_frames, tau_sq)
         tau_sq /= n_frames
-        self._tau_rms = np.sqrt(tau_sq)
+        np.sqrt(tau_sq, out=self._tau_rms)  # info copies it
         self._step_energy = energy * m.opt.timestep
         self._energy += self._step_energy
 
@@ -678,7 +679,7 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         buf[self._command_slice] = self._task_obs()
         buf[self._last_action_slice] = self._last_action
         if self.use_height_scan:
-            buf[self._scan_slice] = self.height_scan(self._rpy[2])
+            self._height_scan_into(self._rpy[2], self._scan_view)
         if noise and self.obs_noise > 0:
             noise_buf = self._noise_buf
             self._noise_rng.standard_normal(out=noise_buf)
@@ -693,11 +694,17 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         """Trunk height above the terrain at the scan grid, minus the standing height, m."""
         if yaw is None:
             yaw = self.roll_pitch_yaw()[2]
+        out = np.empty(self._scan_x.shape)
+        self._height_scan_into(yaw, out)
+        return out
+
+    def _height_scan_into(self, yaw: float, out: np.ndarray) -> None:
         x, y, z = self._qpos[0:3].tolist()
         px, py, h = self._scan_px, self._scan_py, self._scan_h
         _scan_points(x, y, math.cos(yaw), math.sin(yaw), self._scan_x, self._scan_y, px, py)
         self.terrain.heights_at(px, py, h)
-        return z - h - self.info.standing_height_m
+        np.subtract(z, h, out=out)
+        out -= self.info.standing_height_m
 
     def _get_info(self, tipped: bool, body_contact: bool) -> dict[str, Any]:
         x, y = self._qpos[0:2].tolist()

@@ -301,6 +301,7 @@ class TireModel:
              + [self._sensor_adr(model, f"{leg}_tire_{k}") for k in ("patch", "force")]
              for leg in legs], dtype=np.int64)
         self._state = np.zeros((self.n, 8))
+        self._velocity_before = np.zeros(model.nu)  # actuator velocities of the substep before
         self.reset()
 
     @staticmethod
@@ -357,8 +358,7 @@ class TireModel:
         # one kernel call per substep records the substep before and applies this one
         sensordata, xfrc_applied = data.sensordata, data.xfrc_applied
         force, velocity = data.actuator_force, data.actuator_velocity
-        adr, state, params = self._adr, self._state, self._params
-        velocity_before = np.empty_like(velocity)
+        adr, state, params, velocity_before = self._adr, self._state, self._params, self._velocity_before
         step1, step2 = mujoco.mj_step1, mujoco.mj_step2
         power = 0.0
         for i in range(n_substeps):
