@@ -238,9 +238,10 @@ def _substep_kernel(sensordata, adr, state, params, xfrc_applied, actuator_force
 
     With ``record_before``, first :func:`_record_kernel` for the substep before: its normal
     forces (force-stage sensors) and actuator forces are still in ``data`` (``mj_step1``
-    computes neither), its actuator velocities were kept in ``velocity_before``. Then this
-    substep's velocities are kept and its tire forces applied. Returns the motors' power of the
-    substep before (0 without ``record_before``).
+    computes neither; only its reset of diverged data, at |qvel| > 1e10, would zero them), its
+    actuator velocities were kept in ``velocity_before``. Then this substep's velocities are
+    kept and its tire forces applied. Returns the motors' power of the substep before (0
+    without ``record_before``).
     """
     power = 0.0
     if record_before:

@@ -129,3 +129,76 @@ def test_braked_vehicle_slides_on_25deg_slope_at_mu_03():
     # mu < tan(25°): the vehicle slides down at about g (sin 25° - 0.3 cos 25°) = 1.5 m/s^2,
     # i.e. some 0.3 m between 0.2 s and 0.7 s (it reaches the foot of the ramp soon after)
     assert _braked_on_slope(0.3, seconds=0.5, settle_s=0.2) > 0.15
+
+
+def _drive_onto_the_first_step(env, steps: int = 60) -> None:
+    """Drive straight at the stairs' first riser (pd mode), so that wheels touch tread and riser."""
+    env.reset(seed=0)
+    action = np.zeros(12)
+    action[8:] = 0.3
+    for _ in range(steps):
+        env.step(action)
+
+
+def test_tire_patch_is_the_deepest_contact_of_its_wheel():
+    import mujoco
+
+    env = gym.make("LegoWheel-Stairs-v0", obs_noise=0.0).unwrapped
+    m, d = env.model, env.data
+    _drive_onto_the_first_step(env, steps=40)
+    several = 0
+    for _ in range(300):
+        mujoco.mj_step1(m, d)
+        env.tires.apply(d)
+        for leg in ("LF", "RF", "LH", "RH"):
+            g = m.geom(f"{leg}_wheel").id
+            mine = [c for c in range(d.ncon) if g in d.contact.geom[c]]
+            patch = d.sensor(f"{leg}_tire_patch").data  # found, position, normal
+            assert patch[0] == len(mine)
+            if not mine:
+                continue
+            several += len(mine) > 1
+            deepest = min(mine, key=lambda c: d.contact.dist[c])
+            np.testing.assert_array_equal(patch[1:4], d.contact.pos[deepest])
+            # the tire's normal points from the terrain to the wheel
+            towards_wheel = d.contact.frame[deepest, :3] * (-1.0 if d.contact.geom[deepest, 0] == g else 1.0)
+            np.testing.assert_array_equal(env.tires.contact_normal[("LF", "RF", "LH", "RH").index(leg)], towards_wheel)
+        mujoco.mj_step2(m, d)
+        env.tires.record_normal_forces(d)
+    assert several > 0  # the riser edge: a wheel on two boxes at once
+
+
+def test_step_equals_split_substeps_with_their_records():
+    import mujoco
+
+    env = gym.make("LegoWheel-Stairs-v0", obs_noise=0.0).unwrapped
+    m, d, tires = env.model, env.data, env.tires
+    _drive_onto_the_first_step(env)
+    start = env.get_full_state()
+    env.set_full_state(start)
+    tau_step = np.zeros(m.nu)
+    power_step = tires.step(m, d, 10, tau_step)
+    after_step = (d.qpos.copy(), d.qvel.copy(), tires.get_state())
+    env.set_full_state(start)
+    tau_split, power_split = np.zeros(m.nu), 0.0
+    for _ in range(10):
+        mujoco.mj_step1(m, d)
+        tires.apply(d)
+        mujoco.mj_step2(m, d)
+        power_split += tires.record_normal_forces(d, tau_split)
+    assert power_step == power_split and power_step > 0
+    np.testing.assert_array_equal(tau_step, tau_split)
+    for a, b in zip(after_step, (d.qpos, d.qvel, tires.get_state())):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_model_without_tire_sensors_is_refused():
+    from legowheel_gym import robot
+    from legowheel_gym.tire import TireModel
+
+    model = robot.load_spec().compile()
+    with pytest.raises(ValueError, match="add_sensors"):
+        TireModel(model, list(robot.LEGS), P)
+    spec = robot.load_spec()
+    TireModel.add_sensors(spec, list(robot.LEGS))
+    assert TireModel(spec.compile(), list(robot.LEGS), P).n == 4
