@@ -232,22 +232,46 @@ def _record_kernel(sensordata, adr, state, actuator_force, actuator_velocity, ta
 
 
 @njit(cache=True)
-def _substep_kernel(sensordata, adr, state, params, xfrc_applied, actuator_force, actuator_velocity,
-                    velocity_before, tau_sq, record_before):
-    """One substep of :meth:`TireModel.step`, after ``mj_step1``, in one call.
+def _work_views(work, n_wheels, nu):
+    """The parts of :class:`TireModel`'s work array: the wheel states (n_wheels x 8 columns
+    ``_S`` .. ``_NZ``), the parameters (:meth:`TireParams.as_array` and the time step), and for
+    :meth:`TireModel.step` the actuator velocities of the substep before, the squared torques
+    summed so far and a flag (1: the substep before awaits its record)."""
+    a = 8 * n_wheels
+    b = a + 7
+    c = b + nu
+    return work[:a].reshape((n_wheels, 8)), work[a:b], work[b:c], work[c:c + nu], work[c + nu:c + nu + 1]
 
-    With ``record_before``, first :func:`_record_kernel` for the substep before: its normal
+
+@njit(cache=True)
+def _substep_kernel(sensordata, xfrc_applied, actuator_force, actuator_velocity, adr, work):
+    """One substep of :meth:`TireModel.step`, after ``mj_step1``, in one call (six arguments:
+    each one costs ~80 ns of dispatch, ten calls a step).
+
+    If the substep before awaits its record, first :func:`_record_kernel` for it: its normal
     forces (force-stage sensors) and actuator forces are still in ``data`` (``mj_step1``
     computes neither; only its reset of diverged data, at |qvel| > 1e10, would zero them), its
-    actuator velocities were kept in ``velocity_before``. Then this substep's velocities are
-    kept and its tire forces applied. Returns the motors' power of the substep before (0
-    without ``record_before``).
+    actuator velocities were kept in the work array. Then this substep's velocities are kept
+    and its tire forces applied. Returns the motors' power of the substep before (0 if none).
     """
+    state, params, velocity_before, tau_sq, pending = _work_views(work, adr.shape[0], actuator_force.shape[0])
     power = 0.0
-    if record_before:
+    if pending[0] > 0.0:
         power = _record_kernel(sensordata, adr, state, actuator_force, velocity_before, tau_sq)
     velocity_before[:] = actuator_velocity
+    pending[0] = 1.0
     _apply_kernel(sensordata, adr, state, params, xfrc_applied)
+    return power
+
+
+@njit(cache=True)
+def _last_record_kernel(sensordata, actuator_force, actuator_velocity, adr, work, tau_sq_out):
+    """:func:`_record_kernel` for the last substep of :meth:`TireModel.step` (after its
+    ``mj_step2``); adds the step's squared torques to ``tau_sq_out``; returns that substep's power."""
+    state, params, velocity_before, tau_sq, pending = _work_views(work, adr.shape[0], actuator_force.shape[0])
+    power = _record_kernel(sensordata, adr, state, actuator_force, actuator_velocity, tau_sq)
+    for i in range(tau_sq.shape[0]):
+        tau_sq_out[i] += tau_sq[i]
     return power
 
 
@@ -292,17 +316,17 @@ class TireModel:
 
     def __init__(self, model: mujoco.MjModel, legs: list[str], params: TireParams) -> None:
         self.params = params
-        self._params = np.append(params.as_array(), float(model.opt.timestep))
         self.dt = float(model.opt.timestep)
         self.n = len(legs)
+        self._work = np.zeros(8 * self.n + 7 + 2 * model.nu + 1)
+        self._state, self._params, _, self._tau_sq, self._pending = _work_views(self._work, self.n, model.nu)
+        self._params[:] = np.append(params.as_array(), self.dt)
         self.body_ids = np.array([model.body(f"{leg}_wheel").id for leg in legs], dtype=np.int64)
         self._adr = np.array(
             [[model.body(f"{leg}_wheel").id]
              + [self._sensor_adr(model, f"{leg}_wheel_{k}") for k in ("pos", "axle", "linvel", "angvel")]
              + [self._sensor_adr(model, f"{leg}_tire_{k}") for k in ("patch", "force")]
              for leg in legs], dtype=np.int64)
-        self._state = np.zeros((self.n, 8))
-        self._velocity_before = np.zeros(model.nu)  # actuator velocities of the substep before
         self.reset()
 
     @staticmethod
@@ -359,15 +383,16 @@ class TireModel:
         # one kernel call per substep records the substep before and applies this one
         sensordata, xfrc_applied = data.sensordata, data.xfrc_applied
         force, velocity = data.actuator_force, data.actuator_velocity
-        adr, state, params, velocity_before = self._adr, self._state, self._params, self._velocity_before
+        adr, work = self._adr, self._work
+        self._tau_sq.fill(0.0)
+        self._pending[0] = 0.0  # no substep before this step's first
         step1, step2 = mujoco.mj_step1, mujoco.mj_step2
         power = 0.0
-        for i in range(n_substeps):
+        for _ in range(n_substeps):
             step1(model, data)
-            power += _substep_kernel(sensordata, adr, state, params, xfrc_applied, force, velocity,
-                                     velocity_before, tau_sq, i > 0)
+            power += _substep_kernel(sensordata, xfrc_applied, force, velocity, adr, work)
             step2(model, data)
-        return power + _record_kernel(sensordata, adr, state, force, velocity, tau_sq)
+        return power + _last_record_kernel(sensordata, force, velocity, adr, work, tau_sq)
 
     # -- read-outs ----------------------------------------------------------------------------
     @property
