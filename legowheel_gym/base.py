@@ -470,13 +470,12 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
     def _simulate(self, n_frames: int) -> None:
         """Advance ``n_frames`` substeps with the tire model from the current ``data.ctrl``;
         keep the step's torque RMS and motor energy."""
-        m = self.model
         tau_sq = self._tau_sq
         tau_sq.fill(0.0)
-        energy = self.tires.step(m, self.data, n_frames, tau_sq)
+        energy = self.tires.step(self.model, self.data, n_frames, tau_sq)
         tau_sq /= n_frames
         np.sqrt(tau_sq, out=self._tau_rms)  # info copies it
-        self._step_energy = energy * m.opt.timestep
+        self._step_energy = energy * self.tires.dt
         self._energy += self._step_energy
 
     def _warning_counts(self) -> int:
