@@ -62,6 +62,7 @@ from __future__ import annotations
 
 import math
 import operator
+from dataclasses import replace
 from typing import Any
 
 import mujoco
@@ -71,6 +72,7 @@ from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 from numba import njit
 
 from legowheel_gym import robot
+from legowheel_gym.perturbations import MotorDisturbance, Perturbations, Pushes, Randomization
 from legowheel_gym.terrain import TERRAIN_CONAFFINITY, TERRAIN_CONTYPE, Terrain
 from legowheel_gym.tire import TireModel, TireParams
 
@@ -180,6 +182,12 @@ class LegoWheelEnv(MujocoEnv):
         vehicle: ``"legowheel"`` (no HAA, the paper's vehicle) or ``"haa"`` (the conventional
             wheeled-legged robot of the paper's comparison: the same vehicle plus a hip
             abduction joint per leg, ``assets/legowheel_haa.xml``).
+        pushes, motor_disturbance, randomization: perturbations and domain randomisation
+            (:mod:`legowheel_gym.perturbations`; a dataclass or a dict of its fields), off by
+            default: random pushes on the trunk, AR(1) torque disturbances on the motors, and
+            per-episode scale factors of tire stiffness, trunk mass and motor strength, all drawn
+            from the episode's seed. When one is on, ``info`` also holds ``push_force_N``,
+            ``motor_disturbance_Nm`` and ``randomization`` (the episode's scale factors).
     """
 
     metadata = {"render_modes": ["human", "rgb_array", "depth_array"]}
@@ -216,6 +224,9 @@ class LegoWheelEnv(MujocoEnv):
         height: int = 480,
         camera_name: str | None = "track",
         vehicle: str = "legowheel",
+        pushes: Pushes | dict | None = None,
+        motor_disturbance: MotorDisturbance | dict | None = None,
+        randomization: Randomization | dict | None = None,
         _terrain: Terrain | None = None,
         _task_kwargs: dict[str, Any] | None = None,
     ) -> None:
@@ -232,7 +243,8 @@ class LegoWheelEnv(MujocoEnv):
             action_scale_rad=action_scale_rad, max_wheel_speed=max_wheel_speed,
             episode_duration_s=episode_duration_s, reward_scales=reward_scales,
             render_mode=render_mode, width=width, height=height, camera_name=camera_name,
-            vehicle=vehicle, **task_kwargs,
+            vehicle=vehicle, pushes=pushes, motor_disturbance=motor_disturbance, randomization=randomization,
+            **task_kwargs,
         )
         if vehicle not in ("legowheel", "haa"):
             raise ValueError(f"vehicle must be 'legowheel' or 'haa' (the conventional robot with HAA joints), got {vehicle!r}")
@@ -301,6 +313,10 @@ class LegoWheelEnv(MujocoEnv):
             visual_options={mujoco.mjtVisFlag.mjVIS_CONTACTPOINT: False},
         )
         self._bind()
+        self.perturbations = Perturbations(
+            self.model, self.data, self.trunk_id, self.model.jnt_dofadr[self.model.actuator_trnid[:, 0]],
+            np.isin(self.actuator_names, robot.WHEEL_JOINTS), pushes=pushes, motor_disturbance=motor_disturbance,
+            randomization=randomization)
         obs_size = self.obs_layout_size()
         self.observation_space = spaces.Box(-np.inf, np.inf, (obs_size,), dtype=np.float32)
 
@@ -499,6 +515,8 @@ class LegoWheelEnv(MujocoEnv):
         before = self._warning_counts()
         prev_xy = self._qpos[0:2].tolist()
         self._write_ctrl(a, self._ctrl)  # action checked above
+        if self.perturbations.active:
+            self.perturbations.apply(self._steps * self.dt, self.dt)
         self._simulate(self.frame_skip)
         self._steps += 1
         if self._diverged(before):
@@ -525,6 +543,8 @@ class LegoWheelEnv(MujocoEnv):
         self._last_action = a
         obs = self._get_obs()
         info = self._get_info(tipped=tipped, body_contact=body_contact)
+        if self.perturbations.active:
+            info.update(self.perturbations.info())
         mult, names = self._reward_mult, self._reward_names
         reward = 0
         for k, v in terms.items():  # each scaled term into info, summed in the same order
@@ -606,7 +626,8 @@ class LegoWheelEnv(MujocoEnv):
         return {"mujoco": mj, "tires": self.tires.get_state(), "last_action": self._last_action.copy(),
                 "energy_J": self._energy, "steps": self._steps, "task": self._get_task_state(),
                 "start_xy": self._start_xy.copy(), "rng": self.np_random.bit_generator.state,
-                "noise_rng": self._noise_rng.bit_generator.state}
+                "noise_rng": self._noise_rng.bit_generator.state,
+                "perturbations": self.perturbations.get_state() if self.perturbations.active else None}
 
     def set_full_state(self, state: dict[str, Any]) -> None:
         """Restore a state returned by :meth:`get_full_state`."""
@@ -620,6 +641,11 @@ class LegoWheelEnv(MujocoEnv):
         self._start_xy = np.array(state["start_xy"], dtype=float)
         self.np_random.bit_generator.state = state["rng"]
         self._noise_rng.bit_generator.state = state["noise_rng"]
+        if state.get("perturbations") is not None:
+            self.perturbations.set_state(state["perturbations"])
+            k = self.perturbations.scales["tire_stiffness"]
+            self.tires.set_params(replace(self.tire_params, cx_N=self.tire_params.cx_N * k,
+                                          cy_N_per_rad=self.tire_params.cy_N_per_rad * k))
         self._measure()
         self._set_task_state(state["task"])
         self._last_obs = self._get_obs(noise=False)
@@ -666,7 +692,18 @@ class LegoWheelEnv(MujocoEnv):
         # do not depend on obs_noise
         self._noise_rng = self.np_random.spawn(1)[0]
         self._task_reset()
+        self._reset_perturbations()
         return self._get_obs()
+
+    def _reset_perturbations(self) -> None:
+        """New pushes, disturbances and randomised parameters for the episode (drawn after the
+        task's draws, so that starts and commands do not depend on them)."""
+        if not self.perturbations.active:
+            return
+        scales = self.perturbations.reset(self.np_random)
+        k = scales["tire_stiffness"]
+        self.tires.set_params(replace(self.tire_params, cx_N=self.tire_params.cx_N * k,
+                                      cy_N_per_rad=self.tire_params.cy_N_per_rad * k))
 
     def _start_offset(self) -> np.ndarray:
         return np.zeros(2)

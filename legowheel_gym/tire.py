@@ -350,6 +350,11 @@ class TireModel:
                 f"the model has no sensor {name!r}: the wheel sensors come with the vehicle MJCF, "
                 "the tire contact sensors from TireModel.add_sensors(spec, legs)") from None
 
+    def set_params(self, params: TireParams) -> None:
+        """Use ``params`` from the next substep on (e.g. a randomised stiffness)."""
+        self.params = params
+        self._params[:-1] = params.as_array()
+
     def reset(self) -> None:
         """Forget slip states and normal forces (call after resetting the simulation)."""
         self._state[:] = 0.0
