@@ -75,6 +75,7 @@ class PlanFeatures(gym.ObservationWrapper):
         base = env.observation_space
         n = base.shape[0] + self.N_FEATURES
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (n,), dtype=base.dtype)
+        self._prepared: tuple[float, ...] = ()  # the headings planned for at reset
         self._use(self.base_plan, None)
 
     def _use(self, plan, t0: float | None) -> None:
@@ -92,7 +93,8 @@ class PlanFeatures(gym.ObservationWrapper):
         result = super().reset(**kwargs)
         # plan ahead for this episode's heading, as the expert does: the hand-over never plans
         u = self.env.unwrapped
-        prepare_start_plans(u.terrain, self.options, float(u.roll_pitch_yaw()[2]))
+        heading, _ = prepare_start_plans(u.terrain, self.options, float(u.roll_pitch_yaw()[2]))
+        self._prepared = () if heading is None else (heading,)
         return result
 
     def features(self) -> np.ndarray:
@@ -105,7 +107,7 @@ class PlanFeatures(gym.ObservationWrapper):
             from mpc_expert.planner import plan_at_start_line
 
             new, t0, _ = plan_at_start_line(u.terrain, self.options, self.base_plan, float(u.roll_pitch_yaw()[2]),
-                                            t, front_x, compute=False)
+                                            t, front_x, compute=False, prepared=self._prepared)
             self._use(new, t0)
         started = self._t0 is not None
         tp = min(max(t - self._t0, 0.0), self._duration) if started else 0.0

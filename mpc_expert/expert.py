@@ -270,7 +270,8 @@ class MPCExpert:
         if self.mode == "trajectory":
             # plan ahead for this episode's heading (seconds, once per 5 mrad of heading, then
             # cached on disk): the hand-over at the start line only looks the plan up
-            error = prepare_start_plans(self.env.terrain, self.plan_options, float(self.env.roll_pitch_yaw()[2]))
+            heading, error = prepare_start_plans(self.env.terrain, self.plan_options, float(self.env.roll_pitch_yaw()[2]))
+            self._prepared_headings = () if heading is None else (heading,)
             if error is not None:
                 warnings.warn(f"MPCExpert: no plan for this episode's heading ({error}); the straight-ahead "
                               "plan will be tracked", stacklevel=2)
@@ -298,11 +299,11 @@ class MPCExpert:
                 # the student's PlanFeatures hands over the same way)
                 yaw = float(u.roll_pitch_yaw()[2])
                 self.plan, t0, error = plan_at_start_line(u.terrain, self.plan_options, self._base_plan, yaw, t,
-                                                          front_x, compute=False)
+                                                          front_x, compute=False, prepared=self._prepared_headings)
                 if error is not None:  # the straight-ahead plan checked at construction
                     self.replan_failures += 1
                     warnings.warn(f"MPCExpert: no plan for the heading reached ({yaw:.3f} rad): {error}; "
-                                  "tracking the straight-ahead plan", stacklevel=2)
+                                  "tracking the nearest prepared one", stacklevel=2)
                 com_y = float(u.data.subtree_com[u.trunk_id][1])
                 self._plan_ref = PlanReference(self.plan, t0, y_offset=com_y - float(self.plan.x_ref[0, 7]))
                 self.mpc.set_reference(self._plan_ref)

@@ -886,16 +886,18 @@ START_LINE_HEADINGS = (0.0, 0.005, -0.005, 0.01, -0.01, 0.02, -0.02)
 
 
 def plan_at_start_line(terrain, options: PlanOptions, base: TerrainPlan, yaw: float, t: float,
-                       front_x: float, compute: bool = True) -> tuple[TerrainPlan, float, str | None]:
+                       front_x: float, compute: bool = True,
+                       prepared: tuple[float, ...] = ()) -> tuple[TerrainPlan, float, str | None]:
     """The hand-over to a plan when the front wheels reach its start line at time ``t``.
 
     The plan for the heading reached (cached per 5 mrad; the edges run along y, so with a yaw
     each wheel meets them at its own distance), trying the nearest headings first, and falls
     back to ``base`` (the straight-ahead plan). With ``compute=False`` it only takes plans
     computed before (:func:`prepare_start_plans`; a plan takes 2-11 s, too long for a control
-    call). Returns the plan, its start time on the caller's clock (``t`` less the time since
-    the front wheels passed the plan's start line at its speed) and the first error (None when
-    a plan for the heading was found).
+    call); when none is within 0.02 rad, the nearest to ``yaw`` of the plans prepared for the
+    headings ``prepared`` and of ``base`` (heading 0). Returns the plan, its start time on the
+    caller's clock (``t`` less the time since the front wheels passed the plan's start line at
+    its speed) and the first error (None when a plan for the heading was found).
     """
     plan, errors = None, []
     for dyaw in START_LINE_HEADINGS:
@@ -909,26 +911,33 @@ def plan_at_start_line(terrain, options: PlanOptions, base: TerrainPlan, yaw: fl
             break
         except PlanInfeasible as err:
             errors.append(str(err))
+    error = None
     if plan is None:
         plan = base
         if not compute:
             errors.append(f"no plan prepared within 0.02 rad of the heading {yaw:.3f} rad")
+            for near in sorted(prepared, key=lambda h: abs(h - yaw)):
+                if abs(near - yaw) < abs(yaw):  # nearer than the straight-ahead plan
+                    plan = cached_plan(terrain, options, yaw=near) or base
+                break
+        error = errors[0] if errors else None
     t0 = t - (front_x - plan.start_front_x) / max(plan.options.speed, 1e-3)
-    return plan, t0, (errors[0] if plan is base and errors else None)
+    return plan, t0, error
 
 
-def prepare_start_plans(terrain, options: PlanOptions, yaw: float) -> str | None:
+def prepare_start_plans(terrain, options: PlanOptions, yaw: float) -> tuple[float | None, str | None]:
     """Plan ahead (or find cached) the crossing from heading ``yaw``, or the nearest heading of
     :data:`START_LINE_HEADINGS` that is feasible, so that :func:`plan_at_start_line` with
-    ``compute=False`` finds it. Returns the first refusal's reason when none is feasible."""
+    ``compute=False`` finds it. Returns the heading planned for and None, or None and the first
+    refusal's reason when none is feasible."""
     errors = []
     for dyaw in START_LINE_HEADINGS:
         try:
             plan_for_terrain(terrain, options, yaw=yaw + dyaw)
-            return None
+            return yaw + dyaw, None
         except PlanInfeasible as err:
             errors.append(str(err))
-    return errors[0]
+    return None, errors[0]
 
 
 class PlanReference:

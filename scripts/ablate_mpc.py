@@ -17,6 +17,11 @@ is as good with it as with the real MPC, the MPC did not drive it. Manoeuvres (t
   tipped, max |roll| and |pitch|. Degraded: tipped, or |roll| or |pitch| at least 3x.
 * ``fig9``: a 0.8 m/s step at t = 0.5 s, 3 s; rise time to 90 %. Degraded: no rise, or at least 2x.
 
+* ``trench``, ``stairs`` (trajectory mode, listed under ``trajectory``): the default crossing of
+  each task on seeds 0-4 under a correlated motor-torque disturbance (AR(1), 0.1 s; 1 N m on the
+  legs, 0.25 N m on the wheels; ``motor_disturbance=`` of the environment); crossings. Degraded:
+  at least 2 fewer crossings of 5.
+
 A frozen run that tips is degraded in every manoeuvre (its other figures cover less time).
 
 ``--drive``: ``wbc`` (the WBC tracks the velocity reference and pins the tires' current forces;
@@ -43,14 +48,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
-import legowheel_gym  # noqa: E402,F401
+import legowheel_gym  # noqa: E402
 from mpc_expert.expert import MPCExpert  # noqa: E402
 from mpc_expert.modes import ModeSchedule  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import run_expert  # noqa: E402
 
-MANOEUVRES = ("spot_turn", "fig4", "slope", "trot", "fig9")
+MANOEUVRES = ("spot_turn", "fig4", "slope", "trot", "fig9", "trench", "stairs")
+CROSSINGS = ("trench", "stairs")  # trajectory mode: no drive; listed under "trajectory"
+DISTURBANCE = {"legs_Nm": 1.0, "wheels_Nm": 0.25, "time_constant_s": 0.1}
+CROSSING_SEEDS = range(5)
 
 
 def fig4_commands(seconds: float, seed: int) -> list[tuple[float, float, float]]:
@@ -148,7 +156,28 @@ def slope(drive: str, plan: str, seconds_fig4: float) -> dict:
             "mpc_median_ms": expert.stats()["mpc_median_ms"], "wbc_failures": expert.stats()["wbc_failures"]}
 
 
-RUNNERS = {"spot_turn": spot_turn, "fig4": fig4, "slope": slope, "trot": trot, "fig9": fig9}
+def crossing(task: str, plan: str) -> dict:
+    """The task's crossing on :data:`CROSSING_SEEDS` under :data:`DISTURBANCE`: how many succeed."""
+    outcomes = []
+    for seed in CROSSING_SEEDS:
+        env = gym.make(legowheel_gym.TASK_IDS[task], control_mode="torque", control_freq=500, obs_noise=0.0,
+                       motor_disturbance=DISTURBANCE)
+        obs, _ = env.reset(seed=seed)
+        expert = MPCExpert(env, plan=plan)
+        done, info = False, {}
+        while not done:
+            action, _ = expert.predict(obs)
+            obs, _, terminated, truncated, info = env.step(action)
+            done = terminated or truncated or bool(info.get("success"))
+        outcomes.append(bool(info.get("success")))
+        env.close()
+    return {"terminated": False, "crossings": int(sum(outcomes)), "episodes": len(outcomes),
+            "seeds": list(CROSSING_SEEDS), "disturbance": DISTURBANCE}
+
+
+RUNNERS = {"spot_turn": spot_turn, "fig4": fig4, "slope": slope, "trot": trot, "fig9": fig9,
+           "trench": lambda drive, plan, seconds_fig4: crossing("trench", plan),
+           "stairs": lambda drive, plan, seconds_fig4: crossing("stairs", plan)}
 
 
 def degraded(name: str, mpc: dict, frozen: dict) -> bool:
@@ -163,6 +192,8 @@ def degraded(name: str, mpc: dict, frozen: dict) -> bool:
                 or frozen["rms_wz_error_rad_s"] >= 2 * mpc["rms_wz_error_rad_s"])
     if name == "slope":
         return not frozen["crossed"] or frozen["max_abs_roll_rad"] >= 3 * mpc["max_abs_roll_rad"]
+    if name in CROSSINGS:
+        return frozen["crossings"] <= mpc["crossings"] - 2
     if name == "trot":
         return (frozen["terminated"] or frozen["max_abs_roll_rad"] >= 3 * mpc["max_abs_roll_rad"]
                 or frozen["max_abs_pitch_rad"] >= 3 * mpc["max_abs_pitch_rad"])
@@ -176,16 +207,20 @@ def _job(args):
 
 
 def jobs(drives, manoeuvres, seconds_fig4):
-    """(manoeuvre, drive, plan) runs; the trot rolls its wheels, so it has only drive='wbc'."""
-    return [(m, d, p, seconds_fig4) for d in drives for m in manoeuvres for p in ("mpc", "frozen")
-            if not (m == "trot" and d == "mpc")]
+    """(manoeuvre, drive, plan) runs; the trot rolls its wheels, so it has only drive='wbc'; the
+    crossings are trajectory mode (drive "trajectory")."""
+    runs = [(m, d, p, seconds_fig4) for d in drives for m in manoeuvres for p in ("mpc", "frozen")
+            if not (m == "trot" and d == "mpc") and m not in CROSSINGS]
+    return runs + [(m, "trajectory", p, seconds_fig4) for m in manoeuvres if m in CROSSINGS for p in ("mpc", "frozen")]
 
 
 HEADLINE = {"spot_turn": ("mean_yaw_rate_last_5s_rad_s", "mean yaw rate, last 5 s (rad/s; command 2.5)"),
             "fig4": (("rms_vx_error_m_s", "rms_wz_error_rad_s"), "RMS vx / wz error (m/s, rad/s)"),
             "slope": (("crossed", "max_abs_roll_rad"), "crossed / max abs roll (rad)"),
             "trot": (("terminated", "max_abs_roll_rad", "max_abs_pitch_rad"), "tipped / max abs roll / pitch (rad)"),
-            "fig9": ("rise_time_90pct_s", "rise time to 90 % of 0.8 m/s (s)")}
+            "fig9": ("rise_time_90pct_s", "rise time to 90 % of 0.8 m/s (s)"),
+            "trench": ("crossings", "crossings of 5, 1 N m motor disturbance"),
+            "stairs": ("crossings", "crossings of 5, 1 N m motor disturbance")}
 
 
 DRIVES = {"wbc": "`MPCExpert(env, drive=\"wbc\")` (the default on the slope): the WBC tracks the velocity "
@@ -193,7 +228,10 @@ DRIVES = {"wbc": "`MPCExpert(env, drive=\"wbc\")` (the default on the slope): th
                  "tire) supplies normal forces. The trot rolls its wheels (no drive): the WBC and the "
                  "support-line balance (mpc_expert/balance.py) make its motion.",
           "mpc": "`MPCExpert(env, drive=\"mpc\")` (the default on flat ground): the MPC plans the slide (saturating "
-                 "tire, steady-turn reference) and the WBC tracks the plan's state, forces, torques and feed-forward."}
+                 "tire, steady-turn reference) and the WBC tracks the plan's state, forces, torques and feed-forward.",
+          "trajectory": "Trajectory mode on the trench and stairs (`MPCExpert(env)`): the MPC tracks the offline plan "
+                        "and supplies the contact forces and wheel torques; the WBC tracks the plan's pose, posture "
+                        "and wheel paths. Seeds 0-4, under a motor-torque disturbance."}
 
 
 def _fmt(metrics: dict, keys) -> str:
@@ -204,14 +242,14 @@ def _fmt(metrics: dict, keys) -> str:
         return "tipped"
     keys = (keys,) if isinstance(keys, str) else keys
     vals = [metrics[k] for k in keys]
-    return " / ".join(str(v) if isinstance(v, bool) else f"{v:.3f}" for v in vals)
+    return " / ".join(str(v) if isinstance(v, (bool, int)) else f"{v:.3f}" for v in vals)
 
 
 def markdown(results: dict, command: str) -> str:
     lines = ["# Does the MPC carry the motion?", "",
              "Each velocity-mode manoeuvre with the real MPC and with a frozen plan (every node the "
              "measured state, gravity shared by the wheels in contact, all else zero). Torque mode, "
-             "500 Hz, seed 0.", "", f"Regenerate: `{command}`", ""]
+             "500 Hz, seed 0 (the crossings: seeds 0-4).", "", f"Regenerate: `{command}`", ""]
     for drive, rows in results.items():
         lines += [f"## drive = `{drive}`", "", DRIVES[drive], "",
                   "| manoeuvre | metric | MPC | frozen plan | degraded |", "|---|---|---|---|---|"]
