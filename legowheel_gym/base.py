@@ -382,7 +382,6 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
         self._energy = 0.0
         self._step_energy = 0.0
         self._bad_warnings = operator.itemgetter(*(int(w) for w in _BAD_WARNINGS))
-        self._tau_sq = np.zeros(m.nu)
         self._tau_rms = np.zeros(m.nu)
         self._cos_max_tilt = math.cos(self.max_tilt_rad)
         self._dt = dt = m.opt.timestep * self.frame_skip  # MujocoEnv.dt, without the property call
@@ -470,11 +469,7 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
     def _simulate(self, n_frames: int) -> None:
         """Advance ``n_frames`` substeps with the tire model from the current ``data.ctrl``;
         keep the step's torque RMS and motor energy."""
-        tau_sq = self._tau_sq
-        tau_sq.fill(0.0)
-        energy = self.tires.step(self.model, self.data, n_frames, tau_sq)
-        tau_sq /= n_frames
-        np.sqrt(tau_sq, out=self._tau_rms)  # info copies it
+        energy = self.tires.step(self.model, self.data, n_frames, self._tau_rms)  # info copies _tau_rms
         self._step_energy = energy * self.tires.dt
         self._energy += self._step_energy
 

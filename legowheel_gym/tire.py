@@ -258,6 +258,8 @@ def _substep_kernel(sensordata, xfrc_applied, actuator_force, actuator_velocity,
     power = 0.0
     if pending[0] > 0.0:
         power = _record_kernel(sensordata, adr, state, actuator_force, velocity_before, tau_sq)
+    else:  # the step's first substep: start the sums
+        tau_sq[:] = 0.0
     velocity_before[:] = actuator_velocity
     pending[0] = 1.0
     _apply_kernel(sensordata, adr, state, params, xfrc_applied)
@@ -265,13 +267,14 @@ def _substep_kernel(sensordata, xfrc_applied, actuator_force, actuator_velocity,
 
 
 @njit(cache=True)
-def _last_record_kernel(sensordata, actuator_force, actuator_velocity, adr, work, tau_sq_out):
+def _last_record_kernel(sensordata, actuator_force, actuator_velocity, adr, work, n_substeps, tau_rms):
     """:func:`_record_kernel` for the last substep of :meth:`TireModel.step` (after its
-    ``mj_step2``); adds the step's squared torques to ``tau_sq_out``; returns that substep's power."""
+    ``mj_step2``); writes the RMS motor torques over the step's substeps into ``tau_rms``;
+    returns that substep's power."""
     state, params, velocity_before, tau_sq, pending = _work_views(work, adr.shape[0], actuator_force.shape[0])
     power = _record_kernel(sensordata, adr, state, actuator_force, actuator_velocity, tau_sq)
     for i in range(tau_sq.shape[0]):
-        tau_sq_out[i] += tau_sq[i]
+        tau_rms[i] = math.sqrt(tau_sq[i] / n_substeps)
     return power
 
 
@@ -319,7 +322,7 @@ class TireModel:
         self.dt = float(model.opt.timestep)
         self.n = len(legs)
         self._work = np.zeros(8 * self.n + 7 + 2 * model.nu + 1)
-        self._state, self._params, _, self._tau_sq, self._pending = _work_views(self._work, self.n, model.nu)
+        self._state, self._params, _, _, self._pending = _work_views(self._work, self.n, model.nu)
         self._params[:] = np.append(params.as_array(), self.dt)
         self.body_ids = np.array([model.body(f"{leg}_wheel").id for leg in legs], dtype=np.int64)
         self._adr = np.array(
@@ -373,18 +376,17 @@ class TireModel:
         return _record_kernel(data.sensordata, self._adr, self._state, data.actuator_force,
                               data.actuator_velocity, tau_sq)
 
-    def step(self, model: mujoco.MjModel, data: mujoco.MjData, n_substeps: int, tau_sq: np.ndarray) -> float:
+    def step(self, model: mujoco.MjModel, data: mujoco.MjData, n_substeps: int, tau_rms: np.ndarray) -> float:
         """Advance the simulation ``n_substeps`` steps with tire forces (split steps as above).
 
-        Adds the squared motor torques of every substep to ``tau_sq``; returns the sum over the
-        substeps of the motors' mechanical power ``Σ|τ·ω|``, W.
+        Writes the motor torques' RMS over the substeps into ``tau_rms`` (N m); returns the sum
+        over the substeps of the motors' mechanical power ``Σ|τ·ω|``, W.
         """
         # the arrays are bound once: each attribute read costs ~0.1 us, ten substeps a step;
         # one kernel call per substep records the substep before and applies this one
         sensordata, xfrc_applied = data.sensordata, data.xfrc_applied
         force, velocity = data.actuator_force, data.actuator_velocity
         adr, work = self._adr, self._work
-        self._tau_sq.fill(0.0)
         self._pending[0] = 0.0  # no substep before this step's first
         step1, step2 = mujoco.mj_step1, mujoco.mj_step2
         power = 0.0
@@ -392,7 +394,7 @@ class TireModel:
             step1(model, data)
             power += _substep_kernel(sensordata, xfrc_applied, force, velocity, adr, work)
             step2(model, data)
-        return power + _last_record_kernel(sensordata, force, velocity, adr, work, tau_sq)
+        return power + _last_record_kernel(sensordata, force, velocity, adr, work, n_substeps, tau_rms)
 
     # -- read-outs ----------------------------------------------------------------------------
     @property

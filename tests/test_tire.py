@@ -176,8 +176,8 @@ def test_step_equals_split_substeps_with_their_records():
     _drive_onto_the_first_step(env)
     start = env.get_full_state()
     env.set_full_state(start)
-    tau_step = np.zeros(m.nu)
-    power_step = tires.step(m, d, 10, tau_step)
+    rms_step = np.zeros(m.nu)
+    power_step = tires.step(m, d, 10, rms_step)
     after_step = (d.qpos.copy(), d.qvel.copy(), tires.get_state())
     env.set_full_state(start)
     tau_split, power_split = np.zeros(m.nu), 0.0
@@ -187,7 +187,7 @@ def test_step_equals_split_substeps_with_their_records():
         mujoco.mj_step2(m, d)
         power_split += tires.record_normal_forces(d, tau_split)
     assert power_step == power_split and power_step > 0
-    np.testing.assert_array_equal(tau_step, tau_split)
+    np.testing.assert_array_equal(rms_step, np.sqrt(tau_split / 10))
     for a, b in zip(after_step, (d.qpos, d.qvel, tires.get_state())):
         np.testing.assert_array_equal(a, b)
 
