@@ -450,8 +450,11 @@ class LegoWheelEnv(MujocoEnv, utils.EzPickle):
 
     def action_to_ctrl(self, a: np.ndarray) -> np.ndarray:
         """Map a normalised action in [-1, 1]^12 to MuJoCo ``ctrl`` for the control mode."""
+        a = np.asarray(a, dtype=np.float64)
+        if a.shape != (self.model.nu,):  # the kernel indexes without bounds checks
+            raise ValueError(f"action has shape {a.shape}, expected ({self.model.nu},)")
         ctrl = np.empty(self.model.nu)
-        self._write_ctrl(np.asarray(a, dtype=np.float64), ctrl)
+        self._write_ctrl(a, ctrl)
         return ctrl
 
     def _write_ctrl(self, a: np.ndarray, ctrl: np.ndarray) -> None:

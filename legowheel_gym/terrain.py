@@ -32,11 +32,19 @@ def _xy(x, y) -> tuple[np.ndarray, np.ndarray]:
     return x, y
 
 
-# The height kernels evaluate the numpy expressions of the original height functions point by
-# point, with numpy's comparisons (np.clip and np.minimum keep the second value on ties, so
-# the results match to the bit): a height scan of 45 points costs ~1 us instead of ~8 us.
+@njit(cache=True)
+def _check_points(x, y, out):
+    """The kernels index without bounds checks: x, y and out must be 1-D of one length."""
+    if not (x.ndim == y.ndim == out.ndim == 1 and x.shape[0] == y.shape[0] == out.shape[0]):
+        raise ValueError("heights_at needs 1-D x, y and out of one length")
+
+
+# The height kernels evaluate the terrain formulas point by point with numpy's comparison rules
+# (np.clip and np.minimum keep the second value on ties), so they give what the same numpy
+# array expressions give, to the bit: a height scan of 45 points costs ~1 us instead of ~8 us.
 @njit(cache=True)
 def _slope_height(x, y, out, x0, x3, tan_up, tan_down, rise, half_width):
+    _check_points(x, y, out)
     for i in range(x.shape[0]):
         xi = x[i]
         up = (xi - x0) * tan_up
@@ -49,13 +57,15 @@ def _slope_height(x, y, out, x0, x3, tan_up, tan_down, rise, half_width):
 
 
 @njit(cache=True)
-def _trench_height(x, out, x0, x1, depth):
+def _trench_height(x, y, out, x0, x1, depth):
+    _check_points(x, y, out)
     for i in range(x.shape[0]):
         out[i] = -depth if x[i] > x0 and x[i] < x1 else 0.0
 
 
 @njit(cache=True)
 def _stairs_height(x, y, out, x0, run, num_steps, rise, end, half_width):
+    _check_points(x, y, out)
     for i in range(x.shape[0]):
         xi = x[i]
         k = np.floor((xi - x0) / run) + 1.0
@@ -95,6 +105,7 @@ class Terrain:
     def heights_at(self, x: np.ndarray, y: np.ndarray, out: np.ndarray) -> None:
         """:meth:`height` at 1-D float arrays ``x, y`` of one length, written into ``out``: no
         broadcasting and no allocation, for loops that ask every step (the height scan)."""
+        _check_points(x, y, out)
         out[:] = 0.0
 
     def build(self, spec: mujoco.MjSpec, friction: float) -> None:
@@ -245,7 +256,7 @@ class Trench(Terrain):
         return self.start_x_m + self.length_m
 
     def heights_at(self, x, y, out):
-        _trench_height(x, out, self.start_x_m, self.start_x_m + self.length_m, self.depth_m)
+        _trench_height(x, y, out, self.start_x_m, self.start_x_m + self.length_m, self.depth_m)
 
     def build(self, spec, friction):
         x0, x1 = self.start_x_m, self.start_x_m + self.length_m

@@ -62,6 +62,17 @@ def test_terrain_dimensions():
         Trench(depth_m=float("inf"))
 
 
+@pytest.mark.parametrize("terrain", TERRAINS[:4], ids=lambda t: t.name)
+def test_heights_at_fills_what_height_gives_and_refuses_mismatched_arrays(terrain):
+    rng = np.random.default_rng(3)
+    x, y = rng.uniform(-1.0, 8.0, 200), rng.uniform(-2.0, 2.0, 200)
+    out = np.full(200, np.nan)
+    terrain.heights_at(x, y, out)
+    np.testing.assert_array_equal(out, terrain.height(x, y))
+    with pytest.raises(ValueError, match="one length"):
+        terrain.heights_at(x, y[:100], out)
+
+
 def test_vehicle_matches_spec():
     model = robot.load_spec().compile()
     info = robot.vehicle_info(model)
