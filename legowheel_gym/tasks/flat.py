@@ -120,7 +120,7 @@ class FlatEnv(LegoWheelEnv):
         cx, cz = self._command.tolist()
         ex, ez = vx - cx, wz - cz
         sq_err = self._sq_err
-        sq_err[0] += ex * ex  # squared as numpy squares arrays (x * x, not pow)
+        sq_err[0] += ex * ex  # x * x, as numpy squares arrays (pow(x, 2) can differ in the last bit)
         sq_err[1] += ez * ez
 
     def _task_advance(self) -> None:
