@@ -613,7 +613,7 @@ class LegoWheelEnv(MujocoEnv):
             "actuator_force_Nm": d.actuator_force.copy(),
             "command": self.command_vector(),
             "terrain": self.terrain.as_dict(),
-            "tire_params": self.tire_params.as_dict(),
+            "tire_params": self.tires.params.as_dict(),
         }
 
     def get_full_state(self) -> dict[str, Any]:
@@ -629,6 +629,9 @@ class LegoWheelEnv(MujocoEnv):
 
     def set_full_state(self, state: dict[str, Any]) -> None:
         """Restore a state returned by :meth:`get_full_state`."""
+        if state.get("perturbations") is not None:  # the randomised model first: mj_forward uses it
+            self.perturbations.set_state(state["perturbations"])
+            self._set_tire_stiffness(self.perturbations.scales["tire_stiffness"])
         spec = mujoco.mjtState.mjSTATE_INTEGRATION
         mujoco.mj_setState(self.model, self.data, np.asarray(state["mujoco"]), spec)
         mujoco.mj_forward(self.model, self.data)
@@ -639,11 +642,6 @@ class LegoWheelEnv(MujocoEnv):
         self._start_xy = np.array(state["start_xy"], dtype=float)
         self.np_random.bit_generator.state = state["rng"]
         self._noise_rng.bit_generator.state = state["noise_rng"]
-        if state.get("perturbations") is not None:
-            self.perturbations.set_state(state["perturbations"])
-            k = self.perturbations.scales["tire_stiffness"]
-            self.tires.set_params(replace(self.tire_params, cx_N=self.tire_params.cx_N * k,
-                                          cy_N_per_rad=self.tire_params.cy_N_per_rad * k))
         self._measure()
         self._set_task_state(state["task"])
         self._last_obs = self._get_obs(noise=False)
@@ -695,13 +693,16 @@ class LegoWheelEnv(MujocoEnv):
 
     def _reset_perturbations(self) -> None:
         """New pushes, disturbances and randomised parameters for the episode (drawn after the
-        task's draws, so that starts and commands do not depend on them)."""
+        task's draws, from a spawned stream, so that starts and commands do not depend on them)."""
         if not self.perturbations.active:
             return
         scales = self.perturbations.reset(self.np_random)
-        k = scales["tire_stiffness"]
-        self.tires.set_params(replace(self.tire_params, cx_N=self.tire_params.cx_N * k,
-                                      cy_N_per_rad=self.tire_params.cy_N_per_rad * k))
+        self._set_tire_stiffness(scales["tire_stiffness"])
+
+    def _set_tire_stiffness(self, scale: float) -> None:
+        """The tires' slip stiffnesses at ``scale`` times the environment's."""
+        p = self.tire_params
+        self.tires.set_params(replace(p, cx_N=p.cx_N * scale, cy_N_per_rad=p.cy_N_per_rad * scale))
 
     def _start_offset(self) -> np.ndarray:
         return np.zeros(2)

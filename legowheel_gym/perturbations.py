@@ -11,12 +11,14 @@ JSON-friendly), each ``None`` by default:
   process (stationary standard deviation per group, correlation time), added to what the motor
   applies, as an unmodelled friction or a faulty current loop would.
 * ``randomization`` (:class:`Randomization`): per episode, scale factors of the tires' slip
-  stiffnesses, the trunk's mass and inertia, and the motors' strength (their gear: the torque
-  and its limit).
+  stiffnesses, the trunk's mass and inertia, and the motors' strength (the actuators' gains and
+  force limits: in torque mode the torque per unit action, in PD mode the stiffness and damping,
+  with the same setpoints).
 
-All draws come from a generator seeded from the environment's ``np_random`` at ``reset``, so
-``reset(seed=...)`` fixes them; with every setting ``None`` the environment draws nothing extra
-and behaves bit for bit as without this module.
+All draws come from a generator spawned from the environment's ``np_random`` at each ``reset``
+(spawning draws nothing from it), so ``reset(seed=...)`` fixes them and the task's own draws
+(starts, commands) are the same with or without perturbations; with every setting ``None`` the
+environment behaves bit for bit as without this module.
 """
 
 from __future__ import annotations
@@ -102,7 +104,8 @@ class Randomization:
     Attributes:
         tire_stiffness: of both slip stiffnesses ``C_x`` and ``C_y``.
         trunk_mass: of the trunk's mass and inertia.
-        motor_strength: of every motor's gear (its torque and its torque limit).
+        motor_strength: of every actuator's gain, bias (a PD actuator's stiffness and damping)
+            and force limit: the torque for the same command, and the torque limit.
     """
 
     tire_stiffness: tuple[float, float] = (0.8, 1.2)
@@ -153,7 +156,8 @@ class Perturbations:
                          0.0 if self.motor_disturbance is None else self.motor_disturbance.legs_Nm)
         self.motor_sigma = sigma
         self._nominal = {"mass": float(model.body_mass[trunk_id]), "inertia": model.body_inertia[trunk_id].copy(),
-                         "gear": model.actuator_gear[:, 0].copy()}
+                         "gain": model.actuator_gainprm[:, 0].copy(), "bias": model.actuator_biasprm[:, 1:3].copy(),
+                         "forcerange": model.actuator_forcerange.copy()}
         self.rng: np.random.Generator | None = None
         self._scratch = mujoco.MjData(model) if self.randomization is not None else None
         self.torque = np.zeros(len(self.motor_dofs))  # the motors' disturbance torques now, N m
@@ -177,7 +181,7 @@ class Perturbations:
         The model is restored to nominal first; ``tire_stiffness`` is for the caller to apply."""
         if not self.active:
             return dict(self.scales)
-        self.rng = np.random.default_rng(int(np_random.integers(2**63)))
+        self.rng = np_random.spawn(1)[0]
         self._restore_model()
         self.torque[:] = 0.0
         if self.motor_disturbance is not None:  # start in the stationary distribution
@@ -194,14 +198,14 @@ class Perturbations:
         m, b = self.model, self.trunk_id
         m.body_mass[b] = self._nominal["mass"]
         m.body_inertia[b] = self._nominal["inertia"]
-        m.actuator_gear[:, 0] = self._nominal["gear"]
+        self._set_strength(1.0)
         self.scales = {name: 1.0 for name in self.scales}
 
     def _apply_model_scales(self) -> None:
         m, b = self.model, self.trunk_id
         m.body_mass[b] = self._nominal["mass"] * self.scales["trunk_mass"]
         m.body_inertia[b] = self._nominal["inertia"] * self.scales["trunk_mass"]
-        m.actuator_gear[:, 0] = self._nominal["gear"] * self.scales["motor_strength"]
+        self._set_strength(self.scales["motor_strength"])
         # the subtree masses and the other derived constants (on scratch data: it poses qpos0)
         mujoco.mj_setConst(m, self._scratch)
 
@@ -227,6 +231,14 @@ class Perturbations:
         self.scales = dict(state["scales"])
         if self.randomization is not None:
             self._apply_model_scales()
+
+    def _set_strength(self, k: float) -> None:
+        """Scale every actuator's force for the same command (not its gear: a PD actuator's
+        length is gear times the joint angle, so scaling the gear would move its setpoint)."""
+        m, n = self.model, self._nominal
+        m.actuator_gainprm[:, 0] = n["gain"] * k
+        m.actuator_biasprm[:, 1:3] = n["bias"] * k
+        m.actuator_forcerange[:] = n["forcerange"] * k
 
     def _next_push(self, t: float) -> float:
         return math.inf if self.pushes is None else t + float(self.rng.uniform(*self.pushes.interval_s))

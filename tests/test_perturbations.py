@@ -57,11 +57,12 @@ def test_randomization_scales_the_model_per_episode_and_restores_it():
                                                                      motor_strength=(0.8, 0.8)))
     u = env.unwrapped
     nominal = gym.make("LegoWheel-Flat-v0").unwrapped
-    mass, gear = float(nominal.model.body_mass[u.trunk_id]), nominal.model.actuator_gear[:, 0].copy()
+    mass, gain = float(nominal.model.body_mass[u.trunk_id]), nominal.model.actuator_gainprm[:, 0].copy()
     for seed in (0, 1):
         _, info = env.reset(seed=seed)
         assert u.model.body_mass[u.trunk_id] == pytest.approx(1.5 * mass)
-        np.testing.assert_allclose(u.model.actuator_gear[:, 0], 0.8 * gear)
+        np.testing.assert_allclose(u.model.actuator_gainprm[:, 0], 0.8 * gain)
+        np.testing.assert_array_equal(u.model.actuator_gear, nominal.model.actuator_gear)
         assert u.tires.params.cx_N == pytest.approx(0.5 * u.tire_params.cx_N)
     assert u.model.body_subtreemass[0] == pytest.approx(nominal.model.body_subtreemass[0] + 0.5 * mass)
 
@@ -76,6 +77,8 @@ def test_draws_follow_the_seed_and_survive_a_pickle():
     assert not np.array_equal(a, c)
     env, _, _ = _run(steps=30, seed=5, **kw)
     twin = pickle.loads(pickle.dumps(env))
+    # the restored model is the randomised one before anything is derived from it
+    np.testing.assert_array_equal(twin.unwrapped.data.subtree_com, env.unwrapped.data.subtree_com)
     for _ in range(30):
         o1 = env.step(np.zeros(12))[0]
         o2 = twin.step(np.zeros(12))[0]
@@ -93,3 +96,34 @@ def test_draws_follow_the_seed_and_survive_a_pickle():
 def test_bad_settings_are_refused(kwargs, match):
     with pytest.raises(ValueError, match=match):
         gym.make("LegoWheel-Flat-v0", **kwargs)
+
+
+def test_perturbations_do_not_change_the_tasks_draws_in_later_episodes():
+    def starts(**kw):
+        env = gym.make("LegoWheel-Flat-v0", **kw)
+        out = []
+        for k in range(3):
+            env.reset(seed=0 if k == 0 else None)
+            u = env.unwrapped
+            out.append(np.concatenate([u.data.qpos[:3], u.command_vector()]))
+        return np.array(out)
+
+    np.testing.assert_array_equal(starts(), starts(pushes={}, randomization={}))
+
+
+def test_motor_strength_scales_the_pd_gains_not_the_setpoints():
+    speeds = {}
+    for k in (1.0, 1.2):
+        env = gym.make("LegoWheel-Flat-v0", control_mode="pd", control_freq=50, obs_noise=0.0,
+                       randomization={"motor_strength": (k, k), "trunk_mass": (1.0, 1.0), "tire_stiffness": (1.0, 1.0)})
+        env.reset(seed=0)
+        u = env.unwrapped
+        action = np.zeros(12)
+        action[8:] = 0.5  # 15 rad/s on every wheel
+        for _ in range(100):
+            env.step(action)
+        speeds[k] = u.data.qvel[u.wheel_dadr].copy()
+        knee_error = np.abs(u.data.qpos[u.leg_qadr] - u.info.default_leg_qpos).max()
+        assert knee_error < 0.1
+    np.testing.assert_allclose(speeds[1.2], speeds[1.0], rtol=0.05)
+    assert np.all(np.abs(speeds[1.2] - 15.0) < 1.5)
