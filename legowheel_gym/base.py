@@ -313,6 +313,7 @@ class LegoWheelEnv(MujocoEnv):
             visual_options={mujoco.mjtVisFlag.mjVIS_CONTACTPOINT: False},
         )
         self._bind()
+        self.has_reset = False
         self.perturbations = Perturbations(
             self.model, self.data, self.trunk_id, self.model.jnt_dofadr[self.model.actuator_trnid[:, 0]],
             np.isin(self.actuator_names, robot.WHEEL_JOINTS), pushes=pushes, motor_disturbance=motor_disturbance,
@@ -639,6 +640,7 @@ class LegoWheelEnv(MujocoEnv):
         self._last_action = np.array(state["last_action"], dtype=float)
         self._energy = float(state["energy_J"])
         self._steps = int(state["steps"])
+        self.has_reset = True
         self._start_xy = np.array(state["start_xy"], dtype=float)
         self.np_random.bit_generator.state = state["rng"]
         self._noise_rng.bit_generator.state = state["noise_rng"]
@@ -682,6 +684,7 @@ class LegoWheelEnv(MujocoEnv):
         self._energy = 0.0
         self._step_energy = 0.0
         self._steps = 0
+        self.has_reset = True  # the state is an episode's (before the first reset: the model's qpos0)
         self._start_xy = d.qpos[0:2].copy()
         self._measure()
         # observation noise has its own stream, so that the task's draws (commands, starts)

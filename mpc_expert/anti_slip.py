@@ -65,7 +65,7 @@ class AntiSlipGains:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
                 raise ValueError(f"AntiSlipGains.{f.name} must be a finite number >= 0, got {value!r}")
         if not 0.0 < self.s_safe < 1.0:
             raise ValueError(f"AntiSlipGains.s_safe must be in (0, 1), got {self.s_safe!r}")
@@ -80,6 +80,8 @@ def unplanned_slip(wheel_speed: np.ndarray, planned_speed: np.ndarray, forward_s
     rim, planned = radius * wheel_speed, radius * planned_speed
     scale = np.maximum(np.maximum(np.abs(forward_speed), np.abs(rim)), np.maximum(np.abs(planned), min_speed))
     return (rim - planned) / scale
+
+
 class AntiSlip:
     """Eq. (35) on every wheel; :meth:`apply` corrects the wheel torques of one control tick."""
 
@@ -90,18 +92,20 @@ class AntiSlip:
         self.last_excess = np.zeros(wheels)
 
     def reset(self) -> None:
+        """Forget the integral (an episode start)."""
         self.integral[:] = 0.0
         self.last_excess[:] = 0.0
 
     def correction(self, slip: np.ndarray, dt: float) -> np.ndarray:
         """The torque (N m) to add to each wheel: ``-sign(s) T_slip``, for the unplanned slip ``s``."""
         g = self.gains
-        deviation = slip
-        excess = np.abs(deviation) - g.s_safe
+        excess = np.abs(slip) - g.s_safe
         self.last_excess = excess
         self.integral = np.maximum(self.integral + excess * dt, 0.0)
-        t_slip = g.kp * np.maximum(excess, 0.0) + g.ki * self.integral
-        return -np.sign(deviation) * t_slip
+        # only while a wheel is above s_safe (below, the integral unwinds without acting: acting
+        # on it there flipped its full torque with every sign change of a small slip)
+        t_slip = np.where(excess > 0.0, g.kp * excess + g.ki * self.integral, 0.0)
+        return -np.sign(slip) * t_slip
 
     def apply(self, wheel_torque: np.ndarray, slip: np.ndarray, dt: float, torque_limit: float) -> np.ndarray:
         """``wheel_torque`` with Eq. (35)'s correction for the unplanned slip, within the motors' limit."""

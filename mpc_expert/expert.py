@@ -177,6 +177,7 @@ class MPCExpert:
         self.degraded = u.control_mode == "torque" and u.control_freq < 500
         self.mpc_rate_effective = min(config.mpc_rate, u.control_freq)
         self.timing = ControllerTiming()
+        self.reset_solves = 0  # MPC calls made at reset (in the status counts, not in the timing)
         self._read_state = StateReader(u.model)
         self.anti_slip = AntiSlip(config.anti_slip) if config.anti_slip is not None else None
         if self.anti_slip is not None:
@@ -248,7 +249,10 @@ class MPCExpert:
         return LegoWheelOCP(Q=Q, R=R, tire_model="linear")
 
     def reset(self) -> None:
-        """Forget the plan and the warm start (call at every episode start)."""
+        """Start an episode (call after ``env.reset()``): forget the plan and the warm start, plan
+        the crossing for the episode's heading in trajectory mode (seconds per new heading, then
+        cached on disk), and make the first MPC call from the current state. Called before
+        ``env.reset()``, the first ``predict()`` notices the stale state and resets again."""
         self._velocity_reference.turn_efficiency = self._velocity_reference.drive_efficiency = 1.0
         self.mpc.set_reference(self._velocity_reference)
         self.mpc.reset()
@@ -284,10 +288,14 @@ class MPCExpert:
         plans afresh, as without this."""
         u = self.env
         t = u._steps * u.dt
+        if not u.has_reset:  # nothing to plan from yet (the model's qpos0, in the ground): at the first predict
+            self._prepared = (math.nan, None, None)
+            return
         if self.mode == "trajectory":
             self._update_phase(t)
-        self._mpc_tick(t)
-        self._prepared = (t, self._read_state(u.data))
+        self._mpc_tick(t, timed=False)
+        self.reset_solves += 1
+        self._prepared = (t, self._read_state(u.data), self._command())
 
     def _update_phase(self, t: float) -> None:
         """Trajectory mode: hand over to the plan at its start point, back to velocity mode after."""
@@ -303,7 +311,7 @@ class MPCExpert:
                 if error is not None:  # the straight-ahead plan checked at construction
                     self.replan_failures += 1
                     warnings.warn(f"MPCExpert: no plan for the heading reached ({yaw:.3f} rad): {error}; "
-                                  "tracking the nearest prepared one", stacklevel=2)
+                                  "tracking the nearest of the plans prepared and the straight-ahead one", stacklevel=2)
                 com_y = float(u.data.subtree_com[u.trunk_id][1])
                 self._plan_ref = PlanReference(self.plan, t0, y_offset=com_y - float(self.plan.x_ref[0, 7]))
                 self.mpc.set_reference(self._plan_ref)
@@ -335,11 +343,11 @@ class MPCExpert:
         u = self.env
         m, d = u.model, u.data
         t = u._steps * u.dt
+        if self._prepared is not None and not self._prepared_for(t):
+            self.reset()  # the environment moved, or the command changed, since the expert's reset
+        self._prepared = None
         if self.mode == "trajectory":
             self._update_phase(t)
-        if self._prepared is not None and not self._prepared_for(t):
-            self.reset()  # the environment moved since the expert's reset (reset before env.reset?)
-        self._prepared = None
         if t >= self._next_mpc - 1e-9:
             self._mpc_tick(t)
         plan = self.mpc.plan
@@ -405,15 +413,17 @@ class MPCExpert:
         q, v = self.wbc.robot.from_mujoco(m, d)
         tau = self.wbc.compute(q, v, target, u.tire_params.mu)
         if self.anti_slip is not None:
-            tau[8:] = self._anti_slip_torques(tau[8:], self._intended_wheel_speeds(target), target.stance)
+            wheels = slice(u.n_leg, None)  # the actuators: legs, then wheels
+            tau[wheels] = self._anti_slip_torques(tau[wheels], self._intended_wheel_speeds(target), target.stance)
         self.timing.wbc.add(time.perf_counter() - start)
         if u.control_mode == "pd":
             return self._pd_targets(tau), state
         return (tau / u.info.torque_limit_Nm).astype(np.float32), state
 
-    def _mpc_tick(self, t: float) -> None:
+    def _mpc_tick(self, t: float, timed: bool = True) -> None:
         """One MPC call at time ``t``: the command, the measured state, the plan (solved or
-        frozen) and the velocity reference's state at ``t`` for the WBC targets."""
+        frozen) and the velocity reference's state at ``t`` for the WBC targets. ``timed``: count
+        it in :attr:`timing` (the call at reset, with its cold start, is not a control call)."""
         d = self.env.data
         start = time.perf_counter()
         if isinstance(self.mpc.reference, VelocityReference):
@@ -426,8 +436,8 @@ class MPCExpert:
             self.mpc.hold(x, t)
         else:
             self.mpc.solve(x, t)
-        if (by_reference or self.balance is not None or self.anti_slip is not None) and isinstance(
-                self.mpc.reference, VelocityReference):
+        wants_reference = by_reference or self.balance is not None or (self.anti_slip is not None and self.drive == "mpc")
+        if wants_reference and isinstance(self.mpc.reference, VelocityReference):
             # the reference at this call (attitude level on flat ground, parallel to the
             # estimated ground plane; yaw and yaw rate), for the WBC targets below
             xr, _ = self.mpc.reference(np.array([t, t + self.mpc.ocp.dt]), x, self.mpc.schedule)
@@ -436,14 +446,15 @@ class MPCExpert:
         # next call on the fixed grid k * period (no drift when period is not a whole
         # number of control steps); below mpc_rate of control, that is every step
         self._next_mpc = (math.floor(t / self.mpc_period + 1e-9) + 1) * self.mpc_period
-        self.timing.mpc.add(time.perf_counter() - start)
+        if timed:
+            self.timing.mpc.add(time.perf_counter() - start)
 
     def _intended_wheel_speeds(self, target: WbcTarget) -> np.ndarray:
         """The wheel speeds the controller means: with ``drive="mpc"`` the velocity reference's (the
         plan starts at the measured state, a spinning wheel included), else the WBC's targets
         (the reference's, the terrain plan's, or the balance's)."""
         if self.drive == "mpc" and self.phase == "velocity" and self._velocity_ref_state is not None:
-            return self._velocity_ref_state[1][20:24]
+            return self._velocity_ref_state[1][X.w]
         return target.wheel_speed
 
     def _anti_slip_torques(self, wheel_torque: np.ndarray, intended: np.ndarray, stance: np.ndarray) -> np.ndarray:
@@ -452,14 +463,15 @@ class MPCExpert:
         a lifted wheel has no slip)."""
         u = self.env
         x = self._read_state(u.data)
-        sv = np.asarray(self._slip_velocities(x, self._read_state.leg_velocities(u.data), np.array([0.0, 0.0, 1.0])))
-        slip = unplanned_slip(x[20:24], intended, sv[0], u.info.wheel_radius_m, self.anti_slip.gains.min_speed)
+        sv = np.asarray(self._slip_velocities(x, self._read_state.leg_velocities(u.data), self.mpc.ground_normal))
+        slip = unplanned_slip(x[X.w], intended, sv[0], u.info.wheel_radius_m, self.anti_slip.gains.min_speed)
         return self.anti_slip.apply(wheel_torque, np.where(stance, slip, 0.0), u.dt, u.info.torque_limit_Nm)
 
     def _prepared_for(self, t: float) -> bool:
-        """Whether the plan made at reset is for this time and state (no step since)."""
-        t0, x0 = self._prepared
-        return abs(t - t0) < 1e-12 and np.array_equal(self._read_state(self.env.data), x0)
+        """Whether the plan made at reset is for this time, state and command (no step since)."""
+        t0, x0, command = self._prepared
+        return (abs(t - t0) < 1e-12 and np.array_equal(self._read_state(self.env.data), x0)
+                and self._command() == command)
 
     def _adapt_slip(self, x: np.ndarray) -> None:
         """Eq. (8)'s ``1 - s``, adapted online so that the measured yaw rate and speed meet the command.
@@ -546,4 +558,5 @@ class MPCExpert:
                 "replan_failures": self.replan_failures,
                 "balance_ticks": 0 if self.balance is None else self.balance.active_ticks,
                 "anti_slip_ticks": 0 if self.anti_slip is None else self.anti_slip.active_ticks,
+                "reset_solves": self.reset_solves,
                 "pd_clipped_fraction": self.pd_clipped / self.pd_targets if self.pd_targets else 0.0}

@@ -105,6 +105,7 @@ class LegoWheelMPC:
         self.status_counts: Counter = Counter()
         self._last_command: tuple[float, float] | None = None  # the velocity command of the last call
         self.solve_times = CallTimes()  # wall time of each solve (bounded window)
+        self.ground_normal = np.array([0.0, 0.0, 1.0])  # unit normal of the last call's ground estimate (world)
 
     def set_command(self, vx: float, wz: float) -> None:
         """Velocity-mode command: forward speed (m/s) and yaw rate (rad/s)."""
@@ -191,10 +192,12 @@ class LegoWheelMPC:
         """With ``ground="plane"`` in velocity mode: the ground plane through the wheels, given to
         the reference; returns its normal (None: flat, or a reference with its own wheel heights)."""
         if self.ground != "plane" or hasattr(self.reference, "wheel_heights"):
+            self.ground_normal = np.array([0.0, 0.0, 1.0])
             return None
         normal, plane = self.estimate_ground_plane(x)
         if hasattr(self.reference, "ground_plane"):
             self.reference.ground_plane = plane
+        self.ground_normal = normal
         return normal
 
     def _node_times(self, t: float) -> np.ndarray:

@@ -27,9 +27,10 @@ def test_the_law_acts_above_s_safe_in_the_direction_that_reduces_slip_and_unwind
     for _ in range(50):  # wheel 0 spins ahead (less torque), wheel 1 lags behind (more torque)
         out = law.apply(tau, np.array([0.8, -0.8, 0.0, 0.0]), 0.002, 33.5)
     assert out[0] < tau[0] - 0.5 and out[1] > tau[1] + 0.5 and out[2:] == pytest.approx(tau[2:])
-    for _ in range(100):
-        out = law.apply(tau, np.zeros(4), 0.002, 33.5)
-    assert out == pytest.approx(tau) and np.all(law.integral == 0.0)
+    for k in range(100):  # small slips of either sign below s_safe: untouched while it unwinds
+        out = law.apply(tau, np.full(4, 0.01 * (-1) ** k), 0.002, 33.5)
+        assert out == pytest.approx(tau)
+    assert np.all(law.integral == 0.0)
     assert np.all(np.abs(law.apply(tau, np.full(4, 50.0), 0.002, 33.5)) <= 33.5)
     with pytest.raises(ValueError, match="s_safe"):
         AntiSlipGains(s_safe=1.5)

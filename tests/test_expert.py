@@ -224,7 +224,8 @@ def test_with_the_wbc_tracking_the_plan_a_frozen_plan_does_not_turn():
     assert turning > 1.5 and not tipped
     frozen, frozen_tipped, frozen_expert = _spot_turn("frozen", "mpc")
     assert frozen_tipped or abs(frozen) < 0.3
-    assert frozen_expert.stats()["mpc_status"] == {"frozen": frozen_expert.stats()["mpc_calls"]}
+    stats = frozen_expert.stats()
+    assert stats["mpc_status"] == {"frozen": stats["mpc_calls"] + stats["reset_solves"]}
     assert ablate.degraded("spot_turn", {"command_rad_s": 2.5, "terminated": False},
                            {"terminated": frozen_tipped, "mean_yaw_rate_last_5s_rad_s": frozen})
 
@@ -301,14 +302,20 @@ def test_reset_makes_the_first_plan_and_predict_uses_it_only_for_the_same_state(
     env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0)
     obs, _ = env.reset(seed=0)
     expert = MPCExpert(env)
-    assert expert.stats()["mpc_calls"] == 1
+    assert expert.stats()["reset_solves"] == 1 and expert.stats()["mpc_calls"] == 0
     plan = expert.mpc.plan
     expert.predict(obs)
-    assert expert.stats()["mpc_calls"] == 1 and expert.mpc.plan is plan
+    assert expert.stats()["mpc_calls"] == 0 and expert.mpc.plan is plan
     expert.reset()
     obs, _ = env.reset(seed=1)  # the other order: the plan made at reset is stale
     expert.predict(obs)
-    assert expert.stats()["mpc_calls"] == 3 and expert.mpc.plan is not plan
+    assert expert.stats()["reset_solves"] == 3 and expert.mpc.plan is not plan
+    # a command set after the reset: planned afresh for it
+    expert.reset()
+    plan = expert.mpc.plan
+    env.unwrapped.set_command(1.0, 0.5)
+    expert.predict(obs)
+    assert expert.mpc.plan is not plan and expert.stats()["reset_solves"] == 5
     np.testing.assert_allclose(expert.mpc.plan.x[0, 6:9], env.unwrapped.data.subtree_com[env.unwrapped.trunk_id])
 
 
