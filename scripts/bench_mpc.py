@@ -1,4 +1,4 @@
-"""Time per MPC call in closed loop, flat driving and trot, single thread.
+"""Time per MPC call in closed loop, flat driving, turns and trot, single thread.
 
 Runs the MPC at 100 Hz (one real-time SQP iteration per call, warm-started from the shifted
 previous plan) in closed loop with the MPC's own model as the plant (Algorithm 1's
@@ -6,17 +6,33 @@ previous plan) in closed loop with the MPC's own model as the plant (Algorithm 1
 p95 wall time, the ratio to the 10 ms budget of the paper's 100 Hz, iterations, cost and the
 max constraint violation (dynamics defects and active equalities), and the speed and yaw
 rate reached at the end of the run (the plant is the MPC's model: this is what the plan can
-do, not what the simulator does). The baseline measured in
-the same run is one mapped casadi evaluation of all derivatives, the floor of an iteration.
+do, not what the simulator does). The baseline measured in the same run is one mapped casadi
+evaluation of all derivatives, the floor of an iteration.
 
-    python scripts/bench_mpc.py [--seconds 3] [--horizon 1.0] [--nodes 25]
+``--against REV`` loads the solver of git revision REV (``mpc_expert/solver.py`` at REV, from a
+temporary copy; the rest of the code is this tree's) and runs it in the same process, call by
+call alternating with this tree's solver on the same states (the plant follows REV's plan, so
+both see the same inputs): it reports both timings and the largest differences between their
+plans (states and inputs relative to the plan's largest entry, cost relative, status and
+iteration mismatches). ``--json PATH`` writes the figures, ``--plans PATH`` the states fed and
+every plan (npz).
+
+    python scripts/bench_mpc.py [--seconds 3] [--horizon 1.0] [--nodes 25] [--against REV]
+                                [--json PATH] [--plans PATH]
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
+import json
 import os
+import subprocess
+import sys
+import tempfile
 import time
+from dataclasses import dataclass
+from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -27,25 +43,127 @@ from mpc_expert.modes import ModeSchedule  # noqa: E402
 from mpc_expert.mpc import LegoWheelMPC, standing_state  # noqa: E402
 from mpc_expert.problem import LegoWheelOCP  # noqa: E402
 
+REPO = Path(__file__).resolve().parents[1]
+SKIP = 5  # the first calls are the cold start: not timed
 
-def closed_loop(mpc: LegoWheelMPC, x0: np.ndarray, seconds: float, rate_hz: float = 100.0) -> dict:
+
+@dataclass
+class Problem:
+    """A closed-loop run: the schedule and the velocity commands ``(t_from_s, vx, wz)``."""
+
+    name: str
+    schedule: ModeSchedule | None
+    commands: tuple[tuple[float, float, float], ...]
+
+    def command_at(self, t: float) -> tuple[float, float]:
+        vx, wz = self.commands[0][1:]
+        for t_from, cvx, cwz in self.commands:
+            if t >= t_from:
+                vx, wz = cvx, cwz
+        return vx, wz
+
+
+PROBLEMS = (
+    Problem("flat  vx 0.5 m/s, wz 0.3 rad/s", None, ((0.0, 0.5, 0.3),)),
+    # the reversal re-seeds the plan from the reference (LegoWheelMPC's command-change rule)
+    Problem("turns wz +0.3, -0.3, 0 rad/s, 1 s each", None, ((0.0, 0.5, 0.3), (1.0, 0.5, -0.3), (2.0, 0.3, 0.0))),
+    Problem("trot  vx 0.3 m/s, 0.8 s period", ModeSchedule.trot(period=0.8, t0=0.2, swing_height=0.1),
+            ((0.0, 0.3, 0.0),)),
+)
+
+
+def solver_at_revision(rev: str):
+    """The ``SqpSolver`` class of ``mpc_expert/solver.py`` at git revision ``rev``."""
+    source = subprocess.run(["git", "show", f"{rev}:mpc_expert/solver.py"], cwd=REPO, check=True,
+                            capture_output=True, text=True).stdout
+    folder = Path(tempfile.mkdtemp(prefix="bench_mpc_"))
+    path = folder / f"solver_{rev.replace('/', '_')}.py"
+    path.write_text(source)
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[path.stem] = module
+    spec.loader.exec_module(module)
+    return module.SqpSolver
+
+
+def derivative_baseline_ms(ocp: LegoWheelOCP, x0: np.ndarray) -> float:
+    """Median time of one mapped casadi evaluation of all derivatives."""
+    solver = LegoWheelMPC(ocp).solver
+    wheel_ref = np.zeros((ocp.num_nodes, 11))
+    wheel_ref[:, 10] = 1.0  # ground normal z
+    x, u = np.tile(x0, (ocp.num_nodes + 1, 1)), np.zeros((ocp.num_nodes, 28))
+    evals = []
+    for _ in range(50):
+        t0 = time.perf_counter()
+        solver._evaluate(x, u, wheel_ref, True)
+        evals.append(time.perf_counter() - t0)
+    return float(np.median(evals) * 1e3)
+
+
+class Run:
+    """One MPC in the lockstep loop, with its call times and plans."""
+
+    def __init__(self, ocp: LegoWheelOCP, problem: Problem, solver_class=None) -> None:
+        self.mpc = LegoWheelMPC(ocp, schedule=problem.schedule)
+        if solver_class is not None:
+            self.mpc.solver = solver_class(ocp)
+        self.times, self.plans = [], []
+
+    def call(self, x: np.ndarray, t: float, command: tuple[float, float]):
+        self.mpc.set_command(*command)
+        start = time.perf_counter()
+        plan = self.mpc.solve(x, t)
+        self.times.append(time.perf_counter() - start)
+        self.plans.append(plan)
+        return plan
+
+    def figures(self, x_end: np.ndarray) -> dict:
+        ms = np.array(self.times[SKIP:]) * 1e3
+        return {"median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)),
+                "iterations": float(np.mean([p.iterations for p in self.plans])),
+                "cost": float(np.median([p.cost for p in self.plans])),
+                "max_violation": float(np.max([p.max_constraint_violation for p in self.plans[SKIP:]])),
+                "final_vx": float(x_end[0]), "final_wz": float(x_end[5]), "status": dict(self.mpc.status_counts)}
+
+
+def closed_loop(runs: list[Run], problem: Problem, x0: np.ndarray, seconds: float, rate_hz: float = 100.0):
+    """Every run called on the same states, in alternating order; the plant follows ``runs[0]``.
+    Returns the states fed, one per call, and the final state."""
     dt = 1.0 / rate_hz
     x = x0.copy()
-    times, iters, costs, viols = [], [], [], []
+    states = []
     for k in range(int(seconds * rate_hz)):
         t = k * dt
-        t0 = time.perf_counter()
-        plan = mpc.solve(x, t)
-        times.append(time.perf_counter() - t0)
-        iters.append(plan.iterations)
-        costs.append(plan.cost)
-        viols.append(plan.max_constraint_violation)
-        x = x + dt * np.asarray(mpc.ocp.xdot(x, plan.u[0])).ravel()
-    ms = np.array(times[5:]) * 1e3  # skip the first calls (cold start)
-    return {"median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)),
-            "iterations": float(np.mean(iters)), "cost": float(np.median(costs)),
-            "max_violation": float(np.max(viols[5:])), "final_vx": float(x[0]), "final_wz": float(x[5]),
-            "status": dict(mpc.status_counts)}
+        states.append(x.copy())
+        order = runs if k % 2 == 0 else runs[::-1]
+        plans = {id(r): r.call(x, t, problem.command_at(t)) for r in order}
+        x = x + dt * np.asarray(runs[0].mpc.ocp.xdot(x, plans[id(runs[0])].u[0])).ravel()
+    return np.array(states), x
+
+
+def plan_difference(plans: list, reference: list) -> dict:
+    """Largest differences of ``plans`` from ``reference`` (same calls)."""
+    def rel(a, b):
+        return float(np.abs(a - b).max() / max(np.abs(b).max(), 1e-300))
+    return {"x": max(rel(p.x, q.x) for p, q in zip(plans, reference)),
+            "u": max(rel(p.u, q.u) for p, q in zip(plans, reference)),
+            "cost": max(abs(p.cost - q.cost) / max(abs(q.cost), 1e-300) for p, q in zip(plans, reference)),
+            "status_mismatches": sum(p.status != q.status for p, q in zip(plans, reference)),
+            "iteration_mismatches": sum(p.iterations != q.iterations for p, q in zip(plans, reference))}
+
+
+def plan_arrays(prefix: str, states: np.ndarray, plans: list) -> dict:
+    """One run's states and plans as arrays for ``np.savez``."""
+    return {f"{prefix}/states": states, f"{prefix}/x": np.array([p.x for p in plans]),
+            f"{prefix}/u": np.array([p.u for p in plans]), f"{prefix}/cost": np.array([p.cost for p in plans]),
+            f"{prefix}/iterations": np.array([p.iterations for p in plans]),
+            f"{prefix}/status": np.array([p.status for p in plans])}
+
+
+def print_row(name: str, r: dict, base: float) -> None:
+    print(f"{name:40s} {r['median_ms']:9.2f} {r['p95_ms']:7.2f} {r['median_ms'] / 10:6.2f} "
+          f"{r['median_ms'] / base:6.1f} {r['iterations']:5.1f} {r['cost']:10.1f} {r['max_violation']:9.1e} "
+          f"{r['final_vx']:6.2f} {r['final_wz']:6.2f}  {r['status']}")
 
 
 def main() -> None:
@@ -53,37 +171,37 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=3.0)
     parser.add_argument("--horizon", type=float, default=1.0)
     parser.add_argument("--nodes", type=int, default=25)
+    parser.add_argument("--against", help="git revision whose solver runs alongside, on the same states")
+    parser.add_argument("--json", help="write the figures to this JSON file")
+    parser.add_argument("--plans", help="write the states fed and every plan to this npz file")
     args = parser.parse_args()
     ocp = LegoWheelOCP(horizon_s=args.horizon, num_nodes=args.nodes)
     x0 = standing_state(ocp)
+    old_solver = solver_at_revision(args.against) if args.against else None
     print(f"horizon {args.horizon} s, {args.nodes} nodes ({ocp.dt * 1e3:.0f} ms), 1 SQP iteration per call, 100 Hz")
-
-    flat = LegoWheelMPC(ocp)
-    flat.set_command(0.5, 0.3)
-    solver = flat.solver
-    x_guess, u_guess = solver.x.copy(), solver.u.copy()
-    wheel_ref = np.zeros((ocp.num_nodes, 11))
-    wheel_ref[:, 10] = 1.0  # ground normal z
-    evals = []
-    for _ in range(50):
-        t0 = time.perf_counter()
-        solver._evaluate(np.tile(x0, (ocp.num_nodes + 1, 1)), np.zeros((ocp.num_nodes, 28)), wheel_ref, True)
-        evals.append(time.perf_counter() - t0)
-    solver.x, solver.u = x_guess, u_guess
-    base = float(np.median(evals) * 1e3)
+    base = derivative_baseline_ms(ocp, x0)
     print(f"baseline: one mapped casadi evaluation of all derivatives: {base:.2f} ms")
-
-    rows = [("flat  vx 0.5 m/s, wz 0.3 rad/s", flat)]
-    trot = LegoWheelMPC(ocp, schedule=ModeSchedule.trot(period=0.8, t0=0.2, swing_height=0.1))
-    trot.set_command(0.3, 0.0)
-    rows.append(("trot  vx 0.3 m/s, 0.8 s period", trot))
-    print(f"{'problem':34s} {'median ms':>9s} {'p95 ms':>7s} {'/10 ms':>6s} {'x base':>6s} {'iters':>5s} "
+    print(f"{'problem':40s} {'median ms':>9s} {'p95 ms':>7s} {'/10 ms':>6s} {'x base':>6s} {'iters':>5s} "
           f"{'cost':>10s} {'max viol':>9s} {'end vx':>6s} {'end wz':>6s}")
-    for name, mpc in rows:
-        r = closed_loop(mpc, x0, args.seconds)
-        print(f"{name:34s} {r['median_ms']:9.2f} {r['p95_ms']:7.2f} {r['median_ms'] / 10:6.2f} "
-              f"{r['median_ms'] / base:6.1f} {r['iterations']:5.1f} {r['cost']:10.1f} {r['max_violation']:9.1e} "
-              f"{r['final_vx']:6.2f} {r['final_wz']:6.2f}  {r['status']}")
+    report, arrays = {"baseline_ms": base, "against": args.against, "problems": {}}, {}
+    for problem in PROBLEMS:
+        runs = ([Run(ocp, problem, old_solver)] if old_solver else []) + [Run(ocp, problem)]
+        states, x_end = closed_loop(runs, problem, x0, args.seconds)
+        new = runs[-1]
+        entry = {"this tree": new.figures(x_end)}
+        arrays.update(plan_arrays(f"{problem.name}/this tree", states, new.plans))
+        print_row(problem.name, entry["this tree"], base)
+        if old_solver:
+            entry[args.against] = runs[0].figures(x_end)
+            entry["plan_difference"] = plan_difference(new.plans, runs[0].plans)
+            arrays.update(plan_arrays(f"{problem.name}/{args.against}", states, runs[0].plans))
+            print_row(f"  at {args.against}", entry[args.against], base)
+            print(f"  plans, this tree vs {args.against}: {entry['plan_difference']}")
+        report["problems"][problem.name] = entry
+    if args.json:
+        Path(args.json).write_text(json.dumps(report, indent=2))
+    if args.plans:
+        np.savez_compressed(args.plans, **arrays)
 
 
 if __name__ == "__main__":
