@@ -18,8 +18,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
 
+from mpc_expert.lq_kernels import project_stages, riccati_rollout
 from mpc_expert.modes import ModeSchedule
 from mpc_expert.problem import NU, NX, LegoWheelOCP
 
@@ -91,65 +91,33 @@ class _Evaluator:
             self.buf.set_arg(i, memoryview(a))
         for j, a in enumerate(self.outputs):
             self.buf.set_res(j, memoryview(a))
+        # node-major views of the outputs: vectors (N, n), matrices (N, cols, rows), transposed
+        self.blocks = [a if c == 1 else a.reshape(N, c, r) for a, r, c in zip(self.outputs, out_rows, out_cols)]
 
-    def __call__(self, x: np.ndarray, u: np.ndarray, vz: np.ndarray) -> list[np.ndarray]:
+    def evaluate(self, x: np.ndarray, u: np.ndarray, vz: np.ndarray) -> list[np.ndarray]:
+        """Evaluate and return :attr:`blocks`, views that the next evaluation overwrites."""
         self.inputs[0][:] = x
         self.inputs[1][:] = u
         self.inputs[2][:] = vz
         self.run()
-        N = self.N
-        out = []
-        for a in self.outputs:
-            cols = a.shape[0] // N
-            if cols == 1:
-                out.append(a.T.copy())  # vector outputs: (n, N), node k in column k
-            else:
-                out.append(a.reshape(N, cols, a.shape[1]).transpose(0, 2, 1).copy())
-        return out
+        return self.blocks
+
+    def __call__(self, x: np.ndarray, u: np.ndarray, vz: np.ndarray) -> list[np.ndarray]:
+        """Evaluate and return copies: vectors as (n, N), node ``k`` in column ``k``; matrices as
+        (N, rows, cols)."""
+        return [b.T.copy() if b.ndim == 2 else b.transpose(0, 2, 1).copy() for b in self.evaluate(x, u, vz)]
 
 
-@njit(cache=True)
-def _riccati_rollout(Lxx, Lvv, Lvx, Lx, Lv, Ap, Bp, cp, Kc, kc, Ng, A, B, defects, S, s):
-    """Backward Riccati recursion on the projected LQ problem and the forward rollout.
+@dataclass
+class _ActiveSet:
+    """The constraints active at each node: the equality rows ``rows[k, :n_rows[k]]`` and the
+    masks (1 = active) of the equalities ``eq_mask`` (N x n_g) and inequalities ``ineq_mask``
+    (N x n_h)."""
 
-    Per node ``k`` (all stacked along the first axis): stage Hessians ``Lxx, Lvv, Lvx``,
-    gradients ``Lx, Lv``, projected dynamics ``x+ = Ap x + Bp v + cp``, the projection
-    ``du = Kc dx + kc + Ng dv`` and the full linearisation ``A, B, defects``; ``S, s`` the
-    terminal cost's Hessian and gradient. Returns ``dx (N+1, nx)``, ``du (N, nu)`` and the
-    largest costate magnitude (for the merit weight). Compiled: the Python loop with numpy's
-    per-call overhead was ~1.5 ms of the MPC's ~5 ms per call.
-    """
-    N, nx = Lxx.shape[0], Lxx.shape[1]
-    m = Lvv.shape[1]
-    K = np.empty((N, m, nx))
-    kff = np.empty((N, m))
-    max_costate = np.max(np.abs(s))
-    for k in range(N - 1, -1, -1):
-        sS = s + S @ cp[k]
-        SA = S @ Ap[k]
-        SB = S @ Bp[k]
-        Qxx = Lxx[k] + Ap[k].T @ SA
-        Qvv = Lvv[k] + Bp[k].T @ SB
-        Qvx = Lvx[k] + SB.T @ Ap[k]
-        qx = Lx[k] + Ap[k].T @ sS
-        qv = Lv[k] + Bp[k].T @ sS
-        Qvv = 0.5 * (Qvv + Qvv.T) + 1e-9 * np.eye(m)
-        rhs = np.empty((m, nx + 1))
-        rhs[:, :nx] = Qvx
-        rhs[:, nx] = qv
-        sol = np.linalg.solve(Qvv, rhs)
-        K[k] = -sol[:, :nx]
-        kff[k] = -sol[:, nx]
-        S = Qxx + Qvx.T @ K[k]
-        S = 0.5 * (S + S.T)
-        s = qx + Qvx.T @ kff[k]
-        max_costate = max(max_costate, np.max(np.abs(s)))
-    dx = np.zeros((N + 1, nx))
-    du = np.zeros((N, Kc.shape[1]))
-    for k in range(N):
-        du[k] = Kc[k] @ dx[k] + kc[k] + Ng[k] @ (K[k] @ dx[k] + kff[k])
-        dx[k + 1] = A[k] @ dx[k] + B[k] @ du[k] + defects[k]
-    return dx, du, max_costate
+    rows: np.ndarray
+    n_rows: np.ndarray
+    eq_mask: np.ndarray
+    ineq_mask: np.ndarray
 
 
 class SqpSolver:
@@ -179,6 +147,7 @@ class SqpSolver:
         self._eval_derivatives = _Evaluator(ocp.node_derivatives, N, [NX, NX, NX, ng, ng, ng, nh, nh, nh],
                                             [1, NX, NU, 1, NX, NU, 1, NX, NU])
         self._eval_values = _Evaluator(ocp.node_values, N, [NX, ng, nh], [1, 1, 1])
+        self._lq: dict[int, tuple[np.ndarray, ...]] = {}
 
     # -- setup -------------------------------------------------------------------------------
     def initialize(self, x0: np.ndarray, u_guess: np.ndarray) -> None:
@@ -202,19 +171,50 @@ class SqpSolver:
         f = self._eval_derivatives if derivatives else self._eval_values
         return f(x[:-1], u, vz_ref)
 
-    def _merit(self, x, u, xr, ur, xn, g, h, eq_mask, ineq_mask, barrier=None):
-        """Merit, cost, per-node dynamics defects and per-node equality violations (L1);
-        ``barrier``: the barrier values of ``h`` when already computed."""
+    def _cost_and_violations(self, x, u, xr, ur, xn, g, h, active: _ActiveSet, barrier=None):
+        """Cost, per-node dynamics defects and per-node equality violations (L1), from the node
+        values ``xn, g, h`` (node-major); ``barrier``: the barrier values of ``h`` when already
+        computed."""
         dx = x - xr
         du = u - ur
         cost = 0.5 * np.sum(dx[:-1] ** 2 * self._Qdt) + 0.5 * np.sum(du**2 * self._Rdt)
         cost += 0.5 * np.sum(dx[-1] ** 2 * self._Qf)
         if barrier is None:
-            barrier = self.ocp.barrier_terms(h, ineq_mask)[0]
+            barrier = self.ocp.barrier_terms(h.T, active.ineq_mask.T)[0]
         cost += float(barrier.sum())
-        defect = np.abs(xn.T - x[1:]).sum(axis=1)
-        eqv = (np.abs(g) * eq_mask).sum(axis=0)
-        return cost + self.merit_weight * (defect.sum() + eqv.sum()), cost, defect, eqv
+        defect = np.abs(xn - x[1:]).sum(axis=1)
+        eqv = (np.abs(g) * active.eq_mask).sum(axis=1)
+        return cost, defect, eqv
+
+    def _active_set(self, stance: np.ndarray) -> _ActiveSet:
+        """The active constraints of every node, asked of the problem once per distinct contact
+        pattern (and the first node apart): the answer may change between solves (a problem's
+        settings), not within one."""
+        N, ocp = self.N, self.ocp
+        codes = stance @ (1.0, 2.0, 4.0, 8.0) + 16.0 * (np.arange(N) == 0)
+        patterns, first, inverse = np.unique(codes, return_index=True, return_inverse=True)
+        rows = np.zeros((len(patterns), ocp.n_g), dtype=np.int64)
+        n_rows = np.zeros(len(patterns), dtype=np.int64)
+        eq_mask = np.zeros((len(patterns), ocp.n_g))
+        ineq_mask = np.empty((len(patterns), ocp.n_h))
+        for i, k in enumerate(first):
+            r = ocp.active_rows(stance[k], first_node=(k == 0))
+            rows[i, :len(r)] = r
+            n_rows[i] = len(r)
+            eq_mask[i, r] = 1.0
+            ineq_mask[i] = ocp.ineq_mask(stance[k])
+        return _ActiveSet(rows[inverse], n_rows[inverse], eq_mask[inverse], ineq_mask[inverse])
+
+    def _lq_buffers(self, m: int) -> tuple[np.ndarray, ...]:
+        """The stacked projected stages for a projected input of width ``m`` (allocated once per
+        width): ``Lxx, Lvv, Lvx, Lx, Lv``, the dynamics ``[Ap | Bp | cp]`` and the projection
+        ``[Kc | kc]``, ``Ng``."""
+        if m not in self._lq:
+            N = self.N
+            self._lq[m] = (np.empty((N, NX, NX)), np.empty((N, m, m)), np.empty((N, m, NX)), np.empty((N, NX)),
+                           np.empty((N, m)), np.empty((N, NX, NX + m + 1)), np.empty((N, NU, NX + 1)),
+                           np.empty((N, NU, m)))
+        return self._lq[m]
 
     # -- solve -------------------------------------------------------------------------------
     def wheel_height_reference(self, times: np.ndarray, x0: np.ndarray, schedule: ModeSchedule,
@@ -272,11 +272,7 @@ class SqpSolver:
             vz_ref = reference.wheel_heights(times[:N], ocp.dt)
         else:
             vz_ref = self.wheel_height_reference(times[:N], x0, schedule, ground_height, ground_normal)
-        rows = [ocp.active_rows(s, first_node=(k == 0)) for k, s in enumerate(stance)]
-        eq_mask = np.zeros((ocp.n_eq_leg * 4, N))
-        for k, r in enumerate(rows):
-            eq_mask[r, k] = 1.0
-        ineq_mask = np.stack([ocp.ineq_mask(s) for s in stance], axis=1).astype(float)
+        active = self._active_set(stance)
         if not self.has_solution:
             self.initialize(x0, ur[0])
         self.x[0] = x0  # the initial-state constraint (Eq. 11), met exactly; defects do the rest
@@ -284,7 +280,7 @@ class SqpSolver:
         last = None
         try:
             for it in range(max_iterations):
-                step, last = self._iteration(xr, ur, vz_ref, rows, eq_mask, ineq_mask, max_line_search)
+                step, last = self._iteration(xr, ur, vz_ref, active, max_line_search)
                 plan.iterations = it + 1
                 plan.history.append(step)
                 if step["status"] != "ok":
@@ -305,98 +301,55 @@ class SqpSolver:
         if last is None or not np.all(np.isfinite(self.x)) or not np.all(np.isfinite(self.u)):
             if not (np.all(np.isfinite(self.x)) and np.all(np.isfinite(self.u))):
                 self.x, self.u = plan.x.copy(), plan.u.copy()  # back to the warm start
-            xn, g, h = self._evaluate(self.x, self.u, vz_ref, derivatives=False)
-            last = (xn, g, h, self._merit(self.x, self.u, xr, ur, xn, g, h, eq_mask, ineq_mask)[1])
+            xn, g, h = self._eval_values.evaluate(self.x[:-1], self.u, vz_ref)
+            last = (xn, g, h, self._cost_and_violations(self.x, self.u, xr, ur, xn, g, h, active)[0])
         xn, g, h, cost = last
         plan.x, plan.u = self.x.copy(), self.u.copy()
         plan.cost = float(cost)
-        plan.max_dynamics_violation = float(np.abs(xn.T - self.x[1:]).max())
-        plan.max_equality_violation = float((np.abs(g) * eq_mask).max())
-        plan.min_inequality = float(np.where(ineq_mask > 0, h, np.inf).min())
+        plan.max_dynamics_violation = float(np.abs(xn - self.x[1:]).max())
+        plan.max_equality_violation = float((np.abs(g) * active.eq_mask).max())
+        plan.min_inequality = float(np.where(active.ineq_mask > 0, h, np.inf).min())
         return plan
 
-    def _iteration(self, xr, ur, vz_ref, rows, eq_mask, ineq_mask, max_line_search):
-        N, ocp = self.N, self.ocp
+    def _iteration(self, xr, ur, vz_ref, active: _ActiveSet, max_line_search: int):
+        """One SQP iteration: the LQ step, then the line search; returns the step's figures and
+        ``(xn, g, h, cost)`` at the accepted point (None when none was accepted)."""
         x, u = self.x, self.u
-        xn, A, B, g, C, D, h, Hx, Hu = self._evaluate(x, u, vz_ref, derivatives=True)
-        B0, D1, D2 = ocp.barrier_terms(h, ineq_mask)
-        _, cost0, defect0, eqv0 = self._merit(x, u, xr, ur, xn, g, h, eq_mask, ineq_mask, barrier=B0)
-        defects = xn.T - x[1:]
-
-        # projection of the active equalities and the stage-cost expansion, batched over the
-        # nodes that share a contact mode (same active rows)
-        T = lambda M: np.swapaxes(M, -1, -2)  # noqa: E731
-        lx = self._Qdt * (x[:N] - xr[:N]) + np.einsum("khx,hk->kx", Hx, D1)
-        lu = self._Rdt * (u - ur) + np.einsum("khu,hk->ku", Hu, D1)
-        Hxw = Hx * D2.T[:, :, None]
-        lxx = np.diag(self._Qdt) + T(Hx) @ Hxw
-        luu = np.diag(self._Rdt) + T(Hu) @ (Hu * D2.T[:, :, None])
-        lux = T(Hu) @ Hxw
-        groups: dict[tuple, list[int]] = {}
-        for k, r in enumerate(rows):
-            groups.setdefault(tuple(r), []).append(k)
-        # the node stages stacked, the projected input padded to the widest mode (a padded
-        # direction has a unit Hessian and no coupling: its step is zero), for the compiled
-        # Riccati recursion and rollout below
-        m_max = NU - min(len(key) for key in groups)
-        Lxx_s = np.empty((N, NX, NX))
-        Lvv_s = np.zeros((N, m_max, m_max))
-        Lvx_s = np.zeros((N, m_max, NX))
-        Lx_s = np.empty((N, NX))
-        Lv_s = np.zeros((N, m_max))
-        Ap_s = np.empty((N, NX, NX))
-        Bp_s = np.zeros((N, NX, m_max))
-        cp_s = np.empty((N, NX))
-        Kc_s = np.empty((N, NU, NX))
-        kc_s = np.empty((N, NU))
-        Ng_s = np.zeros((N, NU, m_max))
-        for key, idx in groups.items():
-            r, idx, m = np.array(key), np.array(idx), len(key)
-            Dg, Cg, gg = D[idx][:, r, :], C[idx][:, r, :], g[r][:, idx].T
-            Qm, Rm = np.linalg.qr(T(Dg), mode="complete")
-            Q1, Ng = Qm[:, :, :m], Qm[:, :, m:]
-            sol = np.linalg.solve(T(Rm[:, :m, :]), np.concatenate([Cg, gg[:, :, None]], axis=2))
-            Kc = -Q1 @ sol[:, :, :NX]
-            kc = -(Q1 @ sol[:, :, NX:])[:, :, 0]
-            luu_g, lux_g = luu[idx], lux[idx]
-            luuKc = luu_g @ Kc + lux_g
-            t = lu[idx] + (luu_g @ kc[:, :, None])[:, :, 0]
-            nv = NU - m
-            Lxx_s[idx] = lxx[idx] + T(Kc) @ luuKc + T(lux_g) @ Kc
-            Lvv_s[idx, :nv, :nv] = T(Ng) @ luu_g @ Ng
-            Lvv_s[idx, nv:, nv:] = np.eye(m_max - nv)
-            Lvx_s[idx, :nv] = T(Ng) @ luuKc
-            Lx_s[idx] = lx[idx] + (T(Kc) @ t[:, :, None])[:, :, 0] + (T(lux_g) @ kc[:, :, None])[:, :, 0]
-            Lv_s[idx, :nv] = (T(Ng) @ t[:, :, None])[:, :, 0]
-            Ap_s[idx] = A[idx] + B[idx] @ Kc
-            Bp_s[idx, :, :nv] = B[idx] @ Ng
-            cp_s[idx] = defects[idx] + (B[idx] @ kc[:, :, None])[:, :, 0]
-            Kc_s[idx], kc_s[idx], Ng_s[idx, :, :nv] = Kc, kc, Ng
-
-        S_N = np.diag(self._Qf)
-        s_N = self._Qf * (x[N] - xr[N])
-        dx, du, max_costate = _riccati_rollout(Lxx_s, Lvv_s, Lvx_s, Lx_s, Lv_s, Ap_s, Bp_s, cp_s, Kc_s, kc_s,
-                                               Ng_s, A, B, defects, S_N, s_N)
-
-        # backtracking line search on the l1 merit ``cost + rho |violation|_1``; rho exceeds
-        # twice the largest costate (the dynamics multipliers), which makes the SQP step a
-        # descent direction of the merit
+        xn, At, Bt, g, Ct, Dt, h, Hxt, Hut = self._eval_derivatives.evaluate(x[:-1], u, vz_ref)
+        B0, D1, D2 = self.ocp.barrier_terms(h.T, active.ineq_mask.T)
+        cost0, defect0, eqv0 = self._cost_and_violations(x, u, xr, ur, xn, g, h, active, barrier=B0)
+        defects = xn - x[1:]
+        lq = self._lq_buffers(NU - int(active.n_rows.min()))
+        project_stages(x, u, xr, ur, self._Qdt, self._Rdt, At, Bt, Ct, Dt, Hxt, Hut, g, defects,
+                       np.ascontiguousarray(D1.T), np.ascontiguousarray(D2.T), active.rows, active.n_rows, *lq)
+        N = self.N
+        dx, du, max_costate = riccati_rollout(*lq, At, Bt, defects, np.diag(self._Qf), self._Qf * (x[N] - xr[N]))
+        # the l1 merit ``cost + rho |violation|_1``; rho exceeds twice the largest costate (the
+        # dynamics multipliers), which makes the SQP step a descent direction of the merit
         rho = max(self.merit_weight, 2.0 * max_costate)
         merit0 = cost0 + rho * (defect0.sum() + eqv0.sum())
+        accepted = self._line_search(dx, du, rho, merit0, xr, ur, vz_ref, active, max_line_search)
+        if accepted is None:
+            return ({"status": "line_search_failed", "alpha": 0.0, "merit": float(merit0), "cost": float(cost0),
+                     "violation": float(max(defect0.max(), eqv0.max())), "step_norm": float(np.abs(du).max())}, None)
+        alpha, merit, cost, viol, last = accepted
+        step = {"status": "ok", "alpha": alpha, "merit": float(merit), "cost": float(cost),
+                "violation": float(viol), "step_norm": float(alpha * max(np.abs(du).max(), np.abs(dx).max()))}
+        return step, last
+
+    def _line_search(self, dx, du, rho, merit0, xr, ur, vz_ref, active: _ActiveSet, max_line_search: int):
+        """Backtracking from the full step: the first step length whose merit is finite and at
+        most ``merit0`` moves the solution there. Returns ``(alpha, merit, cost, max violation,
+        (xn, g, h, cost))``, or None when none of ``max_line_search`` halvings is accepted."""
+        x, u = self.x, self.u
         alpha = 1.0
         for _ in range(max_line_search):
             xt, ut = x + alpha * dx, u + alpha * du
-            xn, g, h = self._evaluate(xt, ut, vz_ref, derivatives=False)
-            _, cost, defect, eqv = self._merit(xt, ut, xr, ur, xn, g, h, eq_mask, ineq_mask)
+            xn, g, h = self._eval_values.evaluate(xt[:-1], ut, vz_ref)
+            cost, defect, eqv = self._cost_and_violations(xt, ut, xr, ur, xn, g, h, active)
             merit = cost + rho * (defect.sum() + eqv.sum())
             if np.isfinite(merit) and merit <= merit0:
-                break
+                self.x, self.u = xt, ut
+                return alpha, merit, cost, max(defect.max(), eqv.max()), (xn, g, h, cost)
             alpha *= 0.5
-        else:
-            return ({"status": "line_search_failed", "alpha": 0.0, "merit": float(merit0), "cost": float(cost0),
-                     "violation": float(max(defect0.max(), eqv0.max())), "step_norm": float(np.abs(du).max())}, None)
-        self.x, self.u = xt, ut
-        viol = max(defect.max(), eqv.max())
-        step = {"status": "ok", "alpha": alpha, "merit": float(merit), "cost": float(cost),
-                "violation": float(viol), "step_norm": float(alpha * max(np.abs(du).max(), np.abs(dx).max()))}
-        return step, (xn, g, h, cost)
+        return None

@@ -3,7 +3,8 @@
 Runs the MPC at 100 Hz (one real-time SQP iteration per call, warm-started from the shifted
 previous plan) in closed loop with the MPC's own model as the plant (Algorithm 1's
 "PredictState": the first planned input applied for 10 ms), and reports per call: median and
-p95 wall time, the ratio to the 10 ms budget of the paper's 100 Hz, iterations, cost and the
+p95 wall time (and the median of the thread's CPU time, which other processes on a shared core
+inflate less), the ratio to the 10 ms budget of the paper's 100 Hz, iterations, cost and the
 max constraint violation (dynamics defects and active equalities), and the speed and yaw
 rate reached at the end of the run (the plant is the MPC's model: this is what the plan can
 do, not what the simulator does). The baseline measured in the same run is one mapped casadi
@@ -11,13 +12,16 @@ evaluation of all derivatives, the floor of an iteration.
 
 ``--against REV`` loads the solver of git revision REV (``mpc_expert/solver.py`` at REV, from a
 temporary copy; the rest of the code is this tree's) and runs it in the same process, call by
-call alternating with this tree's solver on the same states (the plant follows REV's plan, so
-both see the same inputs): it reports both timings and the largest differences between their
-plans (states and inputs relative to the plan's largest entry, cost relative, status and
-iteration mismatches). ``--json PATH`` writes the figures, ``--plans PATH`` the states fed and
-every plan (npz).
+call alternating with this tree's solver on the same inputs: the same state (the plant follows
+REV's plan) and the same warm start (REV's previous solution), so that the plans differ only by
+what one call of each solver does. It reports both timings and the largest differences between
+their plans (states and inputs relative to the plan's largest entry, cost relative, status and
+iteration mismatches). With ``--independent`` each solver keeps its own warm start instead: the
+trot's closed loop then amplifies rounding differences (1e-14 grew to 1e-4 within 2.5 s with
+REV's solver against itself). ``--json PATH`` writes the figures, ``--plans PATH`` the states
+fed and every plan (npz).
 
-    python scripts/bench_mpc.py [--seconds 3] [--horizon 1.0] [--nodes 25] [--against REV]
+    python scripts/bench_mpc.py [--seconds 3] [--horizon 1.0] [--nodes 25] [--against REV [--independent]]
                                 [--json PATH] [--plans PATH]
 """
 
@@ -107,27 +111,37 @@ class Run:
         self.mpc = LegoWheelMPC(ocp, schedule=problem.schedule)
         if solver_class is not None:
             self.mpc.solver = solver_class(ocp)
-        self.times, self.plans = [], []
+        self.times, self.cpu_times, self.plans = [], [], []
+
+    def adopt_warm_start(self, other: "Run") -> None:
+        """Start the next call from ``other``'s solution instead of this run's own."""
+        mine, theirs = self.mpc.solver, other.mpc.solver
+        mine.x, mine.u, mine.has_solution = theirs.x.copy(), theirs.u.copy(), theirs.has_solution
 
     def call(self, x: np.ndarray, t: float, command: tuple[float, float]):
         self.mpc.set_command(*command)
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.thread_time()
         plan = self.mpc.solve(x, t)
         self.times.append(time.perf_counter() - start)
+        self.cpu_times.append(time.thread_time() - cpu_start)
         self.plans.append(plan)
         return plan
 
     def figures(self, x_end: np.ndarray) -> dict:
         ms = np.array(self.times[SKIP:]) * 1e3
+        cpu_ms = np.array(self.cpu_times[SKIP:]) * 1e3
         return {"median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)),
+                "cpu_median_ms": float(np.median(cpu_ms)), "cpu_p95_ms": float(np.percentile(cpu_ms, 95)),
                 "iterations": float(np.mean([p.iterations for p in self.plans])),
                 "cost": float(np.median([p.cost for p in self.plans])),
                 "max_violation": float(np.max([p.max_constraint_violation for p in self.plans[SKIP:]])),
                 "final_vx": float(x_end[0]), "final_wz": float(x_end[5]), "status": dict(self.mpc.status_counts)}
 
 
-def closed_loop(runs: list[Run], problem: Problem, x0: np.ndarray, seconds: float, rate_hz: float = 100.0):
-    """Every run called on the same states, in alternating order; the plant follows ``runs[0]``.
+def closed_loop(runs: list[Run], problem: Problem, x0: np.ndarray, seconds: float, shared_warm_start: bool,
+                rate_hz: float = 100.0):
+    """Every run called on the same states, in alternating order; the plant follows ``runs[0]``,
+    and with ``shared_warm_start`` every run starts each call from ``runs[0]``'s solution.
     Returns the states fed, one per call, and the final state."""
     dt = 1.0 / rate_hz
     x = x0.copy()
@@ -135,6 +149,8 @@ def closed_loop(runs: list[Run], problem: Problem, x0: np.ndarray, seconds: floa
     for k in range(int(seconds * rate_hz)):
         t = k * dt
         states.append(x.copy())
+        for r in runs[1:] if shared_warm_start else []:
+            r.adopt_warm_start(runs[0])
         order = runs if k % 2 == 0 else runs[::-1]
         plans = {id(r): r.call(x, t, problem.command_at(t)) for r in order}
         x = x + dt * np.asarray(runs[0].mpc.ocp.xdot(x, plans[id(runs[0])].u[0])).ravel()
@@ -161,7 +177,7 @@ def plan_arrays(prefix: str, states: np.ndarray, plans: list) -> dict:
 
 
 def print_row(name: str, r: dict, base: float) -> None:
-    print(f"{name:40s} {r['median_ms']:9.2f} {r['p95_ms']:7.2f} {r['median_ms'] / 10:6.2f} "
+    print(f"{name:40s} {r['median_ms']:9.2f} {r['p95_ms']:7.2f} {r['cpu_median_ms']:7.2f} {r['median_ms'] / 10:6.2f} "
           f"{r['median_ms'] / base:6.1f} {r['iterations']:5.1f} {r['cost']:10.1f} {r['max_violation']:9.1e} "
           f"{r['final_vx']:6.2f} {r['final_wz']:6.2f}  {r['status']}")
 
@@ -172,6 +188,8 @@ def main() -> None:
     parser.add_argument("--horizon", type=float, default=1.0)
     parser.add_argument("--nodes", type=int, default=25)
     parser.add_argument("--against", help="git revision whose solver runs alongside, on the same states")
+    parser.add_argument("--independent", action="store_true",
+                        help="with --against: each solver keeps its own warm start")
     parser.add_argument("--json", help="write the figures to this JSON file")
     parser.add_argument("--plans", help="write the states fed and every plan to this npz file")
     args = parser.parse_args()
@@ -181,12 +199,13 @@ def main() -> None:
     print(f"horizon {args.horizon} s, {args.nodes} nodes ({ocp.dt * 1e3:.0f} ms), 1 SQP iteration per call, 100 Hz")
     base = derivative_baseline_ms(ocp, x0)
     print(f"baseline: one mapped casadi evaluation of all derivatives: {base:.2f} ms")
-    print(f"{'problem':40s} {'median ms':>9s} {'p95 ms':>7s} {'/10 ms':>6s} {'x base':>6s} {'iters':>5s} "
+    print(f"{'problem':40s} {'median ms':>9s} {'p95 ms':>7s} {'cpu ms':>7s} {'/10 ms':>6s} {'x base':>6s} {'iters':>5s} "
           f"{'cost':>10s} {'max viol':>9s} {'end vx':>6s} {'end wz':>6s}")
-    report, arrays = {"baseline_ms": base, "against": args.against, "problems": {}}, {}
+    report = {"baseline_ms": base, "against": args.against, "shared_warm_start": not args.independent, "problems": {}}
+    arrays = {}
     for problem in PROBLEMS:
         runs = ([Run(ocp, problem, old_solver)] if old_solver else []) + [Run(ocp, problem)]
-        states, x_end = closed_loop(runs, problem, x0, args.seconds)
+        states, x_end = closed_loop(runs, problem, x0, args.seconds, shared_warm_start=not args.independent)
         new = runs[-1]
         entry = {"this tree": new.figures(x_end)}
         arrays.update(plan_arrays(f"{problem.name}/this tree", states, new.plans))

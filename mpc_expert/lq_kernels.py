@@ -1,0 +1,293 @@
+"""Compiled kernels of the SQP's LQ step (:mod:`mpc_expert.solver`): per node the stage-cost
+expansion with the barriers' Gauss-Newton Hessians, the projection of the active equalities
+onto the null space of their input Jacobian, then the Riccati recursion and the rollout.
+
+The node derivatives come as casadi writes them (column-major): node ``k``'s Jacobian ``J``
+(``rows x cols``) is the C-order block ``Jt[k] = J^T`` (``cols x rows``), so ``Jt[k].T`` is
+``J`` without a copy. The stage results are stacked along the first axis with the projected
+input padded to the widest mode: a padded direction has a unit Hessian and no coupling, so its
+step is zero.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["householder_basis", "lower_triangular_solve", "lu_solve", "project_stages", "riccati_rollout"]
+
+
+@njit(cache=True)
+def householder_basis(Mt, Qt, R):
+    """Householder QR of ``M = Mt^T`` (``n x m``, ``m <= n``; LAPACK's ``geqrf`` and ``orgqr``
+    conventions, as ``np.linalg.qr(M, mode="complete")``): writes the orthogonal factor
+    transposed, ``Qt = Q^T`` (``n x n``; rows ``:m`` span the columns of ``M``, rows ``m:`` are an
+    orthonormal basis of their complement), and the upper factor ``R`` (``m x m``,
+    ``M = Q[:, :m] R``). ``Mt`` (``m x n``: ``M`` by columns) is overwritten. Measured 7.7 us for
+    28 x 16, against 12 us for numba's ``np.linalg.qr`` of the zero-padded square matrix."""
+    m, n = Mt.shape
+    V = np.zeros((m, n))  # the reflectors' vectors (V[j, j] = 1, zero before j)
+    tau = np.zeros(m)
+    for j in range(m):
+        alpha = Mt[j, j]
+        xnorm = 0.0
+        for i in range(j + 1, n):
+            xnorm += Mt[j, i] * Mt[j, i]
+        xnorm = np.sqrt(xnorm)
+        if xnorm == 0.0:
+            continue  # already triangular in this column: the reflector is the identity
+        beta = -np.copysign(np.sqrt(alpha * alpha + xnorm * xnorm), alpha)
+        tau[j] = (beta - alpha) / beta
+        scale = 1.0 / (alpha - beta)
+        V[j, j] = 1.0
+        for i in range(j + 1, n):
+            V[j, i] = Mt[j, i] * scale
+        Mt[j, j] = beta
+        for c in range(j + 1, m):  # the reflector applied to the columns right of j
+            w = 0.0
+            for i in range(j, n):
+                w += V[j, i] * Mt[c, i]
+            w *= tau[j]
+            for i in range(j, n):
+                Mt[c, i] -= w * V[j, i]
+    Qt[:, :] = 0.0
+    for i in range(n):
+        Qt[i, i] = 1.0
+    w = np.empty(n)
+    for j in range(m):  # Q^T = H_m ... H_1 I, a reflector at a time, along Qt's rows
+        if tau[j] == 0.0:
+            continue
+        w[:] = 0.0
+        for i in range(j, n):
+            vi = V[j, i]
+            for c in range(n):
+                w[c] += vi * Qt[i, c]
+        for i in range(j, n):
+            f = tau[j] * V[j, i]
+            for c in range(n):
+                Qt[i, c] -= f * w[c]
+    for i in range(m):
+        for c in range(m):
+            R[i, c] = Mt[c, i] if c >= i else 0.0
+
+
+@njit(cache=True)
+def lower_triangular_solve(L_t, B):
+    """``L^-1 B`` for the lower-triangular ``L = L_t^T`` (forward substitution); raises
+    ``LinAlgError`` on a zero pivot, as ``np.linalg.solve`` of a singular matrix."""
+    n, r = B.shape
+    X = B.copy()
+    for i in range(n):
+        for j in range(i):
+            f = L_t[j, i]
+            for c in range(r):
+                X[i, c] -= f * X[j, c]
+        if L_t[i, i] == 0.0:
+            raise np.linalg.LinAlgError("Matrix is singular to machine precision.")
+        for c in range(r):
+            X[i, c] /= L_t[i, i]
+    return X
+
+
+@njit(cache=True)
+def lu_solve(A, B):
+    """``A^-1 B`` (``n x n``, ``n x r``) by Gaussian elimination with partial pivoting, as LAPACK's
+    ``gesv``; raises ``LinAlgError`` on a non-finite entry or a zero pivot (as ``np.linalg.solve``
+    compiled by numba: the solver's callers count it as a numerical error)."""
+    n, r = B.shape
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+        raise np.linalg.LinAlgError("Array must not contain infs or NaNs.")
+    LU = A.copy()
+    X = B.copy()
+    for j in range(n):
+        p = j
+        for i in range(j + 1, n):
+            if abs(LU[i, j]) > abs(LU[p, j]):
+                p = i
+        if LU[p, j] == 0.0:
+            raise np.linalg.LinAlgError("Matrix is singular to machine precision.")
+        if p != j:
+            for c in range(n):
+                LU[j, c], LU[p, c] = LU[p, c], LU[j, c]
+            for c in range(r):
+                X[j, c], X[p, c] = X[p, c], X[j, c]
+        inv = 1.0 / LU[j, j]
+        for i in range(j + 1, n):
+            f = LU[i, j] * inv
+            for c in range(j + 1, n):
+                LU[i, c] -= f * LU[j, c]
+            for c in range(r):
+                X[i, c] -= f * X[j, c]
+    for i in range(n - 1, -1, -1):
+        for j in range(i + 1, n):
+            f = LU[i, j]
+            for c in range(r):
+                X[i, c] -= f * X[j, c]
+        for c in range(r):
+            X[i, c] /= LU[i, i]
+    return X
+
+
+@njit(cache=True)
+def _weighted_gram(Jt, w, Jw, out):
+    """``out = J^T diag(w) J`` for ``Jt = J^T`` (``n x rows``); ``Jw`` a work array like ``Jt``."""
+    n, rows = Jt.shape
+    for i in range(n):
+        for h in range(rows):
+            Jw[i, h] = Jt[i, h] * w[h]
+    np.dot(Jw, Jt.T, out)
+
+
+@njit(cache=True)
+def stage_expansion(k, x, u, xr, ur, Qdt, Rdt, Hxt, Hut, d1, d2, work, lx, lu, lxx, luu, lux):
+    """Node ``k``'s cost gradient ``lx, lu`` and Gauss-Newton Hessian ``lxx, luu, lux``: the
+    tracking terms plus the barriers' (first and second derivatives ``d1, d2`` along the
+    inequalities' Jacobians ``Hxt, Hut``, transposed); ``work`` is a ``(nu, nh)`` array."""
+    Hx, Hu = Hxt[k], Hut[k]
+    nx, nu = Hx.shape[0], Hu.shape[0]
+    np.dot(Hx, d1[k], lx)
+    np.dot(Hu, d1[k], lu)
+    for i in range(nx):
+        lx[i] += Qdt[i] * (x[k, i] - xr[k, i])
+    for i in range(nu):
+        lu[i] += Rdt[i] * (u[k, i] - ur[k, i])
+    _weighted_gram(Hx, d2[k], work[:nx], lxx)
+    _weighted_gram(Hu, d2[k], work, luu)  # work now holds Hu^T diag(d2)
+    np.dot(work, Hx.T, lux)
+    for i in range(nx):
+        lxx[i, i] += Qdt[i]
+    for i in range(nu):
+        luu[i, i] += Rdt[i]
+
+
+@njit(cache=True)
+def _gather_active_rows(k, rows, m, Ct, Dt, g):
+    """Node ``k``'s active equality rows: their input Jacobian ``D_r`` (``m x nu``) and
+    ``[C_r | g_r]`` (``m x (nx + 1)``), from the transposed Jacobians ``Ct, Dt``."""
+    nx, nu = Ct.shape[1], Dt.shape[1]
+    Dr = np.empty((m, nu))
+    rhs = np.empty((m, nx + 1))
+    for i in range(m):
+        r = rows[k, i]
+        Dr[i] = Dt[k][:, r]
+        rhs[i, :nx] = Ct[k][:, r]
+        rhs[i, nx] = g[k, r]
+    return Dr, rhs
+
+
+@njit(cache=True)
+def project_stages(x, u, xr, ur, Qdt, Rdt, At, Bt, Ct, Dt, Hxt, Hut, g, defects, d1, d2, rows, n_rows,
+                   Lxx, Lvv, Lvx, Lx, Lv, F, Ka, Ng):
+    """Every node's stage, with the active equalities ``rows[k, :n_rows[k]]`` eliminated by
+    ``du = Kc dx + kc + Ng dv``: writes the projected stage Hessians and gradients (``Lxx, Lvv,
+    Lvx, Lx, Lv``), dynamics ``F = [Ap | Bp | cp]`` (``x+ = Ap x + Bp v + cp``) and the
+    projection (``Ka = [Kc | kc]``, ``Ng``).
+
+    With the gradient ``la = [lux | lu]``, ``G = luu Ka + la`` gives ``[Lvx | Lv] = Ng^T G`` and,
+    with ``lux^T Ka``, ``Lxx`` and ``Lx``; ``B [Ka | Ng]`` gives the projected dynamics: a few
+    larger products in place of many small ones.
+    """
+    N, nu = u.shape
+    nx = x.shape[1]
+    m_max = Lvv.shape[1]
+    Qt = np.empty((nu, nu))
+    work = np.empty((nu, Hut.shape[2]))
+    lx, lu, lxx, luu, lux = np.empty(nx), np.empty(nu), np.empty((nx, nx)), np.empty((nu, nu)), np.empty((nu, nx))
+    G, KG, LK = np.empty((nu, nx + 1)), np.empty((nx + 1, nx + 1)), np.empty((nx, nx + 1))
+    Lvv[:], Lvx[:], Lv[:], F[:], Ng[:] = 0.0, 0.0, 0.0, 0.0, 0.0  # the padding
+    for k in range(N):
+        m = n_rows[k]
+        nv = nu - m
+        stage_expansion(k, x, u, xr, ur, Qdt, Rdt, Hxt, Hut, d1, d2, work, lx, lu, lxx, luu, lux)
+        Dr, rhs = _gather_active_rows(k, rows, m, Ct, Dt, g)
+        R = np.empty((m, m))
+        householder_basis(Dr, Qt, R)
+        sol = lower_triangular_solve(R, rhs)  # R^T sol = [C_r | g_r]
+        np.dot(Qt[:m].T, sol, Ka[k])
+        Ka[k] *= -1.0
+        Ngt = Qt[m:]  # (nv, nu): the null-space basis, transposed
+        np.dot(luu, Ka[k], G)
+        for i in range(nu):
+            for j in range(nx):
+                G[i, j] += lux[i, j]
+            G[i, nx] += lu[i]
+        VG = Ngt @ G
+        Lvx[k, :nv] = VG[:, :nx]
+        Lv[k, :nv] = VG[:, nx]
+        np.dot(Ka[k].T, G, KG)
+        np.dot(lux.T, Ka[k], LK)
+        for i in range(nx):
+            for j in range(nx):
+                Lxx[k, i, j] = lxx[i, j] + KG[i, j] + LK[i, j]
+            Lx[k, i] = lx[i] + KG[i, nx] + LK[i, nx]
+        Lvv[k, :nv, :nv] = (Ngt @ luu) @ Ngt.T
+        for i in range(nv, m_max):
+            Lvv[k, i, i] = 1.0
+        W = np.empty((nu, nx + 1 + nv))  # [Kc | kc | Ng]
+        W[:, :nx + 1] = Ka[k]
+        W[:, nx + 1:] = Ngt.T
+        BW = Bt[k].T @ W
+        for i in range(nx):
+            for j in range(nx):
+                F[k, i, j] = At[k, j, i] + BW[i, j]
+            for j in range(nv):
+                F[k, i, nx + j] = BW[i, nx + 1 + j]
+            F[k, i, nx + m_max] = defects[k, i] + BW[i, nx]
+        Ng[k, :, :nv] = Ngt.T
+
+
+@njit(cache=True)
+def riccati_rollout(Lxx, Lvv, Lvx, Lx, Lv, F, Ka, Ng, At, Bt, defects, S_N, s_N):
+    """Backward Riccati recursion on the projected LQ problem and the forward rollout.
+
+    Per node ``k`` (all stacked along the first axis): stage Hessians ``Lxx, Lvv, Lvx``,
+    gradients ``Lx, Lv``, projected dynamics ``F = [Ap | Bp | cp]`` (``x+ = Ap x + Bp v + cp``),
+    the projection ``du = Kc dx + kc + Ng dv`` (``Ka = [Kc | kc]``) and the full linearisation
+    ``At, Bt`` (transposed) and ``defects``; ``S_N, s_N`` the terminal cost's Hessian and
+    gradient. Returns ``dx (N+1, nx)``, ``du (N, nu)`` and the largest costate magnitude (for
+    the merit weight).
+
+    ``F^T [S Ap | S Bp | S cp + s]`` holds every product of the dynamics with the cost-to-go.
+    """
+    N, nx = Lxx.shape[0], Lxx.shape[1]
+    m = Lvv.shape[1]
+    K = np.empty((N, m, nx + 1))  # the feedback [K | kff] of dv on [dx, 1]
+    S, s = S_N.copy(), s_N.copy()
+    S_full = np.empty((nx, nx))
+    SF = np.empty((nx, nx + m + 1))
+    H = np.empty((nx + m + 1, nx + m + 1))
+    T = np.empty((nx + 1, nx + 1))
+    Qvv = np.empty((m, m))
+    rhs = np.empty((m, nx + 1))
+    max_costate = np.max(np.abs(s))
+    for k in range(N - 1, -1, -1):
+        np.dot(S, F[k], SF)
+        for i in range(nx):
+            SF[i, nx + m] += s[i]
+        np.dot(F[k].T, SF, H)
+        for i in range(m):
+            for j in range(m):
+                Qvv[i, j] = 0.5 * ((Lvv[k, i, j] + H[nx + i, nx + j]) + (Lvv[k, j, i] + H[nx + j, nx + i]))
+            Qvv[i, i] += 1e-9
+            for j in range(nx):
+                rhs[i, j] = Lvx[k, i, j] + H[nx + i, j]
+            rhs[i, nx] = Lv[k, i] + H[nx + i, nx + m]
+        K[k] = lu_solve(Qvv, rhs)
+        K[k] *= -1.0
+        np.dot(rhs.T, K[k], T)
+        for i in range(nx):
+            for j in range(nx):
+                S_full[i, j] = (Lxx[k, i, j] + H[i, j]) + T[i, j]
+            s[i] = (Lx[k, i] + H[i, nx + m]) + T[i, nx]
+            max_costate = max(max_costate, abs(s[i]))
+        for i in range(nx):
+            for j in range(nx):
+                S[i, j] = 0.5 * (S_full[i, j] + S_full[j, i])
+    dx = np.zeros((N + 1, nx))
+    du = np.empty((N, Ka.shape[1]))
+    dxa = np.ones(nx + 1)  # [dx, 1]
+    for k in range(N):
+        dxa[:nx] = dx[k]
+        du[k] = Ka[k] @ dxa + Ng[k] @ (K[k] @ dxa)
+        dx[k + 1] = At[k].T @ dx[k] + Bt[k].T @ du[k] + defects[k]
+    return dx, du, max_costate
