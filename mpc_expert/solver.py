@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mpc_expert.lq_kernels import project_stages, riccati_rollout
+from mpc_expert.solver_kernels import project_stages, riccati_rollout, tracking_cost_and_violations
 from mpc_expert.modes import ModeSchedule
 from mpc_expert.problem import NU, NX, LegoWheelOCP
 
@@ -82,10 +82,10 @@ class _Evaluator:
     ``(N m, n)`` array whose block ``k`` is node ``k``'s matrix transposed.
     """
 
-    def __init__(self, fun, N: int, out_rows: list[int], out_cols: list[int]) -> None:
+    def __init__(self, fun, N: int, out_rows: list[int], out_cols: list[int], in_sizes=(NX, NU, 11)) -> None:
         self.buf, self.run = fun.buffer()
         self.N = N
-        self.inputs = [np.zeros((N, n)) for n in (NX, NU, 11)]
+        self.inputs = [np.zeros((N, n)) for n in in_sizes]
         self.outputs = [np.zeros((N * c, r)) for r, c in zip(out_rows, out_cols)]
         for i, a in enumerate(self.inputs):
             self.buf.set_arg(i, memoryview(a))
@@ -94,11 +94,10 @@ class _Evaluator:
         # node-major views of the outputs: vectors (N, n), matrices (N, cols, rows), transposed
         self.blocks = [a if c == 1 else a.reshape(N, c, r) for a, r, c in zip(self.outputs, out_rows, out_cols)]
 
-    def evaluate(self, x: np.ndarray, u: np.ndarray, vz: np.ndarray) -> list[np.ndarray]:
+    def evaluate(self, *args: np.ndarray) -> list[np.ndarray]:
         """Evaluate and return :attr:`blocks`, views that the next evaluation overwrites."""
-        self.inputs[0][:] = x
-        self.inputs[1][:] = u
-        self.inputs[2][:] = vz
+        for buffer, a in zip(self.inputs, args):
+            buffer[:] = a
         self.run()
         return self.blocks
 
@@ -148,6 +147,8 @@ class SqpSolver:
                                             [1, NX, NU, 1, NX, NU, 1, NX, NU])
         self._eval_values = _Evaluator(ocp.node_values, N, [NX, ng, nh], [1, 1, 1])
         self._lq: dict[int, tuple[np.ndarray, ...]] = {}
+        # through a buffer: a casadi call from Python converts its arguments (~30 us)
+        self._eval_wheel_centres = _Evaluator(ocp.wheel_centres, 1, [3], [4], in_sizes=(NX,))
 
     # -- setup -------------------------------------------------------------------------------
     def initialize(self, x0: np.ndarray, u_guess: np.ndarray) -> None:
@@ -175,16 +176,11 @@ class SqpSolver:
         """Cost, per-node dynamics defects and per-node equality violations (L1), from the node
         values ``xn, g, h`` (node-major); ``barrier``: the barrier values of ``h`` when already
         computed."""
-        dx = x - xr
-        du = u - ur
-        cost = 0.5 * np.sum(dx[:-1] ** 2 * self._Qdt) + 0.5 * np.sum(du**2 * self._Rdt)
-        cost += 0.5 * np.sum(dx[-1] ** 2 * self._Qf)
+        cost, defect, eqv = tracking_cost_and_violations(x, u, xr, ur, self._Qdt, self._Rdt, self._Qf, xn, g,
+                                                         active.eq_mask)
         if barrier is None:
             barrier = self.ocp.barrier_terms(h.T, active.ineq_mask.T)[0]
-        cost += float(barrier.sum())
-        defect = np.abs(xn - x[1:]).sum(axis=1)
-        eqv = (np.abs(g) * active.eq_mask).sum(axis=1)
-        return cost, defect, eqv
+        return cost + float(barrier.sum()), defect, eqv
 
     def _active_set(self, stance: np.ndarray) -> _ActiveSet:
         """The active constraints of every node, asked of the problem once per distinct contact
@@ -230,7 +226,7 @@ class SqpSolver:
         n = np.array([0.0, 0.0, 1.0]) if ground_normal is None else np.asarray(ground_normal, dtype=float)
         n = n / np.linalg.norm(n)
         if ground_height is None:
-            c = np.asarray(self.ocp.wheel_centres(x0))
+            c = self._eval_wheel_centres.evaluate(x0)[0][0].T  # (3, 4): wheel i in column i
             stance0 = np.array(schedule.flags_array(times[:1])[0], dtype=bool)
             offsets = n @ (c[:, stance0] if stance0.any() else c)
             plane = float(np.mean(offsets)) - r  # n . p = plane for points p on the ground
@@ -244,7 +240,7 @@ class SqpSolver:
             out[:, 4:8] = plane + r  # all stance over the horizon: no swing
             return out
         times = np.asarray(times, dtype=float)
-        z0, z1 = schedule.swing_heights(times), schedule.swing_heights(times + dt)
+        z0, z1 = np.split(schedule.swing_heights(np.concatenate([times, times + dt])), 2)
         # the mean velocity over the node interval: Euler then lands on the profile
         out[:, 0:4] = (z1 - z0) / dt
         out[:, 4:8] = plane + r + z0

@@ -1,6 +1,7 @@
-"""Compiled kernels of the SQP's LQ step (:mod:`mpc_expert.solver`): per node the stage-cost
+"""Compiled kernels of the SQP (:mod:`mpc_expert.solver`): the LQ step (per node the stage-cost
 expansion with the barriers' Gauss-Newton Hessians, the projection of the active equalities
-onto the null space of their input Jacobian, then the Riccati recursion and the rollout.
+onto the null space of their input Jacobian; then the Riccati recursion and the rollout) and
+the line search's cost and constraint violations.
 
 The node derivatives come as casadi writes them (column-major): node ``k``'s Jacobian ``J``
 (``rows x cols``) is the C-order block ``Jt[k] = J^T`` (``cols x rows``), so ``Jt[k].T`` is
@@ -14,7 +15,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["householder_basis", "lower_triangular_solve", "lu_solve", "project_stages", "riccati_rollout"]
+__all__ = ["householder_basis", "lower_triangular_solve", "lu_solve", "project_stages", "riccati_rollout",
+           "tracking_cost_and_violations"]
 
 
 @njit(cache=True)
@@ -23,49 +25,61 @@ def householder_basis(Mt, Qt, R):
     conventions, as ``np.linalg.qr(M, mode="complete")``): writes the orthogonal factor
     transposed, ``Qt = Q^T`` (``n x n``; rows ``:m`` span the columns of ``M``, rows ``m:`` are an
     orthonormal basis of their complement), and the upper factor ``R`` (``m x m``,
-    ``M = Q[:, :m] R``). ``Mt`` (``m x n``: ``M`` by columns) is overwritten. Measured 7.7 us for
-    28 x 16, against 12 us for numba's ``np.linalg.qr`` of the zero-padded square matrix."""
+    ``M = Q[:, :m] R``). ``Mt`` (``m x n``: ``M`` by columns) is overwritten.
+
+    The inner loops run over row views from index 0: with a loop start that LLVM cannot prove
+    non-negative, numba's negative-index wraparound kept them from vectorising (7.3 us against
+    5.5 us for 28 x 16; numba's ``np.linalg.qr`` of the zero-padded square matrix took 12 us).
+    """
     m, n = Mt.shape
     V = np.zeros((m, n))  # the reflectors' vectors (V[j, j] = 1, zero before j)
     tau = np.zeros(m)
     for j in range(m):
-        alpha = Mt[j, j]
+        col = Mt[j, j:]
+        length = col.shape[0]
+        alpha = col[0]
         xnorm = 0.0
-        for i in range(j + 1, n):
-            xnorm += Mt[j, i] * Mt[j, i]
+        for i in range(1, length):
+            xnorm += col[i] * col[i]
         xnorm = np.sqrt(xnorm)
         if xnorm == 0.0:
             continue  # already triangular in this column: the reflector is the identity
         beta = -np.copysign(np.sqrt(alpha * alpha + xnorm * xnorm), alpha)
-        tau[j] = (beta - alpha) / beta
+        t = (beta - alpha) / beta
+        tau[j] = t
         scale = 1.0 / (alpha - beta)
-        V[j, j] = 1.0
-        for i in range(j + 1, n):
-            V[j, i] = Mt[j, i] * scale
-        Mt[j, j] = beta
+        v = V[j, j:]
+        v[0] = 1.0
+        for i in range(1, length):
+            v[i] = col[i] * scale
+        col[0] = beta
         for c in range(j + 1, m):  # the reflector applied to the columns right of j
+            row = Mt[c, j:]
             w = 0.0
-            for i in range(j, n):
-                w += V[j, i] * Mt[c, i]
-            w *= tau[j]
-            for i in range(j, n):
-                Mt[c, i] -= w * V[j, i]
+            for i in range(length):
+                w += v[i] * row[i]
+            w *= t
+            for i in range(length):
+                row[i] -= w * v[i]
     Qt[:, :] = 0.0
     for i in range(n):
         Qt[i, i] = 1.0
     w = np.empty(n)
     for j in range(m):  # Q^T = H_m ... H_1 I, a reflector at a time, along Qt's rows
-        if tau[j] == 0.0:
+        t = tau[j]
+        if t == 0.0:
             continue
         w[:] = 0.0
         for i in range(j, n):
             vi = V[j, i]
+            q = Qt[i]
             for c in range(n):
-                w[c] += vi * Qt[i, c]
+                w[c] += vi * q[c]
         for i in range(j, n):
-            f = tau[j] * V[j, i]
+            f = t * V[j, i]
+            q = Qt[i]
             for c in range(n):
-                Qt[i, c] -= f * w[c]
+                q[c] -= f * w[c]
     for i in range(m):
         for c in range(m):
             R[i, c] = Mt[c, i] if c >= i else 0.0
@@ -78,14 +92,16 @@ def lower_triangular_solve(L_t, B):
     n, r = B.shape
     X = B.copy()
     for i in range(n):
+        xi = X[i]
         for j in range(i):
             f = L_t[j, i]
+            xj = X[j]
             for c in range(r):
-                X[i, c] -= f * X[j, c]
+                xi[c] -= f * xj[c]
         if L_t[i, i] == 0.0:
             raise np.linalg.LinAlgError("Matrix is singular to machine precision.")
         for c in range(r):
-            X[i, c] /= L_t[i, i]
+            xi[c] /= L_t[i, i]
     return X
 
 
@@ -112,19 +128,23 @@ def lu_solve(A, B):
             for c in range(r):
                 X[j, c], X[p, c] = X[p, c], X[j, c]
         inv = 1.0 / LU[j, j]
+        pivot_row, pivot_x = LU[j, j + 1:], X[j]
         for i in range(j + 1, n):
             f = LU[i, j] * inv
-            for c in range(j + 1, n):
-                LU[i, c] -= f * LU[j, c]
+            row, xi = LU[i, j + 1:], X[i]  # row views: loops from 0 vectorise
+            for c in range(n - j - 1):
+                row[c] -= f * pivot_row[c]
             for c in range(r):
-                X[i, c] -= f * X[j, c]
+                xi[c] -= f * pivot_x[c]
     for i in range(n - 1, -1, -1):
+        xi = X[i]
         for j in range(i + 1, n):
             f = LU[i, j]
+            xj = X[j]
             for c in range(r):
-                X[i, c] -= f * X[j, c]
+                xi[c] -= f * xj[c]
         for c in range(r):
-            X[i, c] /= LU[i, i]
+            xi[c] /= LU[i, i]
     return X
 
 
@@ -291,3 +311,29 @@ def riccati_rollout(Lxx, Lvv, Lvx, Lx, Lv, F, Ka, Ng, At, Bt, defects, S_N, s_N)
         du[k] = Ka[k] @ dxa + Ng[k] @ (K[k] @ dxa)
         dx[k + 1] = At[k].T @ dx[k] + Bt[k].T @ du[k] + defects[k]
     return dx, du, max_costate
+
+
+@njit(cache=True)
+def tracking_cost_and_violations(x, u, xr, ur, Qdt, Rdt, Qf, xn, g, eq_mask):
+    """The tracking cost ``sum 0.5 |x - x_ref|_Q^2 dt + 0.5 |u - u_ref|_R^2 dt`` plus the
+    terminal term, and per node the dynamics defect ``|xn - x+|_1`` and the active equalities'
+    violation ``|g * eq_mask|_1`` (``xn, g`` node-major)."""
+    N, nx = xn.shape
+    nu = u.shape[1]
+    state, inputs, terminal = 0.0, 0.0, 0.0
+    defect = np.zeros(N)
+    eqv = np.zeros(N)
+    for k in range(N):
+        for i in range(nx):
+            d = x[k, i] - xr[k, i]
+            state += d * d * Qdt[i]
+            defect[k] += abs(xn[k, i] - x[k + 1, i])
+        for i in range(nu):
+            d = u[k, i] - ur[k, i]
+            inputs += d * d * Rdt[i]
+        for i in range(g.shape[1]):
+            eqv[k] += abs(g[k, i]) * eq_mask[k, i]
+    for i in range(nx):
+        d = x[N, i] - xr[N, i]
+        terminal += d * d * Qf[i]
+    return 0.5 * state + 0.5 * inputs + 0.5 * terminal, defect, eqv
