@@ -25,6 +25,8 @@ from mpc_expert.problem import NU, NX, LegoWheelOCP
 
 __all__ = ["SolveStatus", "Plan", "SqpSolver"]
 
+_FLAG_BITS = np.array([1.0, 2.0, 4.0, 8.0])  # contact flags (4) -> a number naming the pattern
+
 
 def _interp_rows(t_new: np.ndarray, t: np.ndarray, rows: np.ndarray) -> np.ndarray:
     """Row-wise linear interpolation of ``rows`` (len(t) x n) at ``t_new``, clamped at the ends."""
@@ -118,6 +120,9 @@ class _ActiveSet:
     eq_mask: np.ndarray
     ineq_mask: np.ndarray
 
+    def __post_init__(self) -> None:
+        self.ineq_mask_t = np.ascontiguousarray(self.ineq_mask.T)  # the problem's layout (n_h x N)
+
 
 class SqpSolver:
     """SQP with projection, relaxed barriers and a Riccati LQ step; see the module docstring.
@@ -179,21 +184,30 @@ class SqpSolver:
         cost, defect, eqv = tracking_cost_and_violations(x, u, xr, ur, self._Qdt, self._Rdt, self._Qf, xn, g,
                                                          active.eq_mask)
         if barrier is None:
-            barrier = self.ocp.barrier_terms(h.T, active.ineq_mask.T)[0]
+            barrier = self._barrier_terms(h, active)[0]
         return cost + float(barrier.sum()), defect, eqv
+
+    def _barrier_terms(self, h: np.ndarray, active: _ActiveSet):
+        """The problem's barrier values and derivatives of ``h`` (node-major), each (n_h, N).
+        Given C-order copies: numpy's ufuncs on the transposed views took 66 us a call against 50."""
+        return self.ocp.barrier_terms(np.ascontiguousarray(h.T), active.ineq_mask_t)
 
     def _active_set(self, stance: np.ndarray) -> _ActiveSet:
         """The active constraints of every node, asked of the problem once per distinct contact
         pattern (and the first node apart): the answer may change between solves (a problem's
         settings), not within one."""
-        N, ocp = self.N, self.ocp
-        codes = stance @ (1.0, 2.0, 4.0, 8.0) + 16.0 * (np.arange(N) == 0)
-        patterns, first, inverse = np.unique(codes, return_index=True, return_inverse=True)
-        rows = np.zeros((len(patterns), ocp.n_g), dtype=np.int64)
-        n_rows = np.zeros(len(patterns), dtype=np.int64)
-        eq_mask = np.zeros((len(patterns), ocp.n_g))
-        ineq_mask = np.empty((len(patterns), ocp.n_h))
-        for i, k in enumerate(first):
+        ocp = self.ocp
+        codes = (stance @ _FLAG_BITS).tolist()
+        codes[0] = -1.0  # the first node has its own rows
+        pattern_of: dict[float, int] = {}
+        pattern = [pattern_of.setdefault(c, len(pattern_of)) for c in codes]
+        first_nodes = [pattern.index(i) for i in range(len(pattern_of))]
+        inverse = np.array(pattern)
+        rows = np.zeros((len(first_nodes), ocp.n_g), dtype=np.int64)
+        n_rows = np.empty(len(first_nodes), dtype=np.int64)
+        eq_mask = np.zeros((len(first_nodes), ocp.n_g))
+        ineq_mask = np.empty((len(first_nodes), ocp.n_h))
+        for i, k in enumerate(first_nodes):
             r = ocp.active_rows(stance[k], first_node=(k == 0))
             rows[i, :len(r)] = r
             n_rows[i] = len(r)
@@ -312,7 +326,7 @@ class SqpSolver:
         ``(xn, g, h, cost)`` at the accepted point (None when none was accepted)."""
         x, u = self.x, self.u
         xn, At, Bt, g, Ct, Dt, h, Hxt, Hut = self._eval_derivatives.evaluate(x[:-1], u, vz_ref)
-        B0, D1, D2 = self.ocp.barrier_terms(h.T, active.ineq_mask.T)
+        B0, D1, D2 = self._barrier_terms(h, active)
         cost0, defect0, eqv0 = self._cost_and_violations(x, u, xr, ur, xn, g, h, active, barrier=B0)
         defects = xn - x[1:]
         lq = self._lq_buffers(NU - int(active.n_rows.min()))

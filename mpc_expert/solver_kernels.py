@@ -149,31 +149,53 @@ def lu_solve(A, B):
 
 
 @njit(cache=True)
-def _weighted_gram(Jt, w, Jw, out):
-    """``out = J^T diag(w) J`` for ``Jt = J^T`` (``n x rows``); ``Jw`` a work array like ``Jt``."""
-    n, rows = Jt.shape
-    for i in range(n):
-        for h in range(rows):
-            Jw[i, h] = Jt[i, h] * w[h]
-    np.dot(Jw, Jt.T, out)
+def _nonzeros(Jt, h, idx):
+    """The indices of the nonzeros in column ``h`` of ``Jt`` (row ``h`` of ``J``), into ``idx``;
+    returns how many."""
+    count = 0
+    for i in range(Jt.shape[0]):
+        if Jt[i, h] != 0.0:
+            idx[count] = i
+            count += 1
+    return count
 
 
 @njit(cache=True)
-def stage_expansion(k, x, u, xr, ur, Qdt, Rdt, Hxt, Hut, d1, d2, work, lx, lu, lxx, luu, lux):
+def stage_expansion(k, x, u, xr, ur, Qdt, Rdt, Hxt, Hut, d1, d2, lx, lu, lxx, luu, lux):
     """Node ``k``'s cost gradient ``lx, lu`` and Gauss-Newton Hessian ``lxx, luu, lux``: the
     tracking terms plus the barriers' (first and second derivatives ``d1, d2`` along the
-    inequalities' Jacobians ``Hxt, Hut``, transposed); ``work`` is a ``(nu, nh)`` array."""
+    inequalities' Jacobians ``Hxt, Hut``, transposed).
+
+    Row by row of the Jacobians, over their nonzeros only: an inequality here (a joint or
+    torque limit, a friction cone) involves one to three variables, and the dense products took
+    4 us a node against 1 us.
+    """
     Hx, Hu = Hxt[k], Hut[k]
     nx, nu = Hx.shape[0], Hu.shape[0]
-    np.dot(Hx, d1[k], lx)
-    np.dot(Hu, d1[k], lu)
     for i in range(nx):
-        lx[i] += Qdt[i] * (x[k, i] - xr[k, i])
+        lx[i] = Qdt[i] * (x[k, i] - xr[k, i])
     for i in range(nu):
-        lu[i] += Rdt[i] * (u[k, i] - ur[k, i])
-    _weighted_gram(Hx, d2[k], work[:nx], lxx)
-    _weighted_gram(Hu, d2[k], work, luu)  # work now holds Hu^T diag(d2)
-    np.dot(work, Hx.T, lux)
+        lu[i] = Rdt[i] * (u[k, i] - ur[k, i])
+    lxx[:] = 0.0
+    luu[:] = 0.0
+    lux[:] = 0.0
+    ix = np.empty(nx, dtype=np.int64)
+    iu = np.empty(nu, dtype=np.int64)
+    for h in range(Hx.shape[1]):
+        cx, cu = _nonzeros(Hx, h, ix), _nonzeros(Hu, h, iu)
+        g1, g2 = d1[k, h], d2[k, h]
+        for a in range(cx):
+            lx[ix[a]] += Hx[ix[a], h] * g1
+            wa = g2 * Hx[ix[a], h]
+            for b in range(cx):
+                lxx[ix[a], ix[b]] += wa * Hx[ix[b], h]
+        for a in range(cu):
+            lu[iu[a]] += Hu[iu[a], h] * g1
+            wa = g2 * Hu[iu[a], h]
+            for b in range(cu):
+                luu[iu[a], iu[b]] += wa * Hu[iu[b], h]
+            for b in range(cx):
+                lux[iu[a], ix[b]] += wa * Hx[ix[b], h]
     for i in range(nx):
         lxx[i, i] += Qdt[i]
     for i in range(nu):
@@ -211,14 +233,13 @@ def project_stages(x, u, xr, ur, Qdt, Rdt, At, Bt, Ct, Dt, Hxt, Hut, g, defects,
     nx = x.shape[1]
     m_max = Lvv.shape[1]
     Qt = np.empty((nu, nu))
-    work = np.empty((nu, Hut.shape[2]))
     lx, lu, lxx, luu, lux = np.empty(nx), np.empty(nu), np.empty((nx, nx)), np.empty((nu, nu)), np.empty((nu, nx))
     G, KG, LK = np.empty((nu, nx + 1)), np.empty((nx + 1, nx + 1)), np.empty((nx, nx + 1))
     Lvv[:], Lvx[:], Lv[:], F[:], Ng[:] = 0.0, 0.0, 0.0, 0.0, 0.0  # the padding
     for k in range(N):
         m = n_rows[k]
         nv = nu - m
-        stage_expansion(k, x, u, xr, ur, Qdt, Rdt, Hxt, Hut, d1, d2, work, lx, lu, lxx, luu, lux)
+        stage_expansion(k, x, u, xr, ur, Qdt, Rdt, Hxt, Hut, d1, d2, lx, lu, lxx, luu, lux)
         Dr, rhs = _gather_active_rows(k, rows, m, Ct, Dt, g)
         R = np.empty((m, m))
         householder_basis(Dr, Qt, R)
