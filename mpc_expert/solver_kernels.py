@@ -29,7 +29,8 @@ def householder_basis(Mt, Qt, R):
 
     The inner loops run over row views from index 0: with a loop start that LLVM cannot prove
     non-negative, numba's negative-index wraparound kept them from vectorising (7.3 us against
-    5.5 us for 28 x 16; numba's ``np.linalg.qr`` of the zero-padded square matrix took 12 us).
+    5.5 us for 28 x 16, 5.1 us with ``Q`` in WY form; numba's ``np.linalg.qr`` of the zero-padded
+    square matrix took 12 us).
     """
     m, n = Mt.shape
     V = np.zeros((m, n))  # the reflectors' vectors (V[j, j] = 1, zero before j)
@@ -61,25 +62,23 @@ def householder_basis(Mt, Qt, R):
             w *= t
             for i in range(length):
                 row[i] -= w * v[i]
-    Qt[:, :] = 0.0
+    # Q = H_1 ... H_m = I - V^T T V with T upper triangular (the compact WY form, LAPACK's
+    # larft), so that Q^T = I - V^T (T^T V) takes two matrix products (5.9 -> 5.1 us)
+    gram = V @ V.T
+    T = np.zeros((m, m))
+    for j in range(m):
+        T[j, j] = tau[j]
+        for i in range(j):
+            acc = 0.0
+            for l in range(i, j):
+                acc += T[i, l] * gram[l, j]
+            T[i, j] = -tau[j] * acc
+    np.dot(V.T, T.T @ V, Qt)
     for i in range(n):
-        Qt[i, i] = 1.0
-    w = np.empty(n)
-    for j in range(m):  # Q^T = H_m ... H_1 I, a reflector at a time, along Qt's rows
-        t = tau[j]
-        if t == 0.0:
-            continue
-        w[:] = 0.0
-        for i in range(j, n):
-            vi = V[j, i]
-            q = Qt[i]
-            for c in range(n):
-                w[c] += vi * q[c]
-        for i in range(j, n):
-            f = t * V[j, i]
-            q = Qt[i]
-            for c in range(n):
-                q[c] -= f * w[c]
+        q = Qt[i]
+        for c in range(n):
+            q[c] = -q[c]
+        Qt[i, i] += 1.0
     for i in range(m):
         for c in range(m):
             R[i, c] = Mt[c, i] if c >= i else 0.0

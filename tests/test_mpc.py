@@ -353,3 +353,125 @@ def test_the_sliding_reference_ramps_to_a_new_command_and_its_wheel_speeds_follo
     np.testing.assert_allclose(xr[5, 20:24], start[0, 20:24] + lam * (final - start[0, 20:24]), atol=1e-6)
     with pytest.raises(ValueError, match="accel_limits"):
         VelocityReference(P, 0.228, tire=TireParams(), accel_limits=(1.0, -1.0))
+
+
+def test_householder_basis_is_numpys_complete_qr():
+    """The compiled QR (mpc_expert.solver_kernels) gives numpy's factors: an orthogonal Q whose
+    first m columns span M's and whose rest is their complement, and M = Q[:, :m] R, also with a
+    column that needs no reflection."""
+    from mpc_expert.solver_kernels import householder_basis
+
+    rng = np.random.default_rng(1)
+    for n, m in ((28, 16), (28, 18), (7, 7), (5, 1)):
+        M = rng.normal(size=(n, m))
+        if m > 2:
+            M[2:, 1] = 0.0  # already triangular below the diagonal in column 1 (before any reflection)
+            M[1:, 0] = 0.0
+        Qt, R = np.empty((n, n)), np.empty((m, m))
+        householder_basis(M.T.copy(), Qt, R)
+        np.testing.assert_allclose(Qt @ Qt.T, np.eye(n), atol=1e-13)
+        np.testing.assert_allclose(Qt[:m].T @ R, M, atol=1e-12)
+        assert np.array_equal(R, np.triu(R))
+        np.testing.assert_allclose(Qt[m:] @ M, 0.0, atol=1e-12)
+        Q_np, R_np = np.linalg.qr(M, mode="complete")
+        np.testing.assert_allclose(Qt.T, Q_np, atol=1e-12)
+        np.testing.assert_allclose(R, R_np[:m], atol=1e-12)
+
+
+def test_the_compiled_solves_equal_numpys_and_fail_as_numpy_does():
+    from mpc_expert.solver_kernels import lower_triangular_solve, lu_solve
+
+    rng = np.random.default_rng(2)
+    A, B = rng.normal(size=(12, 12)), rng.normal(size=(12, 25))
+    np.testing.assert_allclose(lu_solve(A, B), np.linalg.solve(A, B), rtol=1e-10, atol=1e-12)
+    R = np.triu(rng.normal(size=(9, 9))) + 3 * np.eye(9)
+    np.testing.assert_allclose(lower_triangular_solve(R, B[:9]), np.linalg.solve(R.T, B[:9]), rtol=1e-10, atol=1e-12)
+    singular = A.copy()
+    singular[:, 3] = 0.0
+    for bad in (singular, np.where(A > 1.0, np.nan, A)):
+        with pytest.raises(np.linalg.LinAlgError):
+            lu_solve(bad, B)
+    R[4, 4] = 0.0
+    with pytest.raises(np.linalg.LinAlgError):
+        lower_triangular_solve(R, B[:9])
+
+
+def _random_lq_problem(rng, N=4, nx=4, nu=6, ng=5, nh=3):
+    """A small LQ subproblem in the solver kernels' layout (Jacobians transposed per node), with a
+    different number of active equality rows at each node."""
+    p = {"x": rng.normal(size=(N + 1, nx)), "u": rng.normal(size=(N, nu)), "xr": rng.normal(size=(N + 1, nx)),
+         "ur": rng.normal(size=(N, nu)), "Qdt": rng.uniform(0.5, 2.0, nx), "Rdt": rng.uniform(0.5, 2.0, nu),
+         "Qf": rng.uniform(0.5, 2.0, nx), "At": rng.normal(size=(N, nx, nx)) * 0.5, "Bt": rng.normal(size=(N, nu, nx)),
+         "Ct": rng.normal(size=(N, nx, ng)), "Dt": rng.normal(size=(N, nu, ng)), "Hxt": rng.normal(size=(N, nx, nh)),
+         "Hut": rng.normal(size=(N, nu, nh)), "g": rng.normal(size=(N, ng)), "defects": rng.normal(size=(N, nx)) * 0.1,
+         "d1": rng.normal(size=(N, nh)), "d2": rng.uniform(0.1, 1.0, (N, nh))}
+    p["Hxt"][:, :, 0] = 0.0  # an inequality on the inputs alone, as a friction cone
+    p["Hut"][:, 1:3, :] = 0.0
+    n_rows = np.array([2, 3, 1, 2])[:N]
+    rows = np.zeros((N, ng), dtype=np.int64)
+    for k, m in enumerate(n_rows):
+        rows[k, :m] = rng.choice(ng, m, replace=False)
+    return p, rows, n_rows
+
+
+def _kkt_step(p, rows, n_rows):
+    """The LQ step by one dense KKT solve of the linearised problem: the oracle."""
+    N, nu = p["u"].shape
+    nx = p["x"].shape[1]
+    nz = (N + 1) * nx + N * nu
+    ix = lambda k: slice(k * nx, (k + 1) * nx)  # noqa: E731
+    iu = lambda k: slice((N + 1) * nx + k * nu, (N + 1) * nx + (k + 1) * nu)  # noqa: E731
+    H, q, E, e = np.zeros((nz, nz)), np.zeros(nz), [], []
+    for k in range(N):
+        Hx, Hu = p["Hxt"][k].T, p["Hut"][k].T
+        H[ix(k), ix(k)] = np.diag(p["Qdt"]) + Hx.T @ np.diag(p["d2"][k]) @ Hx
+        H[iu(k), iu(k)] = np.diag(p["Rdt"]) + Hu.T @ np.diag(p["d2"][k]) @ Hu
+        H[iu(k), ix(k)] = Hu.T @ np.diag(p["d2"][k]) @ Hx
+        H[ix(k), iu(k)] = H[iu(k), ix(k)].T
+        q[ix(k)] = p["Qdt"] * (p["x"][k] - p["xr"][k]) + Hx.T @ p["d1"][k]
+        q[iu(k)] = p["Rdt"] * (p["u"][k] - p["ur"][k]) + Hu.T @ p["d1"][k]
+        dyn = np.zeros((nx, nz))  # dx+ = A dx + B du + defect
+        dyn[:, ix(k + 1)], dyn[:, ix(k)], dyn[:, iu(k)] = np.eye(nx), -p["At"][k].T, -p["Bt"][k].T
+        E.append(dyn)
+        e.append(p["defects"][k])
+        r = rows[k, :n_rows[k]]
+        eq = np.zeros((len(r), nz))  # C_r dx + D_r du + g_r = 0
+        eq[:, ix(k)], eq[:, iu(k)] = p["Ct"][k].T[r], p["Dt"][k].T[r]
+        E.append(eq)
+        e.append(-p["g"][k, r])
+    H[ix(N), ix(N)] = np.diag(p["Qf"])
+    q[ix(N)] = p["Qf"] * (p["x"][N] - p["xr"][N])
+    start = np.zeros((nx, nz))
+    start[:, ix(0)] = np.eye(nx)  # dx_0 = 0
+    E, e = np.vstack(E + [start]), np.concatenate(e + [np.zeros(nx)])
+    kkt = np.block([[H, E.T], [E, np.zeros((len(E), len(E)))]])
+    z = np.linalg.solve(kkt, np.concatenate([-q, e]))[:nz]
+    return z[:(N + 1) * nx].reshape(N + 1, nx), z[(N + 1) * nx:].reshape(N, nu)
+
+
+def test_the_compiled_lq_step_solves_the_linearised_problem():
+    """Projection, Riccati recursion and rollout (mpc_expert.solver_kernels) give the step of the
+    equality-constrained LQ subproblem that a dense KKT solve gives (up to the recursion's 1e-9
+    regularisation), with the active rows changing from node to node."""
+    from mpc_expert.solver_kernels import project_stages, riccati_rollout
+
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        p, rows, n_rows = _random_lq_problem(rng)
+        N, nu = p["u"].shape
+        nx = p["x"].shape[1]
+        m = nu - int(n_rows.min())
+        lq = (np.empty((N, nx, nx)), np.empty((N, m, m)), np.empty((N, m, nx)), np.empty((N, nx)), np.empty((N, m)),
+              np.empty((N, nx, nx + m + 1)), np.empty((N, nu, nx + 1)), np.empty((N, nu, m)))
+        project_stages(p["x"], p["u"], p["xr"], p["ur"], p["Qdt"], p["Rdt"], p["At"], p["Bt"], p["Ct"], p["Dt"],
+                       p["Hxt"], p["Hut"], p["g"], p["defects"], p["d1"], p["d2"], rows, n_rows, *lq)
+        dx, du, _ = riccati_rollout(*lq, p["At"], p["Bt"], p["defects"], np.diag(p["Qf"]),
+                                    p["Qf"] * (p["x"][N] - p["xr"][N]))
+        dx_kkt, du_kkt = _kkt_step(p, rows, n_rows)
+        np.testing.assert_allclose(dx, dx_kkt, rtol=1e-6, atol=1e-7)
+        np.testing.assert_allclose(du, du_kkt, rtol=1e-6, atol=1e-7)
+        for k in range(N):  # the step meets the active equalities and the dynamics exactly
+            r = rows[k, :n_rows[k]]
+            np.testing.assert_allclose(p["Ct"][k].T[r] @ dx[k] + p["Dt"][k].T[r] @ du[k], -p["g"][k, r], atol=1e-10)
+            np.testing.assert_allclose(dx[k + 1], p["At"][k].T @ dx[k] + p["Bt"][k].T @ du[k] + p["defects"][k],
+                                       atol=1e-10)
