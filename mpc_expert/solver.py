@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mpc_expert.solver_kernels import project_stages, riccati_rollout, tracking_cost_and_violations
+from mpc_expert.solver_kernels import lq_step, tracking_cost_and_violations
 from mpc_expert.modes import ModeSchedule
 from mpc_expert.problem import NU, NX, LegoWheelOCP
 
@@ -151,7 +151,6 @@ class SqpSolver:
         self._eval_derivatives = _Evaluator(ocp.node_derivatives, N, [NX, NX, NX, ng, ng, ng, nh, nh, nh],
                                             [1, NX, NU, 1, NX, NU, 1, NX, NU])
         self._eval_values = _Evaluator(ocp.node_values, N, [NX, ng, nh], [1, 1, 1])
-        self._lq: dict[int, tuple[np.ndarray, ...]] = {}
         # through a buffer: a casadi call from Python converts its arguments (~30 us)
         self._eval_wheel_centres = _Evaluator(ocp.wheel_centres, 1, [3], [4], in_sizes=(NX,))
 
@@ -214,17 +213,6 @@ class SqpSolver:
             eq_mask[i, r] = 1.0
             ineq_mask[i] = ocp.ineq_mask(stance[k])
         return _ActiveSet(rows[inverse], n_rows[inverse], eq_mask[inverse], ineq_mask[inverse])
-
-    def _lq_buffers(self, m: int) -> tuple[np.ndarray, ...]:
-        """The stacked projected stages for a projected input of width ``m`` (allocated once per
-        width): ``Lxx, Lvv, Lvx, Lx, Lv``, the dynamics ``[Ap | Bp | cp]`` and the projection
-        ``[Kc | kc]``, ``Ng``."""
-        if m not in self._lq:
-            N = self.N
-            self._lq[m] = (np.empty((N, NX, NX)), np.empty((N, m, m)), np.empty((N, m, NX)), np.empty((N, NX)),
-                           np.empty((N, m)), np.empty((N, NX, NX + m + 1)), np.empty((N, NU, NX + 1)),
-                           np.empty((N, NU, m)))
-        return self._lq[m]
 
     # -- solve -------------------------------------------------------------------------------
     def wheel_height_reference(self, times: np.ndarray, x0: np.ndarray, schedule: ModeSchedule,
@@ -329,11 +317,9 @@ class SqpSolver:
         B0, D1, D2 = self._barrier_terms(h, active)
         cost0, defect0, eqv0 = self._cost_and_violations(x, u, xr, ur, xn, g, h, active, barrier=B0)
         defects = xn - x[1:]
-        lq = self._lq_buffers(NU - int(active.n_rows.min()))
-        project_stages(x, u, xr, ur, self._Qdt, self._Rdt, At, Bt, Ct, Dt, Hxt, Hut, g, defects,
-                       np.ascontiguousarray(D1.T), np.ascontiguousarray(D2.T), active.rows, active.n_rows, *lq)
-        N = self.N
-        dx, du, max_costate = riccati_rollout(*lq, At, Bt, defects, np.diag(self._Qf), self._Qf * (x[N] - xr[N]))
+        dx, du, max_costate = lq_step(x, u, xr, ur, self._Qdt, self._Rdt, At, Bt, Ct, Dt, Hxt, Hut, g, defects,
+                                      np.ascontiguousarray(D1.T), np.ascontiguousarray(D2.T), active.rows,
+                                      active.n_rows, np.diag(self._Qf), self._Qf * (x[-1] - xr[-1]))
         # the l1 merit ``cost + rho |violation|_1``; rho exceeds twice the largest costate (the
         # dynamics multipliers), which makes the SQP step a descent direction of the merit
         rho = max(self.merit_weight, 2.0 * max_costate)

@@ -5,9 +5,8 @@ the line search's cost and constraint violations.
 
 The node derivatives come as casadi writes them (column-major): node ``k``'s Jacobian ``J``
 (``rows x cols``) is the C-order block ``Jt[k] = J^T`` (``cols x rows``), so ``Jt[k].T`` is
-``J`` without a copy. The stage results are stacked along the first axis with the projected
-input padded to the widest mode: a padded direction has a unit Hessian and no coupling, so its
-step is zero.
+``J`` without a copy. Affine maps carry their offset as a last column (``[Kc | kc]`` acts on
+``[dx, 1]``), so that one product does both.
 """
 
 from __future__ import annotations
@@ -15,8 +14,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["householder_basis", "lower_triangular_solve", "lu_solve", "project_stages", "riccati_rollout",
-           "tracking_cost_and_violations"]
+__all__ = ["householder_basis", "lower_triangular_solve", "lu_solve", "lq_step", "project_node", "riccati_step",
+           "rollout", "tracking_cost_and_violations"]
 
 
 @njit(cache=True)
@@ -217,119 +216,131 @@ def _gather_active_rows(k, rows, m, Ct, Dt, g):
 
 
 @njit(cache=True)
-def project_stages(x, u, xr, ur, Qdt, Rdt, At, Bt, Ct, Dt, Hxt, Hut, g, defects, d1, d2, rows, n_rows,
-                   Lxx, Lvv, Lvx, Lx, Lv, F, Ka, Ng):
-    """Every node's stage, with the active equalities ``rows[k, :n_rows[k]]`` eliminated by
-    ``du = Kc dx + kc + Ng dv``: writes the projected stage Hessians and gradients (``Lxx, Lvv,
-    Lvx, Lx, Lv``), dynamics ``F = [Ap | Bp | cp]`` (``x+ = Ap x + Bp v + cp``) and the
-    projection (``Ka = [Kc | kc]``, ``Ng``).
+def project_node(k, x, u, xr, ur, Qdt, Rdt, At, Bt, Ct, Dt, Hxt, Hut, g, defects, d1, d2, rows, n_rows, Ka, Ng,
+                 stage, Qt, G, KG, LK):
+    """Node ``k``'s stage with its active equalities ``rows[k, :n_rows[k]]`` eliminated by
+    ``du = Kc dx + kc + Ng dv``: writes the projection ``Ka[k] = [Kc | kc]`` and ``Ng[k]``
+    (zero past the projected width ``nv``) and returns the projected stage ``[Lxx | Lx]``,
+    ``Lvv``, ``[Lvx | Lv]`` and dynamics ``F = [Ap | cp | Bp]`` (``x+ = Ap x + Bp v + cp``).
+    ``stage`` holds the buffers of :func:`stage_expansion`; ``Qt, G, KG, LK`` are work arrays.
 
-    With the gradient ``la = [lux | lu]``, ``G = luu Ka + la`` gives ``[Lvx | Lv] = Ng^T G`` and,
-    with ``lux^T Ka``, ``Lxx`` and ``Lx``; ``B [Ka | Ng]`` gives the projected dynamics: a few
+    With the gradient ``[lux | lu]``, ``G = luu Ka + [lux | lu]`` gives ``[Lvx | Lv] = Ng^T G``
+    and, with ``lux^T Ka``, ``[Lxx | Lx]``; ``B [Ka | Ng]`` gives the projected dynamics: a few
     larger products in place of many small ones.
     """
-    N, nu = u.shape
-    nx = x.shape[1]
-    m_max = Lvv.shape[1]
-    Qt = np.empty((nu, nu))
-    lx, lu, lxx, luu, lux = np.empty(nx), np.empty(nu), np.empty((nx, nx)), np.empty((nu, nu)), np.empty((nu, nx))
-    G, KG, LK = np.empty((nu, nx + 1)), np.empty((nx + 1, nx + 1)), np.empty((nx, nx + 1))
-    Lvv[:], Lvx[:], Lv[:], F[:], Ng[:] = 0.0, 0.0, 0.0, 0.0, 0.0  # the padding
-    for k in range(N):
-        m = n_rows[k]
-        nv = nu - m
-        stage_expansion(k, x, u, xr, ur, Qdt, Rdt, Hxt, Hut, d1, d2, lx, lu, lxx, luu, lux)
-        Dr, rhs = _gather_active_rows(k, rows, m, Ct, Dt, g)
-        R = np.empty((m, m))
-        householder_basis(Dr, Qt, R)
-        sol = lower_triangular_solve(R, rhs)  # R^T sol = [C_r | g_r]
-        np.dot(Qt[:m].T, sol, Ka[k])
-        Ka[k] *= -1.0
-        Ngt = Qt[m:]  # (nv, nu): the null-space basis, transposed
-        np.dot(luu, Ka[k], G)
-        for i in range(nu):
-            for j in range(nx):
-                G[i, j] += lux[i, j]
-            G[i, nx] += lu[i]
-        VG = Ngt @ G
-        Lvx[k, :nv] = VG[:, :nx]
-        Lv[k, :nv] = VG[:, nx]
-        np.dot(Ka[k].T, G, KG)
-        np.dot(lux.T, Ka[k], LK)
-        for i in range(nx):
-            for j in range(nx):
-                Lxx[k, i, j] = lxx[i, j] + KG[i, j] + LK[i, j]
-            Lx[k, i] = lx[i] + KG[i, nx] + LK[i, nx]
-        Lvv[k, :nv, :nv] = (Ngt @ luu) @ Ngt.T
-        for i in range(nv, m_max):
-            Lvv[k, i, i] = 1.0
-        W = np.empty((nu, nx + 1 + nv))  # [Kc | kc | Ng]
-        W[:, :nx + 1] = Ka[k]
-        W[:, nx + 1:] = Ngt.T
-        BW = Bt[k].T @ W
-        for i in range(nx):
-            for j in range(nx):
-                F[k, i, j] = At[k, j, i] + BW[i, j]
-            for j in range(nv):
-                F[k, i, nx + j] = BW[i, nx + 1 + j]
-            F[k, i, nx + m_max] = defects[k, i] + BW[i, nx]
-        Ng[k, :, :nv] = Ngt.T
+    lx, lu, lxx, luu, lux = stage
+    nu, nx = Ka.shape[1], x.shape[1]
+    m = n_rows[k]
+    nv = nu - m
+    stage_expansion(k, x, u, xr, ur, Qdt, Rdt, Hxt, Hut, d1, d2, lx, lu, lxx, luu, lux)
+    Dr, rhs = _gather_active_rows(k, rows, m, Ct, Dt, g)
+    R = np.empty((m, m))
+    householder_basis(Dr, Qt, R)
+    sol = lower_triangular_solve(R, rhs)  # R^T sol = [C_r | g_r]
+    Kak = Ka[k]
+    np.dot(Qt[:m].T, sol, Kak)
+    Kak *= -1.0
+    Ngt = Qt[m:]  # (nv, nu): the null-space basis, transposed
+    np.dot(luu, Kak, G)
+    for i in range(nu):
+        for j in range(nx):
+            G[i, j] += lux[i, j]
+        G[i, nx] += lu[i]
+    Lva = Ngt @ G
+    np.dot(Kak.T, G, KG)
+    np.dot(lux.T, Kak, LK)
+    Lxa = np.empty((nx, nx + 1))
+    for i in range(nx):
+        for j in range(nx):
+            Lxa[i, j] = lxx[i, j] + KG[i, j] + LK[i, j]
+        Lxa[i, nx] = lx[i] + KG[i, nx] + LK[i, nx]
+    Lvv = (Ngt @ luu) @ Ngt.T
+    W = np.empty((nu, nx + 1 + nv))  # [Kc | kc | Ng]
+    W[:, :nx + 1] = Kak
+    W[:, nx + 1:] = Ngt.T
+    F = Bt[k].T @ W
+    for i in range(nx):
+        for j in range(nx):
+            F[i, j] += At[k, j, i]
+        F[i, nx] += defects[k, i]
+    Ng[k] = 0.0
+    Ng[k, :, :nv] = Ngt.T
+    return Lxa, Lvv, Lva, F
 
 
 @njit(cache=True)
-def riccati_rollout(Lxx, Lvv, Lvx, Lx, Lv, F, Ka, Ng, At, Bt, defects, S_N, s_N):
-    """Backward Riccati recursion on the projected LQ problem and the forward rollout.
+def riccati_step(S, s, Lxa, Lvv, Lva, F):
+    """One step of the Riccati recursion on the projected stage (``[Lxx | Lx]``, ``Lvv``,
+    ``[Lvx | Lv]``, ``F = [Ap | cp | Bp]``): updates the cost-to-go ``S, s`` in place and returns
+    the feedback ``[K | kff]`` of the projected input on ``[dx, 1]``.
 
-    Per node ``k`` (all stacked along the first axis): stage Hessians ``Lxx, Lvv, Lvx``,
-    gradients ``Lx, Lv``, projected dynamics ``F = [Ap | Bp | cp]`` (``x+ = Ap x + Bp v + cp``),
-    the projection ``du = Kc dx + kc + Ng dv`` (``Ka = [Kc | kc]``) and the full linearisation
-    ``At, Bt`` (transposed) and ``defects``; ``S_N, s_N`` the terminal cost's Hessian and
-    gradient. Returns ``dx (N+1, nx)``, ``du (N, nu)`` and the largest costate magnitude (for
-    the merit weight).
-
-    ``F^T [S Ap | S Bp | S cp + s]`` holds every product of the dynamics with the cost-to-go.
+    ``F^T [S Ap | S cp + s | S Bp]`` holds every product of the dynamics with the cost-to-go.
     """
-    N, nx = Lxx.shape[0], Lxx.shape[1]
-    m = Lvv.shape[1]
-    K = np.empty((N, m, nx + 1))  # the feedback [K | kff] of dv on [dx, 1]
-    S, s = S_N.copy(), s_N.copy()
+    nx, nv = S.shape[0], Lvv.shape[0]
+    SF = S @ F
+    for i in range(nx):
+        SF[i, nx] += s[i]
+    H = F.T @ SF
+    Qvv = np.empty((nv, nv))
+    rhs = np.empty((nv, nx + 1))  # [Qvx | qv]
+    for i in range(nv):
+        for j in range(nv):
+            Qvv[i, j] = 0.5 * ((Lvv[i, j] + H[nx + 1 + i, nx + 1 + j]) + (Lvv[j, i] + H[nx + 1 + j, nx + 1 + i]))
+        Qvv[i, i] += 1e-9
+        for j in range(nx + 1):
+            rhs[i, j] = Lva[i, j] + H[nx + 1 + i, j]
+    K = lu_solve(Qvv, rhs)
+    K *= -1.0
+    T = rhs.T @ K
     S_full = np.empty((nx, nx))
-    SF = np.empty((nx, nx + m + 1))
-    H = np.empty((nx + m + 1, nx + m + 1))
-    T = np.empty((nx + 1, nx + 1))
-    Qvv = np.empty((m, m))
-    rhs = np.empty((m, nx + 1))
-    max_costate = np.max(np.abs(s))
-    for k in range(N - 1, -1, -1):
-        np.dot(S, F[k], SF)
-        for i in range(nx):
-            SF[i, nx + m] += s[i]
-        np.dot(F[k].T, SF, H)
-        for i in range(m):
-            for j in range(m):
-                Qvv[i, j] = 0.5 * ((Lvv[k, i, j] + H[nx + i, nx + j]) + (Lvv[k, j, i] + H[nx + j, nx + i]))
-            Qvv[i, i] += 1e-9
-            for j in range(nx):
-                rhs[i, j] = Lvx[k, i, j] + H[nx + i, j]
-            rhs[i, nx] = Lv[k, i] + H[nx + i, nx + m]
-        K[k] = lu_solve(Qvv, rhs)
-        K[k] *= -1.0
-        np.dot(rhs.T, K[k], T)
-        for i in range(nx):
-            for j in range(nx):
-                S_full[i, j] = (Lxx[k, i, j] + H[i, j]) + T[i, j]
-            s[i] = (Lx[k, i] + H[i, nx + m]) + T[i, nx]
-            max_costate = max(max_costate, abs(s[i]))
-        for i in range(nx):
-            for j in range(nx):
-                S[i, j] = 0.5 * (S_full[i, j] + S_full[j, i])
+    for i in range(nx):
+        for j in range(nx):
+            S_full[i, j] = (Lxa[i, j] + H[i, j]) + T[i, j]
+        s[i] = (Lxa[i, nx] + H[i, nx]) + T[i, nx]
+    for i in range(nx):
+        for j in range(nx):
+            S[i, j] = 0.5 * (S_full[i, j] + S_full[j, i])
+    return K
+
+
+@njit(cache=True)
+def rollout(Ka, Ng, K, At, Bt, defects):
+    """The forward pass ``du = Kc dx + kc + Ng (K dx + kff)``, ``dx+ = A dx + B du + defect`` from
+    ``dx_0 = 0`` (``Ka = [Kc | kc]``, ``K = [K | kff]``; ``At, Bt`` the Jacobians transposed)."""
+    N, nu, nx = Ka.shape[0], Ka.shape[1], At.shape[1]
     dx = np.zeros((N + 1, nx))
-    du = np.empty((N, Ka.shape[1]))
+    du = np.empty((N, nu))
     dxa = np.ones(nx + 1)  # [dx, 1]
     for k in range(N):
         dxa[:nx] = dx[k]
         du[k] = Ka[k] @ dxa + Ng[k] @ (K[k] @ dxa)
         dx[k + 1] = At[k].T @ dx[k] + Bt[k].T @ du[k] + defects[k]
+    return dx, du
+
+
+@njit(cache=True)
+def lq_step(x, u, xr, ur, Qdt, Rdt, At, Bt, Ct, Dt, Hxt, Hut, g, defects, d1, d2, rows, n_rows, S_N, s_N):
+    """The SQP's LQ step: the Riccati recursion backwards over the nodes, each projected just
+    before its step (its data then still in cache), and the rollout. Node ``k``'s linearisation
+    comes transposed (``At, Bt, Ct, Dt, Hxt, Hut``) with the residuals ``g``, ``defects``, the
+    barriers' derivatives ``d1, d2`` and its active equality rows ``rows[k, :n_rows[k]]``;
+    ``S_N, s_N`` are the terminal cost's Hessian and gradient. Returns ``dx (N+1, nx)``,
+    ``du (N, nu)`` and the largest costate magnitude (for the merit weight)."""
+    N, nu = u.shape
+    nx = x.shape[1]
+    Ka = np.empty((N, nu, nx + 1))
+    Ng = np.empty((N, nu, nu))
+    K = np.zeros((N, nu, nx + 1))  # zero past each node's projected width
+    stage = (np.empty(nx), np.empty(nu), np.empty((nx, nx)), np.empty((nu, nu)), np.empty((nu, nx)))
+    Qt, G, KG, LK = np.empty((nu, nu)), np.empty((nu, nx + 1)), np.empty((nx + 1, nx + 1)), np.empty((nx, nx + 1))
+    S, s = S_N.copy(), s_N.copy()
+    max_costate = np.max(np.abs(s))
+    for k in range(N - 1, -1, -1):
+        Lxa, Lvv, Lva, F = project_node(k, x, u, xr, ur, Qdt, Rdt, At, Bt, Ct, Dt, Hxt, Hut, g, defects, d1, d2,
+                                        rows, n_rows, Ka, Ng, stage, Qt, G, KG, LK)
+        K[k, :Lvv.shape[0]] = riccati_step(S, s, Lxa, Lvv, Lva, F)
+        max_costate = max(max_costate, np.max(np.abs(s)))
+    dx, du = rollout(Ka, Ng, K, At, Bt, defects)
     return dx, du, max_costate
 
 

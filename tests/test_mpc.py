@@ -453,20 +453,15 @@ def test_the_compiled_lq_step_solves_the_linearised_problem():
     """Projection, Riccati recursion and rollout (mpc_expert.solver_kernels) give the step of the
     equality-constrained LQ subproblem that a dense KKT solve gives (up to the recursion's 1e-9
     regularisation), with the active rows changing from node to node."""
-    from mpc_expert.solver_kernels import project_stages, riccati_rollout
+    from mpc_expert.solver_kernels import lq_step
 
     rng = np.random.default_rng(3)
     for _ in range(3):
         p, rows, n_rows = _random_lq_problem(rng)
-        N, nu = p["u"].shape
-        nx = p["x"].shape[1]
-        m = nu - int(n_rows.min())
-        lq = (np.empty((N, nx, nx)), np.empty((N, m, m)), np.empty((N, m, nx)), np.empty((N, nx)), np.empty((N, m)),
-              np.empty((N, nx, nx + m + 1)), np.empty((N, nu, nx + 1)), np.empty((N, nu, m)))
-        project_stages(p["x"], p["u"], p["xr"], p["ur"], p["Qdt"], p["Rdt"], p["At"], p["Bt"], p["Ct"], p["Dt"],
-                       p["Hxt"], p["Hut"], p["g"], p["defects"], p["d1"], p["d2"], rows, n_rows, *lq)
-        dx, du, _ = riccati_rollout(*lq, p["At"], p["Bt"], p["defects"], np.diag(p["Qf"]),
-                                    p["Qf"] * (p["x"][N] - p["xr"][N]))
+        N = p["u"].shape[0]
+        dx, du, _ = lq_step(p["x"], p["u"], p["xr"], p["ur"], p["Qdt"], p["Rdt"], p["At"], p["Bt"], p["Ct"], p["Dt"],
+                            p["Hxt"], p["Hut"], p["g"], p["defects"], p["d1"], p["d2"], rows, n_rows, np.diag(p["Qf"]),
+                            p["Qf"] * (p["x"][N] - p["xr"][N]))
         dx_kkt, du_kkt = _kkt_step(p, rows, n_rows)
         np.testing.assert_allclose(dx, dx_kkt, rtol=1e-6, atol=1e-7)
         np.testing.assert_allclose(du, du_kkt, rtol=1e-6, atol=1e-7)
