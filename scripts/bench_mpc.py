@@ -55,6 +55,7 @@ SKIP = 5  # the first calls are the cold start: not timed
 class Problem:
     """A closed-loop run: the schedule and the velocity commands ``(t_from_s, vx, wz)``."""
 
+    key: str  # the run's name in the JSON and npz files
     name: str
     schedule: ModeSchedule | None
     commands: tuple[tuple[float, float, float], ...]
@@ -68,10 +69,10 @@ class Problem:
 
 
 PROBLEMS = (
-    Problem("flat  vx 0.5 m/s, wz 0.3 rad/s", None, ((0.0, 0.5, 0.3),)),
+    Problem("flat", "flat  vx 0.5 m/s, wz 0.3 rad/s", None, ((0.0, 0.5, 0.3),)),
     # the reversal re-seeds the plan from the reference (LegoWheelMPC's command-change rule)
-    Problem("turns wz +0.3, -0.3, 0 rad/s, 1 s each", None, ((0.0, 0.5, 0.3), (1.0, 0.5, -0.3), (2.0, 0.3, 0.0))),
-    Problem("trot  vx 0.3 m/s, 0.8 s period", ModeSchedule.trot(period=0.8, t0=0.2, swing_height=0.1),
+    Problem("turns", "turns wz +0.3, -0.3, 0 rad/s, 1 s each", None, ((0.0, 0.5, 0.3), (1.0, 0.5, -0.3), (2.0, 0.3, 0.0))),
+    Problem("trot", "trot  vx 0.3 m/s, 0.8 s period", ModeSchedule.trot(period=0.8, t0=0.2, swing_height=0.1),
             ((0.0, 0.3, 0.0),)),
 )
 
@@ -208,15 +209,15 @@ def main() -> None:
         states, x_end = closed_loop(runs, problem, x0, args.seconds, shared_warm_start=not args.independent)
         new = runs[-1]
         entry = {"this tree": new.figures(x_end)}
-        arrays.update(plan_arrays(f"{problem.name}/this tree", states, new.plans))
+        arrays.update(plan_arrays(f"{problem.key}/this tree", states, new.plans))
         print_row(problem.name, entry["this tree"], base)
         if old_solver:
             entry[args.against] = runs[0].figures(x_end)
             entry["plan_difference"] = plan_difference(new.plans, runs[0].plans)
-            arrays.update(plan_arrays(f"{problem.name}/{args.against}", states, runs[0].plans))
+            arrays.update(plan_arrays(f"{problem.key}/{args.against}", states, runs[0].plans))
             print_row(f"  at {args.against}", entry[args.against], base)
             print(f"  plans, this tree vs {args.against}: {entry['plan_difference']}")
-        report["problems"][problem.name] = entry
+        report["problems"][problem.key] = {"name": problem.name, **entry}
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=2))
     if args.plans:
