@@ -11,6 +11,10 @@ forward; accept a step length by a backtracking line search on
 In closed loop (:meth:`SqpSolver.solve` with ``max_iterations=1``) this is a real-time
 iteration warm-started from the previous, shifted solution; offline, iterate to convergence.
 A solve never raises on numerical trouble: it returns the best plan seen with a status.
+
+The LQ step (stage expansion, projection, Riccati recursion, rollout) and the line search's
+cost are compiled (:mod:`mpc_expert.solver_kernels`), node by node, on the node derivatives as
+casadi writes them; what stays in numpy here is per solve, not per node.
 """
 
 from __future__ import annotations
@@ -19,9 +23,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mpc_expert.solver_kernels import lq_step, tracking_cost_and_violations
 from mpc_expert.modes import ModeSchedule
 from mpc_expert.problem import NU, NX, LegoWheelOCP
+from mpc_expert.solver_kernels import lq_step, tracking_cost_and_violations
 
 __all__ = ["SolveStatus", "Plan", "SqpSolver"]
 
@@ -119,9 +123,10 @@ class _ActiveSet:
     n_rows: np.ndarray
     eq_mask: np.ndarray
     ineq_mask: np.ndarray
+    ineq_mask_t: np.ndarray = field(init=False)  # the problem's layout (n_h x N)
 
     def __post_init__(self) -> None:
-        self.ineq_mask_t = np.ascontiguousarray(self.ineq_mask.T)  # the problem's layout (n_h x N)
+        self.ineq_mask_t = np.ascontiguousarray(self.ineq_mask.T)
 
 
 class SqpSolver:

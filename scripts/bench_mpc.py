@@ -71,7 +71,8 @@ class Problem:
 PROBLEMS = (
     Problem("flat", "flat  vx 0.5 m/s, wz 0.3 rad/s", None, ((0.0, 0.5, 0.3),)),
     # the reversal re-seeds the plan from the reference (LegoWheelMPC's command-change rule)
-    Problem("turns", "turns wz +0.3, -0.3, 0 rad/s, 1 s each", None, ((0.0, 0.5, 0.3), (1.0, 0.5, -0.3), (2.0, 0.3, 0.0))),
+    Problem("turns", "turns wz +0.3, -0.3, 0 rad/s, 1 s each", None,
+            ((0.0, 0.5, 0.3), (1.0, 0.5, -0.3), (2.0, 0.3, 0.0))),
     Problem("trot", "trot  vx 0.3 m/s, 0.8 s period", ModeSchedule.trot(period=0.8, t0=0.2, swing_height=0.1),
             ((0.0, 0.3, 0.0),)),
 )
@@ -159,14 +160,17 @@ def closed_loop(runs: list[Run], problem: Problem, x0: np.ndarray, seconds: floa
 
 
 def plan_difference(plans: list, reference: list) -> dict:
-    """Largest differences of ``plans`` from ``reference`` (same calls)."""
+    """Largest differences of ``plans`` from ``reference`` (same calls): over all calls, and over
+    the real-time calls alone (the first call is a cold start of up to 20 iterations)."""
     def rel(a, b):
         return float(np.abs(a - b).max() / max(np.abs(b).max(), 1e-300))
-    return {"x": max(rel(p.x, q.x) for p, q in zip(plans, reference)),
-            "u": max(rel(p.u, q.u) for p, q in zip(plans, reference)),
-            "cost": max(abs(p.cost - q.cost) / max(abs(q.cost), 1e-300) for p, q in zip(plans, reference)),
-            "status_mismatches": sum(p.status != q.status for p, q in zip(plans, reference)),
-            "iteration_mismatches": sum(p.iterations != q.iterations for p, q in zip(plans, reference))}
+    pairs = list(zip(plans, reference))
+    return {"x": max(rel(p.x, q.x) for p, q in pairs), "u": max(rel(p.u, q.u) for p, q in pairs),
+            "x_real_time": max(rel(p.x, q.x) for p, q in pairs[1:]),
+            "u_real_time": max(rel(p.u, q.u) for p, q in pairs[1:]),
+            "cost": max(abs(p.cost - q.cost) / max(abs(q.cost), 1e-300) for p, q in pairs),
+            "status_mismatches": sum(p.status != q.status for p, q in pairs),
+            "iteration_mismatches": sum(p.iterations != q.iterations for p, q in pairs)}
 
 
 def plan_arrays(prefix: str, states: np.ndarray, plans: list) -> dict:
@@ -181,6 +185,24 @@ def print_row(name: str, r: dict, base: float) -> None:
     print(f"{name:40s} {r['median_ms']:9.2f} {r['p95_ms']:7.2f} {r['cpu_median_ms']:7.2f} {r['median_ms'] / 10:6.2f} "
           f"{r['median_ms'] / base:6.1f} {r['iterations']:5.1f} {r['cost']:10.1f} {r['max_violation']:9.1e} "
           f"{r['final_vx']:6.2f} {r['final_wz']:6.2f}  {r['status']}")
+
+
+def run_problem(problem: Problem, ocp: LegoWheelOCP, x0: np.ndarray, args, old_solver, base: float):
+    """One problem's closed loop: its figures (with ``--against``, REV's and the plan
+    differences too) and its states and plans as arrays."""
+    runs = ([Run(ocp, problem, old_solver)] if old_solver else []) + [Run(ocp, problem)]
+    states, x_end = closed_loop(runs, problem, x0, args.seconds, shared_warm_start=not args.independent)
+    new = runs[-1]
+    entry = {"name": problem.name, "this tree": new.figures(x_end)}
+    arrays = plan_arrays(f"{problem.key}/this tree", states, new.plans)
+    print_row(problem.name, entry["this tree"], base)
+    if old_solver:
+        entry[args.against] = runs[0].figures(x_end)
+        entry["plan_difference"] = plan_difference(new.plans, runs[0].plans)
+        arrays.update(plan_arrays(f"{problem.key}/{args.against}", states, runs[0].plans))
+        print_row(f"  at {args.against}", entry[args.against], base)
+        print(f"  plans, this tree vs {args.against}: {entry['plan_difference']}")
+    return entry, arrays
 
 
 def main() -> None:
@@ -200,24 +222,13 @@ def main() -> None:
     print(f"horizon {args.horizon} s, {args.nodes} nodes ({ocp.dt * 1e3:.0f} ms), 1 SQP iteration per call, 100 Hz")
     base = derivative_baseline_ms(ocp, x0)
     print(f"baseline: one mapped casadi evaluation of all derivatives: {base:.2f} ms")
-    print(f"{'problem':40s} {'median ms':>9s} {'p95 ms':>7s} {'cpu ms':>7s} {'/10 ms':>6s} {'x base':>6s} {'iters':>5s} "
-          f"{'cost':>10s} {'max viol':>9s} {'end vx':>6s} {'end wz':>6s}")
+    print(f"{'problem':40s} {'median ms':>9s} {'p95 ms':>7s} {'cpu ms':>7s} {'/10 ms':>6s} {'x base':>6s} "
+          f"{'iters':>5s} {'cost':>10s} {'max viol':>9s} {'end vx':>6s} {'end wz':>6s}")
     report = {"baseline_ms": base, "against": args.against, "shared_warm_start": not args.independent, "problems": {}}
     arrays = {}
     for problem in PROBLEMS:
-        runs = ([Run(ocp, problem, old_solver)] if old_solver else []) + [Run(ocp, problem)]
-        states, x_end = closed_loop(runs, problem, x0, args.seconds, shared_warm_start=not args.independent)
-        new = runs[-1]
-        entry = {"this tree": new.figures(x_end)}
-        arrays.update(plan_arrays(f"{problem.key}/this tree", states, new.plans))
-        print_row(problem.name, entry["this tree"], base)
-        if old_solver:
-            entry[args.against] = runs[0].figures(x_end)
-            entry["plan_difference"] = plan_difference(new.plans, runs[0].plans)
-            arrays.update(plan_arrays(f"{problem.key}/{args.against}", states, runs[0].plans))
-            print_row(f"  at {args.against}", entry[args.against], base)
-            print(f"  plans, this tree vs {args.against}: {entry['plan_difference']}")
-        report["problems"][problem.key] = {"name": problem.name, **entry}
+        report["problems"][problem.key], problem_arrays = run_problem(problem, ocp, x0, args, old_solver, base)
+        arrays.update(problem_arrays)
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=2))
     if args.plans:
