@@ -25,7 +25,7 @@ import numpy as np
 
 from mpc_expert.modes import ModeSchedule
 from mpc_expert.problem import NU, NX, LegoWheelOCP
-from mpc_expert.solver_kernels import lq_step, tracking_cost_and_violations
+from mpc_expert.solver_kernels import interpolate_rows, lq_step, tracking_cost_and_violations
 
 __all__ = ["SolveStatus", "Plan", "SqpSolver"]
 
@@ -146,6 +146,7 @@ class SqpSolver:
         self.tolerance = tolerance
         N = ocp.num_nodes
         self.N = N
+        self._node_offsets = np.arange(N + 1) * ocp.dt  # node times from the horizon's start
         self._Qdt = ocp.Q * ocp.dt
         self._Rdt = ocp.R * ocp.dt
         self._Qf = ocp.Q * ocp.terminal_scale
@@ -170,10 +171,9 @@ class SqpSolver:
         """Warm start for a solve ``dt`` seconds later: interpolate the previous solution."""
         if not self.has_solution or dt <= 0:
             return
-        h = self.ocp.dt
-        t_old = np.arange(self.N + 1) * h
-        self.x = _interp_rows(t_old + dt, t_old, self.x)
-        self.u = _interp_rows(t_old[:-1] + dt, t_old[:-1], self.u)
+        t_old = self._node_offsets
+        self.x = interpolate_rows(t_old + dt, t_old, self.x)
+        self.u = interpolate_rows(t_old[:-1] + dt, t_old[:-1], self.u)
 
     # -- evaluation --------------------------------------------------------------------------
     def _evaluate(self, x: np.ndarray, u: np.ndarray, vz_ref: np.ndarray, derivatives: bool):

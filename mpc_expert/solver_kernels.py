@@ -1,7 +1,7 @@
 """Compiled kernels of the SQP (:mod:`mpc_expert.solver`): the LQ step (per node the stage-cost
 expansion with the barriers' Gauss-Newton Hessians, the projection of the active equalities
 onto the null space of their input Jacobian; then the Riccati recursion and the rollout) and
-the line search's cost and constraint violations.
+the line search's cost and constraint violations; and the warm start's interpolation.
 
 The node derivatives come as casadi writes them (column-major): node ``k``'s Jacobian ``J``
 (``rows x cols``) is the C-order block ``Jt[k] = J^T`` (``cols x rows``), so ``Jt[k].T`` is
@@ -14,8 +14,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["householder_basis", "lower_triangular_solve", "lu_solve", "lq_step", "project_node", "riccati_step",
-           "rollout", "tracking_cost_and_violations"]
+__all__ = ["householder_basis", "interpolate_rows", "lower_triangular_solve", "lu_solve", "lq_step", "project_node",
+           "riccati_step", "rollout", "tracking_cost_and_violations"]
 
 
 @njit(cache=True)
@@ -368,3 +368,19 @@ def tracking_cost_and_violations(x, u, xr, ur, Qdt, Rdt, Qf, xn, g, eq_mask):
         d = x[N, i] - xr[N, i]
         terminal += d * d * Qf[i]
     return 0.5 * state + 0.5 * inputs + 0.5 * terminal, defect, eqv
+
+
+@njit(cache=True)
+def interpolate_rows(t_new, t, rows):
+    """Row-wise linear interpolation of ``rows`` (``len(t) x n``) at ``t_new``, clamped at the
+    ends: the solver's warm-start shift, the same arithmetic as numpy's (38 us a shift there,
+    for a few dozen small arrays)."""
+    out = np.empty((t_new.shape[0], rows.shape[1]))
+    for i in range(t_new.shape[0]):
+        tn = min(max(t_new[i], t[0]), t[-1])
+        k = min(max(np.searchsorted(t, tn, side="right") - 1, 0), t.shape[0] - 2)
+        w = (tn - t[k]) / (t[k + 1] - t[k])
+        a, b, o = rows[k], rows[k + 1], out[i]
+        for j in range(rows.shape[1]):
+            o[j] = a[j] * (1 - w) + b[j] * w
+    return out

@@ -470,3 +470,14 @@ def test_the_compiled_lq_step_solves_the_linearised_problem():
             np.testing.assert_allclose(p["Ct"][k].T[r] @ dx[k] + p["Dt"][k].T[r] @ du[k], -p["g"][k, r], atol=1e-10)
             np.testing.assert_allclose(dx[k + 1], p["At"][k].T @ dx[k] + p["Bt"][k].T @ du[k] + p["defects"][k],
                                        atol=1e-10)
+
+
+def test_the_warm_start_interpolation_is_numpys_interp_clamped_at_the_ends():
+    from mpc_expert.solver_kernels import interpolate_rows
+
+    rng = np.random.default_rng(4)
+    t = np.arange(26) * 0.04
+    rows = rng.normal(size=(26, 5))
+    t_new = np.concatenate([t + 0.013, [-0.5, 0.0, 1.0, 3.0], rng.uniform(-0.2, 1.2, 20)])
+    expected = np.column_stack([np.interp(t_new, t, rows[:, j]) for j in range(rows.shape[1])])
+    np.testing.assert_allclose(interpolate_rows(t_new, t, rows), expected, rtol=0, atol=1e-14)
