@@ -162,7 +162,8 @@ def _nonzeros(Jt, h, idx):
 def stage_expansion(k, x, u, xr, ur, Qdt, Rdt, Hxt, Hut, d1, d2, lx, lu, lxx, luu, lux):
     """Node ``k``'s cost gradient ``lx, lu`` and Gauss-Newton Hessian ``lxx, luu, lux``: the
     tracking terms plus the barriers' (first and second derivatives ``d1, d2`` along the
-    inequalities' Jacobians ``Hxt, Hut``, transposed).
+    inequalities' Jacobians ``Hxt, Hut``, transposed). Returns whether any inequality involves
+    both states and inputs (else ``lux`` is zero).
 
     Row by row of the Jacobians, over their nonzeros only: an inequality here (a joint or
     torque limit, a friction cone) involves one to three variables, and the dense products took
@@ -179,8 +180,10 @@ def stage_expansion(k, x, u, xr, ur, Qdt, Rdt, Hxt, Hut, d1, d2, lx, lu, lxx, lu
     lux[:] = 0.0
     ix = np.empty(nx, dtype=np.int64)
     iu = np.empty(nu, dtype=np.int64)
+    coupled = False
     for h in range(Hx.shape[1]):
         cx, cu = _nonzeros(Hx, h, ix), _nonzeros(Hu, h, iu)
+        coupled = coupled or (cx > 0 and cu > 0)
         g1, g2 = d1[k, h], d2[k, h]
         for a in range(cx):
             lx[ix[a]] += Hx[ix[a], h] * g1
@@ -198,6 +201,7 @@ def stage_expansion(k, x, u, xr, ur, Qdt, Rdt, Hxt, Hut, d1, d2, lx, lu, lxx, lu
         lxx[i, i] += Qdt[i]
     for i in range(nu):
         luu[i, i] += Rdt[i]
+    return coupled
 
 
 @njit(cache=True)
@@ -232,7 +236,7 @@ def project_node(k, x, u, xr, ur, Qdt, Rdt, At, Bt, Ct, Dt, Hxt, Hut, g, defects
     nu, nx = Ka.shape[1], x.shape[1]
     m = n_rows[k]
     nv = nu - m
-    stage_expansion(k, x, u, xr, ur, Qdt, Rdt, Hxt, Hut, d1, d2, lx, lu, lxx, luu, lux)
+    coupled = stage_expansion(k, x, u, xr, ur, Qdt, Rdt, Hxt, Hut, d1, d2, lx, lu, lxx, luu, lux)
     Dr, rhs = _gather_active_rows(k, rows, m, Ct, Dt, g)
     R = np.empty((m, m))
     householder_basis(Dr, Qt, R)
@@ -243,12 +247,15 @@ def project_node(k, x, u, xr, ur, Qdt, Rdt, At, Bt, Ct, Dt, Hxt, Hut, g, defects
     Ngt = Qt[m:]  # (nv, nu): the null-space basis, transposed
     np.dot(luu, Kak, G)
     for i in range(nu):
-        for j in range(nx):
+        for j in range(nx if coupled else 0):
             G[i, j] += lux[i, j]
         G[i, nx] += lu[i]
     Lva = Ngt @ G
     np.dot(Kak.T, G, KG)
-    np.dot(lux.T, Kak, LK)
+    if coupled:  # else lux is zero (here: limits on joints, on torques, cones): skip its product
+        np.dot(lux.T, Kak, LK)
+    else:
+        LK[:] = 0.0
     Lxa = np.empty((nx, nx + 1))
     for i in range(nx):
         for j in range(nx):

@@ -396,9 +396,10 @@ def test_the_compiled_solves_equal_numpys_and_fail_as_numpy_does():
         lower_triangular_solve(R, B[:9])
 
 
-def _random_lq_problem(rng, N=4, nx=4, nu=6, ng=5, nh=3):
+def _random_lq_problem(rng, coupled, N=4, nx=4, nu=6, ng=5, nh=3):
     """A small LQ subproblem in the solver kernels' layout (Jacobians transposed per node), with a
-    different number of active equality rows at each node."""
+    different number of active equality rows at each node; ``coupled``: an inequality involves
+    both states and inputs."""
     p = {"x": rng.normal(size=(N + 1, nx)), "u": rng.normal(size=(N, nu)), "xr": rng.normal(size=(N + 1, nx)),
          "ur": rng.normal(size=(N, nu)), "Qdt": rng.uniform(0.5, 2.0, nx), "Rdt": rng.uniform(0.5, 2.0, nu),
          "Qf": rng.uniform(0.5, 2.0, nx), "At": rng.normal(size=(N, nx, nx)) * 0.5, "Bt": rng.normal(size=(N, nu, nx)),
@@ -407,6 +408,8 @@ def _random_lq_problem(rng, N=4, nx=4, nu=6, ng=5, nh=3):
          "d1": rng.normal(size=(N, nh)), "d2": rng.uniform(0.1, 1.0, (N, nh))}
     p["Hxt"][:, :, 0] = 0.0  # an inequality on the inputs alone, as a friction cone
     p["Hut"][:, 1:3, :] = 0.0
+    if not coupled:
+        p["Hut"][:, :, 1:] = 0.0  # the others on the states alone, as joint limits
     n_rows = np.array([2, 3, 1, 2])[:N]
     rows = np.zeros((N, ng), dtype=np.int64)
     for k, m in enumerate(n_rows):
@@ -456,8 +459,8 @@ def test_the_compiled_lq_step_solves_the_linearised_problem():
     from mpc_expert.solver_kernels import lq_step
 
     rng = np.random.default_rng(3)
-    for _ in range(3):
-        p, rows, n_rows = _random_lq_problem(rng)
+    for coupled in (True, False, True):
+        p, rows, n_rows = _random_lq_problem(rng, coupled)
         N = p["u"].shape[0]
         dx, du, _ = lq_step(p["x"], p["u"], p["xr"], p["ur"], p["Qdt"], p["Rdt"], p["At"], p["Bt"], p["Ct"], p["Dt"],
                             p["Hxt"], p["Hut"], p["g"], p["defects"], p["d1"], p["d2"], rows, n_rows, np.diag(p["Qf"]),
