@@ -26,14 +26,29 @@ def householder_basis(Mt, Qt, R):
     orthonormal basis of their complement), and the upper factor ``R`` (``m x m``,
     ``M = Q[:, :m] R``). ``Mt`` (``m x n``: ``M`` by columns) is overwritten.
 
-    The inner loops run over row views from index 0: with a loop start that LLVM cannot prove
-    non-negative, numba's negative-index wraparound kept them from vectorising (7.3 us against
-    5.5 us for 28 x 16, 5.1 us with ``Q`` in WY form; numba's ``np.linalg.qr`` of the zero-padded
-    square matrix took 12 us).
+    5.1 us for 28 x 16; numba's ``np.linalg.qr`` of the zero-padded square matrix took 12 us.
     """
     m, n = Mt.shape
-    V = np.zeros((m, n))  # the reflectors' vectors (V[j, j] = 1, zero before j)
+    V = np.zeros((m, n))
     tau = np.zeros(m)
+    _householder_reflectors(Mt, V, tau)
+    _orthogonal_factor_transposed(V, tau, Qt)
+    for i in range(m):
+        for c in range(m):
+            R[i, c] = Mt[c, i] if c >= i else 0.0
+
+
+@njit(cache=True)
+def _householder_reflectors(Mt, V, tau):
+    """Reduces ``M = Mt^T`` to upper-triangular form in place (``R`` in ``Mt``'s upper-left,
+    transposed), writing the reflectors ``H_j = I - tau_j v_j v_j^T`` (``v_j = V[j]``, one at
+    ``j``, zero before).
+
+    The inner loops run over row views from index 0: with a loop start that LLVM cannot prove
+    non-negative, numba's negative-index wraparound kept them from vectorising (the whole QR took
+    7.3 us against 5.5 us).
+    """
+    m = Mt.shape[0]
     for j in range(m):
         col = Mt[j, j:]
         length = col.shape[0]
@@ -61,8 +76,14 @@ def householder_basis(Mt, Qt, R):
             w *= t
             for i in range(length):
                 row[i] -= w * v[i]
-    # Q = H_1 ... H_m = I - V^T T V with T upper triangular (the compact WY form, LAPACK's
-    # larft), so that Q^T = I - V^T (T^T V) takes two matrix products (5.9 -> 5.1 us)
+
+
+@njit(cache=True)
+def _orthogonal_factor_transposed(V, tau, Qt):
+    """``Qt = (H_1 ... H_m)^T`` for the reflectors ``(V[j], tau[j])``, through the compact WY
+    form ``H_1 ... H_m = I - V^T T V`` (``T`` upper triangular, LAPACK's ``larft``): two matrix
+    products in place of a reflector at a time (5.9 -> 5.1 us for the whole QR)."""
+    m, n = V.shape
     gram = V @ V.T
     T = np.zeros((m, m))
     for j in range(m):
@@ -78,9 +99,6 @@ def householder_basis(Mt, Qt, R):
         for c in range(n):
             q[c] = -q[c]
         Qt[i, i] += 1.0
-    for i in range(m):
-        for c in range(m):
-            R[i, c] = Mt[c, i] if c >= i else 0.0
 
 
 @njit(cache=True)
@@ -227,24 +245,38 @@ def project_node(k, x, u, xr, ur, Qdt, Rdt, At, Bt, Ct, Dt, Hxt, Hut, g, defects
     (zero past the projected width ``nv``) and returns the projected stage ``[Lxx | Lx]``,
     ``Lvv``, ``[Lvx | Lv]`` and dynamics ``F = [Ap | cp | Bp]`` (``x+ = Ap x + Bp v + cp``).
     ``stage`` holds the buffers of :func:`stage_expansion`; ``Qt, G, KG, LK`` are work arrays.
-
-    With the gradient ``[lux | lu]``, ``G = luu Ka + [lux | lu]`` gives ``[Lvx | Lv] = Ng^T G``
-    and, with ``lux^T Ka``, ``[Lxx | Lx]``; ``B [Ka | Ng]`` gives the projected dynamics: a few
-    larger products in place of many small ones.
     """
-    lx, lu, lxx, luu, lux = stage
-    nu, nx = Ka.shape[1], x.shape[1]
-    m = n_rows[k]
-    nv = nu - m
-    coupled = stage_expansion(k, x, u, xr, ur, Qdt, Rdt, Hxt, Hut, d1, d2, lx, lu, lxx, luu, lux)
+    coupled = stage_expansion(k, x, u, xr, ur, Qdt, Rdt, Hxt, Hut, d1, d2, *stage)
+    Ngt = _eliminate_active_rows(k, rows, n_rows[k], Ct, Dt, g, Qt, Ka[k])
+    Lxa, Lvv, Lva = _projected_stage(Ka[k], Ngt, stage, coupled, G, KG, LK)
+    F = _projected_dynamics(At[k], Bt[k], defects[k], Ka[k], Ngt)
+    Ng[k] = 0.0
+    Ng[k, :, :Ngt.shape[0]] = Ngt.T
+    return Lxa, Lvv, Lva, F
+
+
+@njit(cache=True)
+def _eliminate_active_rows(k, rows, m, Ct, Dt, g, Qt, Kak):
+    """``C_r dx + D_r du + g_r = 0`` for node ``k``'s ``m`` active rows as ``du = Kc dx + kc +
+    Ng dv``: writes ``Kak = [Kc | kc] = -Q1 R^-T [C_r | g_r]`` (``D_r^T = Q1 R``) and returns
+    ``Ng^T`` (``nv x nu``), a view of ``Qt``."""
     Dr, rhs = _gather_active_rows(k, rows, m, Ct, Dt, g)
     R = np.empty((m, m))
     householder_basis(Dr, Qt, R)
     sol = lower_triangular_solve(R, rhs)  # R^T sol = [C_r | g_r]
-    Kak = Ka[k]
     np.dot(Qt[:m].T, sol, Kak)
     Kak *= -1.0
-    Ngt = Qt[m:]  # (nv, nu): the null-space basis, transposed
+    return Qt[m:]
+
+
+@njit(cache=True)
+def _projected_stage(Kak, Ngt, stage, coupled, G, KG, LK):
+    """The stage cost in the projected input: ``[Lxx | Lx]``, ``Lvv`` and ``[Lvx | Lv]``. With
+    ``G = luu [Kc | kc] + [lux | lu]``: ``[Lvx | Lv] = Ng^T G`` and ``[Lxx | Lx]`` from
+    ``[Kc | kc]^T G`` and ``lux^T [Kc | kc]``, a few larger products in place of many small ones.
+    ``coupled``: whether ``lux`` is nonzero."""
+    lx, lu, lxx, luu, lux = stage
+    nu, nx = Kak.shape[0], Kak.shape[1] - 1
     np.dot(luu, Kak, G)
     for i in range(nu):
         for j in range(nx if coupled else 0):
@@ -262,17 +294,22 @@ def project_node(k, x, u, xr, ur, Qdt, Rdt, At, Bt, Ct, Dt, Hxt, Hut, g, defects
             Lxa[i, j] = lxx[i, j] + KG[i, j] + LK[i, j]
         Lxa[i, nx] = lx[i] + KG[i, nx] + LK[i, nx]
     Lvv = (Ngt @ luu) @ Ngt.T
-    W = np.empty((nu, nx + 1 + nv))  # [Kc | kc | Ng]
+    return Lxa, Lvv, Lva
+
+
+@njit(cache=True)
+def _projected_dynamics(At_k, Bt_k, defect, Kak, Ngt):
+    """``F = [Ap | cp | Bp] = [A | defect | 0] + B [Kc | kc | Ng]``: one product."""
+    nu, nx = Kak.shape[0], At_k.shape[0]
+    W = np.empty((nu, nx + 1 + Ngt.shape[0]))
     W[:, :nx + 1] = Kak
     W[:, nx + 1:] = Ngt.T
-    F = Bt[k].T @ W
+    F = Bt_k.T @ W
     for i in range(nx):
         for j in range(nx):
-            F[i, j] += At[k, j, i]
-        F[i, nx] += defects[k, i]
-    Ng[k] = 0.0
-    Ng[k, :, :nv] = Ngt.T
-    return Lxa, Lvv, Lva, F
+            F[i, j] += At_k[j, i]
+        F[i, nx] += defect[i]
+    return F
 
 
 @njit(cache=True)
