@@ -745,19 +745,21 @@ _plans: dict[tuple, "TerrainPlan | PlanInfeasible"] = {}
 _disk_warned = False
 
 
+# the sources a plan depends on (the planner, the MPC problem and solver its NLP stage uses, the
+# models, the terrain, the vehicle's geometry), relative to the repository root
+_PLAN_SOURCES = ("mpc_expert/planner.py", "mpc_expert/modes.py", "mpc_expert/params.py", "mpc_expert/problem.py",
+                 "mpc_expert/reference.py", "mpc_expert/solver*.py", "mpc_expert/codegen.py", "mpc_expert/models/*.py",
+                 "legowheel_gym/terrain.py", "legowheel_gym/robot.py", "assets/*.xml")
+
+
 @functools.cache
 def _code_stamp() -> str:
-    """A hash of everything a plan depends on besides its arguments: this package's and the
-    terrain's sources, the vehicle's MJCF and the solver libraries' versions. A plan cached on
-    disk by another version of any of them is never loaded."""
-    import casadi
-
-    import legowheel_gym
-
-    roots = [Path(__file__).resolve().parent, Path(legowheel_gym.__file__).resolve().parent]
-    files = sorted(f for root in roots for pattern in ("**/*.py", "**/*.xml") for f in root.glob(pattern))
-    files += sorted(Path(legowheel_gym.__file__).resolve().parents[1].joinpath("assets").glob("*.xml"))
-    digest = hashlib.sha1(f"{casadi.__version__} {np.__version__}".encode())
+    """A hash of everything a plan depends on besides its arguments (:data:`_PLAN_SOURCES` and
+    the solver libraries' versions): a plan cached on disk by another version of any of them is
+    never loaded, and edits elsewhere (the expert, the learning code) keep the cache."""
+    root = Path(__file__).resolve().parents[1]
+    files = sorted(f for pattern in _PLAN_SOURCES for f in root.glob(pattern))
+    digest = hashlib.sha1(f"{ca.__version__} {np.__version__}".encode())
     for f in files:
         digest.update(f.read_bytes())
     return digest.hexdigest()
@@ -786,8 +788,10 @@ def _lookup(key: tuple) -> "TerrainPlan | PlanInfeasible | None":
             value = pickle.load(f)
     except FileNotFoundError:
         return None
-    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError):
-        return None  # unreadable: planned again and overwritten
+    except Exception:  # noqa: BLE001  (unreadable or foreign: planned again and overwritten)
+        return None
+    if not isinstance(value, (TerrainPlan, PlanInfeasible)):
+        return None
     _remember(key, value)
     return value
 
@@ -798,22 +802,28 @@ def _store(key: tuple, value: "TerrainPlan | PlanInfeasible") -> None:
     global _disk_warned
     _remember(key, value)
     path = _disk_path(key)
+    partial = None
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         handle, partial = tempfile.mkstemp(suffix=".tmp", dir=path.parent)
         with os.fdopen(handle, "wb") as f:
             pickle.dump(value, f, protocol=pickle.HIGHEST_PROTOCOL)
         os.replace(partial, path)
-    except OSError as err:
+        partial = None
+    except (OSError, pickle.PicklingError, TypeError, AttributeError) as err:
         if not _disk_warned:
             warnings.warn(f"mpc_expert: cannot cache plans on disk ({err}); plans are kept in memory only",
                           stacklevel=3)
             _disk_warned = True
+    finally:
+        if partial is not None and os.path.exists(partial):
+            os.remove(partial)
 
 
 def _plan_key(terrain, options: PlanOptions | None, x_goal: float | None, yaw: float,
               yaw_resolution: float) -> tuple:
-    terrain_key = tuple(sorted(terrain.as_dict().items()))
+    # numpy scalars as Python numbers: the disk key is the key's repr
+    terrain_key = tuple(sorted((k, v.item() if isinstance(v, np.generic) else v) for k, v in terrain.as_dict().items()))
     yaw_q = round(round(float(yaw) / yaw_resolution) * yaw_resolution, 6)
     return terrain_key, options or PlanOptions.for_terrain(terrain), x_goal, yaw_q
 
@@ -856,8 +866,9 @@ def clear_plan_cache(disk: bool = False) -> None:
 
     _plans.clear()
     if disk:
-        for path in (cache_root() / "plans").glob("*.pkl"):
-            path.unlink(missing_ok=True)
+        for pattern in ("*.pkl", "*.tmp"):
+            for path in (cache_root() / "plans").glob(pattern):
+                path.unlink(missing_ok=True)
 
 
 def cached_plan(terrain, options: PlanOptions | None = None, x_goal: float | None = None, yaw: float = 0.0,

@@ -115,7 +115,7 @@ def throughput(seconds: float, env_id: str = "LegoWheel-Trench-v0") -> dict[str,
     env = gym.make(env_id, control_mode="pd", control_freq=50)
     obs, _ = env.reset(seed=0)
     expert = MPCExpert(env)
-    labels, spent = 0, 0.0
+    labels, spent, resets = 0, 0.0, 0.0
     while spent < seconds:
         start = time.perf_counter()
         action, _ = expert.predict(obs)
@@ -124,7 +124,9 @@ def throughput(seconds: float, env_id: str = "LegoWheel-Trench-v0") -> dict[str,
         obs, _, terminated, truncated, _ = env.step(action)
         if terminated or truncated:
             obs, _ = env.reset()
-            expert.reset()
+            start = time.perf_counter()
+            expert.reset()  # planning for a new heading and the first MPC solve
+            resets += time.perf_counter() - start
     student = PPO("MlpPolicy", env, device="cpu", seed=0)
     obs, _ = env.reset(seed=0)
     steps, start = 0, time.perf_counter()
@@ -136,7 +138,8 @@ def throughput(seconds: float, env_id: str = "LegoWheel-Trench-v0") -> dict[str,
             obs, _ = env.reset()
     student_rate = steps / (time.perf_counter() - start)
     env.close()
-    return {"expert_labels_per_s": labels / spent, "student_env_steps_per_s": student_rate}
+    return {"expert_labels_per_s": labels / spent, "expert_labels_per_s_with_resets": labels / (spent + resets),
+            "student_env_steps_per_s": student_rate}
 
 
 def main() -> None:
@@ -193,7 +196,8 @@ def main() -> None:
             summary[task] = r
     if args.vehicle == "legowheel" and args.throughput_seconds > 0:
         out["throughput"] = tp = throughput(args.throughput_seconds)
-        print(f"\nthroughput (trench, PD mode, 50 Hz): {tp['expert_labels_per_s']:.0f} expert labels/s, "
+        print(f"\nthroughput (trench, PD mode, 50 Hz): {tp['expert_labels_per_s']:.0f} expert labels/s "
+              f"({tp['expert_labels_per_s_with_resets']:.0f} with the resets), "
               f"{tp['student_env_steps_per_s']:.0f} student env steps/s (env.step + SB3 MlpPolicy)")
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)

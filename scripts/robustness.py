@@ -41,7 +41,7 @@ from mpc_expert import MPCExpert, PlanInfeasible  # noqa: E402
 
 FIRST_SEED = 100
 
-# factor -> (tasks, environment keyword, values, how a value becomes keyword arguments)
+# factor -> (tasks, values, how a value becomes the environment's keyword arguments)
 FACTORS = {
     "friction": (("trench", "stairs"), [0.3, 0.4, 0.6, 0.9], lambda v: {"friction": v}),
     "trench_length_m": (("trench",), [0.10, 0.12, 0.15, 0.18], lambda v: {"length_m": v}),
