@@ -34,6 +34,8 @@ last tick above ``s_safe``, s  3.0, 3.0 (always)  1.09, 1.91
 Where model and floor agree it barely acts: the 2.5 rad/s spot turn holds 2.498 rad/s either
 way, a 1 m/s step settles at 0.998 instead of 1.003 m/s, a 0.5 m/s / 1 rad/s turn at 0.995
 instead of 0.998 rad/s (kp = 1, ki = 5 left the ice case at 1.66 m/s with 3.35 m/s rim speed).
+Its cost: the first step from standstill, where the wheels spin up ahead of the reference,
+settles within 5 % in 0.53-0.55 s instead of 0.41-0.44 s (``docs/expert_flat_steps``, 10 seeds).
 """
 
 from __future__ import annotations
