@@ -21,17 +21,22 @@
 * ``fig9``: a 0.8 m/s step on μ = 0.5, LegoWheel expert against the contact-point controller
   (two wheel-speed sources), seeds 0-4: rise time, overshoot, steady-state error.
 
-Each writes ``<name>.md`` (table, ours vs paper, with the command) and ``<name>.png`` under
-``--out``. MPC 100 Hz + WBC 500 Hz in torque mode, as in the paper.
+Each writes ``<name>.md`` (table, ours vs paper, with the command, and notes written from the
+measured figures by ``scripts/paper_notes.py``) and ``<name>.png`` under ``--out``. MPC 100 Hz
++ WBC 500 Hz in torque mode, as in the paper; each file says which controller settings ran.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import os
+import sys
+from dataclasses import asdict
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # paper_notes, beside this script
 
 import gymnasium as gym  # noqa: E402
 import matplotlib  # noqa: E402
@@ -45,6 +50,9 @@ from legowheel_gym import robot  # noqa: E402
 from mpc_expert.contact_point import ContactPointController, ImpedanceGains  # noqa: E402
 from mpc_expert.expert import MPCExpert  # noqa: E402
 from mpc_expert.modes import ModeSchedule  # noqa: E402
+from mpc_expert.problem import U  # noqa: E402
+
+import paper_notes as notes  # noqa: E402  (scripts/paper_notes.py: the notes, written from the figures)
 
 PAPER_TABLE2 = {"RMS HFE torque (N·m)": 0.831, "max HFE torque (N·m)": 2.938, "RMS KFE torque (N·m)": 3.176,
                 "max KFE torque (N·m)": 8.027, "RMS wheel torque (N·m)": 3.088, "max wheel torque (N·m)": 8.533}
@@ -87,10 +95,35 @@ def drive(speed: float, friction: float, settle_s: float, window_s: float, seed:
             log["tau"].append(u.data.actuator_force.copy())
             log["omega"].append(u.data.actuator_velocity.copy())
     names = robot.actuators(u.model)
-    env.close()
     out = {k: np.array(v) for k, v in log.items()}
     out["names"] = np.array(names)
+    out["controller"] = describe_controller(controller, u)
+    out["vehicle"] = vehicle_figures(u)
+    env.close()
     return out
+
+
+def describe_controller(controller, u) -> dict:
+    """The settings a controller actually ran with (read off the object, not assumed), for the notes."""
+    where = {"env_id": u.spec.id if u.spec is not None else type(u).__name__, "control_mode": u.control_mode,
+             "control_freq": float(u.control_freq)}
+    if isinstance(controller, ContactPointController):
+        return {"kind": "contact_point", "gains": asdict(controller.gains), "wheel_speed": controller.wheel_speed,
+                **where}
+    R = np.unique(controller.mpc.ocp.R[U.uj])
+    return {"kind": "expert", "drive": controller.drive, "wheel_contact": controller.wheel_contact,
+            "balance": controller.balance is not None, "anti_slip": controller.anti_slip is not None,
+            "tire_model": controller.mpc.ocp.tire_model, "R_joint_velocity": float(R[0]) if len(R) == 1 else float("nan"),
+            **where}
+
+
+def vehicle_figures(u) -> dict:
+    """The model's figures the notes use: mass, wheel radius, motor limit, the wheel joints' losses."""
+    dofs = [int(u.model.joint(j).dofadr[0]) for j in robot.WHEEL_JOINTS]
+    return {"mass_kg": u.info.total_mass_kg, "wheel_radius_m": u.info.wheel_radius_m,
+            "torque_limit_Nm": u.info.torque_limit_Nm,
+            "wheel_damping": float(np.max(u.model.dof_damping[dofs])),
+            "wheel_frictionloss": float(np.max(u.model.dof_frictionloss[dofs]))}
 
 
 def rms(x: np.ndarray) -> float:
@@ -104,6 +137,9 @@ def write(out: Path, name: str, title: str, command: str, rows: list[tuple[str, 
     lines += ["", note, ""]
     (out / f"{name}.md").write_text("\n".join(lines))
     print("\n".join(lines))
+
+
+WHEEL_SHARE = "wheels' share of ∫Σ|τ·ω| dt (%)"
 
 
 def joint_columns(log: dict[str, np.ndarray], kind: str) -> np.ndarray:
@@ -123,8 +159,11 @@ def torque_figures(log: dict[str, np.ndarray]) -> dict[str, float]:
             continue
         ours[f"RMS {label} torque (N·m)"] = rms(tau)
         ours[f"max {label} torque (N·m)"] = float(np.abs(tau).max())
+    power = np.abs(log["tau"] * log["omega"])
     ours["∫Σ|τ| dt (N·m·s)"] = float(np.abs(log["tau"]).sum() * dt)
-    ours["∫Σ|τ·ω| dt (J)"] = float(np.abs(log["tau"] * log["omega"]).sum() * dt)
+    ours["∫Σ|τ·ω| dt (J)"] = float(power.sum() * dt)
+    wheels = [i for i, n in enumerate(log["names"]) if str(n).endswith("WHEEL")]
+    ours[WHEEL_SHARE] = float(100 * power[:, wheels].sum() / power.sum()) if power.sum() > 0 else 0.0
     return ours
 
 
@@ -158,41 +197,54 @@ def torque_figure(log: dict[str, np.ndarray], path: Path, title: str, yaw_rate: 
     fig.savefig(path, dpi=100)
 
 
+FRICTION_T23 = 0.6  # the paper's comparison simulations
+SPOT_TURN_WZ = 2.5
+CLAIM_T2, CLAIM_T3 = -52.33, -43.22  # the paper's energy change, LegoWheel against the HAA robot (%)
+
+
+@functools.lru_cache(maxsize=None)
+def straight_line_log() -> dict:
+    """Seed 0 at 1 m/s on μ = 0.6, the 4 s window from 3 s (Table 2; Table 3 compares its hip with it)."""
+    return drive(1.0, FRICTION_T23, settle_s=3.0, window_s=4.0)
+
+
+@functools.lru_cache(maxsize=None)
+def spot_turn_log() -> dict:
+    """Seed 0 turning at 2.5 rad/s on μ = 0.6, the 4 s window from 3 s after the command (Table 3)."""
+    return drive(0.0, FRICTION_T23, settle_s=3.0, window_s=4.0, yaw_rate=SPOT_TURN_WZ)
+
+
 def table2(out: Path) -> None:
-    log = drive(1.0, 0.6, settle_s=3.0, window_s=4.0)
+    log = straight_line_log()
     rows = torque_rows(log, PAPER_TABLE2)
     rows.insert(6, ("mean speed in the window (m/s)", float(log["vx"].mean()), None))
+    note = notes.straight_line_note(torque_figures(log), PAPER_TABLE2, log["vehicle"], log["controller"], CLAIM_T2)
     write(out, "table2_straight_line", "Table 2 (LegoWheel column): straight line at 1 m/s, μ = 0.6",
-          "python scripts/reproduce_paper.py --only table2", rows,
-          "Ours are well below the paper's: at constant speed on flat, rigid ground nothing in the "
-          "simulation resists rolling (no rolling resistance, no drivetrain friction, no floor "
-          "irregularity), so the wheels need almost no torque and the legs only carry the weight; "
-          "the paper's figures are hardware measurements that include all of these. The HAA "
-          "robot's column and the −52.33 % energy claim: `haa_table2_straight_line.md`.")
+          "python scripts/reproduce_paper.py --only table2", rows, note)
     torque_figure(log, out / "table2_straight_line.png",
                   "Straight line 1 m/s, μ = 0.6 (paper Fig. 10 / Table 2, LegoWheel)")
 
 
+def spot_turn_figures(log: dict) -> dict[str, float]:
+    """Table 3's torque figures plus the yaw rate and height in the window."""
+    return {**torque_figures(log), "mean yaw rate in the window (rad/s)": float(log["wz"].mean()),
+            "yaw rate range in the window (rad/s)": float(np.ptp(log["wz"])),
+            "trunk height range in the window (m)": float(np.ptp(log["z"]))}
+
+
 def table3(out: Path) -> None:
-    log = drive(0.0, 0.6, settle_s=3.0, window_s=4.0, yaw_rate=2.5)
+    log, straight = spot_turn_log(), straight_line_log()
+    figures = spot_turn_figures(log)
     rows = torque_rows(log, PAPER_TABLE3)
-    rows[6:6] = [("mean yaw rate in the window (rad/s)", float(log["wz"].mean()), 2.5),
-                 ("yaw rate range in the window (rad/s)", float(np.ptp(log["wz"])), None),
-                 ("trunk height range in the window (m)", float(np.ptp(log["z"])), None)]
+    rows[6:6] = [(k, figures[k], SPOT_TURN_WZ if k.startswith("mean yaw") else None)
+                 for k in ("mean yaw rate in the window (rad/s)", "yaw rate range in the window (rad/s)",
+                           "trunk height range in the window (m)")]
+    note = notes.spot_turn_note(figures, torque_figures(straight), PAPER_TABLE3, PAPER_TABLE2, log["vehicle"],
+                                log["controller"], FRICTION_T23, SPOT_TURN_WZ, CLAIM_T3)
     write(out, "table3_spot_turn", "Table 3 (LegoWheel column): spot turn at 2.5 rad/s, μ = 0.6",
           "python scripts/reproduce_paper.py --only table3", rows,
-          "The expert in `wheel_contact=\"slip\"` (the default on the flat task): the WBC pins the "
-          "tangential contact forces to the tires' and drives Eq. (22)'s wheel speeds over the "
-          "adapted (1 - s) of Eq. (8) (see `mpc_expert/expert.py`); the window starts 3 s after the "
-          "command. As on the hardware, the hip carries the turn: HFE 5.4 N·m RMS against 0.33 "
-          "driving straight (Table 2; paper 7.5 against 0.83), because each wheel's longitudinal "
-          "tire force (the heading share of a saturated slide, ≈ 0.7 μ F_z ≈ 15 N) acts 0.32 m "
-          "below its hip; the wheels need about r times that force (1.2 N·m RMS, paper 2.5). Our "
-          "KFE is higher than the paper's (3.9 against 2.4 N·m): the knee lever and masses are our "
-          "guesses. The peaks are lower than the paper's: a uniform floor, exact state and no "
-          "contact-patch scrub in the point-contact tire. Nearly all of ∫|τ·ω| is the wheels' "
-          "slide, dissipated in the tires. The HAA "
-          "robot's column and the −43.22 % energy claim: `haa_table3_spot_turn.md`.")
+          "The window starts 3 s after the command; Table 2's straight line (seed 0) is run for the hip "
+          "comparison. " + note)
     torque_figure(log, out / "table3_spot_turn.png",
                   "Spot turn 2.5 rad/s, μ = 0.6 (paper Fig. 11 / Table 3, LegoWheel)", yaw_rate=True)
 
@@ -200,20 +252,23 @@ def table3(out: Path) -> None:
 PAPER_TABLE1_SWING = {"roll variation (rad)": 0.0373, "pitch variation (rad)": 0.0405,
                       "RMS HFE torque (N·m)": 1.1432, "RMS KFE torque (N·m)": 6.5284}
 TROT_START_S = 1.0  # scripts/run_expert.py's trot: 0.3 m/s from 0.5 s, trotting from 1 s
+TROT_PERIOD_S, TROT_SWING_M = 1.0, 0.1  # the paper's Section 4.4: each pair swings half a period, 0.1 m high
+TABLE1_SPEED, TABLE1_FRICTION, TABLE1_COMMAND_S = 0.3, 0.5, 0.5
+TABLE1_SETTLE_S, TABLE1_WINDOW_S = 3.0, 8.0
 
 
 TABLE1_RUNS = {
-    "trot": ModeSchedule.trot(period=1.0, t0=TROT_START_S, swing_height=0.1),
-    # all-stance driving with the trot's controller (rolling wheels, R = 1000 on joint velocities,
-    # reference height and level trunk): the same trot scheduled to start after the window
-    "stance, trot's controller": ModeSchedule.trot(period=1.0, t0=100.0, t_end=200.0, swing_height=0.1),
-    "stance, default expert": None,  # MPCExpert(env): on flat ground the MPC drives (drive="mpc")
+    "trot": ModeSchedule.trot(period=TROT_PERIOD_S, t0=TROT_START_S, swing_height=TROT_SWING_M),
+    # all-stance driving with the trot's controller: the same trot scheduled to start after the window
+    "same": ModeSchedule.trot(period=TROT_PERIOD_S, t0=100.0, t_end=200.0, swing_height=TROT_SWING_M),
+    "default": None,  # MPCExpert(env) as it comes
 }
 
 
 def _table1_job(job: tuple[str, int]) -> dict[str, np.ndarray]:
     gait, seed = job
-    return drive(0.3, 0.5, settle_s=3.0, window_s=8.0, seed=seed, start_s=0.5, schedule=TABLE1_RUNS[gait])
+    return drive(TABLE1_SPEED, TABLE1_FRICTION, settle_s=TABLE1_SETTLE_S, window_s=TABLE1_WINDOW_S, seed=seed,
+                 start_s=TABLE1_COMMAND_S, schedule=TABLE1_RUNS[gait])
 
 
 def table1_figures(log: dict[str, np.ndarray]) -> dict[str, float]:
@@ -223,42 +278,42 @@ def table1_figures(log: dict[str, np.ndarray]) -> dict[str, float]:
             "mean speed in the window (m/s)": float(log["vx"].mean())}
 
 
-def table1(out: Path, seeds: int = 5) -> None:
-    from concurrent.futures import ProcessPoolExecutor
+def table1_header(seeds: int, controllers: dict[str, dict]) -> str:
+    """How Table 1's runs are set up, from the constants and the controllers that ran."""
+    return (f"Seeds 0-{seeds - 1}, mean (min-max). Every run starts standing and gets {TABLE1_SPEED:g} m/s at "
+            f"{TABLE1_COMMAND_S:g} s; the trot (`ModeSchedule.trot(period={TROT_PERIOD_S:g}, t0={TROT_START_S:g})`: "
+            f"each diagonal pair swings {TROT_PERIOD_S / 2:g} s, {TROT_SWING_M:g} m high) starts at {TROT_START_S:g} s; "
+            f"the window is {TABLE1_SETTLE_S:g}-{TABLE1_SETTLE_S + TABLE1_WINDOW_S:g} s "
+            f"({TABLE1_WINDOW_S / TROT_PERIOD_S:g} trot cycles). Variation: max - min over the window. HFE / KFE: all "
+            f"four legs. Leg standing twice: with the trot's controller (the like-for-like comparison) and with "
+            f"the default all-stance expert. " + notes.table1_runs_sentence(controllers))
 
-    jobs = [(gait, s) for gait in TABLE1_RUNS for s in range(seeds)]
-    with ProcessPoolExecutor(max_workers=2) as pool:
-        logs = dict(zip(jobs, pool.map(_table1_job, jobs)))
-    figures = {job: table1_figures(log) for job, log in logs.items()}
-    same, default = "stance, trot's controller", "stance, default expert"
-    cell = lambda gait, metric: mean_range([figures[(gait, s)][metric] for s in range(seeds)])  # noqa: E731
-    lines = ["# Table 1: trot (leg swing) against all-stance driving (leg standing) at 0.3 m/s, μ = 0.5", "",
-             "Command: `python scripts/reproduce_paper.py --only table1`", "",
-             f"Seeds 0-{seeds - 1}, mean (min-max). Every run starts standing and gets 0.3 m/s at 0.5 s; the trot "
-             f"(`ModeSchedule.trot(period=1.0, t0={TROT_START_S:g})`: each diagonal pair swings 0.5 s, 0.1 m high) "
-             "starts at 1 s; the window is 3-11 s (eight trot cycles). Variation: max - min over the "
-             "window. HFE / KFE: all four legs. Leg standing twice: with the trot's controller (rolling "
-             "wheels, R = 1000 on joint velocities, reference height and level trunk; the trot scheduled "
-             "after the window), the like-for-like comparison, and with the default all-stance expert "
-             "(sliding wheels, the paper's R).", "",
-             "| metric | ours, leg swing (trot) | paper, leg swing | ours, leg standing (trot's controller) "
+
+def table1_lines(cells: dict[str, dict[str, str]]) -> list[str]:
+    """The table: ours in three runs, the paper's two columns."""
+    lines = ["| metric | ours, leg swing (trot) | paper, leg swing | ours, leg standing (trot's controller) "
              "| ours, leg standing (default expert) | paper, leg standing |",
              "|---|---|---|---|---|---|"]
-    for metric in figures[jobs[0]]:
-        lines.append(f"| {metric} | {cell('trot', metric)} | {PAPER_TABLE1_SWING.get(metric, '')} | "
-                     f"{cell(same, metric)} | {cell(default, metric)} | {PAPER_TABLE1.get(metric, '')} |")
-    mean = lambda gait, metric: np.mean([figures[(gait, s)][metric] for s in range(seeds)])  # noqa: E731
+    for metric in cells["trot"]:
+        lines.append(f"| {metric} | {cells['trot'][metric]} | {PAPER_TABLE1_SWING.get(metric, '')} | "
+                     f"{cells['same'][metric]} | {cells['default'][metric]} | {PAPER_TABLE1.get(metric, '')} |")
+    return lines
+
+
+def table1_ratios(means: dict[str, dict[str, float]]) -> str:
+    """The trot's RMS torques over all-stance driving's, ours (both stance runs) and the paper's."""
     hfe, kfe = "RMS HFE torque (N·m)", "RMS KFE torque (N·m)"
-    lines += ["", "Trot / standing with the same controller, RMS torque: HFE ×{:.2f}, KFE ×{:.2f} (against the "
-              "default expert: ×{:.2f}, ×{:.2f}; paper ×{:.2f}, ×{:.2f}).".format(
-                  mean("trot", hfe) / mean(same, hfe), mean("trot", kfe) / mean(same, kfe),
-                  mean("trot", hfe) / mean(default, hfe), mean("trot", kfe) / mean(default, kfe),
-                  PAPER_TABLE1_SWING[hfe] / PAPER_TABLE1[hfe], PAPER_TABLE1_SWING[kfe] / PAPER_TABLE1[kfe]),
-              "", TABLE1_NOTE, ""]
-    (out / "table1_trot.md").write_text("\n".join(lines))
-    print("\n".join(lines))
+    r = lambda a, b, m: means[a][m] / means[b][m]  # noqa: E731
+    return ("Trot / standing with the same controller, RMS torque: HFE ×{:.2f}, KFE ×{:.2f} (against the default "
+            "expert: ×{:.2f}, ×{:.2f}; paper ×{:.2f}, ×{:.2f}).").format(
+        r("trot", "same", hfe), r("trot", "same", kfe), r("trot", "default", hfe), r("trot", "default", kfe),
+        PAPER_TABLE1_SWING[hfe] / PAPER_TABLE1[hfe], PAPER_TABLE1_SWING[kfe] / PAPER_TABLE1[kfe])
+
+
+def table1_plot(logs: dict, path: Path) -> None:
+    """Roll, pitch and LF leg torques of seed 0, trot against stance with the trot's controller."""
     fig, ax = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-    for gait, style in (("trot", "-"), (same, ":")):
+    for gait, style in (("trot", "-"), ("same", ":")):
         log = logs[(gait, 0)]
         label = "trot" if gait == "trot" else "stance"
         ax[0].plot(log["t"], log["roll"], "C0" + style, label=f"roll, {label}")
@@ -273,17 +328,27 @@ def table1(out: Path, seeds: int = 5) -> None:
     ax[2].set_xlabel("time (s)")
     fig.suptitle("Trot against all-stance driving at 0.3 m/s, seed 0 (paper Fig. 6 / Table 1)")
     fig.tight_layout()
-    fig.savefig(out / "table1_trot.png", dpi=100)
+    fig.savefig(path, dpi=100)
 
 
-TABLE1_NOTE = ("The paper's ordering holds: the trot moves roll and pitch and the hip and knee torques "
-               "more than all-stance driving does; with the weight on two legs instead of four the knee "
-               "torques' RMS would grow by √2 at an unchanged posture (the swing legs carry almost nothing), "
-               "the ratio to compare the line above with. All-stance roll and pitch barely move in simulation "
-               "(flat rigid floor, no sensor noise, exact state); the paper's hardware variation includes "
-               "estimation noise and floor irregularities. Our 15.2 kg vehicle's masses and knee lever are "
-               "guesses (the paper gives neither mass nor geometry beyond leg length and wheel size). The "
-               "trot balances on each diagonal pair with `mpc_expert.balance` (README \"Trot\").")
+def table1(out: Path, seeds: int = 5) -> None:
+    from concurrent.futures import ProcessPoolExecutor
+
+    jobs = [(gait, s) for gait in TABLE1_RUNS for s in range(seeds)]
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        logs = dict(zip(jobs, pool.map(_table1_job, jobs)))
+    per_seed = {gait: [table1_figures(logs[(gait, s)]) for s in range(seeds)] for gait in TABLE1_RUNS}
+    metrics = list(per_seed["trot"][0])
+    cells = {g: {m: mean_range([f[m] for f in fs]) for m in metrics} for g, fs in per_seed.items()}
+    means = {g: {m: float(np.mean([f[m] for f in fs])) for m in metrics} for g, fs in per_seed.items()}
+    controllers = {gait: logs[(gait, 0)]["controller"] for gait in TABLE1_RUNS}
+    note = notes.trot_note(means, PAPER_TABLE1_SWING, PAPER_TABLE1, logs[("trot", 0)]["vehicle"], controllers)
+    lines = [f"# Table 1: trot (leg swing) against all-stance driving (leg standing) at {TABLE1_SPEED:g} m/s, "
+             f"μ = {TABLE1_FRICTION:g}", "", "Command: `python scripts/reproduce_paper.py --only table1`", "",
+             table1_header(seeds, controllers), "", *table1_lines(cells), "", table1_ratios(means), "", note, ""]
+    (out / "table1_trot.md").write_text("\n".join(lines))
+    print("\n".join(lines))
+    table1_plot(logs, out / "table1_trot.png")
 
 
 def slope_run(friction: float, seed: int) -> dict:
@@ -307,50 +372,49 @@ def slope_run(friction: float, seed: int) -> dict:
         if terminated or truncated or done_at is not None:
             break
     top = u.terrain.rise_m + 0.25  # trunk well above the top's level: on the plateau
+    controller = describe_controller(expert, u)
     env.close()
     return {"t": np.array(t), "roll": np.array(roll), "pitch": np.array(pitch), "crossed": done_at is not None,
-            "time": done_at, "terminated": bool(terminated), "reached_top": bool(np.max(z) > top)}
+            "time": done_at, "terminated": bool(terminated), "reached_top": bool(np.max(z) > top),
+            "controller": controller}
 
 
 def _slope_job(job: tuple[float, int]) -> dict:
     return slope_run(*job)
 
 
-def fig8(out: Path, seeds: int = 10) -> None:
-    """The 25° slope in perception-free velocity mode (ground plane estimated from the wheels)."""
-    from concurrent.futures import ProcessPoolExecutor
+PAPER_ROLL_BOUND = 0.0533  # rad: the paper's Fig. 8, roll within ±0.0533
+SLOPE_FRICTIONS = (0.5, 0.6)
 
-    rows, curves = [], {}
-    with ProcessPoolExecutor(max_workers=2) as pool:
-        results = list(pool.map(_slope_job, [(f, s) for f in (0.5, 0.6) for s in range(seeds)]))
-    for i, friction in enumerate((0.5, 0.6)):
-        runs = results[i * seeds:(i + 1) * seeds]
-        curves[friction] = runs[0]
-        rolls = np.concatenate([r["roll"] for r in runs])
-        ok = [r for r in runs if r["crossed"]]
-        rows += [(f"μ = {friction}: reached the top (of {seeds} seeds)", float(sum(r["reached_top"] for r in runs)), None),
-                 (f"μ = {friction}: crossed, no tipping (of {seeds})", float(len(ok)), None),
-                 (f"μ = {friction}: mean time to cross (s)", float(np.mean([r["time"] for r in ok])) if ok else float("nan"), None),
-                 (f"μ = {friction}: min roll, all runs (rad)", float(rolls.min()), -0.0533),
-                 (f"μ = {friction}: max roll, all runs (rad)", float(rolls.max()), 0.0533)]
-    write(out, "fig8_slope", f"Fig. 8: the 25° slope (2.2 m up, 2 m level, 2.2 m down), velocity mode, 0.5 m/s, seeds 0-{seeds - 1}",
-          "python scripts/reproduce_paper.py --only fig8", rows,
-          "Perception-free: the MPC fits a ground plane through the four wheel centres at every "
-          "call; its normal-velocity rows, tire frame and friction cones use that plane, and the "
-          "WBC uses the measured contact normals. The expert runs with `wheel_contact=\"slip\"` "
-          "(its default off the trench and stairs): the WBC pins the tangential contact forces to "
-          "the tires' and tracks the plane-parallel reference attitude, height and standing "
-          "posture itself. With the rolling contact model and the MPC's predicted attitude "
-          "(before 2026-12-12) the roll drifted to 0.19-0.25 rad over the same runs: the plan "
-          "levelled the trunk only slowly under the paper's R on joint velocities. Two episodes "
-          "at a time on 2 cores.")
 
+def slope_rows(friction: float, runs: list[dict]) -> list[tuple[str, float, float | None]]:
+    """One friction's rows of the Fig. 8 table."""
+    seeds = len(runs)
+    rolls = np.concatenate([r["roll"] for r in runs])
+    ok = [r for r in runs if r["crossed"]]
+    return [(f"μ = {friction}: reached the top (of {seeds} seeds)", float(sum(r["reached_top"] for r in runs)), None),
+            (f"μ = {friction}: crossed, no tipping (of {seeds})", float(len(ok)), None),
+            (f"μ = {friction}: mean time to cross (s)", float(np.mean([r["time"] for r in ok])) if ok else float("nan"),
+             None),
+            (f"μ = {friction}: min roll, all runs (rad)", float(rolls.min()), -PAPER_ROLL_BOUND),
+            (f"μ = {friction}: max roll, all runs (rad)", float(rolls.max()), PAPER_ROLL_BOUND)]
+
+
+def slope_summary(runs: list[dict]) -> dict:
+    """What the Fig. 8 note needs of one friction's runs."""
+    worst = [float(np.abs(r["roll"]).max()) for r in runs]
+    return {"seeds": len(runs), "crossed": sum(r["crossed"] for r in runs), "max_abs_roll": max(worst),
+            "beyond": sum(w > PAPER_ROLL_BOUND for w in worst)}
+
+
+def slope_plot(curves: dict[float, dict], path: Path) -> None:
+    """Roll and pitch of seed 0 at each friction, with the paper's roll bound."""
     fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
     for friction, r in curves.items():
         ax[0].plot(r["t"], r["roll"], label=f"roll, μ = {friction}, seed 0")
         ax[1].plot(r["t"], r["pitch"], label=f"pitch, μ = {friction}, seed 0")
-    ax[0].axhline(0.0533, color="k", ls=":", lw=0.8)
-    ax[0].axhline(-0.0533, color="k", ls=":", lw=0.8)
+    ax[0].axhline(PAPER_ROLL_BOUND, color="k", ls=":", lw=0.8)
+    ax[0].axhline(-PAPER_ROLL_BOUND, color="k", ls=":", lw=0.8)
     ax[0].legend()
     ax[1].legend()
     ax[0].set_ylabel("rad")
@@ -358,7 +422,23 @@ def fig8(out: Path, seeds: int = 10) -> None:
     ax[1].set_xlabel("time (s)")
     fig.suptitle("25° slope, perception-free velocity mode (paper Fig. 8)")
     fig.tight_layout()
-    fig.savefig(out / "fig8_slope.png", dpi=100)
+    fig.savefig(path, dpi=100)
+
+
+def fig8(out: Path, seeds: int = 10) -> None:
+    """The 25° slope in perception-free velocity mode (ground plane estimated from the wheels)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        results = list(pool.map(_slope_job, [(f, s) for f in SLOPE_FRICTIONS for s in range(seeds)]))
+    by_friction = {f: results[i * seeds:(i + 1) * seeds] for i, f in enumerate(SLOPE_FRICTIONS)}
+    rows = [row for f, runs in by_friction.items() for row in slope_rows(f, runs)]
+    note = notes.slope_note({f: slope_summary(runs) for f, runs in by_friction.items()}, PAPER_ROLL_BOUND,
+                            results[0]["controller"])
+    write(out, "fig8_slope", f"Fig. 8: the 25° slope (2.2 m up, 2 m level, 2.2 m down), velocity mode, 0.5 m/s, "
+          f"seeds 0-{seeds - 1}", "python scripts/reproduce_paper.py --only fig8", rows,
+          note + " Two episodes at a time on 2 cores.")
+    slope_plot({f: runs[0] for f, runs in by_friction.items()}, out / "fig8_slope.png")
 
 
 PAPER_TABLE2_HAA = {"RMS HAA torque (N·m)": 0.991, "max HAA torque (N·m)": 4.277, "RMS HFE torque (N·m)": 2.242,
@@ -382,10 +462,17 @@ def sum_rms(figures: dict[str, float]) -> float:
     return sum(v for k, v in figures.items() if k.startswith("RMS"))
 
 
+ENERGY_PROXIES = (SUM_RMS, "∫Σ|τ| dt (N·m·s)", "∫Σ|τ·ω| dt (J)")
+HAA_MANOEUVRES = {  # name, file, the paper's columns (HAA robot, LegoWheel), the paper's energy change
+    "straight": ("haa_table2_straight_line", PAPER_TABLE2_HAA, PAPER_TABLE2, CLAIM_T2),
+    "turn": ("haa_table3_spot_turn", PAPER_TABLE3_HAA, PAPER_TABLE3, CLAIM_T3),
+}
+
+
 def _haa_job(job: tuple) -> dict[str, float]:
     vehicle, manoeuvre, seed = job
-    speed, yaw_rate, kd_wheel = (1.0, 0.0, 1.0) if manoeuvre == "straight" else (0.0, 2.5, 3.0)
-    log = drive(speed, 0.6, settle_s=3.0, window_s=4.0, seed=seed, yaw_rate=yaw_rate, vehicle=vehicle,
+    speed, yaw_rate, kd_wheel = (1.0, 0.0, 1.0) if manoeuvre == "straight" else (0.0, SPOT_TURN_WZ, 3.0)
+    log = drive(speed, FRICTION_T23, settle_s=3.0, window_s=4.0, seed=seed, yaw_rate=yaw_rate, vehicle=vehicle,
                 kd_wheel=kd_wheel)
     figures = torque_figures(log)
     figures[SUM_RMS] = sum_rms(figures)
@@ -393,9 +480,75 @@ def _haa_job(job: tuple) -> dict[str, float]:
         log["vx"].mean() if manoeuvre == "straight" else log["wz"].mean())
     figures["max |roll| (rad)"] = float(np.abs(log["roll"]).max())
     figures["trunk height range (m)"] = float(np.ptp(log["z"]))
+    figures["_controller"], figures["_vehicle"] = log["controller"], log["vehicle"]
     if seed == 0:
         figures["_log"] = log
     return figures
+
+
+def haa_table_lines(runs: dict[str, list[dict]], keys: list[str], paper_haa: dict, paper_lw: dict) -> list[str]:
+    """Both robots' figures (mean; min-max over seeds) beside the paper's two columns."""
+    lines = ["| metric | HAA robot, contact points (ours) | LegoWheel (ours) | HAA robot (paper) | LegoWheel (paper) |",
+             "|---|---|---|---|---|"]
+    for k in keys:
+        cells = [mean_range([r.get(k, 0.0) for r in runs[v]]) for v in ("haa", "legowheel")]
+        ph, pl = paper_haa.get(k), paper_lw.get(k, 0.0 if "HAA" in k else None)
+        if k == SUM_RMS:
+            ph, pl = sum_rms(paper_haa), sum_rms(paper_lw)
+        lines.append(f"| {k} | {cells[0]} | {cells[1]} | {'' if ph is None else f'{ph:.4g}'} | "
+                     f"{'' if pl is None else f'{pl:.4g}'} |")
+    return lines
+
+
+def energy_changes(mean: dict[str, dict[str, float]]) -> dict[str, float]:
+    """The LegoWheel's energy change against the HAA robot (%) on each proxy."""
+    return {k: 100.0 * (mean["legowheel"][k] / mean["haa"][k] - 1.0) for k in ENERGY_PROXIES}
+
+
+def energy_lines(changes: dict[str, float], claim: float) -> list[str]:
+    lines = ["Energy change, LegoWheel against the HAA robot (negative: the LegoWheel needs less):", "",
+             "| proxy | ours | paper |", "|---|---|---|"]
+    for k, change in changes.items():
+        lines.append(f"| {k} | {change:+.2f} % | {f'{claim:+.2f} %' if k == SUM_RMS else ''} |")
+    return lines
+
+
+def haa_plot(runs: dict[str, list[dict]], manoeuvre: str, path: Path) -> None:
+    """LF joint torques of seed 0 by joint kind, HAA robot against LegoWheel."""
+    fig, ax = plt.subplots(4, 1, figsize=(9, 9), sharex=True)
+    for v, style in (("haa", "r"), ("legowheel", "g")):
+        log = runs[v][0]["_log"]
+        for row, kind in enumerate(("HAA", "HFE", "KFE", "WHEEL")):
+            tau = joint_columns(log, kind)
+            if tau.shape[1]:
+                ax[row].plot(log["t"], tau[:, 0], style, lw=0.8, label=f"{'HAA robot' if v == 'haa' else 'LegoWheel'}, LF")
+            ax[row].set_ylabel(f"{kind} (N·m)")
+    ax[0].legend()
+    ax[-1].set_xlabel("time (s)")
+    fig.suptitle(f"{'Straight line 1 m/s' if manoeuvre == 'straight' else 'Spot turn 2.5 rad/s'}, μ = 0.6, seed 0 "
+                 f"(paper Fig. {10 if manoeuvre == 'straight' else 11}): HAA robot (red) vs LegoWheel (green)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+
+
+def haa_manoeuvre(out: Path, manoeuvre: str, runs: dict[str, list[dict]]) -> None:
+    """One manoeuvre's file: both robots' table, the energy change and the note, and its plot."""
+    name, paper_haa, paper_lw, claim = HAA_MANOEUVRES[manoeuvre]
+    seeds = len(runs["haa"])
+    keys = [k for k in runs["haa"][0] if not k.startswith("_")]
+    mean = {v: {k: float(np.mean([r.get(k, 0.0) for r in rs])) for k in keys} for v, rs in runs.items()}
+    changes = energy_changes(mean)
+    controllers = {v: rs[0]["_controller"] for v, rs in runs.items()}
+    note = notes.haa_note(manoeuvre, mean["haa"], mean["legowheel"], paper_haa, paper_lw, changes, claim,
+                          runs["legowheel"][0]["_vehicle"], controllers, SUM_RMS)
+    lines = [f"# Table {2 if manoeuvre == 'straight' else 3}, both robots: "
+             + ("straight line at 1 m/s" if manoeuvre == "straight" else "spot turn at 2.5 rad/s")
+             + f", μ = 0.6, seeds 0-{seeds - 1} (mean; min-max)", "",
+             "Command: `python scripts/reproduce_paper.py --only haa`", "",
+             *haa_table_lines(runs, keys, paper_haa, paper_lw), "", *energy_lines(changes, claim), "", note, ""]
+    (out / f"{name}.md").write_text("\n".join(lines))
+    print("\n".join(lines))
+    haa_plot(runs, manoeuvre, out / f"{name}.png")
 
 
 def haa(out: Path, seeds: int = 5) -> None:
@@ -403,91 +556,30 @@ def haa(out: Path, seeds: int = 5) -> None:
     controller, straight line at 1 m/s and spot turn at 2.5 rad/s on μ = 0.6, 4 s windows from 3 s."""
     from concurrent.futures import ProcessPoolExecutor
 
-    jobs = [(v, m, s) for m in ("straight", "turn") for v in ("haa", "legowheel") for s in range(seeds)]
+    jobs = [(v, m, s) for m in HAA_MANOEUVRES for v in ("haa", "legowheel") for s in range(seeds)]
     with ProcessPoolExecutor(max_workers=2) as pool:
         results = dict(zip(jobs, pool.map(_haa_job, jobs)))
-    for manoeuvre, name, paper_haa, paper_lw, claim in (
-            ("straight", "haa_table2_straight_line", PAPER_TABLE2_HAA, PAPER_TABLE2, -52.33),
-            ("turn", "haa_table3_spot_turn", PAPER_TABLE3_HAA, PAPER_TABLE3, -43.22)):
-        runs = {v: [results[(v, manoeuvre, s)] for s in range(seeds)] for v in ("haa", "legowheel")}
-        keys = [k for k in runs["haa"][0] if not k.startswith("_")]
-        mean = {v: {k: float(np.mean([r.get(k, 0.0) for r in rs])) for k in keys} for v, rs in runs.items()}
-        lines = [f"# Table {2 if manoeuvre == 'straight' else 3}, both robots: "
-                 + ("straight line at 1 m/s" if manoeuvre == "straight" else "spot turn at 2.5 rad/s")
-                 + f", μ = 0.6, seeds 0-{seeds - 1} (mean; min-max)", "",
-                 f"Command: `python scripts/reproduce_paper.py --only haa`", "",
-                 "| metric | HAA robot, contact points (ours) | LegoWheel (ours) | HAA robot (paper) | LegoWheel (paper) |",
-                 "|---|---|---|---|---|"]
-        for k in keys:
-            cells = [mean_range([r.get(k, 0.0) for r in runs[v]]) for v in ("haa", "legowheel")]
-            ph, pl = paper_haa.get(k), paper_lw.get(k, 0.0 if "HAA" in k else None)
-            if k == SUM_RMS:
-                ph, pl = sum_rms(paper_haa), sum_rms(paper_lw)
-            lines.append(f"| {k} | {cells[0]} | {cells[1]} | {'' if ph is None else f'{ph:.4g}'} | "
-                         f"{'' if pl is None else f'{pl:.4g}'} |")
-        lines += ["", "Energy change, LegoWheel against the HAA robot (negative: the LegoWheel needs less):", "",
-                  "| proxy | ours | paper |", "|---|---|---|"]
-        for k in (SUM_RMS, "∫Σ|τ| dt (N·m·s)", "∫Σ|τ·ω| dt (J)"):
-            change = 100.0 * (mean["legowheel"][k] / mean["haa"][k] - 1.0)
-            lines.append(f"| {k} | {change:+.2f} % | {f'{claim:+.2f} %' if k == SUM_RMS else ''} |")
-        lines += ["", HAA_NOTES[manoeuvre], ""]
-        (out / f"{name}.md").write_text("\n".join(lines))
-        print("\n".join(lines))
-        fig, ax = plt.subplots(4, 1, figsize=(9, 9), sharex=True)
-        for v, style in (("haa", "r"), ("legowheel", "g")):
-            log = runs[v][0]["_log"]
-            for row, kind in enumerate(("HAA", "HFE", "KFE", "WHEEL")):
-                tau = joint_columns(log, kind)
-                if tau.shape[1]:
-                    ax[row].plot(log["t"], tau[:, 0], style, lw=0.8, label=f"{'HAA robot' if v == 'haa' else 'LegoWheel'}, LF")
-                ax[row].set_ylabel(f"{kind} (N·m)")
-        ax[0].legend()
-        ax[-1].set_xlabel("time (s)")
-        fig.suptitle(f"{'Straight line 1 m/s' if manoeuvre == 'straight' else 'Spot turn 2.5 rad/s'}, μ = 0.6, seed 0 "
-                     f"(paper Fig. {10 if manoeuvre == 'straight' else 11}): HAA robot (red) vs LegoWheel (green)")
-        fig.tight_layout()
-        fig.savefig(out / f"{name}.png", dpi=100)
+    for manoeuvre in HAA_MANOEUVRES:
+        haa_manoeuvre(out, manoeuvre, {v: [results[(v, manoeuvre, s)] for s in range(seeds)]
+                                       for v in ("haa", "legowheel")})
 
 
-HAA_NOTES = {
-    "straight": (
-        "The HAA robot runs `mpc_expert.contact_point.ContactPointController`: wheels as moving "
-        "contact points (rolling along the heading, no sideways slip, no wheel dynamics, no tire, "
-        "no feed-forward wheel torque), the same WBC, and the paper's impedance gains (HAA kp 200, "
-        "kd 10; HFE/KFE kp 20, kd 2; wheels kp 0, kd 1). The LegoWheel runs the MPC expert. The "
-        "paper's energy figure is the sum of the four RMS torques (it reproduces both of its "
-        "percentages from its own tables), so that is the first proxy below. Our LegoWheel needs "
-        "less on every proxy, and the sign of the paper's claim holds; the size is smaller (about "
-        "-42 % against -52 %) and all torques are far below the paper's: on our flat, rigid, "
-        "uniform floor at constant speed nothing resists rolling, so the wheels need almost no "
-        "torque (0.01 N·m RMS against the paper's 5.5), the HAA joints only hold the legs (1.5 "
-        "N·m RMS, peak 1.7; paper 1.0, peak 4.3), and the paper's peaks (KFE 30 N·m, wheels 33 "
-        "N·m) do not appear. The HAA robot's extra share is its hip torques (HAA plus twice the "
-        "LegoWheel's HFE). The legs splayed, as the paper describes, only when the MPC's "
-        "joint-velocity weight froze the legs' plan (Table 5's 80 000: roll -0.45 rad within 8 s); "
-        "the contact-point MPC uses 1000 (`default_contact_point_R`)."),
-    "turn": (
-        "Both robots skid-steer (HAA cannot steer a wheel). The contact-point MPC drops its "
-        "no-sideways-slip row while turning (|ωz| ≥ 0.02 rad/s); the WBC then pins the tangential "
-        "contact forces to the tires', as for the LegoWheel; the wheels' speed loop (kd 3, the "
-        "paper's spot-turn gain) tracks the contact points' reference speeds, and a yaw-rate loop "
-        "on the command (ours; the contact-point model has no slip) brings the measured rate to "
-        "2.5 rad/s, the paper's comparison point. The HAA joints hold the legs against the "
-        "sideways tire forces: 5.3 N·m RMS, close to the paper's 5.8, but they never saturate "
-        "(peak 6.8 against 33.5): a uniform floor and exact state give no impacts. The "
-        "LegoWheel's saving on the paper's proxy (-32 % against -43 %) is the HAA torque the "
-        "LegoWheel does not need; HFE, KFE and wheel torques are nearly the same on both robots. "
-        "∫Σ|τ·ω| is the same for both (+0.8 %): it is almost all the wheels' slide, dissipated in "
-        "the tires, and both slide the same way."),
+FIG9_RUNS = {  # key: (column title, short name in the notes)
+    "legowheel": ("LegoWheel, MPC expert (wheel dynamics + tires)", "LegoWheel"),
+    "haa": ("HAA robot, contact points, wheels track the reference contact-point speed",
+            "contact points tracking the reference speed"),
+    "haa_plan": ("HAA robot, contact points, wheels track the plan's rolling speed (40 ms ahead)",
+                 "contact points tracking the plan's rolling speed"),
 }
+FIG9_SPEED, FIG9_STEP_S, FIG9_KD_WHEEL = 0.8, 1.0, 1.0
 
 
 def _fig9_job(job: tuple) -> dict[str, np.ndarray]:
     controller, seed = job
     vehicle, wheel_speed = {"legowheel": ("legowheel", "reference"), "haa": ("haa", "reference"),
                             "haa_plan": ("haa", "plan")}[controller]
-    return drive(0.8, 0.5, settle_s=0.0, window_s=6.0, seed=seed, vehicle=vehicle, kd_wheel=1.0, start_s=1.0,
-                 wheel_speed=wheel_speed)
+    return drive(FIG9_SPEED, 0.5, settle_s=0.0, window_s=6.0, seed=seed, vehicle=vehicle, kd_wheel=FIG9_KD_WHEEL,
+                 start_s=FIG9_STEP_S, wheel_speed=wheel_speed)
 
 
 def speed_figures(log: dict[str, np.ndarray], target: float, start_s: float) -> dict[str, float]:
@@ -504,46 +596,48 @@ def speed_figures(log: dict[str, np.ndarray], target: float, start_s: float) -> 
             "RMS speed error from 1 s after the step (m/s)": float(np.sqrt(np.mean((v[t >= 1.0] - target) ** 2)))}
 
 
-def fig9(out: Path, seeds: int = 5) -> None:
-    """Fig. 9: a 0.8 m/s step (at 1 s) on μ = 0.5, the LegoWheel expert against the contact-point controller."""
-    from concurrent.futures import ProcessPoolExecutor
+def fig9_note(figures: dict[str, list[dict]], logs: dict) -> str:
+    """The Fig. 9 note from the seed means, by the runs' short names."""
+    short = {c: FIG9_RUNS[c][1] for c in figures}
+    means = {short[c]: {k: float(np.mean([f[k] for f in fs])) for k in fs[0]} for c, fs in figures.items()}
+    controllers = {short[c]: logs[(c, 0)]["controller"] for c in figures}
+    return notes.fig9_note(means, short["legowheel"], FIG9_KD_WHEEL, controllers)
 
-    names = {"legowheel": "LegoWheel, MPC expert (wheel dynamics + tires)",
-             "haa": "HAA robot, contact points, wheels track the reference contact-point speed",
-             "haa_plan": "HAA robot, contact points, wheels track the plan's rolling speed (40 ms ahead)"}
-    jobs = [(c, s) for c in names for s in range(seeds)]
-    with ProcessPoolExecutor(max_workers=2) as pool:
-        logs = dict(zip(jobs, pool.map(_fig9_job, jobs)))
-    lines = [f"# Fig. 9: 0.8 m/s step at t = 1 s on μ = 0.5, seeds 0-{seeds - 1} (mean; min-max)", "",
-             "Command: `python scripts/reproduce_paper.py --only fig9`", "",
-             "| metric | " + " | ".join(names.values()) + " |", "|---" * (len(names) + 1) + "|"]
-    figures = {c: [speed_figures(logs[(c, s)], 0.8, 1.0) for s in range(seeds)] for c in names}
-    for k in figures["legowheel"][0]:
-        cells = [mean_range([f[k] for f in figures[c]]) for c in names]
-        lines.append(f"| {k} | " + " | ".join(cells) + " |")
-    lines += ["", FIG9_NOTE, ""]
-    (out / "fig9_speed_tracking.md").write_text("\n".join(lines))
-    print("\n".join(lines))
+
+def fig9_plot(logs: dict, path: Path) -> None:
     fig, ax = plt.subplots(figsize=(8, 4))
-    for c, style in zip(names, ("g", "r", "m")):
+    for c, style in zip(FIG9_RUNS, ("g", "r", "m")):
         log = logs[(c, 0)]
-        ax.plot(log["t"], log["vx"], style, label=names[c])
-    ax.plot([0, 1, 1, 6], [0, 0, 0.8, 0.8], "b--", label="reference")
+        ax.plot(log["t"], log["vx"], style, label=FIG9_RUNS[c][0])
+    ax.plot([0, FIG9_STEP_S, FIG9_STEP_S, 6], [0, 0, FIG9_SPEED, FIG9_SPEED], "b--", label="reference")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("forward speed (m/s)")
     ax.legend(fontsize=7)
     ax.set_title("0.8 m/s step, μ = 0.5, seed 0 (paper Fig. 9)")
     fig.tight_layout()
-    fig.savefig(out / "fig9_speed_tracking.png", dpi=100)
+    fig.savefig(path, dpi=100)
 
 
-FIG9_NOTE = (
-    "The paper (hardware, tile floor): the contact-point controller \"failed to achieve the "
-    "desired speed\" even with high wheel-speed gains, while the LegoWheel's wheel dynamics and "
-    "feed-forward torque tracked it faster. In our simulation the contact-point controller's "
-    "wheels (kp 0, kd 1 N·m·s/rad) need only the torque that accelerates the vehicle and no "
-    "rolling resistance: see the table for how close each gets. Both HAA variants use the paper's "
-    "impedance gains; the LegoWheel runs the expert in torque mode.")
+def fig9(out: Path, seeds: int = 5) -> None:
+    """Fig. 9: a 0.8 m/s step (at 1 s) on μ = 0.5, the LegoWheel expert against the contact-point controller."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    jobs = [(c, s) for c in FIG9_RUNS for s in range(seeds)]
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        logs = dict(zip(jobs, pool.map(_fig9_job, jobs)))
+    lines = [f"# Fig. 9: 0.8 m/s step at t = 1 s on μ = 0.5, seeds 0-{seeds - 1} (mean; min-max)", "",
+             "Command: `python scripts/reproduce_paper.py --only fig9`", "",
+             "| metric | " + " | ".join(title for title, _ in FIG9_RUNS.values()) + " |",
+             "|---" * (len(FIG9_RUNS) + 1) + "|"]
+    figures = {c: [speed_figures(logs[(c, s)], FIG9_SPEED, FIG9_STEP_S) for s in range(seeds)] for c in FIG9_RUNS}
+    for k in figures["legowheel"][0]:
+        cells = [mean_range([f[k] for f in figures[c]]) for c in FIG9_RUNS]
+        lines.append(f"| {k} | " + " | ".join(cells) + " |")
+    lines += ["", fig9_note(figures, logs), ""]
+    (out / "fig9_speed_tracking.md").write_text("\n".join(lines))
+    print("\n".join(lines))
+    fig9_plot(logs, out / "fig9_speed_tracking.png")
+
 
 EXPERIMENTS = {"table2": table2, "table3": table3, "table1": table1, "fig8": fig8, "haa": haa, "fig9": fig9}
 
