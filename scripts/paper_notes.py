@@ -143,7 +143,7 @@ def knee_sentence(ours: float, paper: float) -> str:
 
 def power_share_sentence(share_pct: float) -> str:
     """How much of ∫Σ|τ·ω| dt the wheels do."""
-    text = f"{share_pct:.1f} % of ∫Σ|τ·ω| dt is the wheels'"
+    text = f"{share_pct:.4g} % of ∫Σ|τ·ω| dt is the wheels'"
     if share_pct >= 50:
         return text + ": at a steady turn rate on flat ground that work is dissipated in the tires' slide."
     return text + "; the legs do the rest."
@@ -352,20 +352,26 @@ def haa_joint_sentence(haa: dict[str, float], paper_haa: dict[str, float], torqu
 
 def turn_power_sentence(change_pct: float, haa_share: float, lw_share: float) -> str:
     """∫Σ|τ·ω| of the two robots in the spot turn, and whose it is."""
-    text = (f"∫Σ|τ·ω| dt changes by {change_pct:+.2f} %; the wheels do {haa_share:.1f} % of it on the HAA robot and "
-            f"{lw_share:.1f} % on the LegoWheel")
+    text = (f"∫Σ|τ·ω| dt changes by {change_pct:+.2f} %; the wheels do {haa_share:.4g} % of it on the HAA robot and "
+            f"{lw_share:.4g} % on the LegoWheel")
     if min(haa_share, lw_share) >= 50:
         return text + ", work dissipated in the tires' slide."
     return text + "."
 
 
-def turn_mechanism_sentence(controller: dict) -> str:
+PAPER_SPOT_TURN_KD = 3.0  # the paper's wheel gain for the HAA robot's spot turn (Section 4.9)
+
+
+def turn_mechanism_sentence(haa: dict, legowheel: dict) -> str:
     """How the contact-point controller turns (its design, no measured figures)."""
+    kd = haa["gains"]["kd_wheel"]
+    like = ", as the LegoWheel's does" if legowheel.get("drive") == "wbc" else ""
+    gain = ", the paper's spot-turn gain" if kd == PAPER_SPOT_TURN_KD else ""
     return ("Both robots skid-steer (HAA cannot steer a wheel). While turning the contact-point MPC drops its "
-            "no-sideways-slip row and the WBC pins the tangential contact forces to the tires', as for the "
-            f"LegoWheel; the wheels' speed loop (kd {controller['gains']['kd_wheel']:g}, the paper's spot-turn gain) "
-            "tracks the contact points' reference speeds, and a yaw-rate loop on the command (ours: the "
-            "contact-point model has no slip) brings the measured rate to the commanded one.")
+            f"no-sideways-slip row and the WBC pins the tangential contact forces to the tires' current ones{like}; "
+            f"the wheels' speed loop (kd {kd:g}{gain}) tracks the contact points' reference speeds, and a yaw-rate "
+            "loop on the command (ours: the contact-point model has no slip) brings the measured rate to the "
+            "commanded one.")
 
 
 def haa_note(manoeuvre: str, haa: dict[str, float], lw: dict[str, float], paper_haa: dict[str, float],
@@ -384,7 +390,7 @@ def haa_note(manoeuvre: str, haa: dict[str, float], lw: dict[str, float], paper_
         parts.append(wheel_torque_sentence(lw["RMS wheel torque (N·m)"], paper_lw["RMS wheel torque (N·m)"], vehicle))
     else:
         share = "wheels' share of ∫Σ|τ·ω| dt (%)"
-        parts += [turn_mechanism_sentence(controllers["haa"]),
+        parts += [turn_mechanism_sentence(controllers["haa"], controllers["legowheel"]),
                   f"Mean yaw rate {haa['mean yaw rate (rad/s)']:.3f} rad/s (HAA robot) and "
                   f"{lw['mean yaw rate (rad/s)']:.3f} rad/s (LegoWheel).",
                   turn_power_sentence(changes["∫Σ|τ·ω| dt (J)"], haa[share], lw[share])]

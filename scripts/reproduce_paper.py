@@ -452,7 +452,8 @@ SUM_RMS = "Σ RMS torque over the joint kinds (N·m, the paper's energy proxy)"
 
 def mean_range(values: list[float]) -> str:
     """A table cell over seeds: ``mean (min-max)``."""
-    return f"{np.mean(values):.4g} ({min(values):.3g}-{max(values):.3g})"
+    dash = " to " if min(values) < 0 else "-"
+    return f"{np.mean(values):.4g} ({min(values):.3g}{dash}{max(values):.3g})"
 
 
 def sum_rms(figures: dict[str, float]) -> float:

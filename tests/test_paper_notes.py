@@ -148,6 +148,14 @@ def test_the_fig9_note_follows_who_rises_first_and_who_stays_short():
     assert notes.least_sentence({"a": 7.9, "b": 0.05}, "Overshoot", " %") == "Overshoot, least first: b 0.05 % and a 7.9 %."
 
 
+def test_the_turn_mechanism_names_only_what_holds():
+    mpc = notes.turn_mechanism_sentence(CONTACT, EXPERT)
+    assert "the paper's spot-turn gain" in mpc and "as the LegoWheel's does" not in mpc
+    wbc = notes.turn_mechanism_sentence({**CONTACT, "gains": {**CONTACT["gains"], "kd_wheel": 1.0}},
+                                        {**EXPERT, "drive": "wbc"})
+    assert "as the LegoWheel's does" in wbc and "spot-turn gain" not in wbc
+
+
 @pytest.mark.parametrize("share, ending", [(97.0, "tires' slide."), (30.0, "LegoWheel.")])
 def test_turn_power_sentence(share, ending):
     assert notes.turn_power_sentence(0.8, share, 99.0).endswith(ending)
