@@ -25,7 +25,7 @@ Wheel contact (``wheel_contact``, ``"auto"`` picks by task):
     its contact forces (tangential ones pinned, normal ones with weight 100: at 0.01 the trunk
     sank 10 cm in 4 s of spot turn, as nothing else holds it), its wheel torques, and its joint
     velocities and wheel accelerations as feed-forward. With a frozen plan the vehicle then
-    tips within 0.75 s (``scripts/ablate_mpc.py``).
+    tips within 1.3 s (``scripts/ablate_mpc.py``).
   - ``"wbc"`` (the default on the slope): the paper's linear tire, which cannot plan a slide (its plan turned
     0.00 rad/s for 0.3 commanded; tracking it made the WBC shuffle the legs instead of turning).
     The WBC's tangential contact forces are pinned to the tires' current ones (it chooses normal
