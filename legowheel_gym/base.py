@@ -554,6 +554,11 @@ class LegoWheelEnv(MujocoEnv):
         return obs, reward, terminated, False, info
 
     # -- state -------------------------------------------------------------------------------
+    @property
+    def time_s(self) -> float:
+        """Simulated time since the episode's reset (control steps times the control period), s."""
+        return self._steps * self.dt
+
     def trunk_rotation(self) -> np.ndarray:
         """Rotation matrix of the trunk (world from trunk), 3 x 3."""
         return self.data.xmat[self.trunk_id].reshape(3, 3)

@@ -246,7 +246,7 @@ class ContactPointController:
         """Motor torques (normalised) for the environment's current (privileged) state."""
         u = self.env
         m, d = u.model, u.data
-        t = u._steps * u.dt
+        t = u.time_s
         if t >= self._next_mpc - 1e-9:
             start = time.perf_counter()
             vx, wz = self._command()

@@ -100,7 +100,7 @@ class PlanFeatures(gym.ObservationWrapper):
     def features(self) -> np.ndarray:
         u = self.env.unwrapped
         d = u.data
-        t = u._steps * u.dt
+        t = u.time_s
         wheels = d.site_xpos[u.wheel_site_ids]
         front_x = 0.5 * float(wheels[0, 0] + wheels[1, 0])  # legs 0, 1: the front pair
         if self._t0 is None and front_x >= self._start_front_x:

@@ -287,7 +287,7 @@ class MPCExpert:
         ``predict()``. That call uses this plan if the environment has not moved since; else it
         plans afresh, as without this."""
         u = self.env
-        t = u._steps * u.dt
+        t = u.time_s
         if not u.has_reset:  # nothing to plan from yet (the model's qpos0, in the ground): at the first predict
             self._prepared = (math.nan, None, None)
             return
@@ -342,7 +342,7 @@ class MPCExpert:
         """Action for the environment's current (privileged) state; ``obs`` is not needed."""
         u = self.env
         m, d = u.model, u.data
-        t = u._steps * u.dt
+        t = u.time_s
         if self._prepared is not None and not self._prepared_for(t):
             self.reset()  # the environment moved, or the command changed, since the expert's reset
         self._prepared = None

@@ -188,7 +188,7 @@ def test_plan_features_run_on_the_experts_clock():
         obs, *_ = env.step(action)
         if expert.phase == "plan":
             assert env._t0 == expert._plan_ref.t0 and env.plan is expert.plan
-            xr = expert._plan_ref(np.array([u._steps * u.dt]), None, None)[0][0]
+            xr = expert._plan_ref(np.array([u.time_s]), None, None)[0][0]
             np.testing.assert_allclose(obs[n0 + 6:n0 + 14], xr[12:20] - u.data.qpos[u.leg_qadr], atol=1e-5)
             assert 0.0 < obs[n0] < 1.0  # the phase runs
             checked += 1
