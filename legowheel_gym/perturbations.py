@@ -30,6 +30,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from legowheel_gym.validation import require_non_negative_numbers
+
 __all__ = ["Pushes", "MotorDisturbance", "Randomization", "Perturbations"]
 
 
@@ -89,10 +91,7 @@ class MotorDisturbance:
     time_constant_s: float = 0.1
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
-                raise ValueError(f"MotorDisturbance.{f.name} must be a finite number >= 0, got {value!r}")
+        require_non_negative_numbers(self)
         if self.time_constant_s <= 0:
             raise ValueError(f"MotorDisturbance.time_constant_s must be > 0, got {self.time_constant_s!r}")
 

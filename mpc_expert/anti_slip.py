@@ -40,10 +40,11 @@ settles within 5 % in 0.53-0.55 s instead of 0.41-0.44 s (``docs/expert_flat_ste
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
+
+from legowheel_gym.validation import require_non_negative_numbers
 
 __all__ = ["AntiSlipGains", "AntiSlip", "unplanned_slip"]
 
@@ -65,10 +66,7 @@ class AntiSlipGains:
     min_speed: float = 0.1
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
-                raise ValueError(f"AntiSlipGains.{f.name} must be a finite number >= 0, got {value!r}")
+        require_non_negative_numbers(self)
         if not 0.0 < self.s_safe < 1.0:
             raise ValueError(f"AntiSlipGains.s_safe must be in (0, 1), got {self.s_safe!r}")
         if self.min_speed <= 0.0:
