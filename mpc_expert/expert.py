@@ -380,10 +380,11 @@ class MPCExpert:
             # a 1.5 Hz surge of +-0.1 m/s at 0.5 m/s (the plan's tire cannot slide)
             us = us.copy()
             us[12:24] = 0.0
+        # the measured state, read once per tick for the balance and the anti-slip
+        x_now = self._read_state(d) if self.balance is not None or self.anti_slip is not None else None
         if self.balance is not None:
             # the reference height, a level trunk, and the reference's yaw and yaw rate (the plan's
             # first node is the measured pose, and the MPC's rolling tire cannot plan a turn)
-            x_now = self._read_state(d)  # the measured state, for the heading and the balance
             xs = xs.copy()
             xs[8] = self._velocity_reference.com_height
             xs[9:11] = 0.0
@@ -414,7 +415,8 @@ class MPCExpert:
         tau = self.wbc.compute(q, v, target, u.tire_params.mu)
         if self.anti_slip is not None:
             wheels = slice(u.n_leg, None)  # the actuators: legs, then wheels
-            tau[wheels] = self._anti_slip_torques(tau[wheels], self._intended_wheel_speeds(target), target.stance)
+            tau[wheels] = self._anti_slip_torques(tau[wheels], x_now, self._intended_wheel_speeds(target),
+                                                   target.stance)
         self.timing.wbc.add(time.perf_counter() - start)
         if u.control_mode == "pd":
             return self._pd_targets(tau), state
@@ -457,12 +459,12 @@ class MPCExpert:
             return self._velocity_ref_state[1][X.w]
         return target.wheel_speed
 
-    def _anti_slip_torques(self, wheel_torque: np.ndarray, intended: np.ndarray, stance: np.ndarray) -> np.ndarray:
-        """Eq. (35) on the torques of the wheels in stance, for each one's slip beyond its
-        ``intended`` speed (the wheel centres' speeds along their headings from the measured state;
+    def _anti_slip_torques(self, wheel_torque: np.ndarray, x: np.ndarray, intended: np.ndarray,
+                           stance: np.ndarray) -> np.ndarray:
+        """Eq. (35) on the torques of the wheels in stance, given the measured state ``x``, for each
+        one's slip beyond its ``intended`` speed (the wheel centres' speeds along their headings from the measured state;
         a lifted wheel has no slip)."""
         u = self.env
-        x = self._read_state(u.data)
         sv = np.asarray(self._slip_velocities(x, self._read_state.leg_velocities(u.data), self.mpc.ground_normal))
         slip = unplanned_slip(x[X.w], intended, sv[0], u.info.wheel_radius_m, self.anti_slip.gains.min_speed)
         return self.anti_slip.apply(wheel_torque, np.where(stance, slip, 0.0), u.dt, u.info.torque_limit_Nm)
