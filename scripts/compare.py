@@ -34,7 +34,7 @@ from stable_baselines3 import PPO, SAC  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize  # noqa: E402
 
 from legowheel_gym import TASK_IDS, standard_control_freq  # noqa: E402
-from mpc_expert.distill import NumpyPolicy, make_env, wrapper_names  # noqa: E402
+from legowheel_learn import NumpyPolicy, make_env, wrapper_names  # noqa: E402
 from mpc_expert.expert import MPCExpert  # noqa: E402
 
 
@@ -215,9 +215,9 @@ def main() -> None:
     parser.add_argument("--expert-kwargs", type=json.loads, default={},
                         help='JSON keyword arguments of MPCExpert, e.g. \'{"plan_options": {"com_shift_fraction": [0.9, 0.95]}}\'')
     parser.add_argument("--plan-features", action="store_true",
-                        help="wrap the task in mpc_expert.distill.PlanFeatures (for students distilled with it)")
+                        help="wrap the task in legowheel_learn.PlanFeatures (for students distilled with it)")
     parser.add_argument("--no-last-action", action="store_true",
-                        help="drop the previous action from the observations (mpc_expert.distill.DropLastAction)")
+                        help="drop the previous action from the observations (legowheel_learn.DropLastAction)")
     parser.add_argument("--out", type=Path, default=Path("docs/compare"))
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)

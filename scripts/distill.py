@@ -23,7 +23,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import torch  # noqa: E402
 
 from legowheel_gym import TASK_IDS, standard_control_freq  # noqa: E402
-from mpc_expert.distill import ExpertDataset, behaviour_cloning, collect, dagger, ensemble_students, wrapper_names  # noqa: E402
+from legowheel_learn import ExpertDataset, behaviour_cloning, collect, dagger, ensemble_students, wrapper_names  # noqa: E402
 
 
 
@@ -45,14 +45,14 @@ def main() -> None:
                         help='JSON keyword arguments of MPCExpert, e.g. \'{"plan_options": {"com_shift_fraction": [0.9, 0.95]}}\'')
     parser.add_argument("--plan-features", action="store_true",
                         help="trench/stairs: append the offline plan at the plan's clock to the student's "
-                             "observations (mpc_expert.distill.PlanFeatures)")
+                             "observations (legowheel_learn.PlanFeatures)")
     parser.add_argument("--action-noise", type=float, nargs="+", default=[0.0],
                         help="DART: standard deviation (action units) of correlated noise on the expert's executed "
                              "actions, one value or one per action dimension; the labels stay clean")
     parser.add_argument("--noise-time", type=float, default=0.1, help="correlation time of --action-noise, s")
     parser.add_argument("--no-last-action", action="store_true",
                         help="drop the previous action from the student's observations "
-                             "(mpc_expert.distill.DropLastAction)")
+                             "(legowheel_learn.DropLastAction)")
     parser.add_argument("--normalize", action="store_true",
                         help="standardise observations by the expert data's statistics (stored in the model)")
     parser.add_argument("--net-arch", type=int, nargs="+", default=None, help="hidden layers, e.g. 256 256")
@@ -60,7 +60,7 @@ def main() -> None:
                         help="start from a saved expert dataset instead of collecting --episodes")
     parser.add_argument("--ensemble", type=Path, nargs="+", default=None,
                         help="no training: merge these student model.zip files into one PPO model whose action is "
-                             "their mean (mpc_expert.distill.ensemble_students); give the task, --env-kwargs and "
+                             "their mean (legowheel_learn.ensemble_students); give the task, --env-kwargs and "
                              "wrapper flags they were trained with")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=None)

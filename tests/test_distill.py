@@ -9,7 +9,7 @@ import torch
 from stable_baselines3 import PPO
 
 import legowheel_gym  # noqa: F401
-from mpc_expert.distill import ExpertDataset, behaviour_cloning, collect, dagger
+from legowheel_learn import ExpertDataset, behaviour_cloning, collect, dagger
 
 ENV_ID = "LegoWheel-Flat-v0"
 KWARGS = {"control_mode": "pd", "episode_duration_s": 0.6, "obs_noise": 0.0}
@@ -147,7 +147,7 @@ def test_expert_plan_option_overrides_are_checked():
 def test_plan_features_wrap_the_obstacle_tasks_and_travel_with_the_data(tmp_path):
     """``PlanFeatures`` appends the offline plan (32 values) on the expert's clock; datasets
     record the wrapper, students are built with it, and other tasks or names are refused."""
-    from mpc_expert.distill import PlanFeatures, make_env
+    from legowheel_learn import PlanFeatures, make_env
 
     kwargs = {"control_mode": "pd", "control_freq": 100, "episode_duration_s": 0.3}
     env = make_env("LegoWheel-Trench-v0", kwargs, ["plan_features"])
@@ -176,7 +176,7 @@ def test_plan_features_wrap_the_obstacle_tasks_and_travel_with_the_data(tmp_path
 def test_plan_features_run_on_the_experts_clock():
     """Past the start line the wrapper has re-planned for the heading and started the plan
     exactly as the expert did: its leg features are the expert's own plan minus the robot."""
-    from mpc_expert.distill import PlanFeatures, make_env
+    from legowheel_learn import PlanFeatures, make_env
     from mpc_expert.expert import MPCExpert
 
     env = make_env("LegoWheel-Trench-v0", {"control_mode": "pd", "control_freq": 100}, ["plan_features"])
@@ -225,7 +225,7 @@ def test_action_noise_perturbs_the_executed_actions_not_the_labels(data):
 
 
 def test_drop_last_action_removes_exactly_that_group():
-    from mpc_expert.distill import make_env
+    from legowheel_learn import make_env
 
     env = make_env(ENV_ID, KWARGS, ["no_last_action"])
     base = env.unwrapped
@@ -255,7 +255,7 @@ def test_compare_times_the_observation_wrappers_per_action():
     import importlib.util
     from pathlib import Path
 
-    from mpc_expert.distill import make_env
+    from legowheel_learn import make_env
 
     spec = importlib.util.spec_from_file_location("compare", Path(__file__).resolve().parent.parent / "scripts" / "compare.py")
     compare = importlib.util.module_from_spec(spec)
@@ -282,14 +282,14 @@ def test_compare_times_the_observation_wrappers_per_action():
 def test_numpy_policy_refuses_policies_it_cannot_reproduce():
     from stable_baselines3 import SAC
 
-    from mpc_expert.distill import NumpyPolicy
+    from legowheel_learn import NumpyPolicy
 
     with pytest.raises(ValueError, match="actor-critic"):
         NumpyPolicy(SAC("MlpPolicy", gym.make(ENV_ID, **KWARGS), device="cpu"))
 
 
 def test_numpy_policy_reproduces_the_students_predict(data):
-    from mpc_expert.distill import NumpyPolicy
+    from legowheel_learn import NumpyPolicy
 
     for normalize in (False, True):
         student = behaviour_cloning(data, epochs=2, normalize=normalize, net_arch=[32, 16])
@@ -305,7 +305,7 @@ def test_numpy_policy_reproduces_the_students_predict(data):
 
 
 def test_ensemble_of_students_is_one_ppo_model_averaging_them(data, tmp_path):
-    from mpc_expert.distill import NumpyPolicy, ensemble_students
+    from legowheel_learn import NumpyPolicy, ensemble_students
 
     a = behaviour_cloning(data, epochs=2, normalize=True, net_arch=[32, 16], seed=1)
     b = behaviour_cloning(data, epochs=2, normalize=False, net_arch=[24, 8], seed=2)
