@@ -80,6 +80,11 @@ class NumpyPolicy:
         self.blocks = self._split_blocks()
         self._stacked = self._stack_blocks()
 
+    @property
+    def batched(self) -> bool:
+        """Whether the blocks (two or more of equal shape) run as one batched product per layer."""
+        return self._stacked is not None
+
     def _stack_blocks(self):
         """Blocks of equal shape, stacked: the first and last layers dense over all of them (they
         are: every block reads the whole input and writes the whole output), the hidden-to-hidden

@@ -50,6 +50,11 @@ class PlanFeatures(gym.ObservationWrapper):
         self._prepared: tuple[float, ...] = ()  # the headings planned for at reset
         self._use(self.base_plan, None)
 
+    @property
+    def t0(self) -> float | None:
+        """Start time (s) of :attr:`plan` on the environment's clock; None before the start line."""
+        return self._t0
+
     def _use(self, plan, t0: float | None) -> None:
         self.plan, self._t0 = plan, t0
         self._start_front_x = float(plan.start_front_x)

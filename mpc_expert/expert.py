@@ -164,7 +164,7 @@ class MPCExpert:
         if ocp is None:
             # drive="mpc": the saturating tire, whose plan slides the wheels (the plan turns the
             # vehicle); otherwise the paper's linear tire
-            ocp = self._default_ocp(lifts, drive, u.tire_params)
+            ocp = self.default_ocp(lifts, drive, u.tire_params)
         # on the obstacle tasks the ground is estimated as a plane through the wheels (the slope)
         self.mpc = LegoWheelMPC(ocp, schedule=schedule, ground="flat" if u.command_size == 2 else "plane")
         # with sliding wheels nothing but the joint task holds the legs' posture (weight 0.1: the
@@ -233,7 +233,7 @@ class MPCExpert:
         return env.control_mode != "torque" or env.control_freq < 500
 
     @staticmethod
-    def _default_ocp(lifts: bool, drive: str, tire: TireParams) -> LegoWheelOCP:
+    def default_ocp(lifts: bool, drive: str, tire: TireParams) -> LegoWheelOCP:
         """The OCP for a schedule that lifts wheels (or not) and a ``drive``: the paper's Q and R,
         except R = 1000 on joint velocities when wheels lift or the MPC drives, and with
         ``drive="mpc"`` the saturating tire with the environment's parameters ``tire`` (mu and
@@ -247,6 +247,12 @@ class MPCExpert:
             Q[X.w] = 100.0
             return LegoWheelOCP(Q=Q, R=R, tire=tire, tire_model="saturating")
         return LegoWheelOCP(Q=Q, R=R, tire_model="linear")
+
+    @property
+    def plan_reference(self) -> PlanReference | None:
+        """The offline plan as the MPC tracks it, on the expert's clock: set at the hand-over at the
+        plan's start line, kept until the next reset (None before the hand-over and in velocity mode)."""
+        return self._plan_ref
 
     def reset(self) -> None:
         """Start an episode (call after ``env.reset()``): forget the plan and the warm start, plan
@@ -401,7 +407,7 @@ class MPCExpert:
                 self._trot_yaw = yaw + float(np.clip(math.remainder(self._trot_yaw - yaw, 2 * math.pi), -0.1, 0.1))
                 xs[5] = wz_ref
                 xs[11] = self._trot_yaw
-        target = self._wbc_target(xs, us, tp, wheels)
+        target = self.wbc_target(xs, us, tp, wheels)
         if self.balance is not None:
             vx_cmd, wz_cmd = self._command()
             if (abs(wz_cmd) > 0.05 and not self._warned_trot_turn and self.balance.gains.lateral == "no_slip"
@@ -522,8 +528,11 @@ class MPCExpert:
         self.pd_clipped += int(np.count_nonzero(np.abs(a[:8]) > 1.0))
         return np.clip(a, -1.0, 1.0).astype(np.float32)
 
-    def _wbc_target(self, xs: np.ndarray, us: np.ndarray, t: float,
-                    wheels: tuple[np.ndarray, np.ndarray] | None = None) -> WbcTarget:
+    def wbc_target(self, xs: np.ndarray, us: np.ndarray, t: float,
+                   wheels: tuple[np.ndarray, np.ndarray] | None = None) -> WbcTarget:
+        """The WBC's target for the plan's state ``xs`` and input ``us`` at plan time ``t`` (with
+        ``wheels``, the planned wheel centres and velocities, (3, 4) each): what ``predict`` hands
+        the WBC before the balance edits it."""
         u, d, P = self.env, self.env.data, self.mpc.ocp.params
         trunk = u.trunk_id
         sliding = self.wheel_contact == "slip"

@@ -713,7 +713,7 @@ def _optimise(plan: "TerrainPlan", P: VehicleParams) -> None:
         problem = (f"the dynamics NLP over the plan ends with constraint violation {violation:.2e} "
                    f"(> {o.nlp_tolerance:g}) after {sol.iterations} iterations ({sol.status})")
     elif sol.min_inequality < -o.nlp_inequality_tolerance:
-        _, _, h = solver._evaluate(sol.x, sol.u, ref.wheel_heights(times[:N], ocp.dt), derivatives=False)
+        _, _, h = solver.evaluate(sol.x, sol.u, ref.wheel_heights(times[:N], ocp.dt), derivatives=False)
         mask = np.stack([ocp.ineq_mask(st) for st in sol.stance], axis=1)
         row, k = np.unravel_index(np.argmin(np.where(mask, h, np.inf)), h.shape)
         legs = ("LF", "RF", "LH", "RH")
@@ -970,11 +970,11 @@ class PlanReference:
         return self.t0 + self.plan.duration
 
     def __call__(self, times, x0, schedule):
-        from mpc_expert.solver import _interp_rows
+        from mpc_expert.solver import interp_rows
 
         tp = np.asarray(times, dtype=float) - self.t0
-        xr = _interp_rows(tp, self.plan.times, self.plan.x_ref)
-        ur = _interp_rows(tp, self.plan.times, self.plan.u_ref)
+        xr = interp_rows(tp, self.plan.times, self.plan.x_ref)
+        ur = interp_rows(tp, self.plan.times, self.plan.u_ref)
         xr[:, 7] += self.y_offset
         return xr, ur
 

@@ -256,7 +256,7 @@ class TrajectoryReference:
             raise ValueError(f"trajectory reference needs x_ref (T, {NX}) and u_ref (T, {NU})")
 
     def __call__(self, times: np.ndarray, x0: np.ndarray, schedule: ModeSchedule) -> tuple[np.ndarray, np.ndarray]:
-        from mpc_expert.solver import _interp_rows
+        from mpc_expert.solver import interp_rows
 
         times = np.asarray(times, dtype=float)
-        return _interp_rows(times, self.times, self.x_ref), _interp_rows(times, self.times, self.u_ref)
+        return interp_rows(times, self.times, self.x_ref), interp_rows(times, self.times, self.u_ref)

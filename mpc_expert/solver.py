@@ -27,12 +27,12 @@ from mpc_expert.modes import ModeSchedule
 from mpc_expert.problem import NU, NX, LegoWheelOCP
 from mpc_expert.solver_kernels import interpolate_rows, lq_step, tracking_cost_and_violations
 
-__all__ = ["SolveStatus", "Plan", "SqpSolver"]
+__all__ = ["SolveStatus", "Plan", "SqpSolver", "interp_rows"]
 
 _FLAG_BITS = np.array([1.0, 2.0, 4.0, 8.0])  # contact flags (4) -> a number naming the pattern
 
 
-def _interp_rows(t_new: np.ndarray, t: np.ndarray, rows: np.ndarray) -> np.ndarray:
+def interp_rows(t_new: np.ndarray, t: np.ndarray, rows: np.ndarray) -> np.ndarray:
     """Row-wise linear interpolation of ``rows`` (len(t) x n) at ``t_new``, clamped at the ends."""
     t_new = np.clip(t_new, t[0], t[-1])
     k = np.clip(np.searchsorted(t, t_new, side="right") - 1, 0, len(t) - 2)
@@ -78,7 +78,7 @@ class Plan:
 
     def state_at(self, t: float) -> np.ndarray:
         """Linearly interpolated state at time ``t`` (held at the ends)."""
-        return _interp_rows(np.array([t]), self.times, self.x)[0]
+        return interp_rows(np.array([t]), self.times, self.x)[0]
 
 
 class _Evaluator:
@@ -176,8 +176,11 @@ class SqpSolver:
         self.u = interpolate_rows(t_old[:-1] + dt, t_old[:-1], self.u)
 
     # -- evaluation --------------------------------------------------------------------------
-    def _evaluate(self, x: np.ndarray, u: np.ndarray, vz_ref: np.ndarray, derivatives: bool):
-        """Node functions at nodes 0..N-1: vectors come as (n, N), matrices as (N, rows, cols)."""
+    def evaluate(self, x: np.ndarray, u: np.ndarray, vz_ref: np.ndarray, derivatives: bool):
+        """The problem's node functions at nodes 0..N-1 of states ``x`` (N+1) and inputs ``u`` (N),
+        with the per-node wheel references ``vz_ref`` (N, 11): with ``derivatives`` the derivative
+        evaluation, else the values (next states, equalities, inequalities); copies, vectors as
+        (n, N), matrices as (N, rows, cols)."""
         f = self._eval_derivatives if derivatives else self._eval_values
         return f(x[:-1], u, vz_ref)
 

@@ -248,7 +248,13 @@ class WholeBodyController:
         self.solves = 0
         self.last_tau = np.zeros(self.na)
         self.last_forces = np.zeros((3, 4))
+        self._accelerations = np.zeros(self.nv)  # q̈ of the last solved QP, written in place: no allocation per tick
         self.last_balance = (float("nan"), float("nan"))  # (planned, requested) balance acceleration
+
+    @property
+    def last_accelerations(self) -> np.ndarray:
+        """Generalised accelerations (nv, Pinocchio's velocity order) of the last solved QP, a copy."""
+        return self._accelerations.copy()
 
     def _qp(self, n_eq: int, n_in: int):
         qp = self._qps.get(n_eq)  # keyed by n_eq: one object per active-row count
@@ -289,6 +295,7 @@ class WholeBodyController:
         if t.balance is not None:  # (planned, requested) acceleration of the balance task
             self.last_balance = (float(problem.balance_row @ z + problem.balance_drift), float(t.balance[1]))
         self.last_forces = z[self._forces].reshape(4, 3).T.copy()
+        self._accelerations[:] = z[:self.nv]
         return clipped(z[self._torques], self.torque_limit)
 
     def _solve_qp(self, problem: WbcQp) -> np.ndarray | None:

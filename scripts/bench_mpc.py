@@ -101,7 +101,7 @@ def derivative_baseline_ms(ocp: LegoWheelOCP, x0: np.ndarray) -> float:
     evals = []
     for _ in range(50):
         t0 = time.perf_counter()
-        solver._evaluate(x, u, wheel_ref, True)
+        solver.evaluate(x, u, wheel_ref, True)
         evals.append(time.perf_counter() - t0)
     return float(np.median(evals) * 1e3)
 

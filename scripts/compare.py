@@ -106,11 +106,15 @@ class SB3Policy:
 
         x = torch.as_tensor(np.asarray(obs, dtype=np.float32)[None])
         policy = self.model.policy
+        if hasattr(policy, "actor"):  # SAC: the actor network
+            act = lambda o: policy.actor(o, deterministic=True)  # noqa: E731
+        else:  # PPO: the mode of the action distribution, what SB3's predict computes inside
+            act = lambda o: policy.get_distribution(o).get_actions(deterministic=True)  # noqa: E731
         with torch.no_grad():
-            policy._predict(x, deterministic=True)
+            act(x)
             t0 = time.perf_counter()
             for _ in range(repeats):
-                policy._predict(x, deterministic=True)
+                act(x)
         return (time.perf_counter() - t0) / repeats * 1e3
 
     def numpy_ms(self, obs: np.ndarray, repeats: int = 500) -> float:

@@ -241,7 +241,7 @@ def rollout_goal(args, seed: int, out: Path, video: bool) -> dict:
         log["roll"].append(info["roll"])
         log["pitch"].append(info["pitch"])
         if expert.phase == "plan":
-            ref = expert._plan_ref
+            ref = expert.plan_reference
             log["com_ref"].append(ref(np.array([t]), None, None)[0][0, 6:9])
             log["wheels_ref"].append(ref.wheels_at(t)[0])
         else:

@@ -43,7 +43,7 @@ def _spin_up_on_ice(anti_slip):
     env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0, friction=0.2)
     u = env.unwrapped
     obs, _ = env.reset(seed=0)
-    ocp = MPCExpert._default_ocp(False, "mpc", TireParams(mu=0.5))
+    ocp = MPCExpert.default_ocp(False, "mpc", TireParams(mu=0.5))
     expert = MPCExpert(env, ocp=ocp, drive="mpc", anti_slip=anti_slip)
     rim, vx = [], []
     for k in range(1500):  # 3 s

@@ -32,7 +32,7 @@ def _expert_and_target(stance_mode):
     x = state_from_mujoco(u.model, u.data)
     expert.mpc.solve(x, 0.0)
     xs, us = expert.mpc.plan.state_at(0.0), expert.mpc.plan.input_at(0.0)
-    return expert, u, x, expert._wbc_target(xs, us, 0.0)
+    return expert, u, x, expert.wbc_target(xs, us, 0.0)
 
 
 def test_balance_leaves_other_contact_modes_alone():
@@ -112,7 +112,7 @@ def test_no_slip_lateral_rows_hold_the_wheels_and_say_that_the_trot_cannot_turn(
                        balance_gains=BalanceGains(lateral="no_slip"))
     x = state_from_mujoco(u.model, u.data)
     expert.mpc.solve(x, 0.0)
-    target = expert._wbc_target(expert.mpc.plan.state_at(0.0), expert.mpc.plan.input_at(0.0), 0.0)
+    target = expert.wbc_target(expert.mpc.plan.state_at(0.0), expert.mpc.plan.input_at(0.0), 0.0)
     out = expert.balance.apply(target, x, u.wheel_positions(), 0.3, u.dt)
     assert out.lateral_no_slip and out.tire_forces is None
     expert.reset()

@@ -187,14 +187,14 @@ def test_plan_features_run_on_the_experts_clock():
         action, _ = expert.predict(obs)
         obs, *_ = env.step(action)
         if expert.phase == "plan":
-            assert env._t0 == expert._plan_ref.t0 and env.plan is expert.plan
-            xr = expert._plan_ref(np.array([u.time_s]), None, None)[0][0]
+            assert env.t0 == expert.plan_reference.t0 and env.plan is expert.plan
+            xr = expert.plan_reference(np.array([u.time_s]), None, None)[0][0]
             np.testing.assert_allclose(obs[n0 + 6:n0 + 14], xr[12:20] - u.data.qpos[u.leg_qadr], atol=1e-5)
             assert 0.0 < obs[n0] < 1.0  # the phase runs
             checked += 1
     assert checked > 20
     env.reset(seed=2)
-    assert env._t0 is None and env.plan is env.base_plan
+    assert env.t0 is None and env.plan is env.base_plan
     with pytest.raises(ValueError, match="unknown plan option"):
         PlanFeatures(gym.make("LegoWheel-Trench-v0"), plan_options={"margin": 1})
 
@@ -228,13 +228,14 @@ def test_drop_last_action_removes_exactly_that_group():
     from legowheel_learn import make_env
 
     env = make_env(ENV_ID, KWARGS, ["no_last_action"])
-    base = env.unwrapped
-    drop = base.obs_layout["last_action"]
-    assert env.observation_space.shape == (base.observation_space.shape[0] - 12,)
+    plain = gym.make(ENV_ID, **KWARGS)  # obs_noise is 0: the same observations, whole
+    drop = plain.unwrapped.obs_layout["last_action"]
+    assert env.observation_space.shape == (plain.observation_space.shape[0] - 12,)
     env.reset(seed=0)
+    plain.reset(seed=0)
     for _ in range(3):
         obs, *_ = env.step(np.full(12, 0.3, dtype=np.float32))
-    full = base._get_obs()  # obs_noise is 0: the same observation again
+        full, *_ = plain.step(np.full(12, 0.3, dtype=np.float32))
     assert full[drop].tolist() == pytest.approx([0.3] * 12)
     # the rest of the observation is the environment's own, in order
     np.testing.assert_allclose(obs, np.concatenate([full[:drop.start], full[drop.stop:]]), atol=1e-6)
@@ -327,7 +328,7 @@ def test_ensemble_of_students_is_one_ppo_model_averaging_them(data, tmp_path):
     # equal students: the stacked (batched) path, same result
     twins = ensemble_students([a, behaviour_cloning(data, epochs=2, net_arch=[32, 16], seed=3)], ENV_ID, KWARGS)
     fast = NumpyPolicy(twins)
-    assert fast._stacked is not None
+    assert fast.batched
     for o in data.obs[::9]:
         np.testing.assert_allclose(fast(o), twins.predict(o, deterministic=True)[0], atol=1e-5)
     with pytest.raises(ValueError, match="depth"):

@@ -189,13 +189,13 @@ def test_plans_are_cached_on_disk_and_the_hand_over_never_plans(tmp_path, monkey
 
 
 def test_a_foreign_or_corrupt_cache_file_is_planned_again(tmp_path, monkeypatch):
-    from mpc_expert.planner import _disk_path, _plan_key, cached_plan, clear_plan_cache
+    from mpc_expert.planner import cached_plan, clear_plan_cache
 
     monkeypatch.setenv("LEGOWHEEL_CACHE", str(tmp_path))
     clear_plan_cache()
     terrain, options = Trench(length_m=0.12), PlanOptions(optimise=False)
-    path = _disk_path(_plan_key(terrain, options, None, 0.0, 0.005))
-    path.parent.mkdir(parents=True)
+    plan_for_terrain(terrain, options)
+    (path,) = (tmp_path / "plans").glob("*.pkl")  # the plan's file, overwritten below
     import pickle
 
     for payload in (b"\x80\x05X\x02\x00\x00\x00\xff\xfe.", pickle.dumps({"not": "a plan"})):

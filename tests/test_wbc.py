@@ -165,7 +165,7 @@ def test_lateral_no_slip_holds_the_contact_points_sideways():
         wbc.compute(q, v, target, mu=0.5)
         assert wbc.failures == 0
         rm, rd = wbc.robot.model, wbc.robot.data
-        qdd = next(iter(wbc._qps.values())).results.x[:wbc.nv]  # one QP object: one contact mode
+        qdd = wbc.last_accelerations
         pin.computeJointJacobians(rm, rd, q)
         pin.updateFramePlacements(rm, rd)
         off = np.array([[0, wbc.r, 0], [-wbc.r, 0, 0], [0, 0, 0]])  # skew of (0, 0, -r): the contact point
