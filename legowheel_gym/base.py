@@ -29,8 +29,8 @@ wheel_vel          4     wheel speeds, rad/s
 command            2/3   task command or goal (see the task)
 last_action        12    the previous action
 height_scan        45    (tasks with perception) trunk height above the terrain at a
-                         15 x 3 grid around the trunk (x -0.4..1.0 m, y -0.21/0/0.21 m,
-                         yaw-aligned) minus the standing height, m
+                         15 x 3 grid around the trunk (x -0.4..1.0 m, y 0 and under the
+                         wheels, -0.21/0.21 m, yaw-aligned) minus the standing height, m
 =================  ====  =========================================================
 
 Gaussian noise scaled by ``obs_noise`` (0 turns it off) is added per group.
@@ -417,7 +417,8 @@ class LegoWheelEnv(MujocoEnv):
         self._time0 = 0.0
         self._steps = 0
         self._start_xy = np.zeros(2)
-        gx, gy = np.meshgrid(np.linspace(-0.4, 1.0, 15), np.array([-0.21, 0.0, 0.21]), indexing="ij")
+        side = 0.5 * self.info.track_width_m  # the outer scan lines run under the wheels (0.21 m)
+        gx, gy = np.meshgrid(np.linspace(-0.4, 1.0, 15), np.array([-side, 0.0, side]), indexing="ij")
         self._scan_x, self._scan_y = gx.ravel(), gy.ravel()  # the grid, trunk heading frame
         self._scan_px, self._scan_py = np.zeros(gx.size), np.zeros(gx.size)  # ... and in the world
         self._scan_h = np.zeros(gx.size)

@@ -61,8 +61,6 @@ from mpc_expert.wbc import WbcTarget
 
 __all__ = ["BalanceGains", "SupportLineBalance"]
 
-GRAVITY = 9.81
-
 
 @dataclass
 class BalanceGains:
@@ -115,6 +113,7 @@ class SupportLineBalance:
         self.model, self.data = model, data
         self.gains = gains or BalanceGains()
         self.wheel_radius = params.wheel_radius
+        self.gravity = -float(params.gravity[2])  # m/s^2, the model's
         self.offsets = standing_wheel_offsets(params)
         self._wheel_bodies = [model.body(f"{leg}_wheel").id for leg in ("LF", "RF", "LH", "RH")]
         self._vel6 = np.zeros(6)
@@ -163,7 +162,7 @@ class SupportLineBalance:
             self.speed_integral += err * dt
         a_des = float(np.clip(a_raw, -gn.max_acc, gn.max_acc))
         height = max(float(x[8]) - (float(wheel_centres[:, 2].min()) - self.wheel_radius), 0.1)
-        omega = math.sqrt(GRAVITY / height)
+        omega = math.sqrt(self.gravity / height)
 
         # the support line of the stance pair and the CoM's offset from it
         legs = np.flatnonzero(stance)

@@ -1,8 +1,8 @@
 """Every number the MPC's model uses, read off the compiled MJCF (never retyped).
 
 :func:`vehicle_params` compiles ``assets/legowheel.xml`` with MuJoCo and extracts the rigid
-bodies (mass, CoM, inertia, parent offset), the hip/knee/wheel geometry, the wheel radius and
-inertia, the limits and the standing posture. The symbolic models in
+bodies (mass, CoM, inertia, parent offset), the hip/knee/wheel geometry, the trunk's box, the
+wheel radius and inertia, the limits and the standing posture. The symbolic models in
 :mod:`mpc_expert.models` are built from these, and the tests check them against MuJoCo.
 """
 
@@ -42,9 +42,11 @@ class LegParams:
 
 @dataclass(frozen=True)
 class VehicleParams:
-    """The vehicle as the MPC sees it (see the module docstring)."""
+    """The vehicle as the MPC sees it (see the module docstring); ``trunk_half_size``: the
+    half-sizes (x, y, z, m) of the trunk's collision box, centred on the trunk frame."""
 
     trunk: BodyParams
+    trunk_half_size: np.ndarray
     legs: tuple[LegParams, ...]
     total_mass: float
     wheel_radius: float
@@ -65,6 +67,19 @@ def _body(model: mujoco.MjModel, name: str) -> BodyParams:
     R = R.reshape(3, 3)
     return BodyParams(float(model.body_mass[b]), model.body_ipos[b].copy(),
                       R @ np.diag(model.body_inertia[b]) @ R.T)
+
+
+def _trunk_half_size(model: mujoco.MjModel) -> np.ndarray:
+    """Half-sizes of the trunk body's box geom (the planner's trunk clearance check)."""
+    trunk = model.body(robot.TRUNK_BODY).id
+    boxes = [g for g in range(model.ngeom)
+             if model.geom_bodyid[g] == trunk and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX]
+    if len(boxes) != 1:
+        raise ValueError(f"the planner assumes one box geom on the {robot.TRUNK_BODY!r} body, found {len(boxes)}")
+    g = boxes[0]
+    if not (np.allclose(model.geom_pos[g], 0.0) and np.allclose(model.geom_quat[g], [1, 0, 0, 0])):
+        raise ValueError("the planner assumes the trunk box centred on the trunk frame, unrotated")
+    return model.geom_size[g].copy()
 
 
 def vehicle_params(model: mujoco.MjModel | None = None) -> VehicleParams:
@@ -95,6 +110,7 @@ def vehicle_params(model: mujoco.MjModel | None = None) -> VehicleParams:
     info = robot.vehicle_info(model)
     return VehicleParams(
         trunk=_body(model, robot.TRUNK_BODY),
+        trunk_half_size=_trunk_half_size(model),
         legs=tuple(legs),
         total_mass=info.total_mass_kg,
         wheel_radius=info.wheel_radius_m,

@@ -66,7 +66,6 @@ __all__ = ["resolve_plan_options", "plan_at_start_line", "prepare_start_plans", 
            "plan_crossing", "plan_for_terrain"]
 
 _FRONT = (0, 1)
-_TRUNK_HALF = (0.22, 0.12, 0.05)  # trunk box half-sizes (assets/legowheel.xml)
 
 
 class PlanInfeasible(ValueError):
@@ -660,7 +659,7 @@ def plan_crossing(terrain, params: VehicleParams | None = None, options: PlanOpt
                        schedule=schedule, support_heights=G_z, terrain=terrain.as_dict(), options=o)
     plan._reach = reach
     # trunk corners (bottom face) for the clearance check
-    hx, hy, hz = _TRUNK_HALF
+    hx, hy, hz = P.trunk_half_size
     corners = []
     for cx_ in (-hx, hx):
         for cy_ in (-hy, hy):

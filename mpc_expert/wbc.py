@@ -161,6 +161,8 @@ class PinocchioRobot:
         self.wheel_frames = [self.model.getFrameId(f"{leg}_wheel_center") for leg in robot.LEGS]
         mj = mujoco.MjModel.from_xml_path(str(path))
         self.leg_joints = robot.leg_joints(mj)  # 8, or 12 on the HAA variant
+        info = robot.vehicle_info(mj)
+        self.wheel_radius, self.torque_limit = info.wheel_radius_m, info.torque_limit_Nm  # m, N m
         # from_mujoco copies qpos/qvel straight across: Pinocchio's dofs must be MuJoCo's, in
         # MuJoCo's order (two joints in one body, HAA and HFE, become one "Composite_<first>"
         # joint with both dofs)
@@ -225,20 +227,21 @@ class PinocchioRobot:
 
 class WholeBodyController:
     """See the module docstring. ``compute(q, v, target, mu)`` returns the motor torques in action
-    order (12; 16 on the HAA variant, whose Pinocchio model ``pin_robot`` must be given)."""
+    order (12; 16 on the HAA variant, whose Pinocchio model ``pin_robot`` must be given).
+    ``wheel_radius`` (m) and ``torque_limit`` (N m) default to the vehicle model's."""
 
     def __init__(self, pin_robot: PinocchioRobot | None = None, weights: WbcWeights | None = None,
-                 wheel_radius: float = 0.075, torque_limit: float = 33.5) -> None:
+                 wheel_radius: float | None = None, torque_limit: float | None = None) -> None:
         self.robot = pin_robot or PinocchioRobot()
         self.w = weights or WbcWeights()
-        self.r = wheel_radius
-        self.torque_limit = torque_limit
+        self.r = self.robot.wheel_radius if wheel_radius is None else wheel_radius
+        self.torque_limit = self.robot.torque_limit if torque_limit is None else torque_limit
         self.nv = self.robot.nv
         self.n_leg = len(self.robot.leg_v)
         self.na = len(self.robot.act_v)
         layout = QpLayout(nv=self.nv, leg_v=tuple(self.robot.leg_v), wheel_v=tuple(self.robot.wheel_v))
         self.n = layout.n
-        self._problem = WbcQp(layout, tuple(f.name for f in fields(WbcWeights)), torque_limit)
+        self._problem = WbcQp(layout, tuple(f.name for f in fields(WbcWeights)), self.torque_limit)
         self._forces = slice(layout.force0, layout.torque0)
         self._torques = slice(layout.torque0, layout.n)
         self._qps: dict[int, proxsuite.proxqp.dense.QP] = {}

@@ -61,6 +61,11 @@ def test_mass_matches_mujoco():
     assert PARAMS.total_mass == pytest.approx(MODEL.body_subtreemass[TRUNK], rel=1e-12)
 
 
+def test_trunk_box_is_the_models():
+    np.testing.assert_array_equal(PARAMS.trunk_half_size, MODEL.geom("trunk").size)
+    assert MODEL.geom("trunk").type == mujoco.mjtGeom.mjGEOM_BOX
+
+
 @both_vehicles
 def test_wheel_centres_com_and_inertia_match_mujoco(vehicle):
     veh = VEHICLES[vehicle]
