@@ -76,9 +76,19 @@ def _stairs_height(x, y, out, x0, run, num_steps, rise, end, half_width):
 
 
 class Terrain:
-    """Base class: a terrain is flat ground plus a feature; subclasses add the feature."""
+    """Base class: a terrain is flat ground plus a feature; subclasses add the feature.
+
+    Class attributes, what the feature is (controllers and planners read these, not ``name``):
+        name: the terrain's type in :meth:`as_dict` (``"type"``) and in messages.
+        stepped: the feature has edges that a rolling wheel cannot cross (a gap, a riser), so a
+            vehicle crosses it by lifting its wheels over them (trench, stairs).
+        climbs: those edges are risers climbed one after another, each foothold higher than the
+            last (stairs), not a gap between two footholds at one height (trench).
+    """
 
     name = "terrain"
+    stepped = False
+    climbs = False
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -93,6 +103,22 @@ class Terrain:
     def as_dict(self) -> dict[str, float]:
         """Dimensions as a plain dict (metadata, caching keys)."""
         return {"type": self.name, **asdict(self)}
+
+    @staticmethod
+    def from_dict(record: dict[str, float]) -> "Terrain":
+        """The terrain an :meth:`as_dict` record describes: the class named by ``record["type"]``
+        (the first defined of that name), with the other entries as its dimensions."""
+        classes: dict[str, type] = {}
+        todo = Terrain.__subclasses__()
+        while todo:  # every subclass, parents before children
+            cls = todo.pop(0)
+            classes.setdefault(cls.name, cls)
+            todo += cls.__subclasses__()
+        dims = dict(record)
+        kind = dims.pop("type", None)
+        if kind not in classes:
+            raise ValueError(f"unknown terrain type {kind!r}; known: {sorted(classes)}")
+        return classes[kind](**dims)
 
     # -- geometry ----------------------------------------------------------------------------
     def height(self, x: np.ndarray | float, y: np.ndarray | float) -> np.ndarray:
@@ -241,6 +267,7 @@ class Trench(Terrain):
     """
 
     name = "trench"
+    stepped = True
     start_x_m: float = 1.0
     length_m: float = 0.15
     depth_m: float = 0.20
@@ -284,6 +311,8 @@ class Stairs(Terrain):
     """
 
     name = "stairs"
+    stepped = True
+    climbs = True
     start_x_m: float = 1.0
     rise_m: float = 0.08
     run_m: float = 0.40

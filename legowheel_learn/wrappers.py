@@ -40,7 +40,7 @@ class PlanFeatures(gym.ObservationWrapper):
         from mpc_expert.planner import plan_for_terrain, resolve_plan_options
 
         u = env.unwrapped
-        if getattr(u.terrain, "name", None) not in ("trench", "stairs"):
+        if not getattr(u.terrain, "stepped", False):
             raise ValueError(f"PlanFeatures needs a terrain plan (trench or stairs), got the {u.terrain.name!r} task")
         self.options = resolve_plan_options(u.terrain, plan_options, speed=float(u.target_speed))
         self.base_plan = plan_for_terrain(u.terrain, self.options)

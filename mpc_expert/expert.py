@@ -147,12 +147,12 @@ class MPCExpert:
         self.env = u
         modes = [] if schedule is None else list(schedule.modes)
         lifts = any(m != STANCE for m in modes)
-        tracks_plan = mode == "trajectory" or (mode == "auto" and u.terrain.name in ("trench", "stairs"))
+        tracks_plan = mode == "trajectory" or (mode == "auto" and u.terrain.stepped)
         if lifts and tracks_plan:
             raise ValueError("a schedule that lifts wheels is for velocity mode (mode='velocity'); trajectory mode "
                              "takes its contact schedule from the plan and drives in stance before and after it")
         if wheel_contact == "auto":  # rolling where a terrain plan is tracked or wheels lift, slip elsewhere
-            wheel_contact = "rolling" if u.terrain.name in ("trench", "stairs") or lifts else "slip"
+            wheel_contact = "rolling" if u.terrain.stepped or lifts else "slip"
         self.wheel_contact = wheel_contact
         slip = wheel_contact == "slip"
         if drive == "auto":  # the MPC drives on flat ground at 500 Hz torque control (see the Args)
@@ -186,7 +186,7 @@ class MPCExpert:
         self.pd_targets = self.pd_clipped = 0  # leg PD targets given / clipped to the action range
         auto = mode == "auto"
         if auto:
-            mode = "trajectory" if u.terrain.name in ("trench", "stairs") else "velocity"
+            mode = "trajectory" if u.terrain.stepped else "velocity"
         if mode == "trajectory" and slip:
             raise ValueError("wheel_contact='slip' is for velocity mode; trajectory mode tracks its plan "
                              "with rolling wheels (wheel_contact='rolling' or 'auto')")

@@ -147,13 +147,13 @@ class PlanOptions:
 
     @classmethod
     def for_terrain(cls, terrain, **overrides) -> "PlanOptions":
-        """Defaults per terrain type: the trench's as above; stairs with shorter pauses (16
-        swings), a higher stepping hip (the upper tread is closer), a level trunk (pitching
-        nose-up sweeps the knee-back legs towards their HFE limit), the rear pair first when both
-        pairs stop at their risers, and the wheel rising higher and earlier before it moves over
-        the riser nose (with 0.6 s swings and forward motion from 15 % of the swing, the
-        tracked wheel lagged 4 cm below the plan and struck the nose)."""
-        if getattr(terrain, "name", None) == "stairs":
+        """Defaults per kind of terrain: a gap (the trench) as above; a climb (``terrain.climbs``:
+        stairs) with shorter pauses (16 swings), a higher stepping hip (the upper tread is closer),
+        a level trunk (pitching nose-up sweeps the knee-back legs towards their HFE limit), the
+        rear pair first when both pairs stop at their risers, and the wheel rising higher and
+        earlier before it moves over the riser nose (with 0.6 s swings and forward motion from
+        15 % of the swing, the tracked wheel lagged 4 cm below the plan and struck the nose)."""
+        if getattr(terrain, "climbs", False):
             base = dict(prep_time_s=0.3, settle_time_s=0.2, step_hip_height_m=0.21, pitch_fraction=0.0,
                         both_pairs_order=(2, 3, 0, 1), clearance_m=0.05, swing_x_window=(0.3, 0.85))
             base.update(overrides)
@@ -828,15 +828,13 @@ def _plan_key(terrain, options: PlanOptions | None, x_goal: float | None, yaw: f
 
 
 def _plan_from_key(key: tuple) -> TerrainPlan:
-    from legowheel_gym import terrain as terrains
+    from legowheel_gym.terrain import Terrain
 
     terrain_key, options, x_goal, yaw = key
-    params = dict(terrain_key)
-    kind = params.pop("type")
-    cls = {"trench": terrains.Trench, "stairs": terrains.Stairs}.get(kind)
-    if cls is None:
-        raise PlanInfeasible(f"trajectory mode plans trench and stairs terrains, not {kind!r}")
-    return plan_crossing(cls(**params), options=options, x_goal=x_goal, yaw=yaw)
+    terrain = Terrain.from_dict(dict(terrain_key))
+    if not terrain.stepped:  # nothing to step over: velocity mode drives it
+        raise PlanInfeasible(f"trajectory mode plans trench and stairs terrains, not {terrain.name!r}")
+    return plan_crossing(terrain, options=options, x_goal=x_goal, yaw=yaw)
 
 
 def plan_for_terrain(terrain, options: PlanOptions | None = None, x_goal: float | None = None,

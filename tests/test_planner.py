@@ -85,6 +85,15 @@ def test_terrains_the_planner_cannot_handle_fail_with_a_reason():
         plan_crossing(Trench(length_m=0.30))
 
 
+
+def test_planner_defaults_follow_the_kind_of_terrain_not_its_name():
+    from types import SimpleNamespace
+
+    assert PlanOptions.for_terrain(SimpleNamespace(name="steps", climbs=True)) == PlanOptions.for_terrain(Stairs())
+    assert PlanOptions.for_terrain(Stairs()).step_hip_height_m == 0.21
+    assert PlanOptions.for_terrain(Trench()) == PlanOptions()
+
+
 def test_default_stairs_are_planned_with_both_pairs_stepping_at_each_riser():
     plan = plan_crossing(Stairs())
     s = Stairs()

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from legowheel_gym import robot
-from legowheel_gym.terrain import Flat, Slope, Stairs, Trench, TERRAIN_CONTYPE
+from legowheel_gym.terrain import Flat, Slope, Stairs, Terrain, Trench, TERRAIN_CONTYPE
 
 TERRAINS = [Flat(), Slope(), Trench(), Stairs(), Trench(length_m=0.10, depth_m=0.3),
             Stairs(rise_m=0.12, run_m=0.3, num_steps=6), Slope(angle_deg=15, top_length_m=0.5),
@@ -71,6 +71,17 @@ def test_heights_at_fills_what_height_gives_and_refuses_mismatched_arrays(terrai
     np.testing.assert_array_equal(out, terrain.height(x, y))
     with pytest.raises(ValueError, match="one length"):
         terrain.heights_at(x, y[:100], out)
+
+
+
+def test_terrains_declare_their_feature_and_rebuild_from_their_record():
+    kinds = {t.name: (t.stepped, t.climbs) for t in (Flat(), Slope(), Trench(), Stairs())}
+    assert kinds == {"flat": (False, False), "slope": (False, False), "trench": (True, False), "stairs": (True, True)}
+    for terrain in TERRAINS:
+        back = Terrain.from_dict(terrain.as_dict())
+        assert type(back) is type(terrain) and back == terrain
+    with pytest.raises(ValueError, match="unknown terrain type 'moat'"):
+        Terrain.from_dict({"type": "moat"})
 
 
 def test_vehicle_matches_spec():
