@@ -56,6 +56,11 @@ class ExpertConfig:
         slip_time_constant: s, of the online ``1 - s`` adaptation (``drive="wbc"``).
         track_plan_in_wbc: trajectory mode: the WBC tracks the offline plan's pose and posture
             (off: the MPC's predicted pose).
+        angular_feedforward: the WBC's angular-acceleration target is the MPC plan's (the slope
+            of its angular velocity), which carries the plan's corrective wrench; ``None`` (auto):
+            on with rolling wheels outside the trot's balance (a steady 2 N m on a knee pitched
+            the standing trunk 0.12 rad with it, 0.33 rad with a zero target; on sliding wheels and
+            in the trot it cost speed and roll: the MPC plans the slide and the balance the trot).
         anti_slip: Eq. (35)'s anti-slip control of the wheel torques
             (:class:`~mpc_expert.anti_slip.AntiSlipGains`, on by default), or ``None`` for none.
     """
@@ -73,6 +78,7 @@ class ExpertConfig:
     wheel_position_gain: float = 6.0
     slip_time_constant: float = 0.3
     track_plan_in_wbc: bool = True
+    angular_feedforward: bool | None = None
     anti_slip: AntiSlipGains | None = field(default_factory=AntiSlipGains)
 
     def __post_init__(self) -> None:
@@ -85,9 +91,9 @@ class ExpertConfig:
                 raise ValueError(f"ExpertConfig.{name} must be a finite number, got {value!r}")
             if value <= 0 if name in _POSITIVE else value < 0:
                 raise ValueError(f"ExpertConfig.{name} must be {'> 0' if name in _POSITIVE else '>= 0'}, got {value!r}")
-        for name in ("balance", "track_plan_in_wbc"):
+        for name in ("balance", "track_plan_in_wbc", "angular_feedforward"):
             value = getattr(self, name)
-            if not (isinstance(value, bool) or (value is None and name == "balance")):
+            if not (isinstance(value, bool) or (value is None and name in ("balance", "angular_feedforward"))):
                 raise ValueError(f"ExpertConfig.{name} must be a bool, got {value!r}")
         if isinstance(self.balance_gains, dict):
             object.__setattr__(self, "balance_gains", _from_fields(BalanceGains, self.balance_gains, "balance_gains"))

@@ -220,6 +220,8 @@ class MPCExpert:
             raise ValueError("balance=True needs velocity mode on LegoWheel-Flat-v0 with rolling wheels "
                              f"(mode={self.mode!r}, terrain={u.terrain.name!r}, wheel_contact={self.wheel_contact!r})")
         self.balance = SupportLineBalance(u.model, u.data, self.mpc.ocp.params, config.balance_gains) if balance else None
+        ff = config.angular_feedforward
+        self.angular_feedforward = (not slip and not balance) if ff is None else ff
         if self.balance is not None:
             self.wbc.w.base = self.balance.gains.base_weight
         self._base_plan = self.plan
@@ -552,7 +554,7 @@ class MPCExpert:
             swing_vz = np.array([sched.swing_velocity(t, i) for i in range(4)])
         return WbcTarget(
             base_pos=xs[6:9] - com_offset, base_vel=xs[0:3], base_acc=base_acc,
-            base_rpy=xs[9:12], base_omega=xs[3:6], base_omega_dot=np.zeros(3),
+            base_rpy=xs[9:12], base_omega=xs[3:6], base_omega_dot=self._planned_angular_acceleration(t),
             q=xs[12:20], qd=us[12:20], wheel_speed=xs[20:24], wheel_acc=us[20:24],
             forces=lam, wheel_torque=us[24:28], stance=stance, swing_z=swing_z, swing_vz=swing_vz,
             swing_x=swing_x, swing_vx=swing_vx,
@@ -560,6 +562,16 @@ class MPCExpert:
             tire_forces=np.stack([u.tires.fx, u.tires.fy], axis=1) if sliding and self.drive == "wbc" else None,
             pin_forces=sliding and self.drive == "mpc",
             contact_normals=u.tires.contact_normal)
+
+    def _planned_angular_acceleration(self, t: float) -> np.ndarray:
+        """The MPC plan's angular acceleration at plan time ``t`` (world): the slope of its
+        angular velocity over the node interval holding ``t``, or zero where
+        :attr:`angular_feedforward` is off (see :class:`~mpc_expert.config.ExpertConfig`)."""
+        if not self.angular_feedforward:
+            return np.zeros(3)
+        plan = self.mpc.plan
+        k = int(np.clip(np.searchsorted(plan.times, t, side="right") - 1, 0, len(plan.times) - 2))
+        return (plan.x[k + 1, 3:6] - plan.x[k, 3:6]) / (plan.times[k + 1] - plan.times[k])
 
     # -- figures -----------------------------------------------------------------------------
     def stats(self) -> dict[str, Any]:

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 import legowheel_gym  # noqa: F401
+from legowheel_gym import robot
 from mpc_expert.expert import MPCExpert
 
 
@@ -328,3 +329,36 @@ def test_trajectory_mode_prepares_the_episode_heading_at_reset():
     yaw = float(env.unwrapped.roll_pitch_yaw()[2])
     assert abs(yaw) > 0.005  # the start heading is jittered
     assert cached_plan(env.unwrapped.terrain, expert.plan_options, yaw=yaw) is not None
+
+
+def _pitch_under_a_steady_knee_torque(angular_feedforward: bool, plan: str = "mpc") -> float:
+    """Standing on rolling wheels (the trench and stairs approach: the WBC tracks the MPC's
+    plan, which starts at the measured state), a steady 2 N m on the LF knee from t = 1 s; the
+    trunk's pitch at t = 3 s."""
+    import mujoco
+
+    env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500)
+    obs, _ = env.reset(seed=0)
+    u = env.unwrapped
+    u.set_command(0.0, 0.0)
+    expert = MPCExpert(env, wheel_contact="rolling", drive="wbc", plan=plan, angular_feedforward=angular_feedforward)
+    knee = u.model.jnt_dofadr[mujoco.mj_name2id(u.model, mujoco.mjtObj.mjOBJ_JOINT, "LF_KFE")]
+    for k in range(1500):
+        if k == 500:
+            u.data.qfrc_applied[knee] = 2.0  # held: the environment writes it only with motor_disturbance on
+        action, _ = expert.predict(obs)
+        obs, _, terminated, _, info = env.step(action)
+        assert not terminated
+    return float(robot.euler_zyx(u.data.xmat[u.trunk_id].reshape(3, 3))[1])
+
+
+def test_the_plans_angular_acceleration_is_what_holds_the_trunk_against_a_disturbance():
+    """The ablation of the WBC's angular feed-forward: the slope of the MPC plan's angular
+    velocity carries the plan's corrective wrench to the WBC. With it the trunk pitches about
+    0.12 rad under the steady knee torque; without it (a zero target, as before) about 0.33 rad;
+    with a frozen plan (no correction in it) as much as without."""
+    with_ff = abs(_pitch_under_a_steady_knee_torque(True))
+    without = abs(_pitch_under_a_steady_knee_torque(False))
+    frozen = abs(_pitch_under_a_steady_knee_torque(True, plan="frozen"))
+    assert with_ff < 0.2 and without > 2 * with_ff
+    assert frozen > 2 * with_ff
