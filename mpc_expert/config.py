@@ -20,6 +20,7 @@ from typing import Any
 
 from mpc_expert.anti_slip import AntiSlipGains
 from mpc_expert.balance import BalanceGains
+from mpc_expert.mpc import VELOCITY_RAMP_LEAD
 from mpc_expert.planner import PlanOptions
 
 __all__ = ["ExpertConfig"]
@@ -61,6 +62,9 @@ class ExpertConfig:
             on with rolling wheels outside the trot's balance (a steady 2 N m on a knee pitched
             the standing trunk 0.12 rad with it, 0.33 rad with a zero target; on sliding wheels and
             in the trot it cost speed and roll: the MPC plans the slide and the balance the trot).
+        ramp_lead: ``drive="mpc"``: the velocity reference's ramp towards a new command is held at
+            most this far ahead of the measured forward speed, m/s (None: the ramp runs on its
+            own clock; Fig. 9's 0.8 m/s step then rose to 90 % in 0.24 s instead of 0.19 s).
         anti_slip: Eq. (35)'s anti-slip control of the wheel torques
             (:class:`~mpc_expert.anti_slip.AntiSlipGains`, on by default), or ``None`` for none.
     """
@@ -79,6 +83,7 @@ class ExpertConfig:
     slip_time_constant: float = 0.3
     track_plan_in_wbc: bool = True
     angular_feedforward: bool | None = None
+    ramp_lead: float | None = VELOCITY_RAMP_LEAD
     anti_slip: AntiSlipGains | None = field(default_factory=AntiSlipGains)
 
     def __post_init__(self) -> None:
@@ -95,6 +100,9 @@ class ExpertConfig:
             value = getattr(self, name)
             if not (isinstance(value, bool) or (value is None and name in ("balance", "angular_feedforward"))):
                 raise ValueError(f"ExpertConfig.{name} must be a bool, got {value!r}")
+        if self.ramp_lead is not None and (isinstance(self.ramp_lead, bool) or not isinstance(self.ramp_lead, (int, float))
+                                           or not math.isfinite(self.ramp_lead) or self.ramp_lead <= 0):
+            raise ValueError(f"ExpertConfig.ramp_lead must be a positive speed (m/s) or None, got {self.ramp_lead!r}")
         if isinstance(self.balance_gains, dict):
             object.__setattr__(self, "balance_gains", _from_fields(BalanceGains, self.balance_gains, "balance_gains"))
         if not isinstance(self.balance_gains, BalanceGains):

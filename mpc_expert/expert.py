@@ -166,7 +166,8 @@ class MPCExpert:
             # vehicle); otherwise the paper's linear tire
             ocp = self.default_ocp(lifts, drive, u.tire_params)
         # on the obstacle tasks the ground is estimated as a plane through the wheels (the slope)
-        self.mpc = LegoWheelMPC(ocp, schedule=schedule, ground="flat" if u.command_size == 2 else "plane")
+        self.mpc = LegoWheelMPC(ocp, schedule=schedule, ground="flat" if u.command_size == 2 else "plane",
+                                ramp_lead=config.ramp_lead)
         # with sliding wheels nothing but the joint task holds the legs' posture (weight 0.1: the
         # trunk rolled 0.025 rad in a spot turn; 0.01: the legs splayed and it sank 8 cm)
         weights = WbcWeights(joints=1.0, forces=100.0 if drive == "mpc" else 0.01) if slip else None
@@ -460,11 +461,13 @@ class MPCExpert:
             self.timing.mpc.add(time.perf_counter() - start)
 
     def _intended_wheel_speeds(self, target: WbcTarget) -> np.ndarray:
-        """The wheel speeds the controller means: with ``drive="mpc"`` the velocity reference's (the
-        plan starts at the measured state, a spinning wheel included), else the WBC's targets
-        (the reference's, the terrain plan's, or the balance's)."""
-        if self.drive == "mpc" and self.phase == "velocity" and self._velocity_ref_state is not None:
-            return self._velocity_ref_state[1][X.w]
+        """The wheel speeds the controller means: with ``drive="mpc"`` the command's steady wheel
+        speeds (the plan starts at the measured state, a spinning wheel included; and the
+        reference's ramp is held near the measured speed, so its current wheel speeds lag an
+        acceleration: with them as the anchor a 1.5 m/s step on ice stalled at 1.44 m/s), else
+        the WBC's targets (the reference's, the terrain plan's, or the balance's)."""
+        if self.drive == "mpc" and self.phase == "velocity" and isinstance(self.mpc.reference, VelocityReference):
+            return self.mpc.reference.steady_state()[0]
         return target.wheel_speed
 
     def _anti_slip_torques(self, wheel_torque: np.ndarray, x: np.ndarray, intended: np.ndarray,

@@ -26,9 +26,10 @@ from mpc_expert.reference import VelocityReference, input_reference, standing_co
 from mpc_expert.solver import Plan, SolveStatus, SqpSolver
 from mpc_expert.timing import CallTimes
 
-__all__ = ["LegoWheelMPC", "StateReader", "state_from_mujoco", "standing_state", "VELOCITY_RAMP"]
+__all__ = ["LegoWheelMPC", "StateReader", "state_from_mujoco", "standing_state", "VELOCITY_RAMP", "VELOCITY_RAMP_LEAD"]
 
 VELOCITY_RAMP = (5.0, 8.0)  # m/s^2, rad/s^2: how fast the sliding tire's reference takes a new command
+VELOCITY_RAMP_LEAD = 0.05  # m/s: how far that ramp may run ahead of the measured speed (VelocityReference)
 
 
 class StateReader:
@@ -83,10 +84,13 @@ class LegoWheelMPC:
         ocp: the problem (default: :class:`LegoWheelOCP` with the paper's weights, 1 s, 25 nodes).
         schedule: the mode schedule (default all-stance driving).
         reference: a callable ``(times, x0, schedule) -> (x_ref, u_ref)``; default velocity mode.
+        ramp_lead: with the saturating tire, how far the default velocity reference's ramp may
+            run ahead of the measured forward speed (m/s; see
+            :class:`~mpc_expert.reference.VelocityReference`), or None.
     """
 
     def __init__(self, ocp: LegoWheelOCP | None = None, schedule: ModeSchedule | None = None,
-                 reference=None, ground: str = "flat") -> None:
+                 reference=None, ground: str = "flat", ramp_lead: float | None = VELOCITY_RAMP_LEAD) -> None:
         if ground not in ("flat", "plane"):
             raise ValueError(f"ground must be 'flat' or 'plane', got {ground!r}")
         self.ground = ground
@@ -99,7 +103,8 @@ class LegoWheelMPC:
         sliding = self.ocp.tire_model == "saturating"
         self.reference = reference or VelocityReference(self.ocp.params, self.com_height,
                                                         tire=self.ocp.tire if sliding else None,
-                                                        accel_limits=VELOCITY_RAMP if sliding else None)
+                                                        accel_limits=VELOCITY_RAMP if sliding else None,
+                                                        ramp_lead=ramp_lead if sliding else None)
         self.plan: Plan | None = None
         self._last_t: float | None = None
         self.status_counts: Counter = Counter()

@@ -71,10 +71,18 @@ class VelocityReference:
     between the ramp's current value and the command. A 2.5 rad/s step at once asked the plan for
     13 rad/s more wheel speed in one node, and the real-time iteration's step then broke the tire
     rows by 5e4 N m/s and the line search refused it. None: the command at once.
+
+    ``ramp_lead`` (m/s, with ``accel_limits``): the forward ramp is held between the measured
+    forward speed and this far ahead of it, so that its acceleration, and with it the ``m a`` of the force
+    reference, lasts until the body has the speed. A ramp on its own clock ends (0.16 s for
+    0.8 m/s) while the body still lags; the reference forces then drop to the cruise's, and the
+    plan's force with them: Fig. 9's step rose to 90 % in 0.356 s, with a 0.05 m/s lead in
+    0.196 s. None: the ramp runs on its own clock.
     """
 
     def __init__(self, params: VehicleParams, com_height: float, vx: float = 0.0, wz: float = 0.0,
-                 tire: TireParams | None = None, accel_limits: tuple[float, float] | None = None) -> None:
+                 tire: TireParams | None = None, accel_limits: tuple[float, float] | None = None,
+                 ramp_lead: float | None = None) -> None:
         self.params = params
         self.com_height = float(com_height)
         self.tire = tire
@@ -83,6 +91,9 @@ class VelocityReference:
         if accel_limits is not None and tire is None:
             raise ValueError("accel_limits needs tire: the ramp's forces and wheel speeds are the steady turn's")
         self.accel_limits = accel_limits
+        if ramp_lead is not None and not (accel_limits is not None and math.isfinite(ramp_lead) and ramp_lead > 0):
+            raise ValueError(f"ramp_lead must be a positive speed (m/s) with accel_limits, got {ramp_lead!r}")
+        self.ramp_lead = ramp_lead
         self._ramp: tuple[float, float, float] | None = None  # (time, vx, wz) of the command filter
         self._contacts = standing_contacts(params) if tire is not None else None
         if tire is not None:
@@ -122,6 +133,8 @@ class VelocityReference:
         av, aw = self.accel_limits
         v0 = _approach(v0, self.vx, av * dt)
         w0 = _approach(w0, self.wz, aw * dt)
+        if self.ramp_lead is not None:
+            v0 = self._held_near_body(v0, x0)
         self._ramp = (float(times[0]), v0, w0)
         vk, wk = _approach(v0, self.vx, av * t), _approach(w0, self.wz, aw * t)
         # the progress of the components still ramping; of both, the slower one decides
@@ -129,6 +142,15 @@ class VelocityReference:
                      if gap > 1e-9]
         progress = np.minimum.reduce(fractions) if fractions else ones
         return vk, wk, progress
+
+    def _held_near_body(self, v_ramp: float, x0: np.ndarray) -> float:
+        """The ramp's forward speed kept between the measured one and :attr:`ramp_lead` ahead of
+        it, towards the command: a body that is ahead of the ramp carries the ramp with it."""
+        yaw = x0[X.theta][2]
+        v_body = math.cos(yaw) * x0[X.v][0] + math.sin(yaw) * x0[X.v][1]
+        towards = math.copysign(1.0, self.vx - v_body)
+        ahead = (v_ramp - v_body) * towards
+        return v_body + towards * min(max(ahead, 0.0), self.ramp_lead)
 
     def steady_state(self, vx: float | None = None, wz: float | None = None) -> tuple[np.ndarray, float, np.ndarray]:
         """The reference wheel speeds (4, rad/s), lateral CoM velocity (m/s) and tire forces

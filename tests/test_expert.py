@@ -362,3 +362,29 @@ def test_the_plans_angular_acceleration_is_what_holds_the_trunk_against_a_distur
     frozen = abs(_pitch_under_a_steady_knee_torque(True, plan="frozen"))
     assert with_ff < 0.2 and without > 2 * with_ff
     assert frozen > 2 * with_ff
+
+
+def _rise_time_of_a_speed_step(ramp_lead: float | None) -> float:
+    """drive="mpc", a 0.8 m/s step at t = 0.5 s (Fig. 9): seconds until 90 % of it."""
+    env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0)
+    obs, _ = env.reset(seed=0)
+    u = env.unwrapped
+    expert = MPCExpert(env, drive="mpc", ramp_lead=ramp_lead)
+    for k in range(750):
+        t = k / 500
+        u.set_command(0.8 if t >= 0.5 else 0.0, 0.0)
+        action, _ = expert.predict(obs)
+        obs, _, terminated, _, info = env.step(action)
+        assert not terminated
+        if t >= 0.5 and info["vx"] >= 0.72:
+            return t + u.dt - 0.5
+    return float("inf")
+
+
+def test_holding_the_ramp_near_the_body_makes_the_speed_step_fast():
+    """The ablation of ``ramp_lead``: with the reference's ramp held 0.05 m/s ahead of the body
+    the step reaches 90 % in about 0.19 s; on its own clock the ramp ends (after 0.16 s) while
+    the body lags, the reference's forces drop to the cruise's, and the step takes about 0.24 s."""
+    held = _rise_time_of_a_speed_step(0.05)
+    free = _rise_time_of_a_speed_step(None)
+    assert held < 0.22 and free > held + 0.04

@@ -355,6 +355,37 @@ def test_the_sliding_reference_ramps_to_a_new_command_and_its_wheel_speeds_follo
         VelocityReference(P, 0.228, tire=TireParams(), accel_limits=(1.0, -1.0))
 
 
+def test_the_ramp_is_held_near_the_measured_speed_towards_the_command():
+    """With ``ramp_lead`` the forward ramp starts at most the lead ahead of the body while the
+    body lags, keeps the ramp's acceleration over the horizon, and goes on from the body when the
+    body is ahead of it; without it the ramp runs on its own clock."""
+    from mpc_expert.mpc import VELOCITY_RAMP
+    from mpc_expert.reference import VelocityReference
+
+    P = vehicle_params()
+    times = np.arange(26) * 0.04
+    schedule = ModeSchedule.stance()
+    x = np.zeros(NX)
+    held = VelocityReference(P, 0.228, tire=TireParams(), accel_limits=VELOCITY_RAMP, ramp_lead=0.05)
+    free = VelocityReference(P, 0.228, tire=TireParams(), accel_limits=VELOCITY_RAMP)
+    for ref in (held, free):
+        ref.set_command(0.0, 0.0)
+        ref(times, x, schedule)  # starts the ramp at rest
+        ref.set_command(0.8, 0.0)
+    later = times + 0.1  # 0.1 s on, the body still at rest
+    xr_held, xr_free = held(later, x, schedule)[0], free(later, x, schedule)[0]
+    np.testing.assert_allclose(xr_free[0, 0], VELOCITY_RAMP[0] * 0.1, atol=1e-9)  # 0.5 m/s: on its own clock
+    np.testing.assert_allclose(xr_held[0, 0], 0.05, atol=1e-9)
+    np.testing.assert_allclose(np.diff(xr_held[:4, 0]) / 0.04, VELOCITY_RAMP[0], atol=1e-9)  # still accelerating
+    x[0] = 0.78  # the body ahead of the ramp: the ramp goes on from the body
+    xr = held(later + 0.04, x, schedule)[0]
+    assert xr[0, 0] == pytest.approx(0.78) and xr[-1, 0] == pytest.approx(0.8)
+    with pytest.raises(ValueError, match="ramp_lead"):
+        VelocityReference(P, 0.228, tire=TireParams(), ramp_lead=0.05)  # no ramp to hold
+    with pytest.raises(ValueError, match="ramp_lead"):
+        VelocityReference(P, 0.228, tire=TireParams(), accel_limits=VELOCITY_RAMP, ramp_lead=-1.0)
+
+
 def test_householder_basis_is_numpys_complete_qr():
     """The compiled QR (mpc_expert.solver_kernels) gives numpy's factors: an orthogonal Q whose
     first m columns span M's and whose rest is their complement, and M = Q[:, :m] R, also with a
