@@ -42,7 +42,7 @@ to each WBC target while exactly one diagonal pair is on the ground):
   the swing task otherwise lifts the trunk).
 
 Measured (flat ground, μ = 0.5, 0.3 m/s, ``ModeSchedule.trot(period=1.0, t0=1.0)``, swing
-height 0.1 m, R = 1000 on joint velocities): see README "Trot".
+height 0.1 m, R = 1000 on joint velocities): see docs/wbc.md, "Trot".
 """
 
 from __future__ import annotations

@@ -415,7 +415,7 @@ class MPCExpert:
             vx_cmd, wz_cmd = self._command()
             if (abs(wz_cmd) > 0.05 and not self._warned_trot_turn and self.balance.gains.lateral == "no_slip"
                     and self.balance.applies(target.stance)):
-                # on two wheels the lateral no-slip rows leave no way to yaw (README "Trot")
+                # on two wheels the lateral no-slip rows leave no way to yaw (docs/wbc.md, "Trot")
                 warnings.warn(f"MPCExpert: with BalanceGains(lateral='no_slip') the trot does not turn; the "
                               f"yaw-rate command ({wz_cmd:.2f} rad/s) is not followed on a diagonal pair", stacklevel=2)
                 self._warned_trot_turn = True

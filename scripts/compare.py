@@ -6,7 +6,7 @@ torque, tipping/body contact, and the compute time per action. Writes ``results.
 table), ``results.json`` and ``results.png`` under ``--out``.
 
     python scripts/compare.py --tasks trench stairs --seeds 10 --expert \\
-        --rl runs/rl/trench_ppo_s0/model.zip --distilled runs/distill/trench/model.zip --out docs/compare
+        --rl runs/rl/trench_ppo_s0/model.zip --distilled runs/distill/trench/model.zip --out runs/compare
 
 An RL model is run with the VecNormalize statistics saved with it by ``train_rl.py`` (a missing
 file is an error, not a silent run on raw observations); a distilled model without (BC trains
@@ -222,7 +222,7 @@ def main() -> None:
                         help="wrap the task in legowheel_learn.PlanFeatures (for students distilled with it)")
     parser.add_argument("--no-last-action", action="store_true",
                         help="drop the previous action from the observations (legowheel_learn.DropLastAction)")
-    parser.add_argument("--out", type=Path, default=Path("docs/compare"))
+    parser.add_argument("--out", type=Path, default=Path("runs/compare"))
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     policies = {}

@@ -266,7 +266,7 @@ def trot_note(means: dict[str, dict[str, float]], paper_swing: dict[str, float],
              f"Our {vehicle['mass_kg']:.1f} kg vehicle's masses and knee lever are guesses (the paper gives neither "
              "mass nor geometry beyond leg length and wheel size)."]
     if controllers["trot"]["kind"] == "expert" and controllers["trot"]["balance"]:
-        parts.append("The trot balances on each diagonal pair with `mpc_expert.balance` (README \"Trot\").")
+        parts.append("The trot balances on each diagonal pair with `mpc_expert.balance` (docs/wbc.md, \"Trot\").")
     return " ".join(parts)
 
 
