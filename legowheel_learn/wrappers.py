@@ -75,6 +75,8 @@ class PlanFeatures(gym.ObservationWrapper):
         return result
 
     def features(self) -> np.ndarray:
+        from mpc_expert.problem import NX, X
+
         u = self.env.unwrapped
         d = u.data
         t = u.time_s
@@ -93,20 +95,20 @@ class PlanFeatures(gym.ObservationWrapper):
         k = min(max(int(np.searchsorted(times, tp, side="right")) - 1, 0), len(times) - 2)
         w = min(max((tp - times[k]) / (times[k + 1] - times[k]), 0.0), 1.0)
         row = table[k] * (1.0 - w) + table[k + 1] * w
-        xr = row[:24]
+        xr = row[:NX]
         com = d.subtree_com[u.trunk_id]
         roll, pitch, _ = u.roll_pitch_yaw()
         f = np.empty(self.N_FEATURES, dtype=np.float32)
         f[0] = tp / self._duration
         f[1] = 0.0 if started else min((self._start_front_x - front_x) / self._speed, 2.0)
-        f[2] = (xr[6] - com[0]) if started else 0.0  # before the start the time to it says it
-        f[3] = xr[8] - com[2]
-        f[4], f[5] = xr[9] - roll, xr[10] - pitch
-        f[6:14] = xr[12:20] - d.qpos[u.leg_qadr]
+        f[2] = (xr[X.p_x] - com[0]) if started else 0.0  # before the start the time to it says it
+        f[3] = xr[X.p_z] - com[2]
+        f[4], f[5] = xr[X.roll] - roll, xr[X.pitch] - pitch
+        f[6:14] = xr[X.q] - d.qpos[u.leg_qadr]
         f[14:18] = (row[24:28] - wheels[:, 0]) if started else 0.0
         f[18:22] = row[28:32] - wheels[:, 2]
-        f[22], f[23] = xr[0], xr[2]
-        f[24:28] = xr[20:24] / 10.0
+        f[22], f[23] = xr[X.v_x], xr[X.v_z]
+        f[24:28] = xr[X.w] / 10.0
         f[28:32] = table[k + (w >= 1.0), 32:36]  # contact flags: the node's, not interpolated
         return f
 

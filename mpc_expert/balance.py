@@ -57,6 +57,7 @@ import numpy as np
 from mpc_expert.modes import LF_RH, RF_LH, mode_number
 from mpc_expert.models.kinematics import com_base, wheel_centre_base
 from mpc_expert.params import VehicleParams
+from mpc_expert.problem import X
 from mpc_expert.wbc import WbcTarget
 
 __all__ = ["BalanceGains", "SupportLineBalance"]
@@ -151,8 +152,8 @@ class SupportLineBalance:
             self.last = {}
             return target
         gn = self.gains
-        c, cd = x[6:8], x[0:2]
-        yaw = float(x[11])
+        c, cd = x[X.p_xy], x[X.v_xy]
+        yaw = float(x[X.yaw])
         head = np.array([math.cos(yaw), math.sin(yaw)])
         lat = np.array([-head[1], head[0]])
         v = float(head @ cd)
@@ -161,7 +162,7 @@ class SupportLineBalance:
         if abs(a_raw) < gn.max_acc:  # conditional integration: no wind-up while the lean is clipped
             self.speed_integral += err * dt
         a_des = float(np.clip(a_raw, -gn.max_acc, gn.max_acc))
-        height = max(float(x[8]) - (float(wheel_centres[:, 2].min()) - self.wheel_radius), 0.1)
+        height = max(float(x[X.p_z]) - (float(wheel_centres[:, 2].min()) - self.wheel_radius), 0.1)
         omega = math.sqrt(self.gravity / height)
 
         # the support line of the stance pair and the CoM's offset from it

@@ -52,17 +52,32 @@ from mpc_expert.models.skid_steer import wheel_speed_reference
 from mpc_expert.modes import ModeSchedule
 from mpc_expert.mpc import LegoWheelMPC, state_from_mujoco
 from mpc_expert.params import VehicleParams, vehicle_params
-from mpc_expert.problem import NU, NX, LegoWheelOCP, default_Q
+from mpc_expert.problem import NU, NX, U, X, LegoWheelOCP, default_Q
 from mpc_expert.reference import VelocityReference, input_reference
 from mpc_expert.timing import ControllerTiming
 from mpc_expert.wbc import PinocchioRobot, WbcTarget, WholeBodyController
 
-__all__ = ["haa_vehicle_params", "ContactPointOCP", "ContactPointReference", "contact_point_state",
-           "ImpedanceGains", "ContactPointController"]
+__all__ = ["haa_vehicle_params", "ContactPointX", "ContactPointU", "ContactPointOCP", "ContactPointReference",
+           "contact_point_state", "ImpedanceGains", "ContactPointController"]
 
 # per-leg equality rows
 _EQ_NORMAL, _EQ_LATERAL, _EQ_ROLL, _EQ_LAM = 0, 1, 2, 3  # _EQ_LAM: 3 rows
 _EQ_PER_LEG = 6
+
+
+class ContactPointX:
+    """Slices of the contact-point state: the trunk as in :class:`~mpc_expert.problem.X` (whose
+    component indices, ``X.yaw`` and the rest, hold here too), then 12 leg angles."""
+
+    v, omega, p, theta, q = X.v, X.omega, X.p, X.theta, slice(12, 24)
+    trunk = slice(0, 12)
+    """``v, omega, p, theta``: the first 12 entries, as in the LegoWheel's state."""
+
+
+class ContactPointU:
+    """Slices of the contact-point input: contact forces, 12 joint velocities, rolling speeds (rad/s)."""
+
+    lam, uj, w = U.lam, slice(12, 24), slice(24, 28)
 
 
 def haa_vehicle_params() -> VehicleParams:
@@ -104,9 +119,10 @@ class ContactPointOCP(LegoWheelOCP):
         u = ca.SX.sym("u", NU)
         wheel_ref = ca.SX.sym("wheel_ref", 11)
         vz_ref, z_ref, normal = wheel_ref[0:4], wheel_ref[4:8], wheel_ref[8:11]
-        v, omega, p, theta, qj = x[0:3], x[3:6], x[6:9], x[9:12], x[12:24]
-        lam = ca.reshape(u[0:12], 3, 4)
-        uj, roll = u[12:24], u[24:28]
+        v, omega, p, theta = x[ContactPointX.v], x[ContactPointX.omega], x[ContactPointX.p], x[ContactPointX.theta]
+        qj = x[ContactPointX.q]
+        lam = ca.reshape(u[ContactPointU.lam], 3, 4)
+        uj, roll = u[ContactPointU.uj], u[ContactPointU.w]
         r = P.wheel_radius
         centres, v_dot, omega_dot = self.rigid_body(p, theta, omega, qj, lam, normal, None)  # no I_dot here
         xdot = ca.vertcat(v_dot, omega_dot, v, euler_rates_zyx(theta, omega), uj)
@@ -143,18 +159,18 @@ class ContactPointReference(VelocityReference):
     def __call__(self, times: np.ndarray, x0: np.ndarray, schedule: ModeSchedule) -> tuple[np.ndarray, np.ndarray]:
         P = self.params
         xr = self.trunk_reference(times, x0)
-        xr[:, 12:24] = P.q_stand
+        xr[:, ContactPointX.q] = P.q_stand
         stance = schedule.flags_array(np.asarray(times))
         ur = input_reference(P, stance)
-        ur[:, 24:28] = wheel_speed_reference(self.vx, self.wz, P.wheel_radius, P.track_width) * stance
+        ur[:, ContactPointU.w] = wheel_speed_reference(self.vx, self.wz, P.wheel_radius, P.track_width) * stance
         return xr, ur
 
 
 def contact_point_state(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
     """The contact-point MPC's state of the HAA vehicle in a MuJoCo simulation."""
     x = np.empty(NX)
-    x[:12] = state_from_mujoco(model, data)[:12]
-    x[12:24] = [data.qpos[model.joint(j).qposadr[0]] for j in robot.HAA_LEG_JOINTS]
+    x[ContactPointX.trunk] = state_from_mujoco(model, data)[ContactPointX.trunk]
+    x[ContactPointX.q] = [data.qpos[model.joint(j).qposadr[0]] for j in robot.HAA_LEG_JOINTS]
     return x
 
 
@@ -255,7 +271,7 @@ class ContactPointController:
                 self.yaw_gain, self._last_wz = 1.0, wz
             turning = abs(wz) >= 0.02
             if self.yaw_rate_loop and turning:
-                err = (wz - float(x[5])) / max(abs(wz), 0.1) * math.copysign(1.0, wz)
+                err = (wz - float(x[X.yaw_rate])) / max(abs(wz), 0.1) * math.copysign(1.0, wz)
                 self.yaw_gain = float(np.clip(self.yaw_gain + self.mpc_period / 0.3 * err, 1.0, 5.0))
             self.reference.set_command(vx, wz * self.yaw_gain)
             # fixed-heading wheels turn only by sliding sideways (with the row hard a 0.15 rad/s
@@ -277,7 +293,7 @@ class ContactPointController:
         kp, kd = self.gains.leg_arrays()
         qj, qdj = d.qpos[u.leg_qadr], d.qvel[u.leg_dadr]
         out = np.empty(16)
-        out[:12] = tau[:12] + kp * (xs[12:24] - qj) + kd * (us[12:24] - qdj)
+        out[:12] = tau[:12] + kp * (xs[ContactPointX.q] - qj) + kd * (us[ContactPointU.uj] - qdj)
         out[12:] = self.gains.kd_wheel * (w_cmd - d.qvel[u.wheel_dadr])
         self.timing.wbc.add(time.perf_counter() - start)
         lim = u.info.torque_limit_Nm
@@ -288,14 +304,14 @@ class ContactPointController:
         if self.wheel_speed == "plan":
             # one node ahead: node 0's is the measured state's by construction (its rolling row),
             # so it never asks a wheel to speed up
-            return plan.u[min(1, len(plan.u) - 1), 24:28]
+            return plan.u[min(1, len(plan.u) - 1), ContactPointU.w]
         P = self.ocp.params
         return wheel_speed_reference(self.reference.vx, self.reference.wz, P.wheel_radius, P.track_width)
 
     def _wbc_target(self, xs: np.ndarray, us: np.ndarray, t: float, wheel_speed: np.ndarray) -> WbcTarget:
         u, d, P = self.env, self.env.data, self.ocp.params
         com_offset = d.subtree_com[u.trunk_id] - d.xpos[u.trunk_id]
-        lam = us[0:12].reshape(4, 3).T
+        lam = us[ContactPointU.lam].reshape(4, 3).T
         sched = self.mpc.schedule
         stance = np.array(sched.flags_array(np.array([t]))[0], dtype=bool)
         if self._ground is None:
@@ -303,11 +319,11 @@ class ContactPointController:
         # as the LegoWheel expert's WBC on flat ground: the reference's height, level attitude
         # and standing posture (tracking the plan's, which starts at the measured state each
         # call, let a spot turn roll the trunk 0.5-0.7 rad with two HAA joints at their limit)
-        base_pos = xs[6:9] - com_offset
+        base_pos = xs[ContactPointX.p] - com_offset
         base_pos[2] = self._ground + self.mpc.com_height - com_offset[2]
-        rpy = np.array([0.0, 0.0, xs[11]])
-        omega = np.array([0.0, 0.0, xs[5]])
-        base_vel = np.array([xs[0], xs[1], 0.0])
+        rpy = np.array([0.0, 0.0, xs[X.yaw]])
+        omega = np.array([0.0, 0.0, xs[X.yaw_rate]])
+        base_vel = np.array([xs[X.v_x], xs[X.v_y], 0.0])
         free = self.ocp.lateral_free
         return WbcTarget(
             base_pos=base_pos, base_vel=base_vel, base_acc=P.gravity + lam.sum(axis=1) / P.total_mass,

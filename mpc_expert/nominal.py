@@ -34,7 +34,7 @@ class NominalPlant:
                                          tire.mu * ca.sqrt(fz**2 + ocp.cone_eps**2))
             cols.append(cs[0] / den * ex + cs[1] / den * ey + fz * n)
         forces = ca.vec(ca.horzcat(*cols))
-        self._xdot = ca.Function("nominal_plant", [x, u], [ocp.xdot(x, ca.vertcat(forces, u[12:]))])
+        self._xdot = ca.Function("nominal_plant", [x, u], [ocp.xdot(x, ca.vertcat(forces, u[U.lam.stop:]))])
 
     def step(self, x: np.ndarray, u: np.ndarray, dt: float, substeps: int = 5) -> np.ndarray:
         """``x`` after ``dt`` seconds with ``u`` held (explicit Euler, ``substeps`` steps)."""
@@ -59,8 +59,8 @@ def turn_in_loop(ocp: LegoWheelOCP, vx: float, wz: float, seconds: float = 3.0,
         plan = mpc.solve(x, k * 0.01)
         x = plant.step(x, plan.u[0], 0.01)
         if k >= steps - int(round(average_s * 100)):
-            achieved.append(x[5])
-            planned.append(plan.x[1:, 5].mean())
-            speed.append(np.cos(x[11]) * x[0] + np.sin(x[11]) * x[1])
+            achieved.append(x[X.yaw_rate])
+            planned.append(plan.x[1:, X.yaw_rate].mean())
+            speed.append(np.cos(x[X.yaw]) * x[X.v_x] + np.sin(x[X.yaw]) * x[X.v_y])
     return {"achieved_rad_s": float(np.mean(achieved)), "planned_rad_s": float(np.mean(planned)),
             "speed_m_s": float(np.mean(speed))}

@@ -59,7 +59,7 @@ import numpy as np
 from mpc_expert.models.kinematics import com_base
 from mpc_expert.modes import ModeSchedule, SwingProfile, mode_number
 from mpc_expert.params import VehicleParams, vehicle_params
-from mpc_expert.problem import NX
+from mpc_expert.problem import NX, U, X
 from mpc_expert.reference import input_reference
 
 __all__ = ["resolve_plan_options", "plan_at_start_line", "prepare_start_plans", "cached_plan", "clear_plan_cache", "START_LINE_HEADINGS", "PlanOptions", "PlanInfeasible", "Foothold", "TerrainPlan", "PlanReference", "footholds",
@@ -274,7 +274,7 @@ class TerrainPlan:
         r = params.wheel_radius
         l1 = float(np.linalg.norm(params.legs[0].knee))
         l2 = float(np.linalg.norm(params.legs[0].wheel[[0, 2]]))
-        q = self.x_ref[:, 12:20]
+        q = self.x_ref[:, X.q]
         lo, hi = params.joint_lower, params.joint_upper
         checks = {}
         # joint limits (IK clipped to reach shows up here and in the reach check)
@@ -350,7 +350,7 @@ class TerrainPlan:
 
     def _support_margin(self) -> np.ndarray:
         """CoM distance inside the stance wheels' polygon at every node (see :func:`_margin_2d`)."""
-        return np.array([_margin_2d(self.wheels[k, 0], self.wheels[k, 1], self.stance[k], self.x_ref[k, 6:8])
+        return np.array([_margin_2d(self.wheels[k, 0], self.wheels[k, 1], self.stance[k], self.x_ref[k, X.p_xy])
                          for k in range(len(self.times))])
 
 def _margin_2d(ws: np.ndarray, wl: np.ndarray, stance: np.ndarray, c: np.ndarray) -> float:
@@ -641,17 +641,17 @@ def plan_crossing(terrain, params: VehicleParams | None = None, options: PlanOpt
     com = np.column_stack([*rot(com_s, c_b[:, 1]), com_z])
     grad = lambda a: np.gradient(a, o.dt, axis=0)  # noqa: E731
     x = np.zeros((T, NX))
-    x[:, 0:3] = grad(com)
+    x[:, X.v] = grad(com)
     pitch_rate = grad(pitch)
-    x[:, 3:5] = np.column_stack(rot(np.zeros(T), pitch_rate))  # about the heading frame's y axis
-    x[:, 6:9] = com
-    x[:, 10] = pitch
-    x[:, 11] = yaw
-    x[:, 12:20] = q
-    x[:, 20:24] = np.where(ST > 0, grad(W_x) / r, 0.0)
+    x[:, X.omega_xy] = np.column_stack(rot(np.zeros(T), pitch_rate))  # about the heading frame's y axis
+    x[:, X.p] = com
+    x[:, X.pitch] = pitch
+    x[:, X.yaw] = yaw
+    x[:, X.q] = q
+    x[:, X.w] = np.where(ST > 0, grad(W_x) / r, 0.0)
     u = input_reference(P, ST)
-    u[:, 12:20] = grad(q)
-    u[:, 20:24] = grad(x[:, 20:24])
+    u[:, U.uj] = grad(q)
+    u[:, U.a] = grad(x[:, X.w])
     wx_w, wy_w = rot(W_x, np.broadcast_to(hip_y, W_x.shape))
     wheels = np.stack([wx_w, wy_w, W_z], axis=1)  # (T, 3, 4)
     schedule = _schedule_from(events)
@@ -972,7 +972,7 @@ class PlanReference:
         tp = np.asarray(times, dtype=float) - self.t0
         xr = interp_rows(tp, self.plan.times, self.plan.x_ref)
         ur = interp_rows(tp, self.plan.times, self.plan.u_ref)
-        xr[:, 7] += self.y_offset
+        xr[:, X.p_y] += self.y_offset
         return xr, ur
 
     def wheel_heights(self, times: np.ndarray, dt: float) -> np.ndarray:

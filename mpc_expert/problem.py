@@ -69,9 +69,23 @@ NX, NU = 24, 28
 
 
 class X:
-    """Slices of the state vector."""
+    """Slices of the state vector, and indices of the parts used on their own."""
 
     v, omega, p, theta, q, w = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 20), slice(20, 24)
+    v_x, v_y, v_z = 0, 1, 2
+    """CoM velocity along world x, y, z (m/s)."""
+    v_xy = slice(0, 2)
+    """Horizontal CoM velocity (m/s)."""
+    omega_xy = slice(3, 5)
+    """Angular velocity about world x and y (rad/s)."""
+    yaw_rate = 5
+    """Angular velocity about world z (rad/s)."""
+    p_x, p_y, p_z = 6, 7, 8
+    """CoM position, world (m); ``p_z`` the CoM height."""
+    p_xy = slice(6, 8)
+    """Horizontal CoM position (m)."""
+    roll, pitch, yaw = 9, 10, 11
+    """ZYX Euler angles (rad)."""
 
 
 class U:

@@ -45,7 +45,7 @@ import numpy as np  # noqa: E402
 
 from mpc_expert.modes import ModeSchedule  # noqa: E402
 from mpc_expert.mpc import LegoWheelMPC, standing_state  # noqa: E402
-from mpc_expert.problem import LegoWheelOCP  # noqa: E402
+from mpc_expert.problem import X, LegoWheelOCP  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 SKIP = 5  # the first calls are the cold start: not timed
@@ -137,7 +137,8 @@ class Run:
                 "iterations": float(np.mean([p.iterations for p in self.plans])),
                 "cost": float(np.median([p.cost for p in self.plans])),
                 "max_violation": float(np.max([p.max_constraint_violation for p in self.plans[SKIP:]])),
-                "final_vx": float(x_end[0]), "final_wz": float(x_end[5]), "status": dict(self.mpc.status_counts)}
+                "final_vx": float(x_end[X.v_x]), "final_wz": float(x_end[X.yaw_rate]),
+                "status": dict(self.mpc.status_counts)}
 
 
 def closed_loop(runs: list[Run], problem: Problem, x0: np.ndarray, seconds: float, shared_warm_start: bool,

@@ -43,6 +43,7 @@ import legowheel_gym  # noqa: E402,F401
 from legowheel_gym import TASK_IDS  # noqa: E402
 from mpc_expert.expert import MPCExpert  # noqa: E402
 from mpc_expert.modes import ModeSchedule  # noqa: E402
+from mpc_expert.problem import X  # noqa: E402
 
 
 def schedule(kind: str, seconds: float, seed: int) -> list[tuple[float, float, float]]:
@@ -242,7 +243,7 @@ def rollout_goal(args, seed: int, out: Path, video: bool) -> dict:
         log["pitch"].append(info["pitch"])
         if expert.phase == "plan":
             ref = expert.plan_reference
-            log["com_ref"].append(ref(np.array([t]), None, None)[0][0, 6:9])
+            log["com_ref"].append(ref(np.array([t]), None, None)[0][0, X.p])
             log["wheels_ref"].append(ref.wheels_at(t)[0])
         else:
             log["com_ref"].append(np.full(3, np.nan))

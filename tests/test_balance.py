@@ -12,6 +12,7 @@ from mpc_expert.expert import MPCExpert
 from mpc_expert.modes import LF_RH, RF_LH, STANCE, ModeSchedule, contact_flags
 from mpc_expert.mpc import state_from_mujoco
 from mpc_expert.params import vehicle_params
+from mpc_expert.problem import X
 
 
 def test_standing_offsets_put_the_crossing_of_the_diagonals_under_the_com():
@@ -73,14 +74,14 @@ def test_the_landing_line_passes_through_the_capture_point():
     for mode, v_lat in ((LF_RH, 0.0), (LF_RH, 0.05), (RF_LH, -0.05)):
         expert, u, x, target = _expert_and_target(mode)
         x = x.copy()
-        x[11] = yaw = 0.7  # a heading well away from world x
+        x[X.yaw] = yaw = 0.7  # a heading well away from world x
         head, lat = np.array([np.cos(yaw), np.sin(yaw)]), np.array([-np.sin(yaw), np.cos(yaw)])
-        x[0:2] = v_lat * lat
+        x[X.v_xy] = v_lat * lat
         wheels = u.wheel_positions()
         out = expert.balance.apply(target, x, wheels, 0.0, u.dt, u.tires.fy)
         swing = np.flatnonzero(~np.array(contact_flags(mode)))
-        c = x[6:8]
-        omega = np.sqrt(9.81 / (x[8] - (wheels[:, 2].min() - u.info.wheel_radius_m)))
+        c = x[X.p_xy]
+        omega = np.sqrt(9.81 / (x[X.p_z] - (wheels[:, 2].min() - u.info.wheel_radius_m)))
         nominal = c + expert.balance.offsets[swing] @ np.array([head, lat])
         landing = out.swing_x[swing][:, None] * head + (nominal @ lat)[:, None] * lat  # world x-y
         along = (landing[1] - landing[0]) / np.linalg.norm(landing[1] - landing[0])

@@ -6,13 +6,13 @@ import pytest
 
 import legowheel_gym  # noqa: F401
 from legowheel_gym import robot
-from mpc_expert.contact_point import (ContactPointController, ContactPointOCP, ContactPointReference,
+from mpc_expert.contact_point import (ContactPointController, ContactPointOCP, ContactPointReference, ContactPointU,
                                       ImpedanceGains, contact_point_state, haa_vehicle_params)
 from mpc_expert.expert import MPCExpert
 from mpc_expert.mpc import LegoWheelMPC
 from mpc_expert.models.kinematics import com_base
 from mpc_expert.params import vehicle_params
-from mpc_expert.problem import LegoWheelOCP
+from mpc_expert.problem import X, LegoWheelOCP
 from mpc_expert.wbc import PinocchioRobot, WbcTarget, WholeBodyController
 
 
@@ -49,11 +49,11 @@ def test_plan_rolls_the_contact_points(ocp, lateral_free):
     finally:
         ocp.lateral_free = False
     assert plan.max_equality_violation < 1e-6 and plan.max_dynamics_violation < 1e-6
-    yaw = plan.x[-1, 11]
-    assert np.cos(yaw) * plan.x[-1, 0] + np.sin(yaw) * plan.x[-1, 1] == pytest.approx(0.5, abs=0.1)  # it drives
+    yaw = plan.x[-1, X.yaw]
+    assert np.cos(yaw) * plan.x[-1, X.v_x] + np.sin(yaw) * plan.x[-1, X.v_y] == pytest.approx(0.5, abs=0.1)  # it drives
     # it turns (at 0.5 rad/s) only if the wheels may slide sideways; held sideways, only by
     # splaying the HAA joints (0.06 rad/s)
-    mean_wz = float(np.mean(plan.x[1:-1, 5]))
+    mean_wz = float(np.mean(plan.x[1:-1, X.yaw_rate]))
     assert mean_wz > 0.4 if lateral_free else mean_wz < 0.15
     r = ocp.params.wheel_radius
     for k in (5, 15):
@@ -62,9 +62,9 @@ def test_plan_rolls_the_contact_points(ocp, lateral_free):
         c0 = np.asarray(ocp.wheel_centres(xk))
         c1 = np.asarray(ocp.wheel_centres(xk + eps * np.asarray(ocp.xdot(xk, uk)).ravel()))
         vel = (c1 - c0) / eps  # wheel-centre velocities along the model's own motion
-        yaw = xk[11]
+        yaw = xk[X.yaw]
         ex, ey = np.array([np.cos(yaw), np.sin(yaw), 0]), np.array([-np.sin(yaw), np.cos(yaw), 0])
-        np.testing.assert_allclose(ex @ vel, r * uk[24:28], atol=1e-3)
+        np.testing.assert_allclose(ex @ vel, r * uk[ContactPointU.w], atol=1e-3)
         lateral = np.abs(ey @ vel).max()
         if lateral_free:
             assert lateral > 0.01  # a turn slides the contact points sideways

@@ -178,6 +178,7 @@ def test_plan_features_run_on_the_experts_clock():
     exactly as the expert did: its leg features are the expert's own plan minus the robot."""
     from legowheel_learn import PlanFeatures, make_env
     from mpc_expert.expert import MPCExpert
+    from mpc_expert.problem import X
 
     env = make_env("LegoWheel-Trench-v0", {"control_mode": "pd", "control_freq": 100}, ["plan_features"])
     obs, _ = env.reset(seed=1)
@@ -189,7 +190,7 @@ def test_plan_features_run_on_the_experts_clock():
         if expert.phase == "plan":
             assert env.t0 == expert.plan_reference.t0 and env.plan is expert.plan
             xr = expert.plan_reference(np.array([u.time_s]), None, None)[0][0]
-            np.testing.assert_allclose(obs[n0 + 6:n0 + 14], xr[12:20] - u.data.qpos[u.leg_qadr], atol=1e-5)
+            np.testing.assert_allclose(obs[n0 + 6:n0 + 14], xr[X.q] - u.data.qpos[u.leg_qadr], atol=1e-5)
             assert 0.0 < obs[n0] < 1.0  # the phase runs
             checked += 1
     assert checked > 20

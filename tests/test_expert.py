@@ -7,6 +7,7 @@ import pytest
 import legowheel_gym  # noqa: F401
 from legowheel_gym import robot
 from mpc_expert.expert import MPCExpert
+from mpc_expert.problem import X
 
 
 def drive(env, expert, obs, steps, wz=None):
@@ -317,7 +318,7 @@ def test_reset_makes_the_first_plan_and_predict_uses_it_only_for_the_same_state(
     env.unwrapped.set_command(1.0, 0.5)
     expert.predict(obs)
     assert expert.mpc.plan is not plan and expert.stats()["reset_solves"] == 5
-    np.testing.assert_allclose(expert.mpc.plan.x[0, 6:9], env.unwrapped.data.subtree_com[env.unwrapped.trunk_id])
+    np.testing.assert_allclose(expert.mpc.plan.x[0, X.p], env.unwrapped.data.subtree_com[env.unwrapped.trunk_id])
 
 
 def test_trajectory_mode_prepares_the_episode_heading_at_reset():

@@ -10,7 +10,7 @@ from mpc_expert.modes import contact_flags
 from mpc_expert.params import vehicle_params
 from mpc_expert.planner import (PlanInfeasible, PlanOptions, PlanReference, footholds, plan_crossing,
                                 plan_for_terrain)
-from mpc_expert.problem import LegoWheelOCP
+from mpc_expert.problem import X, LegoWheelOCP
 
 
 @pytest.fixture(scope="module")
@@ -70,7 +70,7 @@ def test_plan_states_agree_with_the_mpc_kinematics(trench_plan):
 
 def test_yawed_start_is_planned_per_wheel():
     plan = plan_crossing(Trench(), options=PlanOptions(optimise=False), yaw=0.05)
-    assert plan.x_ref[0, 11] == pytest.approx(0.05)
+    assert plan.x_ref[0, X.yaw] == pytest.approx(0.05)
     # with a yaw the front wheels meet the edge at different distances along the heading: each
     # stops at its own, the edge margin short of the edge in the world
     stop = int(np.argmax(plan.stance[:, 0] == 0))  # first LF lift
@@ -121,7 +121,7 @@ def test_plan_reference_feeds_the_planned_wheel_heights(trench_plan):
     assert h[:, 4].max() > vehicle_params().wheel_radius + 0.03  # LF rises
     np.testing.assert_allclose(h[:, 5:8], vehicle_params().wheel_radius, atol=1e-6)  # others stay down
     xr, _ = ref(times, None, None)
-    np.testing.assert_allclose(xr[:, 7], trench_plan.x_ref[0, 7] + 0.1, atol=0.02)
+    np.testing.assert_allclose(xr[:, X.p_y], trench_plan.x_ref[0, X.p_y] + 0.1, atol=0.02)
 
 
 def test_expert_picks_trajectory_mode_and_hands_over_to_the_plan():
