@@ -6,9 +6,9 @@ the slip it acts on is the slip *the plan did not ask for*:
 
     s = r (w - w_ref) / max(|V_x|, r |w|, r |w_ref|, min_speed)
 
-with ``w_ref`` the wheel speed the controller means (the velocity reference's when the MPC
-drives: its plan starts at the measured state, so a spinning wheel is in the plan too; else the
-WBC's wheel-speed target) and ``V_x`` the wheel centre's measured speed along its heading. Only
+with ``w_ref`` the wheel speed the controller means (the command's steady wheel speeds when the
+MPC drives: its plan starts at the measured state, so a spinning wheel is in the plan too; else
+the WBC's wheel-speed target) and ``V_x`` the wheel centre's measured speed along its heading. Only
 wheels in stance are corrected. A skid-steer turn slides every wheel (the measured slip ratio
 of a steady 2.5 rad/s spot turn is about 0.48 on every wheel, and 0.2-0.72 at 0.5 m/s and
 1 rad/s), and the MPC plans that slide; a law on the plain slip ratio fought every turn. A wheel
@@ -34,8 +34,12 @@ last tick above ``s_safe``, s  3.0, 3.0 (always)  1.09, 1.91
 Where model and floor agree it barely acts: the 2.5 rad/s spot turn holds 2.498 rad/s either
 way, a 1 m/s step settles at 0.998 instead of 1.003 m/s, a 0.5 m/s / 1 rad/s turn at 0.995
 instead of 0.998 rad/s (kp = 1, ki = 5 left the ice case at 1.66 m/s with 3.35 m/s rim speed).
-Its cost: the first step from standstill, where the wheels spin up ahead of the reference,
-settles within 5 % in 0.53-0.55 s instead of 0.41-0.44 s (``docs/expert_flat_steps``, 10 seeds).
+The table was measured with the velocity reference's own wheel speeds as ``w_ref``. With the
+command's, a wheel that rolls as planned during a speed change reads as slipping (below the
+anchor while speeding up, above it while slowing down) and the law pushes or brakes it: in
+Fig. 9's step it adds up to 2.1 N m per wheel (the step rises in 0.186 s, 0.214 s with the law
+off), and on ice a stop takes 1.32 s instead of 0.86 s without the law. Acting only on slip in
+the direction of the wheel's torque would leave those alone.
 """
 
 from __future__ import annotations

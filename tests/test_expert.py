@@ -356,8 +356,8 @@ def _pitch_under_a_steady_knee_torque(angular_feedforward: bool, plan: str = "mp
 def test_the_plans_angular_acceleration_is_what_holds_the_trunk_against_a_disturbance():
     """The ablation of the WBC's angular feed-forward: the slope of the MPC plan's angular
     velocity carries the plan's corrective wrench to the WBC. With it the trunk pitches about
-    0.12 rad under the steady knee torque; without it (a zero target, as before) about 0.33 rad;
-    with a frozen plan (no correction in it) as much as without."""
+    0.12 rad under the steady knee torque; with a zero target about 0.33 rad; with a frozen plan
+    (constant angular velocity: no correction in it) as much as with a zero target."""
     with_ff = abs(_pitch_under_a_steady_knee_torque(True))
     without = abs(_pitch_under_a_steady_knee_torque(False))
     frozen = abs(_pitch_under_a_steady_knee_torque(True, plan="frozen"))
