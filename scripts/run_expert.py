@@ -324,6 +324,7 @@ def goal_summary(args, rows: list[dict]) -> list[str]:
              f"Command: `python scripts/run_expert.py --task {args.task} --seeds {args.seeds} "
              f"--workers {args.workers} --out {args.out}"
              + (f" --wheel-contact {args.wheel_contact}" if args.wheel_contact != "auto" else "")
+             + (f" --drive {args.drive}" if args.drive != "auto" else "")
              + (f" --env-kwargs '{json.dumps(args.env_kwargs)}'" if args.env_kwargs else "") + "`", "",
              "| seed | mode | success | terminated | entrapped | max abs roll (rad) | CoM RMS / max err (m) "
              "| wheel RMS / max err (m) | real-time factor | WBC failures |", "|---" * 10 + "|"]
