@@ -5,7 +5,10 @@ Runs ``MPCExpert`` on ``LegoWheel-Flat-v0`` in torque mode at 500 Hz for each ma
 0.3 m/s with the balance of :mod:`mpc_expert.balance`) and reports
 simulated seconds per wall second (the real-time factor), the median MPC and WBC call times,
 and, as the baseline measured in the same run, the environment alone stepping at 500 Hz with
-the expert's last torques (the simulation's share of the loop). Rounds alternate between the
+the expert's last torques (the simulation's share of the loop). Where a control tick's time goes
+(µs per 500 Hz tick, means over the timed ticks): ``predict`` split into the expert's MPC ticks
+(of which the solver's call, ``LegoWheelMPC.solve``), the WBC's ``compute`` (QP assembly,
+Pinocchio, proxsuite) and the rest (targets, balance, anti-slip, plan look-ups), and ``env.step``. Rounds alternate between the
 manoeuvres; the figures are medians over rounds (this machine is noisy, ±5 % between runs).
 BLAS threads are pinned to one: on one core OpenBLAS's worker threads cost ~5 % here.
 
@@ -40,12 +43,69 @@ import numpy as np  # noqa: E402
 
 import legowheel_gym  # noqa: E402,F401
 from mpc_expert.contact_point import ContactPointController, ImpedanceGains  # noqa: E402
+from mpc_expert.timing import CallTimes  # noqa: E402
 from mpc_expert.expert import MPCExpert  # noqa: E402
 from mpc_expert.modes import ModeSchedule  # noqa: E402
 
 MANOEUVRES = {"straight 1 m/s": (1.0, 0.0), "spot turn 2.5 rad/s": (0.0, 2.5), "0.5 m/s, 1 rad/s": (0.5, 1.0),
               "trot 0.3 m/s": (0.3, 0.0)}
 TROT = "trot 0.3 m/s"  # the LegoWheel expert only: ModeSchedule.trot(period=1.0) from the end of the warm-up
+
+
+PARTS = ("predict_us", "mpc_tick_us", "mpc_solve_us", "wbc_compute_us", "predict_rest_us", "env_step_us")
+
+
+def timed(obj: object, name: str) -> CallTimes:
+    """Time every call of ``obj``'s method ``name``, by a timing wrapper set on the instance."""
+    times, method = CallTimes(), getattr(obj, name)
+
+    def call(*args, **kwargs):
+        start = time.perf_counter()
+        try:
+            return method(*args, **kwargs)
+        finally:
+            times.add(time.perf_counter() - start)
+
+    setattr(obj, name, call)
+    return times
+
+
+class TimedLoop:
+    """The closed loop ``predict`` -> ``env.step``, timed as a whole and by part (see the module docstring)."""
+
+    def __init__(self, env: gym.Env, expert: MPCExpert | ContactPointController) -> None:
+        self.env, self.expert = env, expert
+        self.wbc = timed(expert.wbc, "compute")
+        expert.timing.reset()
+        expert.mpc.solve_times.reset()
+        self.predict, self.step = CallTimes(), CallTimes()
+        self.steps, self.wall_s, self.longest_s, self.action = 0, 0.0, 0.0, None
+
+    def run(self, obs, steps: int | None = None, until_done: bool = False) -> tuple[object, dict]:
+        """``steps`` ticks, or with ``until_done`` until the episode ends or succeeds; returns the
+        last observation and ``info``."""
+        info, start = {}, time.perf_counter()
+        while steps is None or self.steps < steps:
+            tick = time.perf_counter()
+            self.action, _ = self.expert.predict(obs)
+            stepped = time.perf_counter()
+            obs, _, terminated, truncated, info = self.env.step(self.action)
+            self.step.add(time.perf_counter() - stepped)
+            self.predict.add(stepped - tick)
+            self.steps += 1
+            if until_done and (terminated or truncated or info.get("success")):
+                break
+        self.wall_s = time.perf_counter() - start
+        self.longest_s = self.predict.max_s
+        return obs, info
+
+    def parts_us(self) -> dict[str, float]:
+        """Mean µs per tick of each of :data:`PARTS`."""
+        n = 1e-6 * self.steps
+        mpc, wbc = self.expert.timing.mpc.total_s, self.wbc.total_s
+        values = (self.predict.total_s, mpc, self.expert.mpc.solve_times.total_s, wbc,
+                  self.predict.total_s - mpc - wbc, self.step.total_s)
+        return {name: value / n for name, value in zip(PARTS, values)}
 
 
 def run(command: tuple[float, float], seconds: float, warmup_s: float = 1.0,
@@ -63,24 +123,19 @@ def run(command: tuple[float, float], seconds: float, warmup_s: float = 1.0,
     for _ in range(int(warmup_s * 500)):  # the cold start and the spin-up are not timed
         action, _ = expert.predict(obs)
         obs, *_ = env.step(action)
-    expert.timing.reset()
     steps = int(seconds * 500)
-    longest = 0.0
-    start = time.perf_counter()
-    for _ in range(steps):
-        tick = time.perf_counter()
-        action, _ = expert.predict(obs)
-        longest = max(longest, time.perf_counter() - tick)
-        obs, *_ = env.step(action)
-    loop = time.perf_counter() - start
+    loop = TimedLoop(env, expert)
+    obs, _ = loop.run(obs, steps)
+    action = loop.action
     start = time.perf_counter()
     for _ in range(steps):  # baseline: the environment alone, holding the last torques
         env.step(action)
     sim = time.perf_counter() - start
     stats = expert.stats()
     env.close()
-    return {"rtf": seconds / loop, "sim_rtf": seconds / sim, "mpc_ms": stats["mpc_median_ms"],
-            "wbc_ms": stats["wbc_median_ms"], "sim_share": sim / loop, "max_predict_ms": 1e3 * longest}
+    return {"rtf": seconds / loop.wall_s, "sim_rtf": seconds / sim, "mpc_ms": stats["mpc_median_ms"],
+            "wbc_ms": stats["wbc_median_ms"], "sim_share": sim / loop.wall_s, "max_predict_ms": 1e3 * loop.longest_s,
+            **loop.parts_us()}
 
 
 def run_episode(env_id: str, seed: int = 0) -> dict[str, float]:
@@ -90,22 +145,14 @@ def run_episode(env_id: str, seed: int = 0) -> dict[str, float]:
     start = time.perf_counter()
     expert = MPCExpert(env)
     setup = time.perf_counter() - start
-    steps, longest, done, info = 0, 0.0, False, {}
-    start = time.perf_counter()
-    while not done:
-        tick = time.perf_counter()
-        action, _ = expert.predict(obs)
-        longest = max(longest, time.perf_counter() - tick)
-        obs, _, terminated, truncated, info = env.step(action)
-        steps += 1
-        done = terminated or truncated or bool(info.get("success"))
-    loop = time.perf_counter() - start
-    simulated = steps * env.unwrapped.dt
+    loop = TimedLoop(env, expert)
+    _, info = loop.run(obs, until_done=True)
+    simulated = loop.steps * env.unwrapped.dt
     stats = expert.stats()
     env.close()
-    return {"rtf": simulated / loop, "rtf_with_setup": simulated / (loop + setup), "setup_s": setup,
+    return {"rtf": simulated / loop.wall_s, "rtf_with_setup": simulated / (loop.wall_s + setup), "setup_s": setup,
             "simulated_s": simulated, "success": bool(info.get("success")), "mpc_ms": stats["mpc_median_ms"],
-            "wbc_ms": stats["wbc_median_ms"], "max_predict_ms": 1e3 * longest}
+            "wbc_ms": stats["wbc_median_ms"], "max_predict_ms": 1e3 * loop.longest_s, **loop.parts_us()}
 
 
 def throughput(seconds: float, env_id: str = "LegoWheel-Trench-v0") -> dict[str, float]:
@@ -140,6 +187,15 @@ def throughput(seconds: float, env_id: str = "LegoWheel-Trench-v0") -> dict[str,
     env.close()
     return {"expert_labels_per_s": labels / spent, "expert_labels_per_s_with_resets": labels / (spent + resets),
             "student_env_steps_per_s": student_rate}
+
+
+def print_parts(results: dict[str, list[dict[str, float]]]) -> None:
+    """The table of where a tick's time goes, µs per tick (medians over the rows' rounds)."""
+    print("\n| µs per 500 Hz tick | predict | MPC ticks | of which the solve | WBC compute | rest of predict | env.step |")
+    print("|---|---|---|---|---|---|---|")
+    for name, rows in results.items():
+        med = [float(np.median([r[k] for r in rows])) for k in PARTS]
+        print(f"| {name} | " + " | ".join(f"{v:.0f}" for v in med) + " |")
 
 
 def main() -> None:
@@ -183,8 +239,10 @@ def main() -> None:
         longest = max(r["max_predict_ms"] for r in rows)
         print(f"| {name} | {med['rtf']:.2f} ({lo:.2f}-{hi:.2f}) | {med['mpc_ms']:.2f} | {med['wbc_ms']:.3f} | "
               f"{longest:.1f} | {med['sim_rtf']:.1f} | {100 * med['sim_share']:.1f} % |")
-        summary[name] = {"rtf": med["rtf"], "mpc_ms": med["mpc_ms"], "wbc_ms": med["wbc_ms"], "max_predict_ms": longest}
+        summary[name] = {"rtf": med["rtf"], "mpc_ms": med["mpc_ms"], "wbc_ms": med["wbc_ms"], "max_predict_ms": longest,
+                         **({k: med[k] for k in PARTS if k in med})}
     out = {"manoeuvres": summary}
+    print_parts(results)
     if args.vehicle == "legowheel" and args.episodes:
         print("\n| episode | real-time factor | with setup | setup s | simulated s | success | MPC ms | WBC ms "
               "| longest predict() ms |")
@@ -194,6 +252,7 @@ def main() -> None:
             print(f"| {task} | {r['rtf']:.2f} | {r['rtf_with_setup']:.2f} | {r['setup_s']:.1f} | {r['simulated_s']:.1f} | "
                   f"{r['success']} | {r['mpc_ms']:.2f} | {r['wbc_ms']:.3f} | {r['max_predict_ms']:.1f} |")
             summary[task] = r
+        print_parts({task: [summary[task]] for task in args.episodes})
     if args.vehicle == "legowheel" and args.throughput_seconds > 0:
         out["throughput"] = tp = throughput(args.throughput_seconds)
         print(f"\nthroughput (trench, PD mode, 50 Hz): {tp['expert_labels_per_s']:.0f} expert labels/s "
