@@ -9,6 +9,10 @@ with ``casadi.external``. A later process finds the library in the cache and loa
 Cache folder: ``$LEGOWHEEL_CACHE`` or ``~/.cache/legowheel``, subfolder ``casadi``. Without a
 working compiler (``$CC``, else ``cc``) it warns once and returns the function unchanged: the
 results are the same, about 9 times slower.
+
+:class:`BufferedFunction` calls a (compiled or not) function on arrays allocated once: casadi's
+ordinary call converts every argument and result to and from its own matrices, 0.1 ms for the
+anti-slip's per-tick slip velocities, against a few µs for the evaluation itself.
 """
 
 from __future__ import annotations
@@ -24,8 +28,9 @@ import warnings
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
-__all__ = ["compiled", "cache_dir", "cache_root"]
+__all__ = ["compiled", "cache_dir", "cache_root", "BufferedFunction"]
 
 _FLAGS = ("-O1", "-shared", "-fPIC")
 _warned = False
@@ -95,3 +100,29 @@ def compiled(fun: ca.Function) -> ca.Function:
                           "about 9x slower", stacklevel=3)
             _warned = True
         return fun
+
+
+class BufferedFunction:
+    """``fun`` evaluated in place on arrays allocated once (casadi's zero-copy buffer call).
+
+    Calling it copies the arguments into the input buffers, evaluates, and returns the outputs
+    as ``(rows, cols)`` arrays (column vectors as ``(rows,)``): views of the output buffers,
+    overwritten by the next call. casadi stores matrices column-major, so an output buffer is
+    the C-order transpose of its matrix.
+    """
+
+    def __init__(self, fun: ca.Function) -> None:
+        self._buffer, self._evaluate = fun.buffer()
+        self._inputs = [np.zeros(fun.nnz_in(i)) for i in range(fun.n_in())]
+        buffers = [np.zeros((fun.size2_out(j), fun.size1_out(j))) for j in range(fun.n_out())]
+        for i, a in enumerate(self._inputs):
+            self._buffer.set_arg(i, memoryview(a))
+        for j, a in enumerate(buffers):
+            self._buffer.set_res(j, memoryview(a))
+        self._outputs = [a[0] if a.shape[0] == 1 else a.T for a in buffers]
+
+    def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
+        for buffer, a in zip(self._inputs, args):
+            buffer[:] = a
+        self._evaluate()
+        return self._outputs

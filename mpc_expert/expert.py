@@ -75,7 +75,7 @@ from legowheel_gym.base import LegoWheelEnv
 from legowheel_gym.tire import TireParams
 from mpc_expert.anti_slip import AntiSlip, unplanned_slip
 from mpc_expert.balance import SupportLineBalance
-from mpc_expert.codegen import compiled
+from mpc_expert.codegen import BufferedFunction, compiled
 from mpc_expert.config import ExpertConfig
 from mpc_expert.modes import LF_RH, RF_LH, STANCE, ModeSchedule
 from mpc_expert.mpc import LegoWheelMPC, StateReader
@@ -183,7 +183,7 @@ class MPCExpert:
         self.anti_slip = AntiSlip(config.anti_slip) if config.anti_slip is not None else None
         if self.anti_slip is not None:
             fn = self.mpc.ocp.slip_velocities
-            self._slip_velocities = compiled(fn) if self.mpc.ocp.compile else fn
+            self._slip_velocities = BufferedFunction(compiled(fn) if self.mpc.ocp.compile else fn)
         self.pd_targets = self.pd_clipped = 0  # leg PD targets given / clipped to the action range
         auto = mode == "auto"
         if auto:
@@ -476,7 +476,7 @@ class MPCExpert:
         one's slip beyond its ``intended`` speed (the wheel centres' speeds along their headings from the measured state;
         a lifted wheel has no slip)."""
         u = self.env
-        sv = np.asarray(self._slip_velocities(x, self._read_state.leg_velocities(u.data), self.mpc.ground_normal))
+        sv = self._slip_velocities(x, self._read_state.leg_velocities(u.data), self.mpc.ground_normal)[0]
         slip = unplanned_slip(x[X.w], intended, sv[0], u.info.wheel_radius_m, self.anti_slip.gains.min_speed)
         return self.anti_slip.apply(wheel_torque, np.where(stance, slip, 0.0), u.dt, u.info.torque_limit_Nm)
 
