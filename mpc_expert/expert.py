@@ -367,7 +367,7 @@ class MPCExpert:
         wheels = self._plan_ref.wheels_at(tp) if self.phase == "plan" else None  # planned wheel paths
         if self.phase == "plan" and self.config.track_plan_in_wbc:
             # the WBC tracks the offline plan's pose and posture; the MPC supplies forces and torques
-            xs = self._plan_ref(np.array([tp]), xs, None)[0][0]
+            xs = self._plan_ref.state_at(tp)
             # rolling wheels: the planned speed plus a correction of the wheel's position error
             # (the WBC's wheel-speed task outweighs a wheel-position task by 1 / r^2)
             pos = wheels[0]
@@ -543,7 +543,7 @@ class MPCExpert:
         sliding = self.wheel_contact == "slip"
         com_offset = d.subtree_com[trunk] - d.xpos[trunk]
         lam = us[0:12].reshape(4, 3).T
-        stance = np.array(self.mpc.schedule.flags_array(np.array([t]))[0], dtype=bool)
+        stance = self.mpc.schedule.flags_at(t)
         base_acc = P.gravity + lam.sum(axis=1) / P.total_mass
         if self._ground is None:
             self._ground = float(np.min(u.wheel_positions()[:, 2])) - P.wheel_radius
@@ -553,8 +553,8 @@ class MPCExpert:
             pos, vel = wheels
             swing_x, swing_vx, swing_z, swing_vz = pos[0], vel[0], pos[2], vel[2]
         else:
-            swing_z = np.array([self._ground + P.wheel_radius + sched.swing_height(t, i) for i in range(4)])
-            swing_vz = np.array([sched.swing_velocity(t, i) for i in range(4)])
+            heights, swing_vz = sched.swing_targets(t)
+            swing_z = self._ground + P.wheel_radius + heights
         return WbcTarget(
             base_pos=xs[6:9] - com_offset, base_vel=xs[0:3], base_acc=base_acc,
             base_rpy=xs[9:12], base_omega=xs[3:6], base_omega_dot=self._planned_angular_acceleration(t),
@@ -573,7 +573,7 @@ class MPCExpert:
         if not self.angular_feedforward:
             return np.zeros(3)
         plan = self.mpc.plan
-        k = int(np.clip(np.searchsorted(plan.times, t, side="right") - 1, 0, len(plan.times) - 2))
+        k = plan.interval_at(t)
         return (plan.x[k + 1, 3:6] - plan.x[k, 3:6]) / (plan.times[k + 1] - plan.times[k])
 
     # -- figures -----------------------------------------------------------------------------

@@ -155,8 +155,11 @@ class ModeSchedule:
 
     def swing_phase(self, t: float, leg: int) -> tuple[float, float] | None:
         """For a leg in the air at ``t``: (time since lift-off, swing duration); else None."""
-        flags, first, last = self._tables()
-        k = bisect.bisect_right(self.event_times, t)
+        return self._swing_phase(self._tables(), bisect.bisect_right(self.event_times, t), t, leg)
+
+    def _swing_phase(self, tables, k: int, t: float, leg: int) -> tuple[float, float] | None:
+        """:meth:`swing_phase` in phase ``k`` (the index of ``t`` among the events) of the ``tables``."""
+        flags, first, last = tables
         if flags[k, leg]:
             return None
         start, end = int(first[k, leg]), int(last[k, leg])
@@ -173,6 +176,21 @@ class ModeSchedule:
         """Planned height of ``leg``'s wheel above its lift-off height at ``t`` (0 in contact)."""
         ph = self.swing_phase(t, leg)
         return 0.0 if ph is None else self.swing.height(*ph)
+
+    def swing_targets(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`swing_height` and :meth:`swing_velocity` of the four legs at ``t`` (4 each), with
+        the phase looked up once (the WBC asks every tick)."""
+        tables, k = self._tables(), bisect.bisect_right(self.event_times, t)
+        heights, velocities = np.zeros(4), np.zeros(4)
+        for leg in range(4):
+            phase = self._swing_phase(tables, k, t, leg)
+            if phase is not None:
+                heights[leg], velocities[leg] = self.swing._eval(*phase)
+        return heights, velocities
+
+    def flags_at(self, t: float) -> np.ndarray:
+        """Contact flags (4 bools) at time ``t``: :meth:`flags_array`'s row, as booleans."""
+        return self._tables()[0][bisect.bisect_right(self.event_times, t)].copy()
 
     def swing_heights(self, times: np.ndarray) -> np.ndarray:
         """:meth:`swing_height` of the four legs at each of ``times``, as a (len(times), 4) array."""

@@ -61,6 +61,7 @@ from mpc_expert.modes import ModeSchedule, SwingProfile, mode_number
 from mpc_expert.params import VehicleParams, vehicle_params
 from mpc_expert.problem import NX, U, X
 from mpc_expert.reference import input_reference
+from mpc_expert.solver_kernels import interpolate_rows
 
 __all__ = ["resolve_plan_options", "plan_at_start_line", "prepare_start_plans", "cached_plan", "clear_plan_cache", "START_LINE_HEADINGS", "PlanOptions", "PlanInfeasible", "Foothold", "TerrainPlan", "PlanReference", "footholds",
            "plan_crossing", "plan_for_terrain"]
@@ -260,11 +261,10 @@ class TerrainPlan:
 
     def wheels_at(self, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
         """Planned wheel centres and velocities at time(s) ``t`` (plan time), (…, 3, 4)."""
-        t = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), self.times[0], self.times[-1])
-        k = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.times) - 2)
-        w = ((t - self.times[k]) / (self.times[k + 1] - self.times[k]))[:, None, None]
-        pos = self.wheels[k] * (1 - w) + self.wheels[k + 1] * w
-        vel = self.wheel_vel[k] * (1 - w) + self.wheel_vel[k + 1] * w
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        n = len(self.times)
+        pos = interpolate_rows(t, self.times, self.wheels.reshape(n, -1)).reshape(-1, 3, 4)
+        vel = interpolate_rows(t, self.times, self.wheel_vel.reshape(n, -1)).reshape(-1, 3, 4)
         return pos, vel
 
     # -- feasibility -------------------------------------------------------------------------
@@ -967,11 +967,9 @@ class PlanReference:
         return self.t0 + self.plan.duration
 
     def __call__(self, times, x0, schedule):
-        from mpc_expert.solver import interp_rows
-
         tp = np.asarray(times, dtype=float) - self.t0
-        xr = interp_rows(tp, self.plan.times, self.plan.x_ref)
-        ur = interp_rows(tp, self.plan.times, self.plan.u_ref)
+        xr = interpolate_rows(tp, self.plan.times, self.plan.x_ref)
+        ur = interpolate_rows(tp, self.plan.times, self.plan.u_ref)
         xr[:, X.p_y] += self.y_offset
         return xr, ur
 
@@ -985,6 +983,12 @@ class PlanReference:
         out[:, 4:8] = z0
         out[:, 10] = 1.0
         return out
+
+    def state_at(self, t: float) -> np.ndarray:
+        """The planned state (24) at controller time ``t``: the first row of ``self([t], ...)[0]``."""
+        x = interpolate_rows(np.array([t - self.t0]), self.plan.times, self.plan.x_ref)[0]
+        x[X.p_y] += self.y_offset
+        return x
 
     def schedule(self) -> ModeSchedule:
         """The plan's mode schedule on the controller's clock."""

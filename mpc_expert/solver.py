@@ -19,6 +19,7 @@ casadi writes them; what stays in numpy here is per solve, not per node.
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -33,11 +34,9 @@ _FLAG_BITS = np.array([1.0, 2.0, 4.0, 8.0])  # contact flags (4) -> a number nam
 
 
 def interp_rows(t_new: np.ndarray, t: np.ndarray, rows: np.ndarray) -> np.ndarray:
-    """Row-wise linear interpolation of ``rows`` (len(t) x n) at ``t_new``, clamped at the ends."""
-    t_new = np.clip(t_new, t[0], t[-1])
-    k = np.clip(np.searchsorted(t, t_new, side="right") - 1, 0, len(t) - 2)
-    w = ((t_new - t[k]) / (t[k + 1] - t[k]))[:, None]
-    return rows[k] * (1 - w) + rows[k + 1] * w
+    """Row-wise linear interpolation of ``rows`` (len(t) x n) at ``t_new``, clamped at the ends
+    (compiled: numpy's dozen small-array calls took 40 us for one row)."""
+    return interpolate_rows(np.asarray(t_new, dtype=float), np.asarray(t, dtype=float), np.asarray(rows, dtype=float))
 
 
 class SolveStatus:
@@ -71,14 +70,18 @@ class Plan:
         """Largest dynamics defect or active-equality residual."""
         return max(self.max_dynamics_violation, self.max_equality_violation)
 
+    def interval_at(self, t: float) -> int:
+        """The node interval ``k`` (``times[k] <= t < times[k + 1]``) holding time ``t``, the first
+        or last one outside the horizon."""
+        return min(max(bisect.bisect_right(self.times, t) - 1, 0), len(self.times) - 2)
+
     def input_at(self, t: float) -> np.ndarray:
         """Zero-order-hold input at time ``t``."""
-        k = int(np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.u) - 1))
-        return self.u[k]
+        return self.u[self.interval_at(t)]
 
     def state_at(self, t: float) -> np.ndarray:
         """Linearly interpolated state at time ``t`` (held at the ends)."""
-        return interp_rows(np.array([t]), self.times, self.x)[0]
+        return interpolate_rows(np.array([t]), self.times, self.x)[0]
 
 
 class _Evaluator:

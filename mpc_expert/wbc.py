@@ -146,6 +146,7 @@ class WbcTarget:
 
 
 _SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
+_PINOCCHIO_QUATERNION = [4, 5, 6, 3]  # MuJoCo's qpos of the base quaternion (w x y z), in Pinocchio's order (x y z w)
 
 
 class PinocchioRobot:
@@ -186,16 +187,20 @@ class PinocchioRobot:
         self._mass_matrix, self._nonlinear_effects, self._com_jacobian, self._com_acc = d.M, d.nle, d.Jcom, d.acom[0]
         self._trunk_placement = d.oMf[self.trunk_frame]
         self._wheel_placements = [d.oMf[f] for f in self.wheel_frames]
+        self._mujoco_model: mujoco.MjModel | None = None
+        self._mujoco_trunk = -1
 
     def from_mujoco(self, m: mujoco.MjModel, d: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         """Pinocchio ``(q, v)`` of the MuJoCo state (same joint order, checked at build)."""
         if m.nq != self.model.nq or m.nv != self.model.nv:
             raise ValueError(f"the MuJoCo model has nq={m.nq}, nv={m.nv}; this Pinocchio model has nq={self.model.nq}, "
                              f"nv={self.model.nv} (the HAA variant needs PinocchioRobot(robot.HAA_ASSET_PATH))")
+        if m is not self._mujoco_model:  # the trunk's body id, looked up once per model (by name: 10 us a tick)
+            self._mujoco_model, self._mujoco_trunk = m, m.body(robot.TRUNK_BODY).id
         q = d.qpos.copy()
-        q[3:7] = [d.qpos[4], d.qpos[5], d.qpos[6], d.qpos[3]]
+        q[3:7] = d.qpos[_PINOCCHIO_QUATERNION]
         v = d.qvel.copy()
-        R = d.xmat[m.body(robot.TRUNK_BODY).id].reshape(3, 3)
+        R = d.xmat[self._mujoco_trunk].reshape(3, 3)
         v[0:3] = R.T @ d.qvel[0:3]
         return q, v
 
