@@ -45,6 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from legowheel_gym.validation import require_non_negative_numbers
+from mpc_expert.anti_slip_kernels import limited_sum_into, slip_correction_into, unplanned_slip_into
 
 __all__ = ["AntiSlipGains", "AntiSlip", "unplanned_slip"]
 
@@ -77,9 +78,11 @@ def unplanned_slip(wheel_speed: np.ndarray, planned_speed: np.ndarray, forward_s
                    min_speed: float) -> np.ndarray:
     """Each wheel's slip beyond the plan (see the module docstring), from its measured and
     planned spin (rad/s) and its centre's measured speed along the heading (m/s)."""
-    rim, planned = radius * wheel_speed, radius * planned_speed
-    scale = np.maximum(np.maximum(np.abs(forward_speed), np.abs(rim)), np.maximum(np.abs(planned), min_speed))
-    return (rim - planned) / scale
+    wheel_speed = np.asarray(wheel_speed, dtype=float)
+    out = np.empty(wheel_speed.shape)
+    unplanned_slip_into(wheel_speed, np.asarray(planned_speed, dtype=float), np.asarray(forward_speed, dtype=float),
+                        float(radius), float(min_speed), out)
+    return out
 
 
 class AntiSlip:
@@ -99,17 +102,18 @@ class AntiSlip:
     def correction(self, slip: np.ndarray, dt: float) -> np.ndarray:
         """The torque (N m) to add to each wheel: ``-sign(s) T_slip``, for the unplanned slip ``s``."""
         g = self.gains
-        excess = np.abs(slip) - g.s_safe
-        self.last_excess = excess
-        self.integral = np.maximum(self.integral + excess * dt, 0.0)
+        slip = np.asarray(slip, dtype=float)
+        # new arrays each tick: a caller may keep last_excess or integral
+        self.last_excess, self.integral, delta = np.empty(slip.shape), self.integral.copy(), np.empty(slip.shape)
         # only while a wheel is above s_safe (below, the integral unwinds without acting: acting
         # on it there flipped its full torque with every sign change of a small slip)
-        t_slip = np.where(excess > 0.0, g.kp * excess + g.ki * self.integral, 0.0)
-        return -np.sign(slip) * t_slip
+        slip_correction_into(slip, float(dt), g.kp, g.ki, g.s_safe, self.integral, self.last_excess, delta)
+        return delta
 
     def apply(self, wheel_torque: np.ndarray, slip: np.ndarray, dt: float, torque_limit: float) -> np.ndarray:
         """``wheel_torque`` with Eq. (35)'s correction for the unplanned slip, within the motors' limit."""
         delta = self.correction(slip, dt)
-        if np.any(delta != 0.0):
+        out = np.empty(delta.shape)
+        if limited_sum_into(np.asarray(wheel_torque, dtype=float), delta, float(torque_limit), out):
             self.active_ticks += 1
-        return np.clip(wheel_torque + delta, -torque_limit, torque_limit)
+        return out
