@@ -25,6 +25,7 @@ from mpc_expert.models.skid_steer import steady_turn, wheel_speed_reference
 from mpc_expert.modes import ModeSchedule
 from mpc_expert.params import VehicleParams
 from mpc_expert.problem import NU, NX, U, X
+from mpc_expert.reference_kernels import node_gradient
 
 __all__ = ["standing_com_height", "standing_contacts", "input_reference", "VelocityReference", "TrajectoryReference"]
 
@@ -99,6 +100,8 @@ class VelocityReference:
         if tire is not None:
             self._left = self._contacts[0][:, 1] > 0.0
             self._yaw_inertia = float(np.array(ca.DM(composite_inertia(params, params.q_stand)))[2, 2])
+            # per wheel, the share of a yaw torque in its longitudinal force (f_right - f_left = I_zz alpha / (2 b))
+            self._yaw_side = np.where(self._left, -1.0, 1.0) / (2 * params.track_width)
         self._turn_cache: dict[tuple[float, float], tuple[np.ndarray, float, np.ndarray]] = {}
         # without ``tire``: Eq. (8)'s (1 - s) of the turning and the forward part, set from outside
         # (the expert's drive="wbc" adapts them online; 1 = Eq. 22's no-slip reference)
@@ -131,8 +134,8 @@ class VelocityReference:
         t_ramp, v0, w0 = self._ramp
         dt = max(float(times[0]) - t_ramp, 0.0)
         av, aw = self.accel_limits
-        v0 = _approach(v0, self.vx, av * dt)
-        w0 = _approach(w0, self.wz, aw * dt)
+        v0 = _step_towards(v0, self.vx, av * dt)
+        w0 = _step_towards(w0, self.wz, aw * dt)
         if self.ramp_lead is not None:
             v0 = self._held_near_body(v0, x0)
         self._ramp = (float(times[0]), v0, w0)
@@ -175,9 +178,10 @@ class VelocityReference:
         and tire forces (n x 4 x 2), between the ramp's value and the command's."""
         vk, wk, progress = self.node_commands(times, x0)
         w1, vy1, f1 = self.steady_state()
-        if np.all(progress >= 1.0):
+        if self.accel_limits is None or np.all(progress >= 1.0):  # no ramp, or at its end: the command's
             n = len(vk)
-            return vk, wk, np.tile(w1, (n, 1)), np.full(n, vy1), np.tile(f1, (n, 1, 1))
+            # read-only views of the steady turn, repeated over the nodes
+            return vk, wk, np.broadcast_to(w1, (n, len(w1))), np.full(n, vy1), np.broadcast_to(f1, (n, *f1.shape))
         # the ramp's start on a 0.05 grid: the interpolation is approximate anyway, and a steady
         # turn solved afresh at every call cost 1.5-2.5 ms during a ramp
         w0, vy0, f0 = self.steady_state(round(float(vk[0]) * 20) / 20, round(float(wk[0]) * 20) / 20)
@@ -194,14 +198,13 @@ class VelocityReference:
         ur = input_reference(P, stance)
         if self.tire is not None:  # the turn's sliding tire forces (a skid-steer turn slides every wheel)
             t = np.asarray(times, dtype=float)
-            accel = np.gradient(vk, t) if len(t) > 1 else np.zeros_like(vk)
-            yaw_accel = np.gradient(wk, t) if len(t) > 1 else np.zeros_like(wk)
+            accel = node_gradient(vk[:, None], t)[:, 0] if len(t) > 1 else np.zeros_like(vk)
+            yaw_accel = node_gradient(wk[:, None], t)[:, 0] if len(t) > 1 else np.zeros_like(wk)
             # and the ramp's accelerations: m a shared by the wheels, I_zz alpha as a left/right
-            # difference of their longitudinal forces (f_right - f_left = I_zz alpha / (2 b))
-            side = np.where(self._left, -1.0, 1.0) / (2 * P.track_width)
+            # difference of their longitudinal forces
             fx = (f[:, :, 0] + (P.total_mass * accel / 4)[:, None]
-                  + (self._yaw_inertia * yaw_accel)[:, None] * side[None, :])
-            wheel_acc = np.gradient(w, t, axis=0) if len(t) > 1 else np.zeros_like(w)
+                  + (self._yaw_inertia * yaw_accel)[:, None] * self._yaw_side[None, :])
+            wheel_acc = node_gradient(w, t) if len(t) > 1 else np.zeros_like(w)
             full = np.all(stance, axis=1, keepdims=True)
             c, s = np.cos(xr[:, 11])[:, None], np.sin(xr[:, 11])[:, None]
             ur[:, 0:12:3] = full * (c * fx - s * f[:, :, 1])
@@ -257,6 +260,11 @@ class VelocityReference:
 def _approach(start, target: float, step):
     """``start`` moved towards ``target`` by at most ``step`` (scalars or arrays of steps)."""
     return start + np.clip(target - start, -step, step)
+
+
+def _step_towards(start: float, target: float, step: float) -> float:
+    """:func:`_approach` for one number (numpy's clip of a scalar costs 5 us)."""
+    return start + min(max(target - start, -step), step)
 
 
 def _cumulative(rate: np.ndarray, t: np.ndarray) -> np.ndarray:
