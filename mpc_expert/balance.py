@@ -161,26 +161,28 @@ class SupportLineBalance:
         a_raw = gn.kv * err + gn.ki * (self.speed_integral + err * dt)
         if abs(a_raw) < gn.max_acc:  # conditional integration: no wind-up while the lean is clipped
             self.speed_integral += err * dt
-        a_des = float(np.clip(a_raw, -gn.max_acc, gn.max_acc))
+        a_des = _clipped(a_raw, gn.max_acc)
         height = max(float(x[X.p_z]) - (float(wheel_centres[:, 2].min()) - self.wheel_radius), 0.1)
         omega = math.sqrt(self.gravity / height)
 
         # the support line of the stance pair and the CoM's offset from it
         legs = np.flatnonzero(stance)
         a, b = wheel_centres[legs[0], :2], wheel_centres[legs[1], :2]
-        along = (b - a) / np.linalg.norm(b - a)
+        along = _unit(b - a)
         n = np.array([-along[1], along[0]])
         s = float(n @ head)
         wv = self._wheel_velocities()
         e = float(n @ (c - 0.5 * (a + b)))
-        e_dot = float(n @ (cd - wv[legs].mean(axis=0)))
+        e_dot = float(n @ (cd - (wv[legs[0]] + wv[legs[1]]) / 2))
         e_star = s * a_des / omega**2
         target.balance = (n, gn.kp * (e_star - e) - gn.kd * e_dot)
         target.base_horizontal = False
         if gn.lateral == "tire":
             if lateral_forces is None:
                 raise ValueError("SupportLineBalance.apply needs the tires' lateral forces with lateral='tire'")
-            target.tire_forces = np.stack([np.full(4, np.nan), np.asarray(lateral_forces, dtype=float)], axis=1)
+            target.tire_forces = np.empty((4, 2))
+            target.tire_forces[:, 0] = np.nan
+            target.tire_forces[:, 1] = lateral_forces
             target.lateral_no_slip = False
         else:
             target.tire_forces = None
@@ -195,12 +197,11 @@ class SupportLineBalance:
         # and the rule answers the CoM's lateral velocity and the lean.
         swing = np.flatnonzero(~stance)
         nominal = c + self.offsets[swing] @ np.array([head, lat])
-        along2 = (nominal[1] - nominal[0]) / np.linalg.norm(nominal[1] - nominal[0])
+        along2 = _unit(nominal[1] - nominal[0])
         n2 = np.array([-along2[1], along2[0]])
         s2 = float(n2 @ head)
         xi2 = float(n2 @ (c - nominal[0])) + float(n2 @ lat) * float(lat @ cd) / omega
-        shift = float(np.clip(gn.placement_gain * (xi2 - s2 * a_des / omega**2) / s2,
-                              -gn.max_placement, gn.max_placement))
+        shift = _clipped(gn.placement_gain * (xi2 - s2 * a_des / omega**2) / s2, gn.max_placement)
         swing_x = np.full(4, np.nan)  # stance wheels: no x task (the balance moves them)
         swing_vx = np.full(4, v)
         swing_x[swing] = nominal @ head + shift  # coordinates along the heading
@@ -208,3 +209,13 @@ class SupportLineBalance:
         self.active_ticks += 1
         self.last = {"e": e, "e_dot": e_dot, "e_star": e_star, "shift": shift, "a_des": a_des}
         return target
+
+
+def _clipped(value: float, bound: float) -> float:
+    """``value`` within ``[-bound, bound]`` (numpy's clip of one number costs 5 us)."""
+    return float(min(max(value, -bound), bound))
+
+
+def _unit(d: np.ndarray) -> np.ndarray:
+    """``d / |d|``, as ``np.linalg.norm`` computes the length (the square root of ``d . d``)."""
+    return d / math.sqrt(d.dot(d))
