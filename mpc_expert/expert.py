@@ -451,7 +451,7 @@ class MPCExpert:
         if wants_reference and isinstance(self.mpc.reference, VelocityReference):
             # the reference at this call (attitude level on flat ground, parallel to the
             # estimated ground plane; yaw and yaw rate), for the WBC targets below
-            xr, _ = self.mpc.reference(np.array([t, t + self.mpc.ocp.dt]), x, self.mpc.schedule)
+            xr = self.mpc.reference.states(np.array([t, t + self.mpc.ocp.dt]), x)
             self._velocity_ref_state = (t, xr[0].copy())
         self._plan_t = t
         # next call on the fixed grid k * period (no drift when period is not a whole

@@ -190,10 +190,8 @@ class VelocityReference:
 
     def __call__(self, times: np.ndarray, x0: np.ndarray, schedule: ModeSchedule) -> tuple[np.ndarray, np.ndarray]:
         P = self.params
-        vk, wk, w, vy, f = self._node_steady_states(times, x0)
-        xr = self.trunk_reference(times, x0, (vk, wk, vy))
-        xr[:, X.q] = P.q_stand
-        xr[:, X.w] = w
+        vk, wk, w, vy, f = nodes = self._node_steady_states(times, x0)
+        xr = self._states(times, x0, nodes)
         stance = schedule.flags_array(np.asarray(times))
         ur = input_reference(P, stance)
         if self.tire is not None:  # the turn's sliding tire forces (a skid-steer turn slides every wheel)
@@ -212,6 +210,19 @@ class VelocityReference:
             ur[:, U.a] = wheel_acc
             ur[:, U.T] = full * P.wheel_radius * fx + P.wheel_inertia * wheel_acc  # Eq. (6)
         return xr, ur
+
+    def states(self, times: np.ndarray, x0: np.ndarray) -> np.ndarray:
+        """``x_ref`` alone: a call's first result, the same numbers (and the same step of the
+        command filter), without the inputs."""
+        return self._states(times, x0, self._node_steady_states(times, x0))
+
+    def _states(self, times: np.ndarray, x0: np.ndarray, nodes) -> np.ndarray:
+        """``x_ref`` from the per-node commands and steady turns ``nodes`` (:meth:`_node_steady_states`)."""
+        vk, wk, w, vy, _ = nodes
+        xr = self.trunk_reference(times, x0, (vk, wk, vy))
+        xr[:, X.q] = self.params.q_stand
+        xr[:, X.w] = w
+        return xr
 
     def trunk_reference(self, times: np.ndarray, x0: np.ndarray, node_speeds=None) -> np.ndarray:
         """``x_ref`` with its first 12 entries (CoM velocity, angular velocity, position, Euler
