@@ -19,6 +19,7 @@ import mujoco
 import numpy as np
 
 from legowheel_gym import robot
+from mpc_expert.codegen import BufferedFunction
 from mpc_expert.modes import ModeSchedule
 from mpc_expert.params import vehicle_params
 from mpc_expert.problem import NX, LegoWheelOCP
@@ -111,6 +112,7 @@ class LegoWheelMPC:
         self._last_command: tuple[float, float] | None = None  # the velocity command of the last call
         self.solve_times = CallTimes()  # wall time of each solve (bounded window)
         self.ground_normal = np.array([0.0, 0.0, 1.0])  # unit normal of the last call's ground estimate (world)
+        self._wheel_centres = BufferedFunction(self.ocp.wheel_centres)  # casadi's plain call took 47 us
 
     def set_command(self, vx: float, wz: float) -> None:
         """Velocity-mode command: forward speed (m/s) and yaw rate (rad/s)."""
@@ -231,7 +233,7 @@ class LegoWheelMPC:
         """Perception-free ground estimate: the plane ``z = a + b x + c y`` through the wheel
         centres (least squares; the paper's "estimated through the state estimation"), and its
         unit normal. Falls back to flat when the fit is ill-conditioned."""
-        c = np.asarray(self.ocp.wheel_centres(x))
+        c = self._wheel_centres(x)[0]
         A = np.column_stack([np.ones(4), c[0], c[1]])
         coef, *_ = np.linalg.lstsq(A, c[2], rcond=None)
         a, b, cc = (float(v) for v in coef)
