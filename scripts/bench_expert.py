@@ -5,7 +5,9 @@ Runs ``MPCExpert`` on ``LegoWheel-Flat-v0`` in torque mode at 500 Hz for each ma
 0.3 m/s with the balance of :mod:`mpc_expert.balance`) and reports
 simulated seconds per wall second (the real-time factor), the median MPC and WBC call times,
 and, as the baseline measured in the same run, the environment alone stepping at 500 Hz with
-the expert's last torques (the simulation's share of the loop). Where a control tick's time goes
+the expert's last torques (the simulation's share of the loop). Beside the real-time factor on
+the wall clock, the one per CPU second of the process: on a shared machine it leaves out the
+time the process waited for the core. Where a control tick's time goes
 (µs per 500 Hz tick, means over the timed ticks): ``predict`` split into the expert's MPC ticks
 (of which the solver's call, ``LegoWheelMPC.solve``), the WBC's ``compute`` (QP assembly,
 Pinocchio, proxsuite) and the rest (targets, balance, anti-slip, plan look-ups), and ``env.step``. Rounds alternate between the
@@ -79,12 +81,12 @@ class TimedLoop:
         expert.timing.reset()
         expert.mpc.solve_times.reset()
         self.predict, self.step = CallTimes(), CallTimes()
-        self.steps, self.wall_s, self.longest_s, self.action = 0, 0.0, 0.0, None
+        self.steps, self.wall_s, self.cpu_s, self.longest_s, self.action = 0, 0.0, 0.0, 0.0, None
 
     def run(self, obs, steps: int | None = None, until_done: bool = False) -> tuple[object, dict]:
         """``steps`` ticks, or with ``until_done`` until the episode ends or succeeds; returns the
         last observation and ``info``."""
-        info, start = {}, time.perf_counter()
+        info, start, cpu_start = {}, time.perf_counter(), time.process_time()
         while steps is None or self.steps < steps:
             tick = time.perf_counter()
             self.action, _ = self.expert.predict(obs)
@@ -96,6 +98,7 @@ class TimedLoop:
             if until_done and (terminated or truncated or info.get("success")):
                 break
         self.wall_s = time.perf_counter() - start
+        self.cpu_s = time.process_time() - cpu_start
         self.longest_s = self.predict.max_s
         return obs, info
 
@@ -133,9 +136,9 @@ def run(command: tuple[float, float], seconds: float, warmup_s: float = 1.0,
     sim = time.perf_counter() - start
     stats = expert.stats()
     env.close()
-    return {"rtf": seconds / loop.wall_s, "sim_rtf": seconds / sim, "mpc_ms": stats["mpc_median_ms"],
-            "wbc_ms": stats["wbc_median_ms"], "sim_share": sim / loop.wall_s, "max_predict_ms": 1e3 * loop.longest_s,
-            **loop.parts_us()}
+    return {"rtf": seconds / loop.wall_s, "rtf_cpu": seconds / loop.cpu_s, "sim_rtf": seconds / sim,
+            "mpc_ms": stats["mpc_median_ms"], "wbc_ms": stats["wbc_median_ms"], "sim_share": sim / loop.wall_s,
+            "max_predict_ms": 1e3 * loop.longest_s, **loop.parts_us()}
 
 
 def run_episode(env_id: str, seed: int = 0) -> dict[str, float]:
@@ -150,9 +153,10 @@ def run_episode(env_id: str, seed: int = 0) -> dict[str, float]:
     simulated = loop.steps * env.unwrapped.dt
     stats = expert.stats()
     env.close()
-    return {"rtf": simulated / loop.wall_s, "rtf_with_setup": simulated / (loop.wall_s + setup), "setup_s": setup,
-            "simulated_s": simulated, "success": bool(info.get("success")), "mpc_ms": stats["mpc_median_ms"],
-            "wbc_ms": stats["wbc_median_ms"], "max_predict_ms": 1e3 * loop.longest_s, **loop.parts_us()}
+    return {"rtf": simulated / loop.wall_s, "rtf_cpu": simulated / loop.cpu_s,
+            "rtf_with_setup": simulated / (loop.wall_s + setup), "setup_s": setup, "simulated_s": simulated,
+            "success": bool(info.get("success")), "mpc_ms": stats["mpc_median_ms"], "wbc_ms": stats["wbc_median_ms"],
+            "max_predict_ms": 1e3 * loop.longest_s, **loop.parts_us()}
 
 
 def throughput(seconds: float, env_id: str = "LegoWheel-Trench-v0") -> dict[str, float]:
@@ -229,28 +233,28 @@ def main() -> None:
                                       drive=drive))
     print(f"{args.vehicle}: closed loop (simulation + MPC 100 Hz + WBC 500 Hz), {args.rounds} rounds of {args.seconds:g} s, "
           f"medians; CPU affinity: {len(os.sched_getaffinity(0))} core(s)\n")
-    print("| manoeuvre | real-time factor (min-max) | MPC ms | WBC ms | longest predict() ms | environment alone, × real time "
-          "| simulation's share of the loop |")
-    print("|---|---|---|---|---|---|---|")
+    print("| manoeuvre | real-time factor (min-max) | per CPU second | MPC ms | WBC ms | longest predict() ms "
+          "| environment alone, × real time | simulation's share of the loop |")
+    print("|---|---|---|---|---|---|---|---|")
     summary = {}
     for name, rows in results.items():
         med = {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
         lo, hi = min(r["rtf"] for r in rows), max(r["rtf"] for r in rows)
         longest = max(r["max_predict_ms"] for r in rows)
-        print(f"| {name} | {med['rtf']:.2f} ({lo:.2f}-{hi:.2f}) | {med['mpc_ms']:.2f} | {med['wbc_ms']:.3f} | "
-              f"{longest:.1f} | {med['sim_rtf']:.1f} | {100 * med['sim_share']:.1f} % |")
-        summary[name] = {"rtf": med["rtf"], "mpc_ms": med["mpc_ms"], "wbc_ms": med["wbc_ms"], "max_predict_ms": longest,
-                         **({k: med[k] for k in PARTS if k in med})}
+        print(f"| {name} | {med['rtf']:.2f} ({lo:.2f}-{hi:.2f}) | {med['rtf_cpu']:.2f} | {med['mpc_ms']:.2f} | "
+              f"{med['wbc_ms']:.3f} | {longest:.1f} | {med['sim_rtf']:.1f} | {100 * med['sim_share']:.1f} % |")
+        summary[name] = {"rtf": med["rtf"], "rtf_cpu": med["rtf_cpu"], "mpc_ms": med["mpc_ms"], "wbc_ms": med["wbc_ms"],
+                         "max_predict_ms": longest, **{k: med[k] for k in PARTS}}
     out = {"manoeuvres": summary}
     print_parts(results)
     if args.vehicle == "legowheel" and args.episodes:
-        print("\n| episode | real-time factor | with setup | setup s | simulated s | success | MPC ms | WBC ms "
-              "| longest predict() ms |")
-        print("|---|---|---|---|---|---|---|---|---|")
+        print("\n| episode | real-time factor | per CPU second | with setup | setup s | simulated s | success | MPC ms "
+              "| WBC ms | longest predict() ms |")
+        print("|---|---|---|---|---|---|---|---|---|---|")
         for task in args.episodes:
             r = run_episode(legowheel_gym.TASK_IDS[task])
-            print(f"| {task} | {r['rtf']:.2f} | {r['rtf_with_setup']:.2f} | {r['setup_s']:.1f} | {r['simulated_s']:.1f} | "
-                  f"{r['success']} | {r['mpc_ms']:.2f} | {r['wbc_ms']:.3f} | {r['max_predict_ms']:.1f} |")
+            print(f"| {task} | {r['rtf']:.2f} | {r['rtf_cpu']:.2f} | {r['rtf_with_setup']:.2f} | {r['setup_s']:.1f} | "
+                  f"{r['simulated_s']:.1f} | {r['success']} | {r['mpc_ms']:.2f} | {r['wbc_ms']:.3f} | {r['max_predict_ms']:.1f} |")
             summary[task] = r
         print_parts({task: [summary[task]] for task in args.episodes})
     if args.vehicle == "legowheel" and args.throughput_seconds > 0:
