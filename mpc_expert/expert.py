@@ -75,7 +75,7 @@ from legowheel_gym.base import LegoWheelEnv
 from legowheel_gym.tire import TireParams
 from mpc_expert.anti_slip import AntiSlip, unplanned_slip
 from mpc_expert.balance import SupportLineBalance
-from mpc_expert.codegen import compiled
+from mpc_expert.codegen import BufferedFunction, compiled
 from mpc_expert.config import ExpertConfig
 from mpc_expert.modes import LF_RH, RF_LH, STANCE, ModeSchedule
 from mpc_expert.mpc import LegoWheelMPC, StateReader
@@ -183,7 +183,7 @@ class MPCExpert:
         self.anti_slip = AntiSlip(config.anti_slip) if config.anti_slip is not None else None
         if self.anti_slip is not None:
             fn = self.mpc.ocp.slip_velocities
-            self._slip_velocities = compiled(fn) if self.mpc.ocp.compile else fn
+            self._slip_velocities = BufferedFunction(compiled(fn) if self.mpc.ocp.compile else fn)
         self.pd_targets = self.pd_clipped = 0  # leg PD targets given / clipped to the action range
         auto = mode == "auto"
         if auto:
@@ -367,7 +367,7 @@ class MPCExpert:
         wheels = self._plan_ref.wheels_at(tp) if self.phase == "plan" else None  # planned wheel paths
         if self.phase == "plan" and self.config.track_plan_in_wbc:
             # the WBC tracks the offline plan's pose and posture; the MPC supplies forces and torques
-            xs = self._plan_ref(np.array([tp]), xs, None)[0][0]
+            xs = self._plan_ref.state_at(tp)
             # rolling wheels: the planned speed plus a correction of the wheel's position error
             # (the WBC's wheel-speed task outweighs a wheel-position task by 1 / r^2)
             pos = wheels[0]
@@ -451,7 +451,7 @@ class MPCExpert:
         if wants_reference and isinstance(self.mpc.reference, VelocityReference):
             # the reference at this call (attitude level on flat ground, parallel to the
             # estimated ground plane; yaw and yaw rate), for the WBC targets below
-            xr, _ = self.mpc.reference(np.array([t, t + self.mpc.ocp.dt]), x, self.mpc.schedule)
+            xr = self.mpc.reference.states(np.array([t, t + self.mpc.ocp.dt]), x)
             self._velocity_ref_state = (t, xr[0].copy())
         self._plan_t = t
         # next call on the fixed grid k * period (no drift when period is not a whole
@@ -476,7 +476,7 @@ class MPCExpert:
         one's slip beyond its ``intended`` speed (the wheel centres' speeds along their headings from the measured state;
         a lifted wheel has no slip)."""
         u = self.env
-        sv = np.asarray(self._slip_velocities(x, self._read_state.leg_velocities(u.data), self.mpc.ground_normal))
+        sv = self._slip_velocities(x, self._read_state.leg_velocities(u.data), self.mpc.ground_normal)[0]
         slip = unplanned_slip(x[X.w], intended, sv[0], u.info.wheel_radius_m, self.anti_slip.gains.min_speed)
         return self.anti_slip.apply(wheel_torque, np.where(stance, slip, 0.0), u.dt, u.info.torque_limit_Nm)
 
@@ -543,7 +543,7 @@ class MPCExpert:
         sliding = self.wheel_contact == "slip"
         com_offset = d.subtree_com[trunk] - d.xpos[trunk]
         lam = us[0:12].reshape(4, 3).T
-        stance = np.array(self.mpc.schedule.flags_array(np.array([t]))[0], dtype=bool)
+        stance = self.mpc.schedule.flags_at(t)
         base_acc = P.gravity + lam.sum(axis=1) / P.total_mass
         if self._ground is None:
             self._ground = float(np.min(u.wheel_positions()[:, 2])) - P.wheel_radius
@@ -553,8 +553,8 @@ class MPCExpert:
             pos, vel = wheels
             swing_x, swing_vx, swing_z, swing_vz = pos[0], vel[0], pos[2], vel[2]
         else:
-            swing_z = np.array([self._ground + P.wheel_radius + sched.swing_height(t, i) for i in range(4)])
-            swing_vz = np.array([sched.swing_velocity(t, i) for i in range(4)])
+            heights, swing_vz = sched.swing_targets(t)
+            swing_z = self._ground + P.wheel_radius + heights
         return WbcTarget(
             base_pos=xs[6:9] - com_offset, base_vel=xs[0:3], base_acc=base_acc,
             base_rpy=xs[9:12], base_omega=xs[3:6], base_omega_dot=self._planned_angular_acceleration(t),
@@ -573,7 +573,7 @@ class MPCExpert:
         if not self.angular_feedforward:
             return np.zeros(3)
         plan = self.mpc.plan
-        k = int(np.clip(np.searchsorted(plan.times, t, side="right") - 1, 0, len(plan.times) - 2))
+        k = plan.interval_at(t)
         return (plan.x[k + 1, 3:6] - plan.x[k, 3:6]) / (plan.times[k + 1] - plan.times[k])
 
     # -- figures -----------------------------------------------------------------------------
