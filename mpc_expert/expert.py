@@ -447,7 +447,7 @@ class MPCExpert:
             self.mpc.hold(x, t)
         else:
             self.mpc.solve(x, t)
-        wants_reference = by_reference or self.balance is not None or (self.anti_slip is not None and self.drive == "mpc")
+        wants_reference = by_reference or self.balance is not None
         if wants_reference and isinstance(self.mpc.reference, VelocityReference):
             # the reference at this call (attitude level on flat ground, parallel to the
             # estimated ground plane; yaw and yaw rate), for the WBC targets below
