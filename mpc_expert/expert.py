@@ -82,7 +82,7 @@ from mpc_expert.mpc import LegoWheelMPC, StateReader
 from mpc_expert.planner import (PlanInfeasible, PlanOptions, PlanReference, plan_at_start_line, plan_for_terrain,
                                 prepare_start_plans, resolve_plan_options)
 from mpc_expert.problem import U, X, LegoWheelOCP, default_Q, default_R
-from mpc_expert.reference import VelocityReference
+from mpc_expert.reference import VelocityReference, forward_speed
 from mpc_expert.timing import ControllerTiming
 from mpc_expert.wbc import WbcTarget, WbcWeights, WholeBodyController
 
@@ -498,8 +498,7 @@ class MPCExpert:
         turning (|wz| >= 0.2 rad/s), relaxing back to 1 otherwise.
         """
         ref = self._velocity_reference
-        yaw = float(x[11])
-        v_heading = math.cos(yaw) * float(x[0]) + math.sin(yaw) * float(x[1])
+        v_heading = float(forward_speed(x))
         rate = self.mpc_period / self.config.slip_time_constant
         turning = abs(ref.wz) >= 0.2
         for attr, cmd, measured in (("turn_efficiency", ref.wz, float(x[5])), ("drive_efficiency", ref.vx, v_heading)):
@@ -574,7 +573,7 @@ class MPCExpert:
             return np.zeros(3)
         plan = self.mpc.plan
         k = plan.interval_at(t)
-        return (plan.x[k + 1, 3:6] - plan.x[k, 3:6]) / (plan.times[k + 1] - plan.times[k])
+        return (plan.x[k + 1, X.omega] - plan.x[k, X.omega]) / (plan.times[k + 1] - plan.times[k])
 
     # -- figures -----------------------------------------------------------------------------
     def stats(self) -> dict[str, Any]:

@@ -27,7 +27,7 @@ from mpc_expert.params import VehicleParams
 from mpc_expert.problem import NU, NX, U, X
 from mpc_expert.reference_kernels import node_gradient
 
-__all__ = ["standing_com_height", "standing_contacts", "input_reference", "VelocityReference", "TrajectoryReference"]
+__all__ = ["standing_com_height", "standing_contacts", "input_reference", "forward_speed", "VelocityReference", "TrajectoryReference"]
 
 
 def standing_com_height(params: VehicleParams, trunk_height: float) -> float:
@@ -128,9 +128,7 @@ class VelocityReference:
         if self.accel_limits is None:
             return self.vx * ones, self.wz * ones, ones
         if self._ramp is None:  # start from the measured speeds
-            yaw = x0[X.theta][2]
-            v = x0[X.v]
-            self._ramp = (float(times[0]), math.cos(yaw) * v[0] + math.sin(yaw) * v[1], float(x0[X.omega][2]))
+            self._ramp = (float(times[0]), forward_speed(x0), float(x0[X.omega][2]))
         t_ramp, v0, w0 = self._ramp
         dt = max(float(times[0]) - t_ramp, 0.0)
         av, aw = self.accel_limits
@@ -149,8 +147,7 @@ class VelocityReference:
     def _held_near_body(self, v_ramp: float, x0: np.ndarray) -> float:
         """The ramp's forward speed kept between the measured one and :attr:`ramp_lead` ahead of
         it, towards the command: a body that is ahead of the ramp carries the ramp with it."""
-        yaw = x0[X.theta][2]
-        v_body = math.cos(yaw) * x0[X.v][0] + math.sin(yaw) * x0[X.v][1]
+        v_body = forward_speed(x0)
         towards = math.copysign(1.0, self.vx - v_body)
         ahead = (v_ramp - v_body) * towards
         return v_body + towards * min(max(ahead, 0.0), self.ramp_lead)
@@ -266,6 +263,12 @@ class VelocityReference:
             xr[:, 10] = np.arctan2(nh_x, n[2])
             xr[:, 9] = -np.arctan2(nh_y, n[2])
         return xr
+
+
+def forward_speed(x: np.ndarray) -> float:
+    """The CoM's velocity along the heading (m/s) of the MPC state ``x``."""
+    yaw = x[X.yaw]
+    return math.cos(yaw) * x[X.v_x] + math.sin(yaw) * x[X.v_y]
 
 
 def _approach(start, target: float, step):
