@@ -322,7 +322,7 @@ class MPCExpert:
                     warnings.warn(f"MPCExpert: no plan for the heading reached ({yaw:.3f} rad): {error}; "
                                   "tracking the nearest of the plans prepared and the straight-ahead one", stacklevel=2)
                 com_y = float(u.data.subtree_com[u.trunk_id][1])
-                self._plan_ref = PlanReference(self.plan, t0, y_offset=com_y - float(self.plan.x_ref[0, 7]))
+                self._plan_ref = PlanReference(self.plan, t0, y_offset=com_y - float(self.plan.x_ref[0, X.p_y]))
                 self.mpc.set_reference(self._plan_ref)
                 self.mpc.schedule = self._plan_ref.schedule()
                 self.phase = "plan"
@@ -366,50 +366,13 @@ class MPCExpert:
         start = time.perf_counter()
         wheels = self._plan_ref.wheels_at(tp) if self.phase == "plan" else None  # planned wheel paths
         if self.phase == "plan" and self.config.track_plan_in_wbc:
-            # the WBC tracks the offline plan's pose and posture; the MPC supplies forces and torques
-            xs = self._plan_ref.state_at(tp)
-            # rolling wheels: the planned speed plus a correction of the wheel's position error
-            # (the WBC's wheel-speed task outweighs a wheel-position task by 1 / r^2)
-            pos = wheels[0]
-            heading = np.array([math.cos(xs[11]), math.sin(xs[11])])
-            err = heading @ (pos[:2] - self.env.wheel_positions()[:, :2].T)
-            xs[20:24] += self.config.wheel_position_gain * err / self.mpc.ocp.params.wheel_radius
+            xs = self._offline_plan_state(tp, wheels)
         elif self.wheel_contact == "slip" and self.drive == "wbc" and self._velocity_ref_state is not None:
-            # sliding wheels: the WBC tracks the velocity reference's height, attitude, yaw (rate),
-            # posture and slip-compensated Eq. (22) wheel speeds; the MPC supplies the normal forces
-            # (the tangential ones are the tires')
-            t_ref, xr = self._velocity_ref_state
-            xs = xs.copy()
-            xs[8:11] = xr[8:11]
-            xs[11] = xr[11] + xr[5] * (tp - t_ref)
-            xs[2:6] = xr[2:6]
-            xs[12:20] = xr[12:20]
-            xs[20:24] = xr[20:24]
-            # and none of the MPC's joint-velocity and wheel-acceleration plan: tracked, they drove
-            # a 1.5 Hz surge of +-0.1 m/s at 0.5 m/s (the plan's tire cannot slide)
-            us = us.copy()
-            us[12:24] = 0.0
+            xs, us = self._velocity_reference_targets(xs, us, tp)
         # the measured state, read once per tick for the balance and the anti-slip
         x_now = self._read_state(d) if self.balance is not None or self.anti_slip is not None else None
         if self.balance is not None:
-            # the reference height, a level trunk, and the reference's yaw and yaw rate (the plan's
-            # first node is the measured pose, and the MPC's rolling tire cannot plan a turn)
-            xs = xs.copy()
-            xs[8] = self._velocity_reference.com_height
-            xs[9:11] = 0.0
-            xs[3:5] = 0.0
-            if self._velocity_ref_state is not None:
-                # the heading integrates the yaw-rate command (re-anchoring it to the measured yaw
-                # at every MPC call, as the velocity reference does, left the turn 5-10 % short),
-                # held within 0.1 rad of the measured yaw
-                wz_ref = float(self._velocity_ref_state[1][5])
-                yaw = float(x_now[11])
-                if self._trot_yaw is None:
-                    self._trot_yaw = yaw
-                self._trot_yaw += wz_ref * u.dt
-                self._trot_yaw = yaw + float(np.clip(math.remainder(self._trot_yaw - yaw, 2 * math.pi), -0.1, 0.1))
-                xs[5] = wz_ref
-                xs[11] = self._trot_yaw
+            xs = self._balance_pose(xs, x_now)
         target = self.wbc_target(xs, us, tp, wheels)
         if self.balance is not None:
             vx_cmd, wz_cmd = self._command()
@@ -430,6 +393,55 @@ class MPCExpert:
         if u.control_mode == "pd":
             return self._pd_targets(tau), state
         return (tau / u.info.torque_limit_Nm).astype(np.float32), state
+
+    def _offline_plan_state(self, tp: float, wheels: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+        """Trajectory mode: the WBC tracks the offline plan's pose and posture at plan time ``tp``
+        (the MPC supplies forces and torques); its rolling wheels the planned speed plus a
+        correction of each wheel's position error from the planned paths ``wheels`` (the WBC's
+        wheel-speed task outweighs a wheel-position task by 1 / r^2)."""
+        xs = self._plan_ref.state_at(tp)
+        pos = wheels[0]
+        heading = np.array([math.cos(xs[X.yaw]), math.sin(xs[X.yaw])])
+        err = heading @ (pos[:2] - self.env.wheel_positions()[:, :2].T)
+        xs[X.w] += self.config.wheel_position_gain * err / self.mpc.ocp.params.wheel_radius
+        return xs
+
+    def _velocity_reference_targets(self, xs: np.ndarray, us: np.ndarray, tp: float) -> tuple[np.ndarray, np.ndarray]:
+        """Sliding wheels with ``drive="wbc"``: the plan's state ``xs`` and input ``us`` at plan
+        time ``tp`` with the velocity reference's height, attitude, yaw (rate), posture and
+        slip-compensated Eq. (22) wheel speeds; the MPC supplies the normal forces (the
+        tangential ones are the tires')."""
+        t_ref, xr = self._velocity_ref_state
+        xs, us = xs.copy(), us.copy()
+        for part in (X.v_z, X.omega, X.p_z, X.roll_pitch, X.q, X.w):
+            xs[part] = xr[part]
+        xs[X.yaw] = xr[X.yaw] + xr[X.yaw_rate] * (tp - t_ref)
+        # and none of the MPC's joint-velocity and wheel-acceleration plan: tracked, they drove
+        # a 1.5 Hz surge of +-0.1 m/s at 0.5 m/s (the plan's tire cannot slide)
+        us[U.uj] = us[U.a] = 0.0
+        return xs, us
+
+    def _balance_pose(self, xs: np.ndarray, x_now: np.ndarray) -> np.ndarray:
+        """The balance's pose target: the plan's state ``xs`` with the reference height, a level
+        trunk, and the reference's yaw and yaw rate (the plan's first node is the measured pose
+        ``x_now``, and the MPC's rolling tire cannot plan a turn)."""
+        xs = xs.copy()
+        xs[X.p_z] = self._velocity_reference.com_height
+        xs[X.roll_pitch] = 0.0
+        xs[X.omega_xy] = 0.0
+        if self._velocity_ref_state is not None:
+            # the heading integrates the yaw-rate command (re-anchoring it to the measured yaw
+            # at every MPC call, as the velocity reference does, left the turn 5-10 % short),
+            # held within 0.1 rad of the measured yaw
+            wz_ref = float(self._velocity_ref_state[1][X.yaw_rate])
+            yaw = float(x_now[X.yaw])
+            if self._trot_yaw is None:
+                self._trot_yaw = yaw
+            self._trot_yaw += wz_ref * self.env.dt
+            self._trot_yaw = yaw + float(np.clip(math.remainder(self._trot_yaw - yaw, 2 * math.pi), -0.1, 0.1))
+            xs[X.yaw_rate] = wz_ref
+            xs[X.yaw] = self._trot_yaw
+        return xs
 
     def _mpc_tick(self, t: float, timed: bool = True) -> None:
         """One MPC call at time ``t``: the command, the measured state, the plan (solved or
@@ -501,7 +513,8 @@ class MPCExpert:
         v_heading = float(forward_speed(x))
         rate = self.mpc_period / self.config.slip_time_constant
         turning = abs(ref.wz) >= 0.2
-        for attr, cmd, measured in (("turn_efficiency", ref.wz, float(x[5])), ("drive_efficiency", ref.vx, v_heading)):
+        for attr, cmd, measured in (("turn_efficiency", ref.wz, float(x[X.yaw_rate])),
+                                    ("drive_efficiency", ref.vx, v_heading)):
             gain = 1.0 / getattr(ref, attr)
             if attr == "drive_efficiency" and not turning:
                 # driving straight the wheels barely slip: back to 1 (adapting there wound up
@@ -541,7 +554,7 @@ class MPCExpert:
         trunk = u.trunk_id
         sliding = self.wheel_contact == "slip"
         com_offset = d.subtree_com[trunk] - d.xpos[trunk]
-        lam = us[0:12].reshape(4, 3).T
+        lam = us[U.lam].reshape(4, 3).T
         stance = self.mpc.schedule.flags_at(t)
         base_acc = P.gravity + lam.sum(axis=1) / P.total_mass
         if self._ground is None:
@@ -555,10 +568,10 @@ class MPCExpert:
             heights, swing_vz = sched.swing_targets(t)
             swing_z = self._ground + P.wheel_radius + heights
         return WbcTarget(
-            base_pos=xs[6:9] - com_offset, base_vel=xs[0:3], base_acc=base_acc,
-            base_rpy=xs[9:12], base_omega=xs[3:6], base_omega_dot=self._planned_angular_acceleration(t),
-            q=xs[12:20], qd=us[12:20], wheel_speed=xs[20:24], wheel_acc=us[20:24],
-            forces=lam, wheel_torque=us[24:28], stance=stance, swing_z=swing_z, swing_vz=swing_vz,
+            base_pos=xs[X.p] - com_offset, base_vel=xs[X.v], base_acc=base_acc,
+            base_rpy=xs[X.theta], base_omega=xs[X.omega], base_omega_dot=self._planned_angular_acceleration(t),
+            q=xs[X.q], qd=us[U.uj], wheel_speed=xs[X.w], wheel_acc=us[U.a],
+            forces=lam, wheel_torque=us[U.T], stance=stance, swing_z=swing_z, swing_vz=swing_vz,
             swing_x=swing_x, swing_vx=swing_vx,
             # sliding wheels: drive="mpc" pins the plan's tangential forces, "wbc" the tires' current ones
             tire_forces=np.stack([u.tires.fx, u.tires.fy], axis=1) if sliding and self.drive == "wbc" else None,

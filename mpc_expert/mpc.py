@@ -22,7 +22,7 @@ from legowheel_gym import robot
 from mpc_expert.codegen import BufferedFunction
 from mpc_expert.modes import ModeSchedule
 from mpc_expert.params import vehicle_params
-from mpc_expert.problem import NX, LegoWheelOCP
+from mpc_expert.problem import NX, LegoWheelOCP, X
 from mpc_expert.reference import VelocityReference, input_reference, standing_com_height
 from mpc_expert.solver import Plan, SolveStatus, SqpSolver
 from mpc_expert.timing import CallTimes
@@ -50,12 +50,12 @@ class StateReader:
         mujoco.mj_jacSubtreeCom(self.model, data, self._jac, self.trunk)
         R = data.xmat[self.trunk].reshape(3, 3)
         x = np.empty(NX)
-        x[0:3] = self._jac @ data.qvel
-        x[3:6] = R @ data.qvel[3:6]
-        x[6:9] = data.subtree_com[self.trunk]
-        x[9:12] = robot.euler_zyx(R)
-        x[12:20] = data.qpos[self.leg_qadr]
-        x[20:24] = data.qvel[self.wheel_dadr]
+        x[X.v] = self._jac @ data.qvel
+        x[X.omega] = R @ data.qvel[3:6]  # the free joint's angular velocity is in the trunk frame
+        x[X.p] = data.subtree_com[self.trunk]
+        x[X.theta] = robot.euler_zyx(R)
+        x[X.q] = data.qpos[self.leg_qadr]
+        x[X.w] = data.qvel[self.wheel_dadr]
         return x
 
     def leg_velocities(self, data: mujoco.MjData) -> np.ndarray:
@@ -73,8 +73,8 @@ def standing_state(ocp: LegoWheelOCP, trunk_height: float | None = None) -> np.n
     if trunk_height is None:
         trunk_height = robot.vehicle_info(robot.load_spec().compile()).standing_height_m
     x = np.zeros(NX)
-    x[8] = standing_com_height(ocp.params, trunk_height)
-    x[12:20] = ocp.params.q_stand
+    x[X.p_z] = standing_com_height(ocp.params, trunk_height)
+    x[X.q] = ocp.params.q_stand
     return x
 
 
@@ -148,7 +148,7 @@ class LegoWheelMPC:
         start = time.perf_counter()
         if self.solver.has_solution:  # measured yaw is in (-pi, pi]; the plan's is continuous
             x = x.copy()
-            x[11] += 2 * math.pi * round((self.solver.x[0, 11] - x[11]) / (2 * math.pi))
+            x[X.yaw] += 2 * math.pi * round((self.solver.x[0, X.yaw] - x[X.yaw]) / (2 * math.pi))
         if self._last_t is not None:
             self.solver.shift(t - self._last_t)
         normal = self._update_ground(x)

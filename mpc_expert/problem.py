@@ -86,12 +86,17 @@ class X:
     """Horizontal CoM position (m)."""
     roll, pitch, yaw = 9, 10, 11
     """ZYX Euler angles (rad)."""
+    roll_pitch = slice(9, 11)
+    """Roll and pitch (rad): the attitude, zero for a level trunk."""
 
 
 class U:
     """Slices of the input vector."""
 
     lam, uj, a, T = slice(0, 12), slice(12, 20), slice(20, 24), slice(24, 28)
+    """Contact forces (world, 3 per wheel), leg joint velocities, wheel accelerations, wheel torques."""
+    lam_x, lam_y, lam_z = slice(0, 12, 3), slice(1, 12, 3), slice(2, 12, 3)
+    """The contact forces' world x, y, z components, one per wheel (N)."""
 
 
 def default_Q() -> np.ndarray:

@@ -41,7 +41,7 @@ def input_reference(params: VehicleParams, stance: np.ndarray) -> np.ndarray:
     u = np.zeros((len(stance), NU))
     n = np.maximum(stance.sum(axis=1, keepdims=True), 1.0)
     weight = -params.total_mass * params.gravity[2]
-    u[:, 2:12:3] = stance * weight / n
+    u[:, U.lam_z] = stance * weight / n
     return u
 
 
@@ -128,7 +128,7 @@ class VelocityReference:
         if self.accel_limits is None:
             return self.vx * ones, self.wz * ones, ones
         if self._ramp is None:  # start from the measured speeds
-            self._ramp = (float(times[0]), forward_speed(x0), float(x0[X.omega][2]))
+            self._ramp = (float(times[0]), forward_speed(x0), float(x0[X.yaw_rate]))
         t_ramp, v0, w0 = self._ramp
         dt = max(float(times[0]) - t_ramp, 0.0)
         av, aw = self.accel_limits
@@ -201,9 +201,9 @@ class VelocityReference:
                   + (self._yaw_inertia * yaw_accel)[:, None] * self._yaw_side[None, :])
             wheel_acc = node_gradient(w, t) if len(t) > 1 else np.zeros_like(w)
             full = np.all(stance, axis=1, keepdims=True)
-            c, s = np.cos(xr[:, 11])[:, None], np.sin(xr[:, 11])[:, None]
-            ur[:, 0:12:3] = full * (c * fx - s * f[:, :, 1])
-            ur[:, 1:12:3] = full * (s * fx + c * f[:, :, 1])
+            c, s = np.cos(xr[:, X.yaw])[:, None], np.sin(xr[:, X.yaw])[:, None]
+            ur[:, U.lam_x] = full * (c * fx - s * f[:, :, 1])
+            ur[:, U.lam_y] = full * (s * fx + c * f[:, :, 1])
             ur[:, U.a] = wheel_acc
             ur[:, U.T] = full * P.wheel_radius * fx + P.wheel_inertia * wheel_acc  # Eq. (6)
         return xr, ur
@@ -234,7 +234,7 @@ class VelocityReference:
         xr = np.zeros((len(t), NX))
         if np.ptp(vx) == 0 and np.ptp(wz) == 0 and np.ptp(vy) == 0:  # constant: Eqs. (19)-(20) exactly
             vx, wz, vy = float(vx[0]), float(wz[0]), float(vy[0])
-            yaw = x0[X.theta][2] + wz * t
+            yaw = x0[X.yaw] + wz * t
             c, s = np.cos(yaw), np.sin(yaw)
             if abs(wz) > 1e-9:
                 dx = (vx * (s - s[0]) + vy * (c - c[0])) / wz
@@ -242,26 +242,26 @@ class VelocityReference:
             else:
                 dx, dy = (vx * c[0] - vy * s[0]) * t, (vx * s[0] + vy * c[0]) * t
         else:  # a ramp: integrate node by node (trapezoids)
-            yaw = x0[X.theta][2] + _cumulative(wz, t)
+            yaw = x0[X.yaw] + _cumulative(wz, t)
             c, s = np.cos(yaw), np.sin(yaw)
             dx, dy = _cumulative(vx * c - vy * s, t), _cumulative(vx * s + vy * c, t)
-        xr[:, 0] = vx * c - vy * s
-        xr[:, 1] = vx * s + vy * c
-        xr[:, 5] = wz
-        xr[:, 6] = x0[X.p][0] + dx
-        xr[:, 7] = x0[X.p][1] + dy
-        xr[:, 8] = self.com_height
-        xr[:, 11] = yaw
+        xr[:, X.v_x] = vx * c - vy * s
+        xr[:, X.v_y] = vx * s + vy * c
+        xr[:, X.yaw_rate] = wz
+        xr[:, X.p_x] = x0[X.p_x] + dx
+        xr[:, X.p_y] = x0[X.p_y] + dy
+        xr[:, X.p_z] = self.com_height
+        xr[:, X.yaw] = yaw
         if self.ground_plane is not None:  # follow an estimated ground plane (perception-free)
             a, b, c = self.ground_plane
             n = np.array([-b, -c, 1.0]) / np.sqrt(1 + b * b + c * c)
             r = P.wheel_radius
-            xr[:, 8] = a + b * xr[:, 6] + c * xr[:, 7] + (self.com_height - r) / n[2]
-            xr[:, 2] = b * xr[:, 0] + c * xr[:, 1]
+            xr[:, X.p_z] = a + b * xr[:, X.p_x] + c * xr[:, X.p_y] + (self.com_height - r) / n[2]
+            xr[:, X.v_z] = b * xr[:, X.v_x] + c * xr[:, X.v_y]
             nh_x = np.cos(yaw) * n[0] + np.sin(yaw) * n[1]  # the normal in the heading frame
             nh_y = -np.sin(yaw) * n[0] + np.cos(yaw) * n[1]
-            xr[:, 10] = np.arctan2(nh_x, n[2])
-            xr[:, 9] = -np.arctan2(nh_y, n[2])
+            xr[:, X.pitch] = np.arctan2(nh_x, n[2])
+            xr[:, X.roll] = -np.arctan2(nh_y, n[2])
         return xr
 
 
