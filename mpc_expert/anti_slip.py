@@ -9,7 +9,10 @@ the slip it acts on is the slip *the plan did not ask for*:
 with ``w_ref`` the wheel speed the controller means (the command's steady wheel speeds when the
 MPC drives: its plan starts at the measured state, so a spinning wheel is in the plan too; else
 the WBC's wheel-speed target) and ``V_x`` the wheel centre's measured speed along its heading. Only
-wheels in stance are corrected. A skid-steer turn slides every wheel (the measured slip ratio
+wheels in stance are corrected. Anchored to the command, a wheel rolling through a planned speed
+change is off its anchor too (behind it while speeding up, ahead of it while slowing down), so
+there the expert corrects only slip in the direction of the wheel's torque: a wheel spun ahead
+by a driving torque, or dragged behind by a braking one. A skid-steer turn slides every wheel (the measured slip ratio
 of a steady 2.5 rad/s spot turn is about 0.48 on every wheel, and 0.2-0.72 at 0.5 m/s and
 1 rad/s), and the MPC plans that slide; a law on the plain slip ratio fought every turn. A wheel
 that spins up beyond its planned speed (a floor more slippery than the model's, a disturbance)
@@ -25,21 +28,18 @@ planning for mu = 0.5 on a floor of mu = 0.2, seeds 0 and 1; ``tests/test_anti_s
 =============================  =================  ==============
                                without            with (default)
 =============================  =================  ==============
-fastest rim speed, m/s         5.19, 7.46         2.43, 2.45
-top speed, m/s                 2.15, 2.12         1.49, 1.51
-speed over the last 0.5 s      1.09, 1.32         1.49, 1.51
-last tick above ``s_safe``, s  3.0, 3.0 (always)  1.09, 1.91
+fastest rim speed, m/s         5.11, 5.06         2.81, 2.81
+top speed, m/s                 1.99, 2.01         1.49, 1.49
+speed over the last 0.5 s      1.43, 1.42         1.49, 1.49
+last tick above ``s_safe``, s  3.0, 3.0 (always)  1.24, 1.23
 =============================  =================  ==============
 
 Where model and floor agree it barely acts: the 2.5 rad/s spot turn holds 2.498 rad/s either
 way, a 1 m/s step settles at 0.998 instead of 1.003 m/s, a 0.5 m/s / 1 rad/s turn at 0.995
 instead of 0.998 rad/s (kp = 1, ki = 5 left the ice case at 1.66 m/s with 3.35 m/s rim speed).
-The table was measured with the velocity reference's own wheel speeds as ``w_ref``. With the
-command's, a wheel that rolls as planned during a speed change reads as slipping (below the
-anchor while speeding up, above it while slowing down) and the law pushes or brakes it: in
-Fig. 9's step it adds up to 2.1 N m per wheel (the step rises in 0.186 s, 0.214 s with the law
-off), and on ice a stop takes 1.32 s instead of 0.86 s without the law. Acting only on slip in
-the direction of the wheel's torque would leave those alone.
+Fig. 9's 0.8 m/s step rises to 90 % in 0.216 s with the law and 0.220 s without; acting on slip
+of either sign it pushed the planned-rolling wheels by up to 2.1 N m each and the step rose in
+0.184 s against 0.216 s without it (``tests/test_anti_slip.py``).
 """
 
 from __future__ import annotations

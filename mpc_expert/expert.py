@@ -387,8 +387,7 @@ class MPCExpert:
         tau = self.wbc.compute(q, v, target, u.tire_params.mu)
         if self.anti_slip is not None:
             wheels = slice(u.n_leg, None)  # the actuators: legs, then wheels
-            tau[wheels] = self._anti_slip_torques(tau[wheels], x_now, self._intended_wheel_speeds(target),
-                                                   target.stance)
+            tau[wheels] = self._anti_slip_torques(tau[wheels], x_now, target)
         self.timing.wbc.add(time.perf_counter() - start)
         if u.control_mode == "pd":
             return self._pd_targets(tau), state
@@ -472,25 +471,32 @@ class MPCExpert:
         if timed:
             self.timing.mpc.add(time.perf_counter() - start)
 
-    def _intended_wheel_speeds(self, target: WbcTarget) -> np.ndarray:
-        """The wheel speeds the controller means: with ``drive="mpc"`` the command's steady wheel
-        speeds (the plan starts at the measured state, a spinning wheel included; and the
+    def _anchored_to_command(self) -> bool:
+        """Whether the anti-slip's anchor is the command's steady wheel speeds: with ``drive="mpc"``
+        in velocity mode (the plan starts at the measured state, a spinning wheel included; and the
         reference's ramp is held near the measured speed, so its current wheel speeds lag an
-        acceleration: with them as the anchor a 1.5 m/s step on ice stalled at 1.44 m/s), else
-        the WBC's targets (the reference's, the terrain plan's, or the balance's)."""
-        if self.drive == "mpc" and self.phase == "velocity" and isinstance(self.mpc.reference, VelocityReference):
-            return self.mpc.reference.steady_state()[0]
-        return target.wheel_speed
+        acceleration: with them as the anchor a 1.5 m/s step on ice stalled at 1.44 m/s). Else the
+        anchor is the WBC's target (the reference's, the terrain plan's, or the balance's)."""
+        return self.drive == "mpc" and self.phase == "velocity" and isinstance(self.mpc.reference, VelocityReference)
 
-    def _anti_slip_torques(self, wheel_torque: np.ndarray, x: np.ndarray, intended: np.ndarray,
-                           stance: np.ndarray) -> np.ndarray:
-        """Eq. (35) on the torques of the wheels in stance, given the measured state ``x``, for each
-        one's slip beyond its ``intended`` speed (the wheel centres' speeds along their headings from the measured state;
-        a lifted wheel has no slip)."""
+    def _anti_slip_torques(self, wheel_torque: np.ndarray, x: np.ndarray, target: WbcTarget) -> np.ndarray:
+        """Eq. (35) on the torques of the wheels in the ``target``'s stance, given the measured state
+        ``x``, for each one's slip beyond its anchor (the wheel centres' speeds along their
+        headings from the measured state; a lifted wheel has no slip).
+
+        Anchored to the command, a wheel rolling through a planned speed change is off its anchor
+        too (behind it while speeding up, ahead of it while slowing down): there the law acts only
+        on slip in the direction of the wheel's torque, a wheel spun ahead by a driving torque or
+        dragged behind by a braking one. Fig. 9's step: without that rule the law pushed
+        planned-rolling wheels by up to 2.1 N m each. The WBC's target moves with the plan, so
+        there either sign is slip the plan did not ask for."""
         u = self.env
+        to_command = self._anchored_to_command()
+        anchor = self.mpc.reference.steady_state()[0] if to_command else target.wheel_speed
         sv = self._slip_velocities(x, self._read_state.leg_velocities(u.data), self.mpc.ground_normal)[0]
-        slip = unplanned_slip(x[X.w], intended, sv[0], u.info.wheel_radius_m, self.anti_slip.gains.min_speed)
-        return self.anti_slip.apply(wheel_torque, np.where(stance, slip, 0.0), u.dt, u.info.torque_limit_Nm)
+        slip = unplanned_slip(x[X.w], anchor, sv[0], u.info.wheel_radius_m, self.anti_slip.gains.min_speed)
+        acting = target.stance & (slip * wheel_torque > 0.0) if to_command else target.stance
+        return self.anti_slip.apply(wheel_torque, np.where(acting, slip, 0.0), u.dt, u.info.torque_limit_Nm)
 
     def _prepared_for(self, t: float) -> bool:
         """Whether the plan made at reset is for this time, state and command (no step since)."""

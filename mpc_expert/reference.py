@@ -77,8 +77,8 @@ class VelocityReference:
     forward speed and this far ahead of it, so that its acceleration, and with it the ``m a`` of the force
     reference, lasts until the body has the speed. A ramp on its own clock ends (0.16 s for
     0.8 m/s) while the body still lags; the reference forces then drop to the cruise's, and the
-    plan's force with them: Fig. 9's step rose to 90 % in 0.244 s, with a 0.05 m/s lead in
-    0.186 s (``tests/test_expert.py``). None: the ramp runs on its own clock.
+    plan's force with them: Fig. 9's step rose to 90 % in 0.306 s, with a 0.05 m/s lead in
+    0.216 s (``tests/test_expert.py``). None: the ramp runs on its own clock.
     """
 
     def __init__(self, params: VehicleParams, com_height: float, vx: float = 0.0, wz: float = 0.0,

@@ -68,3 +68,30 @@ def test_wheels_spun_up_on_ice_are_brought_back():
     assert off_vx.max() > 1.9 and on_vx.max() < 1.6
     assert abs(np.mean(on_vx[-250:]) - 1.5) < 0.05 < abs(np.mean(off_vx[-250:]) - 1.5)
     assert np.all(on_rim[-250:] < 1.3 * 1.5)  # back near the rolling speed of 1.5 m/s
+
+
+
+def _rise_time(anti_slip):
+    """Fig. 9's 0.8 m/s step at 0.2 s, where model and floor agree: the time to 90 % of it."""
+    env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0)
+    u = env.unwrapped
+    obs, _ = env.reset(seed=0)
+    expert = MPCExpert(env, drive="mpc", anti_slip=anti_slip)
+    for k in range(300):
+        u.set_command(0.8 if k >= 100 else 0.0, 0.0)
+        action, _ = expert.predict(obs)
+        obs, _, terminated, _, info = env.step(action)
+        assert not terminated
+        if info["vx"] >= 0.72:
+            return (k + 1 - 100) * u.dt
+    return float("inf")
+
+
+def test_a_wheel_rolling_through_a_planned_speed_step_is_left_alone():
+    """While the vehicle speeds up its wheels lag the command's steady speeds (the anchor), but
+    under a driving torque that is not slip: the law leaves them alone and the step rises as fast
+    with it as without it. Acting on either sign it pushed them by up to 2.1 N m each, and the
+    step rose in 0.184 s with it against 0.216 s without (0.216 and 0.220 s with the rule)."""
+    with_law, without = _rise_time(AntiSlipGains()), _rise_time(None)
+    assert with_law < 0.25
+    assert abs(with_law - without) <= 0.01

@@ -384,8 +384,8 @@ def _rise_time_of_a_speed_step(ramp_lead: float | None) -> float:
 
 def test_holding_the_ramp_near_the_body_makes_the_speed_step_fast():
     """The ablation of ``ramp_lead``: with the reference's ramp held 0.05 m/s ahead of the body
-    the step reaches 90 % in about 0.19 s; on its own clock the ramp ends (after 0.16 s) while
-    the body lags, the reference's forces drop to the cruise's, and the step takes about 0.24 s."""
+    the step reaches 90 % in about 0.22 s; on its own clock the ramp ends (after 0.16 s) while
+    the body lags, the reference's forces drop to the cruise's, and the step takes about 0.31 s."""
     held = _rise_time_of_a_speed_step(0.05)
     free = _rise_time_of_a_speed_step(None)
-    assert held < 0.22 and free > held + 0.04
+    assert held < 0.24 and free > held + 0.05
