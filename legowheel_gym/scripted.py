@@ -1,6 +1,6 @@
 """A scripted driving policy: open-loop skid steering from the command (the paper's Eq. 22).
 
-A placeholder until the MPC expert exists, and a baseline after: in ``"pd"`` mode it holds the
+A baseline: in ``"pd"`` mode it holds the
 standing posture and sets the wheel speeds of the inverse skid-steer kinematics,
 
     w_left  = (2 vx - wz B) / (2 r_w),     w_right = (2 vx + wz B) / (2 r_w),

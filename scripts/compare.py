@@ -8,6 +8,12 @@ table), ``results.json`` and ``results.png`` under ``--out``.
     python scripts/compare.py --tasks trench stairs --seeds 10 --expert \\
         --rl runs/rl/trench_ppo_s0/model.zip --distilled runs/distill/trench/model.zip --out runs/compare
 
+With no policy flags it compares every shipped policy (``assets/policies``, each in its card's
+environment) with the MPC expert and the scripted Eq. (22) driver in the same environment, on
+held-out seeds, and writes ``docs/results.md``, ``docs/results.json`` and ``docs/results.png``:
+
+    python scripts/compare.py
+
 An RL model is run with the VecNormalize statistics saved with it by ``train_rl.py`` (a missing
 file is an error, not a silent run on raw observations); a distilled model without (BC trains
 on raw observations). A model whose ``config.json`` records another control mode is refused. Policies must match the task's
@@ -34,7 +40,9 @@ from stable_baselines3 import PPO, SAC  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize  # noqa: E402
 
 from legowheel_gym import TASK_IDS, standard_control_freq  # noqa: E402
+from legowheel_gym.scripted import SkidSteerDriver  # noqa: E402
 from legowheel_learn import NumpyPolicy, make_env, wrapper_names  # noqa: E402
+from legowheel_learn.shipped import POLICY_DIR, ShippedPolicy, load_policy, shipped_policies  # noqa: E402
 from mpc_expert.expert import MPCExpert  # noqa: E402
 
 
@@ -137,6 +145,33 @@ class SB3Policy:
         return (time.perf_counter() - t0) / repeats * 1e3
 
 
+class CardPolicy(SB3Policy):
+    """A shipped policy (:mod:`legowheel_learn.shipped`): its card's model and standardisation."""
+
+    def __init__(self, shipped: ShippedPolicy) -> None:
+        self.path, self.model, self.shipped = shipped.path, shipped.model, shipped
+        self.stats = self.norm = self.mode = None
+
+    def predict(self, obs):
+        return self.shipped.predict(obs)
+
+
+class ScriptedPolicy:
+    """The open-loop skid-steer driver of Eq. (22) (:class:`legowheel_gym.scripted.SkidSteerDriver`)."""
+
+    def bind(self, env: gym.Env) -> bool:
+        if env.unwrapped.control_mode != "pd":
+            return False
+        self.driver = SkidSteerDriver(env)
+        return True
+
+    def reset(self) -> None:
+        pass
+
+    def predict(self, obs):
+        return self.driver.predict(obs)[0]
+
+
 class ExpertPolicy:
     """The MPC expert, ``MPCExpert(env, **kwargs)`` (re-created per environment, reset per episode)."""
 
@@ -203,7 +238,7 @@ def run_episode(env: gym.Env, policy, seed: int, wrapper_times: list[float] | No
             "rms_wz_error": float(info.get("rms_wz_error", np.nan))}
 
 
-def main() -> None:
+def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tasks", nargs="+", choices=sorted(TASK_IDS), default=["trench", "stairs"])
     parser.add_argument("--seeds", type=int, default=10)
@@ -222,9 +257,18 @@ def main() -> None:
                         help="wrap the task in legowheel_learn.PlanFeatures (for students distilled with it)")
     parser.add_argument("--no-last-action", action="store_true",
                         help="drop the previous action from the observations (legowheel_learn.DropLastAction)")
-    parser.add_argument("--out", type=Path, default=Path("runs/compare"))
+    parser.add_argument("--policies", type=Path, default=POLICY_DIR,
+                        help="with no policy flags: the folder of shipped policies (cards and models)")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="output folder (default: docs with no policy flags, else runs/compare)")
     args = parser.parse_args()
-    args.out.mkdir(parents=True, exist_ok=True)
+    args.shipped = not (args.expert or args.rl or args.distilled)
+    args.out = args.out or Path("docs" if args.shipped else "runs/compare")
+    return args
+
+
+def flag_runs(args: argparse.Namespace) -> list[tuple[str, str, dict, list, dict]]:
+    """(label, env id, env kwargs, wrappers, policies) of each task for the policies the flags name."""
     policies = {}
     if args.expert:
         policies["expert (MPC+WBC)"] = ExpertPolicy(**args.expert_kwargs)
@@ -232,31 +276,51 @@ def main() -> None:
         policies["RL from scratch"] = SB3Policy(args.rl, normalize=True)
     if args.distilled:
         policies["distilled (BC/DAgger)"] = SB3Policy(args.distilled, normalize=False)
-    if not policies:
-        parser.error("give at least one of --expert, --rl, --distilled")
-
     kwargs = {"control_mode": args.control_mode, "control_freq": standard_control_freq(args.control_mode)}
     if args.episode_seconds:
         kwargs["episode_duration_s"] = args.episode_seconds
     kwargs.update(args.env_kwargs)
-    results: dict[str, dict[str, list]] = {}
     wrappers = wrapper_names(args.plan_features, args.no_last_action)
-    for task in args.tasks:
-        env = make_env(TASK_IDS[task], kwargs, wrappers, args.expert_kwargs)
+    return [(task, TASK_IDS[task], kwargs, wrappers, policies) for task in args.tasks]
+
+
+def shipped_runs(directory: Path, episode_seconds: float | None) -> list[tuple[str, str, dict, list, dict]]:
+    """One run per distinct card environment (``episode_seconds`` overriding its duration): its
+    shipped policies from ``directory``, the expert and the scripted driver."""
+    groups: dict[str, tuple[str, dict, dict]] = {}
+    for name in shipped_policies(directory):
+        policy = load_policy(name, directory)
+        env_id, kwargs = policy.card.env_id, dict(policy.card.env_kwargs)
+        if episode_seconds:
+            kwargs["episode_duration_s"] = episode_seconds
+        key = f"{env_id} {json.dumps(kwargs, sort_keys=True)}"
+        if key not in groups:
+            groups[key] = (env_id, kwargs, {"expert (MPC+WBC)": ExpertPolicy(), "scripted (Eq. 22)": ScriptedPolicy()})
+        groups[key][2][f"{name} ({policy.card.kind})"] = CardPolicy(policy)
+    if not groups:
+        raise SystemExit(f"no shipped policies in {directory}")
+    return [(key, env_id, kwargs, [], policies) for key, (env_id, kwargs, policies) in groups.items()]
+
+
+def evaluate(runs, seeds: range, expert_kwargs: dict) -> dict[str, dict[str, list]]:
+    """Every policy of every run on ``seeds``: the per-episode rows by run label and policy."""
+    results: dict[str, dict[str, list]] = {}
+    for label, env_id, kwargs, wrappers, policies in runs:
+        env = make_env(env_id, kwargs, wrappers, expert_kwargs)
         wrapper_times = timed_wrappers(env)
-        results[task] = {}
+        results[label] = {}
         for name, policy in policies.items():
             if not policy.bind(env):
-                print(f"skip {name} on {task}: observation shapes differ")
+                print(f"skip {name} on {label}: observation shapes or control mode differ")
                 continue
-            seeds = range(args.seed_offset, args.seed_offset + args.seeds)
-            results[task][name] = [run_episode(env, policy, s, wrapper_times) for s in seeds]
-            print(task, name, "success", np.mean([r["success"] for r in results[task][name]]))
+            results[label][name] = [run_episode(env, policy, s, wrapper_times) for s in seeds]
+            print(label, name, "success", np.mean([r["success"] for r in results[label][name]]), flush=True)
         env.close()
-    (args.out / "results.json").write_text(json.dumps(results, indent=2))
+    return results
 
-    lines = [f"# Policy comparison ({args.seeds} seeds from {args.seed_offset}, control mode `{args.control_mode}`)",
-             "", f"Command: `python scripts/compare.py {' '.join(os.sys.argv[1:])}`", "",
+
+def table(results: dict[str, dict[str, list]], title: str, command: str) -> list[str]:
+    lines = [f"# {title}", "", f"Command: `{command}`", "",
              "| task | policy | success rate | distance (m) | energy ∫|τ·ω| (J) | RMS torque (N·m) | "
              "tipped/body contact | compute per action (ms) | network alone, torch / NumPy (ms) | "
              "observation wrappers, mean / median (ms) | RMS vx, wz error (Flat) |",
@@ -270,11 +334,12 @@ def main() -> None:
                          f"{col('network_ms_per_action').mean():.3f} / {col('numpy_network_ms_per_action').mean():.3f} | "
                          f"{col('wrappers_ms_per_action').mean():.3f} / {col('wrappers_median_ms').mean():.3f} | "
                          f"{col('rms_vx_error').mean():.3f}, {col('rms_wz_error').mean():.3f} |")
-    (args.out / "results.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    return lines
 
+
+def plot(results: dict[str, dict[str, list]], path: Path) -> None:
     fig, ax = plt.subplots(1, 2, figsize=(10, 4))
-    labels = [f"{t}\n{n}" for t, per in results.items() for n in per]
+    labels = [f"{t.split(' ')[0]}\n{n}" for t, per in results.items() for n in per]
     succ = [np.mean([r["success"] for r in rows]) for per in results.values() for rows in per.values()]
     comp = [np.mean([r["compute_ms_per_action"] for r in rows]) for per in results.values() for rows in per.values()]
     ax[0].bar(range(len(labels)), succ)
@@ -285,7 +350,24 @@ def main() -> None:
     for a in ax:
         a.set_xticks(range(len(labels)), labels, fontsize=7)
     fig.tight_layout()
-    fig.savefig(args.out / "results.png", dpi=100)
+    fig.savefig(path, dpi=100)
+
+
+def main() -> None:
+    args = parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    runs = shipped_runs(args.policies, args.episode_seconds) if args.shipped else flag_runs(args)
+    seeds = range(args.seed_offset, args.seed_offset + args.seeds)
+    start = time.perf_counter()
+    results = evaluate(runs, seeds, args.expert_kwargs)
+    (args.out / "results.json").write_text(json.dumps(results, indent=2))
+    what = "Shipped policies against the MPC expert and the scripted driver" if args.shipped else "Policy comparison"
+    title = f"{what} ({args.seeds} seeds from {args.seed_offset})"
+    lines = table(results, title, " ".join(["python scripts/compare.py", *os.sys.argv[1:]]))
+    lines += ["", f"Wall time: {time.perf_counter() - start:.0f} s."]
+    (args.out / "results.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    plot(results, args.out / "results.png")
 
 
 if __name__ == "__main__":

@@ -58,7 +58,7 @@ def _spin_up_on_ice(anti_slip):
 
 def test_wheels_spun_up_on_ice_are_brought_back():
     """The ablation: without the law the wheels spin at up to 5 m/s of rim speed and the speed
-    overshoots to 2.1 m/s; with it (the default) the rims stay under 3 m/s, the slip returns
+    overshoots to 2.0 m/s; with it (the default) the rims stay under 3 m/s, the slip returns
     below s_safe and the speed settles at the command."""
     assert ExpertConfig().anti_slip == AntiSlipGains()
     off_rim, off_vx, off_ticks = _spin_up_on_ice(None)
