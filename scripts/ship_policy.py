@@ -1,12 +1,13 @@
-"""Ship a trained policy: copy a ``train_rl.py`` run's model and statistics into ``assets/policies``
-with a JSON card (``legowheel_learn.shipped.PolicyCard``) rebuilt from the run's ``config.json``.
+"""Ship a trained policy: copy a run's model, its card and its statistics into ``assets/policies``.
 
     python scripts/ship_policy.py runs/rl/flat_ppo_s0 flat_ppo [--model eval/best_model.zip] \\
-        [--evaluation docs/results.json]
+        [--evaluation docs/results.json] [--description "..."]
 
-Writes ``assets/policies/<name>.zip``, ``<name>_vecnormalize.pkl`` and ``<name>.json``. The card's
-``training_command`` is the ``train_rl.py`` command that reproduces the run; ``--evaluation``
-copies the policy's and the expert's figures from a ``compare.py`` results file.
+The run is a ``train_rl.py`` or ``distill.py`` output folder with its ``policy.json`` card
+(``legowheel_learn.shipped.PolicyCard``; the card of a ``train_rl.py`` run from before the
+scripts wrote one is rebuilt from its ``config.json``). Writes ``assets/policies/<name>.zip``,
+``<name>.json`` and, when the card names one, ``<name>_vecnormalize.pkl``. ``--evaluation``
+copies the policy's and the expert's success from a ``compare.py`` results file into the card.
 """
 
 from __future__ import annotations
@@ -14,62 +15,41 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 from legowheel_gym import TASK_IDS, standard_control_freq
 from legowheel_learn.shipped import MAX_MODEL_BYTES, POLICY_DIR, PolicyCard
 
 
-def training_command(config: dict) -> str:
-    """The ``train_rl.py`` command line of a run's ``config.json``."""
-    parts = ["python scripts/train_rl.py", f"--task {config['task']}", f"--algo {config['algo']}",
-             f"--steps {config['steps']}", f"--seed {config['seed']}", f"--n-envs {config['n_envs']}",
-             f"--control-mode {config['control_mode']}"]
-    if config.get("control_freq"):
-        parts.append(f"--control-freq {config['control_freq']}")
-    return " ".join(parts)
-
-
-def card_for(config: dict, stats_name: str, description: str) -> PolicyCard:
-    """The card of a ``train_rl.py`` run (its environment is the task's default one)."""
+def rebuilt_card(config: dict) -> PolicyCard:
+    """The card of a ``train_rl.py`` run from its ``config.json``."""
     mode = config["control_mode"]
     freq = config.get("control_freq") or standard_control_freq(mode)
+    command = " ".join(["python scripts/train_rl.py", f"--task {config['task']}", f"--algo {config['algo']}",
+                        f"--steps {config['steps']}", f"--seed {config['seed']}", f"--n-envs {config['n_envs']}",
+                        f"--control-mode {mode}"] + ([f"--control-freq {config['control_freq']}"]
+                                                      if config.get("control_freq") else []))
     return PolicyCard(env_id=TASK_IDS[config["task"]], env_kwargs={"control_mode": mode, "control_freq": freq},
-                      algo=config["algo"].upper(), kind="rl", training_command=training_command(config),
-                      vecnormalize=stats_name, description=description)
+                      algo=config["algo"].upper(), kind="rl", vecnormalize="vecnormalize.pkl", training_command=command)
 
 
-def statistics_beside(model: Path) -> Path:
-    """The VecNormalize file saved with ``model`` by ``train_rl.py``."""
-    for candidate in (model.parent / "vecnormalize.pkl", model.parent.parent / "vecnormalize.pkl"):
+def run_card(run: Path) -> PolicyCard:
+    """The card a training script wrote in ``run``, or one rebuilt from a ``train_rl.py`` config."""
+    if (run / "policy.json").exists():
+        return PolicyCard.read(run / "policy.json")
+    config = json.loads((run / "config.json").read_text())
+    if "algo" not in config:
+        raise SystemExit(f"{run} has no policy.json (a student trained with observation wrappers cannot ship)")
+    return rebuilt_card(config)
+
+
+def statistics_beside(model: Path, file_name: str) -> Path:
+    """The statistics file ``file_name`` saved with ``model`` (beside it or one folder up)."""
+    for candidate in (model.parent / file_name, model.parent.parent / file_name):
         if candidate.exists():
             return candidate
-    raise SystemExit(f"no vecnormalize.pkl beside {model}")
-
-
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("run", type=Path, help="a train_rl.py output folder")
-    parser.add_argument("name", help="the shipped policy's name")
-    parser.add_argument("--model", default="model.zip", help="the model inside the run folder")
-    parser.add_argument("--description", default="")
-    parser.add_argument("--evaluation", type=Path, default=None,
-                        help="a compare.py results.json whose figures for this policy go into the card")
-    parser.add_argument("--out", type=Path, default=POLICY_DIR)
-    args = parser.parse_args()
-    config = json.loads((args.run / "config.json").read_text())
-    model = args.run / args.model
-    if model.stat().st_size > MAX_MODEL_BYTES:
-        raise SystemExit(f"{model} is {model.stat().st_size} bytes, over the {MAX_MODEL_BYTES} a shipped model may have")
-    args.out.mkdir(parents=True, exist_ok=True)
-    stats_name = f"{args.name}_vecnormalize.pkl"
-    card = card_for(config, stats_name, args.description)
-    if args.evaluation is not None:
-        card = with_evaluation(card, json.loads(args.evaluation.read_text()), args.name)
-    shutil.copyfile(model, args.out / f"{args.name}.zip")
-    shutil.copyfile(statistics_beside(model), args.out / stats_name)
-    card.write(args.out / f"{args.name}.json")
-    print(f"shipped {args.out / args.name}.zip, .json and {stats_name}")
+    raise SystemExit(f"no {file_name} beside {model}")
 
 
 def with_evaluation(card: PolicyCard, results: dict, name: str) -> PolicyCard:
@@ -82,8 +62,36 @@ def with_evaluation(card: PolicyCard, results: dict, name: str) -> PolicyCard:
             evaluation = {"success_rate": float(sum(r["success"] for r in mine[0]) / len(mine[0])),
                           "episodes": len(mine[0]), "seeds": [r["seed"] for r in mine[0]]}
             success = None if expert is None else float(sum(r["success"] for r in expert) / len(expert))
-            return PolicyCard(**{**card.__dict__, "evaluation": evaluation, "expert_success": success})
+            return replace(card, evaluation=evaluation, expert_success=success)
     raise SystemExit(f"{name!r} is in none of the results' runs")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run", type=Path, help="a train_rl.py or distill.py output folder")
+    parser.add_argument("name", help="the shipped policy's name")
+    parser.add_argument("--model", default="model.zip", help="the model inside the run folder")
+    parser.add_argument("--description", default=None)
+    parser.add_argument("--evaluation", type=Path, default=None,
+                        help="a compare.py results.json whose figures for this policy go into the card")
+    parser.add_argument("--out", type=Path, default=POLICY_DIR)
+    args = parser.parse_args()
+    model = args.run / args.model
+    if model.stat().st_size > MAX_MODEL_BYTES:
+        raise SystemExit(f"{model} is {model.stat().st_size} bytes, over the {MAX_MODEL_BYTES} a shipped model may have")
+    card = run_card(args.run)
+    args.out.mkdir(parents=True, exist_ok=True)
+    if card.vecnormalize is not None:
+        stats_name = f"{args.name}_vecnormalize.pkl"
+        shutil.copyfile(statistics_beside(model, card.vecnormalize), args.out / stats_name)
+        card = replace(card, vecnormalize=stats_name)
+    if args.description is not None:
+        card = replace(card, description=args.description)
+    if args.evaluation is not None:
+        card = with_evaluation(card, json.loads(args.evaluation.read_text()), args.name)
+    shutil.copyfile(model, args.out / f"{args.name}.zip")
+    card.write(args.out / f"{args.name}.json")
+    print(f"shipped {args.out / args.name}.zip and .json")
 
 
 if __name__ == "__main__":

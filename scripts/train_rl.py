@@ -11,7 +11,7 @@ Writes under ``--out`` (default ``runs/rl/<task>_<algo>_s<seed>``): ``model.zip`
 ``PPO.load`` / ``SAC.load``), ``vecnormalize.pkl`` (observation/reward statistics, needed to run
 the policy), ``checkpoints/`` (model and statistics every ``--checkpoint-freq`` steps),
 ``eval/`` (evaluations every ``--eval-freq`` steps, best model), TensorBoard logs in ``tb/``,
-and ``config.json``. Environments run in ``SubprocVecEnv`` workers when ``--n-envs > 1``.
+``config.json`` and ``policy.json`` (the model's card: ``scripts/ship_policy.py`` ships it). Environments run in ``SubprocVecEnv`` workers when ``--n-envs > 1``.
 
 Defaults per task: the environment's own reward terms and scales (see each task's docstring),
 ``"pd"`` control at 50 Hz (``--control-mode torque`` trains at 500 Hz), observations normalised by
@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
@@ -37,6 +38,7 @@ from stable_baselines3.common.monitor import Monitor  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize  # noqa: E402
 
 from legowheel_gym import TASK_IDS, standard_control_freq  # noqa: E402
+from legowheel_learn.shipped import PolicyCard  # noqa: E402
 
 ALGOS = {"ppo": PPO, "sac": SAC}
 
@@ -102,6 +104,14 @@ def make_env(env_id: str, control_mode: str, seed: int, control_freq: float = 0.
     return thunk
 
 
+def run_card(args: Args) -> PolicyCard:
+    """The card of the run's ``model.zip`` (``scripts/ship_policy.py`` ships it)."""
+    freq = args.control_freq or standard_control_freq(args.control_mode)
+    return PolicyCard(env_id=TASK_IDS[args.task], env_kwargs={"control_mode": args.control_mode, "control_freq": freq},
+                      algo=args.algo.upper(), kind="rl", vecnormalize="vecnormalize.pkl",
+                      training_command=" ".join(["python scripts/train_rl.py", *sys.argv[1:]]))
+
+
 def vec_env(args: Args, n: int, seed: int):
     thunks = [make_env(TASK_IDS[args.task], args.control_mode, seed + i, args.control_freq) for i in range(n)]
     return SubprocVecEnv(thunks) if n > 1 else DummyVecEnv(thunks)
@@ -155,6 +165,7 @@ def main(args: Args) -> Path:
         print("interrupted: saving what was learnt so far")
     model.save(out / "model.zip")
     venv.save(str(out / "vecnormalize.pkl"))
+    run_card(args).write(out / "policy.json")
     venv.close()
     eval_venv.close()
     print(f"saved {out / 'model.zip'} and {out / 'vecnormalize.pkl'} after {model.num_timesteps} steps")

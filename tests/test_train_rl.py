@@ -47,6 +47,20 @@ def test_ppo_trains_saves_reloads_and_resumes(tmp_path):
                               resume=str(ckpts[-1])))
     assert PPO.load(resumed / "model.zip", device="cpu").num_timesteps > first
 
+    # the run ships: its card runs the model from the environment's own observations
+    import subprocess
+
+    from legowheel_learn.shipped import load_policy
+
+    shipped = tmp_path / "policies"
+    subprocess.run([sys.executable, str(ROOT / "scripts" / "ship_policy.py"), str(out), "tiny_flat", "--out",
+                    str(shipped)], check=True, capture_output=True, timeout=120)
+    policy = load_policy("tiny_flat", directory=shipped)
+    assert policy.card.kind == "rl" and policy.card.vecnormalize == "tiny_flat_vecnormalize.pkl"
+    obs, _ = policy.make_env().reset(seed=0)
+    want, _ = model.predict(venv.normalize_obs(obs), deterministic=True)
+    assert np.array_equal(policy.predict(obs), want)
+
 
 def test_resume_from_an_unreadable_checkpoint_names_it(tmp_path):
     tr = load_script()
