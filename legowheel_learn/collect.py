@@ -102,8 +102,9 @@ def collect(env_id: str, env_kwargs: dict[str, Any], seeds: list[int], workers: 
             expert_kwargs: dict[str, Any] | None = None, wrappers: list[str] | tuple[str, ...] = (),
             action_noise: float | list[float] = 0.0, noise_time_s: float = 0.1) -> ExpertDataset:
     """Expert rollouts for ``seeds``, split over ``workers`` processes (``backend="process"``)
-    or Ray tasks (``backend="ray"``, needs ``pip install ray``; connects to a running cluster
-    when ``RAY_ADDRESS`` is set); ``action_noise``: see :func:`rollout_episodes`."""
+    or Ray tasks (``backend="ray"``: Ray is in the ``dev`` extras; a cluster the caller started
+    with ``ray.init`` is used, else the one ``RAY_ADDRESS`` names, else a local one is started);
+    ``action_noise``: see :func:`rollout_episodes`."""
     if backend not in ("process", "ray"):
         raise ValueError(f"backend must be 'process' or 'ray', got {backend!r}")
     action_noise, noise_time_s = check_action_noise(action_noise, noise_time_s)
@@ -118,7 +119,7 @@ def collect(env_id: str, env_kwargs: dict[str, Any], seeds: list[int], workers: 
         try:
             import ray
         except ImportError as err:
-            raise ValueError("backend='ray' needs Ray: pip install 'ray[default]'") from err
+            raise ValueError("backend='ray' needs Ray: pip install ray") from err
         ray.init(ignore_reinit_error=True)
         remote = ray.remote(_rollout_star)
         parts = ray.get([remote.remote(j) for j in jobs])

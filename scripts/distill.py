@@ -1,7 +1,7 @@
 """Distil the MPC expert into an SB3 PPO policy: expert rollouts, behaviour cloning, DAgger.
 
     python scripts/distill.py --task flat --episodes 16 --dagger-iters 3 --workers 2 --out runs/distill/flat
-    python scripts/distill.py --task flat --episodes 256 --backend ray ...   # Ray: pip install 'ray[default]';
+    python scripts/distill.py --task flat --episodes 256 --backend ray ...   # Ray (in the dev extras);
                                                                             # RAY_ADDRESS=... for a cluster
 
 Writes under ``--out``: ``dataset_expert.npz`` (the initial expert rollouts), ``dataset_dagger.npz``
