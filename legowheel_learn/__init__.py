@@ -25,6 +25,9 @@ The learning code lives here, apart from the expert (:mod:`mpc_expert`) and the 
   PPO model).
 * :mod:`legowheel_learn.wrappers` — the students' observation wrappers (:class:`PlanFeatures`,
   :class:`DropLastAction`) and :func:`make_env`.
+* :mod:`legowheel_learn.shipped` — the shipped policies of ``assets/policies``:
+  :func:`load_policy` runs one from its JSON card (:class:`PolicyCard`) alone,
+  :func:`shipped_policies` lists them.
 
 The expert acts through the public environment API (privileged state included), so it labels
 the states the student visits online: nothing is relabelled offline. No dependency on the
@@ -36,9 +39,10 @@ from __future__ import annotations
 from legowheel_learn.collect import collect, rollout_episodes
 from legowheel_learn.dataset import ExpertDataset
 from legowheel_learn.policies import NormalizedObservations, NumpyPolicy, ensemble_students, new_student
+from legowheel_learn.shipped import PolicyCard, ShippedPolicy, load_policy, shipped_policies
 from legowheel_learn.training import behaviour_cloning, dagger
 from legowheel_learn.wrappers import WRAPPERS, DropLastAction, PlanFeatures, make_env, wrapper_names
 
 __all__ = ["ExpertDataset", "PlanFeatures", "DropLastAction", "NumpyPolicy", "NormalizedObservations", "WRAPPERS",
            "make_env", "wrapper_names", "rollout_episodes", "collect", "behaviour_cloning", "dagger", "new_student",
-           "ensemble_students"]
+           "ensemble_students", "PolicyCard", "ShippedPolicy", "load_policy", "shipped_policies"]

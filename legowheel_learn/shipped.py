@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 import pickle
+import sys
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -40,6 +41,8 @@ import legowheel_gym  # noqa: F401  (registers the environments)
 __all__ = ["POLICY_DIR", "PolicyCard", "ShippedPolicy", "shipped_policies", "load_policy"]
 
 POLICY_DIR = Path(__file__).resolve().parent.parent / "assets" / "policies"
+if not POLICY_DIR.exists():  # a non-editable install puts the assets under <prefix>/share
+    POLICY_DIR = Path(sys.prefix) / "share" / "legowheel" / "assets" / "policies"
 ALGOS = {"PPO": PPO, "SAC": SAC}
 KINDS = ("distilled", "rl")
 MAX_MODEL_BYTES = 5 * 1024 * 1024  # a shipped model stays small enough for the repository

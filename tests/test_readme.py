@@ -19,7 +19,7 @@ def test_the_quick_start_has_an_environment_the_expert_and_a_policy():
     blocks = re.findall(r"```python\n(.*?)```", _section("Quick start"), re.S)
     assert len(blocks) >= 3, "the quick start shows an environment, the expert and a policy"
     assert any("from mpc_expert import MPCExpert, ExpertConfig" in b for b in blocks)
-    assert any("PPO.load" in b for b in blocks)
+    assert any("load_policy(" in b for b in blocks)
 
 
 @pytest.mark.parametrize("index", range(len(PYTHON_BLOCKS)))
