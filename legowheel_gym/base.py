@@ -37,7 +37,7 @@ Gaussian noise scaled by ``obs_noise`` (0 turns it off) is added per group.
 
 Privileged state (for an expert): ``env.unwrapped.model`` / ``.data`` (the live MuJoCo
 model and data), ``env.unwrapped.tires`` (the tire model, with its slip states and contact
-forces), ``env.unwrapped.terrain`` (dimensions and ``height(x, y)``), and
+forces), ``env.unwrapped.terrain`` (the episode's dimensions and ``height(x, y)``), and
 ``env.unwrapped.privileged_state()``, a dict of copies. ``get_full_state()`` /
 ``set_full_state()`` save and restore everything a step depends on.
 
@@ -74,6 +74,7 @@ from numba import njit
 from legowheel_gym import robot
 from legowheel_gym.perturbations import MotorDisturbance, Perturbations, Pushes, Randomization
 from legowheel_gym.terrain import TERRAIN_CONAFFINITY, TERRAIN_CONTYPE, Terrain
+from legowheel_gym.terrain_ranges import Range, as_range, sample_terrain
 from legowheel_gym.tire import TireModel, TireParams
 
 __all__ = ["LegoWheelEnv"]
@@ -97,6 +98,9 @@ _OBS_NOISE_STD = {
 }
 _PROPRIO = ("gravity", "gyro", "linvel", "joint_pos", "joint_vel", "wheel_vel")
 """The observation's first groups, in this order (what :func:`_observation` writes)."""
+_GEOMETRY_FIELDS = tuple(name for name in dir(mujoco.MjModel) if name.startswith(("geom_", "mesh_", "bvh_")))
+"""The model's arrays that the terrain and the friction determine (and more geom and mesh
+arrays, which a terrain leaves as they are): what :meth:`LegoWheelEnv._set_terrain` copies."""
 
 
 @njit(cache=True)
@@ -162,7 +166,11 @@ class LegoWheelEnv(MujocoEnv):
     Args (shared by every task):
         control_mode: ``"pd"`` (joint position / wheel speed targets) or ``"torque"``.
         control_freq: control rate, Hz; must divide the 500 Hz simulation rate.
-        friction: ground friction coefficient ``mu`` (tires and body), paper: 0.5.
+        friction: ground friction coefficient ``mu`` (tires and body), paper: 0.5; or a range
+            ``(low, high)`` drawn at every reset (:mod:`legowheel_gym.terrain_ranges`; the task's
+            ``range_limits["friction"]`` bounds it where the task has one). With a range of it or
+            of a terrain dimension, ``info`` (at reset and every step) also holds ``terrain`` (the
+            episode's ``terrain.as_dict()``) and ``friction``.
         tire_cx: longitudinal slip stiffness ``C_x`` of Eq. (7), N.
         tire_cy: lateral slip stiffness ``C_y`` of Eq. (7), N/rad.
         tire_relaxation_length: relaxation length of the slip states, m.
@@ -197,12 +205,15 @@ class LegoWheelEnv(MujocoEnv):
     default_height_scan = False
     default_episode_duration_s = 20.0
     command_size = 2
+    range_limits: dict[str, Range] = {}
+    """The task's keywords that take a ``(low, high)`` range and the bounds of each range
+    (:mod:`legowheel_gym.terrain_ranges`); ``"friction"`` is bounded only where listed."""
 
     def __init__(
         self,
         control_mode: str = "pd",
         control_freq: float = 50.0,
-        friction: float = 0.5,
+        friction: float | tuple[float, float] = 0.5,
         tire_cx: float = 600.0,
         tire_cy: float = 500.0,
         tire_relaxation_length: float = 0.05,
@@ -228,6 +239,7 @@ class LegoWheelEnv(MujocoEnv):
         motor_disturbance: MotorDisturbance | dict | None = None,
         randomization: Randomization | dict | None = None,
         _terrain: Terrain | None = None,
+        _terrain_ranges: dict[str, Range] | None = None,
         _task_kwargs: dict[str, Any] | None = None,
     ) -> None:
         task_kwargs = dict(_task_kwargs or {})
@@ -260,6 +272,11 @@ class LegoWheelEnv(MujocoEnv):
                 f"control_freq={control_freq} Hz must divide the {sim_hz:.0f} Hz simulation rate "
                 f"(e.g. 25, 50, 100, 250, 500)"
             )
+        self.friction_range = as_range("friction", friction, self.range_limits.get("friction"))
+        if self.friction_range is not None:  # the midpoint until the first reset draws one
+            friction = 0.5 * (self.friction_range[0] + self.friction_range[1])
+            if self.friction_range[0] < 0:
+                raise ValueError(f"friction range must be >= 0, got {self._init_kwargs['friction']!r}")
         for name, value in dict(friction=friction, kp_joint=kp_joint, kd_joint=kd_joint,
                                 kd_wheel=kd_wheel, action_scale_rad=action_scale_rad,
                                 max_wheel_speed=max_wheel_speed, obs_noise=obs_noise,
@@ -301,6 +318,10 @@ class LegoWheelEnv(MujocoEnv):
                 raise ValueError(f"unknown reward term {k!r}; known: {sorted(self.reward_scales)}")
             self.reward_scales[k] = float(v)
         self.terrain: Terrain = _terrain
+        self.terrain_ranges: dict[str, Range] = dict(_terrain_ranges or {})
+        self._nominal_terrain = _terrain
+        ranged = bool(self.terrain_ranges) or self.friction_range is not None
+        self._terrain_record = _terrain.as_dict() if ranged else None  # for info, where drawn
         self.camera_name_ = camera_name
 
         # MujocoEnv builds the model through _initialize_simulation (overridden below).
@@ -323,20 +344,74 @@ class LegoWheelEnv(MujocoEnv):
 
     # -- construction ------------------------------------------------------------------------
     def _initialize_simulation(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
+        model = self._compile(self.terrain, self.friction)
+        return model, mujoco.MjData(model)
+
+    def _compile(self, terrain: Terrain, friction: float) -> mujoco.MjModel:
+        """The environment's MuJoCo model on ``terrain`` with ground and body friction ``friction``."""
         spec = robot.load_spec(self.fullpath)
         spec.option.timestep = self.sim_dt
         for g in spec.geoms:
             if g.condim == 3 and g.contype != TERRAIN_CONTYPE:
-                g.friction = [self.friction, 0.005, 0.0001]
+                g.friction = [friction, 0.005, 0.0001]
         self._add_scenery(spec)
-        self.terrain.build(spec, self.friction)
+        terrain.build(spec, friction)
         if self.control_mode == "pd":
             self._set_pd_actuators(spec)
         TireModel.add_sensors(spec, list(robot.LEGS))
         spec.visual.global_.offwidth = max(640, self.width)
         spec.visual.global_.offheight = max(480, self.height)
-        model = spec.compile()
-        return model, mujoco.MjData(model)
+        return spec.compile()
+
+    def _set_terrain(self, terrain: Terrain, friction: float) -> None:
+        """Make ``terrain`` and ``friction`` the simulation's, in place: ``self.model`` stays the
+        same object (the renderer, the perturbations and an expert hold it).
+
+        The model for them is compiled afresh (as at construction) and its geometry copied into
+        ``self.model``: every ``geom_*``, ``mesh_*`` and ``bvh_*`` array (positions, sizes, bounding
+        spheres and boxes, the collision mid-phase's bounding-volume tree, a slope's mesh) and the
+        model's bounding statistics, so that the model equals a fresh compile of the terrain and
+        collisions see the new geometry; the tire model's ``mu`` follows ``friction``. The geoms'
+        number and kinds stay (only dimensions change), so every id and address stays valid.
+
+        Cost (2-core VM): a reset with ranges takes about 3.5 ms against 0.1-0.4 ms with fixed
+        terrain, the MJCF's parse (0.6 ms) and compile (1.9 ms) most of it, about 2 % of a
+        1000-step episode at 50 Hz. Changing the boxes' fields by hand would cost microseconds but
+        needs the world body's bounding-volume tree rebuilt as MuJoCo builds it; the compile is
+        exact by construction (``tests/test_terrain_ranges.py`` compares every array).
+        """
+        fresh = self._compile(terrain, friction)
+        m = self.model
+        for name in _GEOMETRY_FIELDS:
+            dst, src = getattr(m, name), getattr(fresh, name)
+            if dst.shape != src.shape:
+                raise RuntimeError(f"the terrain {terrain!r} changes the model's {name} from shape "
+                                   f"{dst.shape} to {src.shape}: it cannot replace the environment's in place")
+            dst[...] = src
+        m.stat.center[:] = fresh.stat.center
+        m.stat.extent = fresh.stat.extent
+        self._upload_meshes()
+        self.terrain = terrain
+        if self._terrain_record is not None:
+            self._terrain_record = terrain.as_dict()
+        self.friction = float(friction)
+        self.tire_params = replace(self.tire_params, mu=self.friction)
+        self.tires.set_params(self.tire_params)
+        self._terrain_changed()
+
+    def _upload_meshes(self) -> None:
+        """Send a changed terrain mesh (the slope's) to the renderers' GPU contexts, if any."""
+        if self.model.nmesh == 0 or self.mujoco_renderer is None:
+            return
+        for viewer in getattr(self.mujoco_renderer, "_viewers", {}).values():
+            if getattr(viewer, "con", None) is None:
+                continue
+            viewer.make_context_current()
+            for i in range(self.model.nmesh):
+                mujoco.mjr_uploadMesh(self.model, viewer.con, i)
+
+    def _terrain_changed(self) -> None:
+        """Update what the task derives from ``self.terrain`` (e.g. the goal), after a new terrain."""
 
     @staticmethod
     def _add_scenery(spec: mujoco.MjSpec) -> None:
@@ -631,11 +706,16 @@ class LegoWheelEnv(MujocoEnv):
         return {"mujoco": mj, "tires": self.tires.get_state(), "last_action": self._last_action.copy(),
                 "energy_J": self._energy, "steps": self._steps, "task": self._get_task_state(),
                 "start_xy": self._start_xy.copy(), "rng": self.np_random.bit_generator.state,
+                "terrain": self.terrain.as_dict(), "friction": self.friction,
                 "noise_rng": self._noise_rng.bit_generator.state,
                 "perturbations": self.perturbations.get_state() if self.perturbations.active else None}
 
     def set_full_state(self, state: dict[str, Any]) -> None:
         """Restore a state returned by :meth:`get_full_state`."""
+        terrain = Terrain.from_dict(state["terrain"]) if "terrain" in state else self.terrain
+        friction = float(state.get("friction", self.friction))
+        if terrain != self.terrain or friction != self.friction:  # an episode of ranged terrain
+            self._set_terrain(terrain, friction)
         if state.get("perturbations") is not None:  # the randomised model first: mj_forward uses it
             self.perturbations.set_state(state["perturbations"])
             self._set_tire_stiffness(self.perturbations.scales["tire_stiffness"])
@@ -679,6 +759,8 @@ class LegoWheelEnv(MujocoEnv):
     def reset_model(self) -> np.ndarray:
         m, d = self.model, self.data
         rng = self.np_random
+        if self.terrain_ranges or self.friction_range is not None:
+            self._reset_terrain()
         mujoco.mj_resetDataKeyframe(m, d, self.stand_key)
         j = self.start_jitter_m
         x, y = rng.uniform(-j, j, 2) + self._start_offset()
@@ -699,6 +781,15 @@ class LegoWheelEnv(MujocoEnv):
         self._task_reset()
         self._reset_perturbations()
         return self._get_obs()
+
+    def _reset_terrain(self) -> None:
+        """The episode's terrain and friction, drawn from their ranges with a generator spawned
+        from ``np_random`` (before the task's draws, which it leaves as they are; the observation
+        noise and the perturbations are then the spawns after it)."""
+        rng = self.np_random.spawn(1)[0]
+        terrain = sample_terrain(self._nominal_terrain, self.terrain_ranges, rng)
+        friction = float(rng.uniform(*self.friction_range)) if self.friction_range is not None else self.friction
+        self._set_terrain(terrain, friction)
 
     def _reset_perturbations(self) -> None:
         """New pushes, disturbances and randomised parameters for the episode (drawn after the
@@ -797,6 +888,9 @@ class LegoWheelEnv(MujocoEnv):
             "wheel_normal_force_N": self.tires.fz,
         }
         info.update(self._task_info())
+        if self._terrain_record is not None:  # terrain ranges: the episode's draw
+            info["terrain"] = dict(self._terrain_record)
+            info["friction"] = self.friction
         return info
 
     def _get_reset_info(self) -> dict[str, Any]:

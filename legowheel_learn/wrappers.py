@@ -30,7 +30,8 @@ class PlanFeatures(gym.ObservationWrapper):
     roll and pitch (rad), the 8 leg angles (rad), the 4 wheel centres' x and z (m); and the
     plan's CoM forward and vertical speed (m/s), wheel speeds / 10 (rad/s) and contact flags.
     The robot's values come from the simulation (odometry and joint encoders of a real robot);
-    the lookup (about 30 us here, plus a one-off re-plan at the start line) stays cheap.
+    the lookup (about 30 us here, plus a one-off re-plan at the start line) stays cheap. A terrain
+    drawn per episode from ranges is planned at the reset that draws it, as the expert does.
     """
 
     N_FEATURES = 32
@@ -42,8 +43,10 @@ class PlanFeatures(gym.ObservationWrapper):
         u = env.unwrapped
         if not getattr(u.terrain, "stepped", False):
             raise ValueError(f"PlanFeatures needs a terrain plan (trench or stairs), got the {u.terrain.name!r} task")
+        self._plan_options = plan_options
         self.options = resolve_plan_options(u.terrain, plan_options, speed=float(u.target_speed))
         self.base_plan = plan_for_terrain(u.terrain, self.options)
+        self._planned_terrain = u.terrain
         base = env.observation_space
         n = base.shape[0] + self.N_FEATURES
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (n,), dtype=base.dtype)
@@ -64,15 +67,19 @@ class PlanFeatures(gym.ObservationWrapper):
         self._table = np.hstack([plan.x_ref, plan.wheels[:, 0, :], plan.wheels[:, 2, :], plan.stance.astype(float)])
 
     def reset(self, **kwargs):
-        from mpc_expert.planner import prepare_start_plans
+        from mpc_expert.planner import plan_for_terrain, prepare_start_plans, resolve_plan_options
 
-        self._use(self.base_plan, None)
-        result = super().reset(**kwargs)
-        # plan ahead for this episode's heading, as the expert does: the hand-over never plans
+        obs, info = self.env.reset(**kwargs)
         u = self.env.unwrapped
+        if u.terrain != self._planned_terrain:  # drawn from ranges: this episode's plan
+            self.options = resolve_plan_options(u.terrain, self._plan_options, speed=float(u.target_speed))
+            self.base_plan = plan_for_terrain(u.terrain, self.options)
+            self._planned_terrain = u.terrain
+        self._use(self.base_plan, None)
+        # plan ahead for this episode's heading, as the expert does: the hand-over never plans
         heading, _ = prepare_start_plans(u.terrain, self.options, float(u.roll_pitch_yaw()[2]))
         self._prepared = () if heading is None else (heading,)
-        return result
+        return self.observation(obs), info
 
     def features(self) -> np.ndarray:
         from mpc_expert.problem import NX, X

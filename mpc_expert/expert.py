@@ -50,16 +50,18 @@ Modes (``mode="auto"`` picks by terrain):
   last ``goal_slowdown_m`` and stopping at the goal (the episode runs on to its time limit).
 * ``"trajectory"`` (trench, stairs): at construction the planner (:mod:`mpc_expert.planner`)
   plans the crossing of the environment's terrain (cached by terrain parameters; a terrain it
-  cannot handle raises :class:`~mpc_expert.planner.PlanInfeasible` with the reason). Each
-  episode: velocity mode at the plan's speed, heading aligned with +x, until the front wheels
-  reach the plan's start; then the MPC tracks the plan (its states, inputs, mode schedule and
-  wheel heights replace Eqs. 19-22) and the WBC steps the swinging wheels along the planned
-  paths; when the plan ends, velocity mode towards the goal. ``phase`` says which part runs.
-  With ``mode="trajectory"`` an infeasible plan raises; with ``"auto"`` it warns, keeps the
-  reason in ``plan_error`` and drives in velocity mode (the plan is never executed). In this
-  mode the WBC tracks the offline plan's pose, posture and wheel paths, the MPC supplies the
-  contact forces and wheel torques (tracking the MPC's own predicted pose instead let the
-  trunk pitch 0.2-0.4 rad nose-down while the legs reconfigured).
+  cannot handle raises :class:`~mpc_expert.planner.PlanInfeasible` with the reason), and again
+  at each reset that finds a new terrain (one drawn from ranges,
+  :mod:`legowheel_gym.terrain_ranges`; ``planned_terrain`` says which). Each episode: velocity
+  mode at the plan's speed, heading aligned with +x, until the front wheels reach the plan's
+  start; then the MPC tracks the plan (its states, inputs, mode schedule and wheel heights
+  replace Eqs. 19-22) and the WBC steps the swinging wheels along the planned paths; when the
+  plan ends, velocity mode towards the goal. ``phase`` says which part runs. With
+  ``mode="trajectory"`` an infeasible plan raises; with ``"auto"`` it warns, keeps the reason in
+  ``plan_error`` and drives in velocity mode (the plan is never executed; with ranges, until an
+  episode's terrain it can cross). In this mode the WBC tracks the offline plan's pose, posture
+  and wheel paths, the MPC supplies the contact forces and wheel torques (tracking the MPC's own
+  predicted pose instead let the trunk pitch 0.2-0.4 rad nose-down while the legs reconfigured).
 """
 
 from __future__ import annotations
@@ -192,23 +194,14 @@ class MPCExpert:
             raise ValueError("wheel_contact='slip' is for velocity mode; trajectory mode tracks its plan "
                              "with rolling wheels (wheel_contact='rolling' or 'auto')")
         self.mode = mode
-        self.plan = None
+        self.plan = self._base_plan = None
         self.plan_error: str | None = None
         self.replan_failures = 0
-        if mode == "trajectory":
-            plan_options = resolve_plan_options(u.terrain, config.plan_options,
-                                                speed=float(getattr(u, "target_speed", PlanOptions.speed)))
-            self.plan_options = plan_options
-            try:
-                self.plan = plan_for_terrain(u.terrain, plan_options)  # checked before it is ever tracked
-            except PlanInfeasible as err:
-                if not auto:
-                    raise
-                # auto mode: say so loudly and drive in velocity mode; the plan is never executed
-                self.plan_error = str(err)
-                warnings.warn(f"MPCExpert: no feasible plan for {u.terrain!r}: {err}; using velocity mode",
-                              stacklevel=2)
-                self.mode = "velocity"
+        self._auto_mode = auto
+        self._tracks_terrain = mode == "trajectory"  # each episode's terrain is planned (see reset)
+        self._planned_terrain = None
+        if self._tracks_terrain:
+            self._plan_terrain(u.terrain)
         diagonal = any(m in (LF_RH, RF_LH) for m in modes)
         if balance is None:
             balance = diagonal and self.mode == "velocity" and u.command_size == 2 and not slip
@@ -225,7 +218,10 @@ class MPCExpert:
         self.angular_feedforward = (not slip and not balance) if ff is None else ff
         if self.balance is not None:
             self.wbc.w.base = self.balance.gains.base_weight
-        self._base_plan = self.plan
+        if drive == "mpc" and u.friction_range is not None:
+            warnings.warn(f"MPCExpert: drive='mpc' plans the slide with the tire of mu = {u.tire_params.mu:g} "
+                          f"(the environment's at construction) while friction is drawn from {u.friction_range} per "
+                          "episode; the WBC uses each episode's mu", stacklevel=2)
         self._user_schedule = self.mpc.schedule
         self._velocity_reference = self.mpc.reference
         self.reset()
@@ -251,6 +247,37 @@ class MPCExpert:
             return LegoWheelOCP(Q=Q, R=R, tire=tire, tire_model="saturating")
         return LegoWheelOCP(Q=Q, R=R, tire_model="linear")
 
+    def _plan_terrain(self, terrain: Any) -> None:
+        """Trajectory mode: plan the crossing of ``terrain`` straight ahead (cached on disk by the
+        terrain's parameters; checked before it is ever tracked). A terrain it cannot cross raises
+        :class:`~mpc_expert.planner.PlanInfeasible` with ``mode="trajectory"``; with ``"auto"`` it
+        warns, keeps the reason in ``plan_error`` and drives in velocity mode (the plan is never
+        executed) until a terrain it can cross."""
+        u = self.env
+        self.plan_options = resolve_plan_options(terrain, self.config.plan_options,
+                                                 speed=float(getattr(u, "target_speed", PlanOptions.speed)))
+        self._planned_terrain = terrain
+        self.plan_error = None
+        self.mode = "trajectory"
+        try:
+            self._base_plan = plan_for_terrain(terrain, self.plan_options)
+        except PlanInfeasible as err:
+            if not self._auto_mode:
+                raise
+            self._base_plan = None
+            self.plan_error = str(err)
+            warnings.warn(f"MPCExpert: no feasible plan for {terrain!r}: {err}; using velocity mode",
+                          stacklevel=3)  # the caller of MPCExpert() or of reset()
+            self.mode = "velocity"
+        self.plan = self._base_plan
+
+    @property
+    def planned_terrain(self) -> Any:
+        """The terrain (a :class:`legowheel_gym.terrain.Terrain`) whose crossing the expert planned
+        last: the episode's after :meth:`reset` in trajectory mode (each reset re-plans a terrain
+        that changed, e.g. one drawn from ranges); None where no terrain is planned (flat, slope)."""
+        return self._planned_terrain
+
     @property
     def plan_reference(self) -> PlanReference | None:
         """The offline plan as the MPC tracks it, on the expert's clock: set at the hand-over at the
@@ -258,10 +285,19 @@ class MPCExpert:
         return self._plan_ref
 
     def reset(self) -> None:
-        """Start an episode (call after ``env.reset()``): forget the plan and the warm start, plan
-        the crossing for the episode's heading in trajectory mode (seconds per new heading, then
-        cached on disk), and make the first MPC call from the current state. Called before
-        ``env.reset()``, the first ``predict()`` notices the stale state and resets again."""
+        """Start an episode (call after ``env.reset()``): forget the plan and the warm start, in
+        trajectory mode plan the episode's terrain where it changed (``env.unwrapped.terrain``,
+        drawn per episode from ranges) and the crossing for the episode's heading (seconds per new
+        terrain or heading, then cached on disk; measured for both plans: a new trench 3.1-3.3 s,
+        new stairs 8-17 s, 15-30 ms when cached), and make the first MPC call from the current
+        state. Called before ``env.reset()``, the first ``predict()`` notices the stale state and
+        resets again; not called after a reset that drew a new terrain, the first ``predict()``
+        notices the terrain and resets."""
+        terrain = self.env.terrain
+        if self._tracks_terrain and terrain is not self._planned_terrain:
+            if terrain != self._planned_terrain:
+                self._plan_terrain(terrain)
+            self._planned_terrain = terrain  # an equal terrain drawn again: the same plan
         self._velocity_reference.turn_efficiency = self._velocity_reference.drive_efficiency = 1.0
         self.mpc.set_reference(self._velocity_reference)
         self.mpc.reset()
@@ -354,6 +390,8 @@ class MPCExpert:
         t = u.time_s
         if self._prepared is not None and not self._prepared_for(t):
             self.reset()  # the environment moved, or the command changed, since the expert's reset
+        elif self._tracks_terrain and u.terrain is not self._planned_terrain:
+            self.reset()  # an environment reset drew a new terrain, and the expert was not reset
         self._prepared = None
         if self.mode == "trajectory":
             self._update_phase(t)

@@ -90,7 +90,10 @@ def test_make_from_spec_rebuilds_the_same_environment():
 @pytest.mark.parametrize("env_id, kwargs", [
     ("LegoWheel-Flat-v0", {"command_period_s": 0.1, "episode_duration_s": 0.3}),
     ("LegoWheel-Trench-v0", {"control_mode": "torque", "control_freq": 100, "episode_duration_s": 0.15}),
-])
+    ("LegoWheel-Trench-v0", {"control_freq": 100, "episode_duration_s": 0.15, "length_m": (0.10, 0.18),
+                             "depth_m": [0.2, 0.4], "friction": (0.4, 0.8)}),  # the terrain drawn per episode
+    ("LegoWheel-Slope-v0", {"control_freq": 100, "episode_duration_s": 0.15, "angle_deg": (10.0, 25.0)}),
+], ids=["flat", "trench", "trench-ranges", "slope-ranges"])
 def test_unpickled_environment_continues_bit_for_bit(dumps, loads, env_id, kwargs):
     env = gym.make(env_id, **kwargs)
     env.reset(seed=11)
@@ -99,11 +102,28 @@ def test_unpickled_environment_continues_bit_for_bit(dumps, loads, env_id, kwarg
     copy = loads(dumps(env))
     assert copy.spec == env.spec
     assert copy.unwrapped.model is not env.unwrapped.model
+    assert copy.unwrapped.terrain == env.unwrapped.terrain and copy.unwrapped.friction == env.unwrapped.friction
     # across a command resample, the time limit and an unseeded reset
     actions = rng.uniform(-1, 1, (25, 12))
     first = step_many(env, actions)
     assert resets(first) >= 1
     assert_same_steps(first, step_many(copy, actions))
+
+
+def test_make_from_spec_rebuilds_an_environment_of_terrain_ranges():
+    env = gym.make("LegoWheel-Stairs-v0", control_freq=100, episode_duration_s=0.1, rise_m=[0.04, 0.06],
+                   run_m=[0.35, 0.6], friction=[0.4, 0.8])  # lists: what a JSON spec gives back
+    for rebuilt in (gym.make(env.spec), gym.make(EnvSpec.from_json(env.spec.to_json()))):
+        assert rebuilt.spec == env.spec
+        assert rebuilt.unwrapped.terrain_ranges == {"rise_m": (0.04, 0.06), "run_m": (0.35, 0.6)}
+        actions = np.random.default_rng(0).uniform(-1, 1, (12, 12))
+        _, info = env.reset(seed=3)
+        _, rebuilt_info = rebuilt.reset(seed=3)
+        assert rebuilt_info["terrain"] == info["terrain"] and rebuilt_info["friction"] == info["friction"]
+        first, second = step_many(env, actions), step_many(rebuilt, actions)
+        assert resets(first) == 1  # the time limit, then a new terrain drawn alike
+        assert_same_steps(first, second)
+        assert rebuilt.unwrapped.terrain == env.unwrapped.terrain
 
 
 def test_environment_pickles_before_its_first_reset():

@@ -63,7 +63,11 @@ class GoalTaskEnv(LegoWheelEnv):
 
     def _bind(self) -> None:
         super()._bind()
-        # the terrain is built: its feature (and so the goal) stays where it is
+        # the terrain is built: its feature (and so the goal) stays where it is until a new terrain
+        self._feature_end_x = self.terrain.feature_end_x
+
+    def _terrain_changed(self) -> None:
+        super()._terrain_changed()
         self._feature_end_x = self.terrain.feature_end_x
 
     @property

@@ -8,8 +8,20 @@ Success: every wheel centre is on the landing (past its edge by a wheel radius, 
 height). Reward, command and the other arguments: see :mod:`legowheel_gym.tasks.goal` and
 :class:`legowheel_gym.base.LegoWheelEnv`.
 
+Randomised terrain: ``rise_m``, ``run_m`` and ``friction`` also take a range ``(low, high)``,
+drawn at every reset from the episode's seed (:mod:`legowheel_gym.terrain_ranges`), e.g.
+``gym.make("LegoWheel-Stairs-v0", rise_m=(0.04, 0.06), run_m=(0.40, 0.60))``; ``num_steps`` stays
+fixed. ``info["terrain"]`` and ``info["friction"]``, at reset and every step, report the draw,
+and ``env.unwrapped.terrain`` is the episode's flight. The ranges must lie within
+:attr:`StairsEnv.range_limits`, the stairs the expert's planner is documented to climb
+(``docs/trajectory_mode.md``): rise 0.04-0.06 m at any run of 0.35-0.60 m; rises up to 0.08 m
+only with ``run_m`` fixed at 0.40 m (at 0.45-0.50 m runs, 0.07-0.08 m rises fail the planner's
+reach and support checks; 0.10 m fails on reach); friction 0.3-0.9. A number is a fixed value,
+as without ranges.
+
 Version history: v0, first release (time limit 40 s: the expert stops at every riser and lifts
-each wheel, 16 swings in all; 30 s did not fit).
+each wheel, 16 swings in all; 30 s did not fit); later in v0, ranges of ``rise_m``, ``run_m``
+and ``friction`` (numbers behave as before).
 """
 
 from __future__ import annotations
@@ -18,21 +30,26 @@ from typing import Any
 
 from legowheel_gym.tasks.goal import GoalTaskEnv
 from legowheel_gym.terrain import Stairs
+from legowheel_gym.terrain_ranges import ranged_terrain
 
 __all__ = ["StairsEnv"]
 
 
 class StairsEnv(GoalTaskEnv):
-    """The flight of steps; see the module docstring."""
+    """The flight of steps, or one drawn per episode from ranges; see the module docstring."""
 
     default_episode_duration_s = 40.0
     default_height_scan = True
+    range_limits = {"rise_m": (0.04, 0.08), "run_m": (0.35, 0.60), "friction": (0.3, 0.9)}
+    max_rise_at_any_run_m = 0.06
+    """A rise range above this needs ``run_m`` fixed at :attr:`run_for_high_rise_m` (see the module docstring)."""
+    run_for_high_rise_m = 0.40
 
     def __init__(
         self,
         start_x_m: float = 1.0,
-        rise_m: float = 0.08,
-        run_m: float = 0.40,
+        rise_m: float | tuple[float, float] = 0.08,
+        run_m: float | tuple[float, float] = 0.40,
         num_steps: int = 4,
         landing_m: float = 2.0,
         width_m: float = 2.0,
@@ -40,12 +57,24 @@ class StairsEnv(GoalTaskEnv):
         goal_margin_m: float = 0.8,
         **kwargs: Any,
     ) -> None:
-        terrain = Stairs(start_x_m=start_x_m, rise_m=rise_m, run_m=run_m, num_steps=num_steps,
-                         landing_m=landing_m, width_m=width_m)
+        dims = dict(start_x_m=start_x_m, rise_m=rise_m, run_m=run_m, num_steps=num_steps, landing_m=landing_m,
+                    width_m=width_m)
+        terrain, ranges = ranged_terrain(Stairs, self.range_limits, **dims)
+        if ranges:
+            self._check_rise_and_run(ranges.get("rise_m", (terrain.rise_m,) * 2),
+                                     ranges.get("run_m", (terrain.run_m,) * 2))
         self._init_goal(target_speed, goal_margin_m)
         task_kwargs = dict(terrain.as_dict(), target_speed=target_speed, goal_margin_m=goal_margin_m)
         task_kwargs.pop("type")
-        super().__init__(_terrain=terrain, _task_kwargs=task_kwargs, **kwargs)
+        task_kwargs.update({k: dims[k] for k in ranges})  # the ranges as given (pickling, gym.make(env.spec))
+        super().__init__(_terrain=terrain, _terrain_ranges=ranges, _task_kwargs=task_kwargs, **kwargs)
+
+    def _check_rise_and_run(self, rise: tuple[float, float], run: tuple[float, float]) -> None:
+        """Rises above :attr:`max_rise_at_any_run_m` only on runs of :attr:`run_for_high_rise_m`."""
+        if rise[1] > self.max_rise_at_any_run_m and run != (self.run_for_high_rise_m,) * 2:
+            raise ValueError(f"rise_m up to {rise[1]:g} m: the planner climbs rises above "
+                             f"{self.max_rise_at_any_run_m:g} m only with run_m fixed at {self.run_for_high_rise_m:g} m, "
+                             f"got run_m {run} (docs/trajectory_mode.md)")
 
     def _done_now(self) -> bool:
         t = self.terrain
