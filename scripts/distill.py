@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -124,7 +125,7 @@ def main() -> None:
     model.save(out / "model.zip")
     if not wrappers:  # a card describes a policy that needs nothing but the environment's observations
         PolicyCard(env_id=TASK_IDS[args.task], env_kwargs=env_kwargs, algo="PPO", kind="distilled",
-                   training_command=" ".join(["python scripts/distill.py", *sys.argv[1:]])).write(out / "policy.json")
+                   training_command=shlex.join(["python", "scripts/distill.py", *sys.argv[1:]])).write(out / "policy.json")
     print(f"saved {out / 'model.zip'} ({len(data)} transitions, {time.perf_counter() - start:.0f} s)")
 
 

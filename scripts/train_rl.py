@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
 import sys
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -109,7 +110,7 @@ def run_card(args: Args) -> PolicyCard:
     freq = args.control_freq or standard_control_freq(args.control_mode)
     return PolicyCard(env_id=TASK_IDS[args.task], env_kwargs={"control_mode": args.control_mode, "control_freq": freq},
                       algo=args.algo.upper(), kind="rl", vecnormalize="vecnormalize.pkl",
-                      training_command=" ".join(["python scripts/train_rl.py", *sys.argv[1:]]))
+                      training_command=shlex.join(["python", "scripts/train_rl.py", *sys.argv[1:]]))
 
 
 def vec_env(args: Args, n: int, seed: int):
