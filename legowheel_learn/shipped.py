@@ -28,17 +28,18 @@ from __future__ import annotations
 import json
 import pickle
 import sys
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import MISSING, asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.vec_env import VecNormalize
 
 import legowheel_gym  # noqa: F401  (registers the environments)
 
-__all__ = ["POLICY_DIR", "PolicyCard", "ShippedPolicy", "shipped_policies", "load_policy"]
+__all__ = ["POLICY_DIR", "PolicyCard", "ShippedPolicy", "shipped_policies", "load_policy", "statistics_beside"]
 
 POLICY_DIR = Path(__file__).resolve().parent.parent / "assets" / "policies"
 if not POLICY_DIR.exists():  # a non-editable install puts the assets under <prefix>/share
@@ -74,11 +75,17 @@ class PolicyCard:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "PolicyCard":
-        """A card from its JSON fields; an unknown field is an error that names it."""
+        """A card from its JSON fields; an unknown or missing field is an error that names it."""
+        if not isinstance(data, dict):
+            raise ValueError(f"a policy card is a JSON object, got {type(data).__name__}")
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
             raise ValueError(f"unknown policy card field(s) {unknown}; known: {sorted(known)}")
+        required = {f.name for f in fields(cls) if f.default is MISSING and f.default_factory is MISSING}
+        missing = sorted(required - set(data))
+        if missing:
+            raise ValueError(f"policy card lacks the field(s) {missing}")
         return cls(**data)
 
     @classmethod
@@ -117,8 +124,15 @@ class ShippedPolicy:
         try:
             with open(stats_path, "rb") as fh:
                 norm = pickle.load(fh)
-        except (OSError, pickle.UnpicklingError, EOFError, AttributeError) as err:
+        except Exception as err:  # a missing, truncated or foreign pickle fails in many ways
             raise ValueError(f"cannot read observation statistics {stats_path}: {err}") from err
+        if not isinstance(norm, VecNormalize) or not norm.norm_obs:
+            raise ValueError(f"observation statistics {stats_path} are not a VecNormalize that standardises "
+                             f"observations (got {type(norm).__name__})")
+        shape = self.model.observation_space.shape
+        if norm.obs_rms.mean.shape != shape:
+            raise ValueError(f"observation statistics {stats_path} are for observations of shape "
+                             f"{norm.obs_rms.mean.shape}, the model's are {shape}")
         return norm.obs_rms, float(norm.clip_obs), float(norm.epsilon)
 
     def make_env(self, **overrides: Any) -> gym.Env:
@@ -143,6 +157,17 @@ class ShippedPolicy:
         return action
 
 
+def statistics_beside(model: Path, file_name: str = "vecnormalize.pkl") -> Path | None:
+    """The ``VecNormalize`` statistics saved with ``model`` by ``train_rl.py``: for a checkpoint
+    ``model_<N>_steps.zip`` its own ``model_vecnormalize_<N>_steps.pkl``, else ``file_name``
+    beside the model or one folder up (``eval/best_model.zip``)."""
+    model = Path(model)
+    if model.name.startswith("model_") and model.name.endswith("_steps.zip"):
+        own = model.with_name(model.name.replace("model_", "model_vecnormalize_", 1).replace(".zip", ".pkl"))
+        return own if own.exists() else None
+    return next((c for c in (model.parent / file_name, model.parent.parent / file_name) if c.exists()), None)
+
+
 def shipped_policies(directory: Path = POLICY_DIR) -> list[str]:
     """The names of the policies shipped in ``directory`` (each a ``<name>.json`` card)."""
     return sorted(p.stem for p in Path(directory).glob("*.json"))
@@ -154,6 +179,6 @@ def load_policy(name: str | Path, directory: Path = POLICY_DIR) -> ShippedPolicy
     if card_path.suffix != ".json":
         card_path = Path(directory) / f"{name}.json"
         if not card_path.exists():
-            raise ValueError(f"no shipped policy {name!r}; shipped: {shipped_policies(directory)}")
+            raise ValueError(f"no shipped policy {name!r} in {directory}; shipped: {shipped_policies(directory)}")
     card = PolicyCard.read(card_path)
     return ShippedPolicy(card, card_path.with_suffix(".zip"))

@@ -25,6 +25,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
+import sys
 import time
 from pathlib import Path
 
@@ -42,20 +44,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize  # noqa: 
 from legowheel_gym import TASK_IDS, standard_control_freq  # noqa: E402
 from legowheel_gym.scripted import SkidSteerDriver  # noqa: E402
 from legowheel_learn import NumpyPolicy, make_env, wrapper_names  # noqa: E402
-from legowheel_learn.shipped import POLICY_DIR, ShippedPolicy, load_policy, shipped_policies  # noqa: E402
+from legowheel_learn.shipped import POLICY_DIR, ShippedPolicy, load_policy, shipped_policies, statistics_beside  # noqa: E402
 from mpc_expert.expert import MPCExpert  # noqa: E402
 
-
-
-def statistics_for(model_path: Path) -> Path | None:
-    """The VecNormalize statistics saved with a model by ``train_rl.py``: ``vecnormalize.pkl``
-    beside ``model.zip`` or ``best_model.zip``, ``model_vecnormalize_<N>_steps.pkl`` beside a
-    checkpoint."""
-    name = model_path.name
-    candidates = [model_path.with_name(name.replace("model_", "model_vecnormalize_").replace(".zip", ".pkl"))
-                  if name.startswith("model_") else None,
-                  model_path.parent / "vecnormalize.pkl", model_path.parent.parent / "vecnormalize.pkl"]
-    return next((c for c in candidates if c is not None and c.exists()), None)
 
 
 def recorded_mode(model_path: Path) -> str | None:
@@ -68,23 +59,27 @@ def recorded_mode(model_path: Path) -> str | None:
 
 
 class SB3Policy:
-    """An SB3 model file, with the VecNormalize statistics of its training when asked."""
+    """An SB3 model, with the VecNormalize statistics of its training when there are some."""
 
-    def __init__(self, path: Path, normalize: bool) -> None:
-        self.path = Path(path)
+    def __init__(self, path: Path, model, stats: Path | None, mode: str | None) -> None:
+        self.path, self.model, self.stats, self.mode = Path(path), model, stats, mode
+        self.norm = None
+
+    @classmethod
+    def open(cls, path: Path, normalize: bool) -> "SB3Policy":
+        """The model file ``path`` (PPO or SAC), with its statistics when ``normalize``."""
         try:
-            self.model = PPO.load(self.path, device="cpu")
+            model = PPO.load(path, device="cpu")
         except Exception:
             try:
-                self.model = SAC.load(self.path, device="cpu")
+                model = SAC.load(path, device="cpu")
             except Exception as err:
-                raise ValueError(f"cannot load policy {self.path}: {err}") from err
-        self.stats = statistics_for(self.path) if normalize else None
-        if normalize and self.stats is None:
-            raise ValueError(f"no VecNormalize statistics found for {self.path} (vecnormalize.pkl or "
+                raise ValueError(f"cannot load policy {path}: {err}") from err
+        stats = statistics_beside(Path(path)) if normalize else None
+        if normalize and stats is None:
+            raise ValueError(f"no VecNormalize statistics found for {path} (vecnormalize.pkl or "
                              "model_vecnormalize_<N>_steps.pkl beside it): the policy would see raw observations")
-        self.mode = recorded_mode(self.path)
-        self.norm = None
+        return cls(path, model, stats, recorded_mode(Path(path)))
 
     def bind(self, env: gym.Env) -> bool:
         """Prepare for ``env``; False when the model does not fit its observation space."""
@@ -149,8 +144,8 @@ class CardPolicy(SB3Policy):
     """A shipped policy (:mod:`legowheel_learn.shipped`): its card's model and standardisation."""
 
     def __init__(self, shipped: ShippedPolicy) -> None:
-        self.path, self.model, self.shipped = shipped.path, shipped.model, shipped
-        self.stats = self.norm = self.mode = None
+        super().__init__(shipped.path, shipped.model, None, shipped.card.env_kwargs.get("control_mode"))
+        self.shipped = shipped
 
     def predict(self, obs):
         return self.shipped.predict(obs)
@@ -238,6 +233,9 @@ def run_episode(env: gym.Env, policy, seed: int, wrapper_times: list[float] | No
             "rms_wz_error": float(info.get("rms_wz_error", np.nan))}
 
 
+FLAG_MODE_OPTIONS = ("tasks", "control_mode", "env_kwargs", "plan_features", "no_last_action")
+
+
 def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tasks", nargs="+", choices=sorted(TASK_IDS), default=["trench", "stairs"])
@@ -263,6 +261,12 @@ def parse_args() -> argparse.Namespace:
                         help="output folder (default: docs with no policy flags, else runs/compare)")
     args = parser.parse_args()
     args.shipped = not (args.expert or args.rl or args.distilled)
+    if args.shipped:
+        # the shipped policies run in their cards' environments: a flag-mode option is a mistake
+        flag_mode = [name for name in FLAG_MODE_OPTIONS if getattr(args, name) != parser.get_default(name)]
+        if flag_mode:
+            parser.error(f"{', '.join('--' + n.replace('_', '-') for n in flag_mode)} need --expert, --rl or "
+                         "--distilled; with no policy flags the shipped policies run in their cards' environments")
     args.out = args.out or Path("docs" if args.shipped else "runs/compare")
     return args
 
@@ -273,9 +277,9 @@ def flag_runs(args: argparse.Namespace) -> list[tuple[str, str, dict, list, dict
     if args.expert:
         policies["expert (MPC+WBC)"] = ExpertPolicy(**args.expert_kwargs)
     if args.rl:
-        policies["RL from scratch"] = SB3Policy(args.rl, normalize=True)
+        policies["RL from scratch"] = SB3Policy.open(args.rl, normalize=True)
     if args.distilled:
-        policies["distilled (BC/DAgger)"] = SB3Policy(args.distilled, normalize=False)
+        policies["distilled (BC/DAgger)"] = SB3Policy.open(args.distilled, normalize=False)
     kwargs = {"control_mode": args.control_mode, "control_freq": standard_control_freq(args.control_mode)}
     if args.episode_seconds:
         kwargs["episode_duration_s"] = args.episode_seconds
@@ -284,9 +288,11 @@ def flag_runs(args: argparse.Namespace) -> list[tuple[str, str, dict, list, dict
     return [(task, TASK_IDS[task], kwargs, wrappers, policies) for task in args.tasks]
 
 
-def shipped_runs(directory: Path, episode_seconds: float | None) -> list[tuple[str, str, dict, list, dict]]:
+def shipped_runs(directory: Path, episode_seconds: float | None,
+                 expert_kwargs: dict) -> list[tuple[str, str, dict, list, dict]]:
     """One run per distinct card environment (``episode_seconds`` overriding its duration): its
-    shipped policies from ``directory``, the expert and the scripted driver."""
+    shipped policies from ``directory``, the expert (``MPCExpert(env, **expert_kwargs)``) and
+    the scripted driver."""
     groups: dict[str, tuple[str, dict, dict]] = {}
     for name in shipped_policies(directory):
         policy = load_policy(name, directory)
@@ -295,7 +301,8 @@ def shipped_runs(directory: Path, episode_seconds: float | None) -> list[tuple[s
             kwargs["episode_duration_s"] = episode_seconds
         key = f"{env_id} {json.dumps(kwargs, sort_keys=True)}"
         if key not in groups:
-            groups[key] = (env_id, kwargs, {"expert (MPC+WBC)": ExpertPolicy(), "scripted (Eq. 22)": ScriptedPolicy()})
+            groups[key] = (env_id, kwargs, {"expert (MPC+WBC)": ExpertPolicy(**expert_kwargs),
+                                            "scripted (Eq. 22)": ScriptedPolicy()})
         groups[key][2][f"{name} ({policy.card.kind})"] = CardPolicy(policy)
     if not groups:
         raise SystemExit(f"no shipped policies in {directory}")
@@ -356,14 +363,15 @@ def plot(results: dict[str, dict[str, list]], path: Path) -> None:
 def main() -> None:
     args = parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
-    runs = shipped_runs(args.policies, args.episode_seconds) if args.shipped else flag_runs(args)
+    runs = shipped_runs(args.policies, args.episode_seconds, args.expert_kwargs) if args.shipped else flag_runs(args)
     seeds = range(args.seed_offset, args.seed_offset + args.seeds)
     start = time.perf_counter()
     results = evaluate(runs, seeds, args.expert_kwargs)
     (args.out / "results.json").write_text(json.dumps(results, indent=2))
-    what = "Shipped policies against the MPC expert and the scripted driver" if args.shipped else "Policy comparison"
-    title = f"{what} ({args.seeds} seeds from {args.seed_offset})"
-    lines = table(results, title, " ".join(["python scripts/compare.py", *os.sys.argv[1:]]))
+    title = (f"Shipped policies against the MPC expert and the scripted driver ({args.seeds} seeds from "
+             f"{args.seed_offset})" if args.shipped else
+             f"Policy comparison ({args.seeds} seeds from {args.seed_offset}, control mode `{args.control_mode}`)")
+    lines = table(results, title, shlex.join(["python", "scripts/compare.py", *sys.argv[1:]]))
     lines += ["", f"Wall time: {time.perf_counter() - start:.0f} s."]
     (args.out / "results.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -6,7 +6,7 @@
 
 Writes under ``--out``: ``dataset_expert.npz`` (the initial expert rollouts), ``dataset_dagger.npz``
 (aggregated, when DAgger ran), ``model.zip`` (a PPO model: ``PPO.load`` opens it; observations are
-not normalised), ``config.json`` and, for a student without observation wrappers, ``policy.json`` (its card:
+not normalised), ``config.json`` and, for a trained student without observation wrappers, ``policy.json`` (its card:
 ``scripts/ship_policy.py`` ships it). The student acts in the same action mode as the data
 (``--control-mode pd`` by default, the expert's PD targets at 50 Hz).
 """
@@ -123,8 +123,8 @@ def main() -> None:
         model = behaviour_cloning(data, epochs=args.bc_epochs, seed=args.seed, normalize=args.normalize,
                                   net_arch=args.net_arch)
     model.save(out / "model.zip")
-    if not wrappers:  # a card describes a policy that needs nothing but the environment's observations
-        PolicyCard(env_id=TASK_IDS[args.task], env_kwargs=env_kwargs, algo="PPO", kind="distilled",
+    if not data.wrappers:  # a card describes a policy that needs nothing but the environment's observations
+        PolicyCard(env_id=data.env_id, env_kwargs=data.env_kwargs, algo="PPO", kind="distilled",
                    training_command=shlex.join(["python", "scripts/distill.py", *sys.argv[1:]])).write(out / "policy.json")
     print(f"saved {out / 'model.zip'} ({len(data)} transitions, {time.perf_counter() - start:.0f} s)")
 

@@ -23,12 +23,15 @@ TAGS = {"eval/mean_reward": "evaluation return", "rollout/ep_rew_mean": "trainin
 
 def curves(run: Path) -> dict[str, tuple[list[int], list[float], list[float]]]:
     """Per tag of :data:`TAGS`: environment steps, hours since the first event, values."""
-    logs = sorted((run / "tb").glob("*"))
+    logs = sorted((run / "tb").glob("*"), key=lambda p: p.stat().st_mtime)  # the latest run's folder
     if not logs:
         raise SystemExit(f"{run} has no TensorBoard logs under tb/")
     events = EventAccumulator(str(logs[-1]))
     events.Reload()
-    start = min(e.wall_time for tag in events.Tags()["scalars"] for e in events.Scalars(tag))
+    times = [e.wall_time for tag in events.Tags()["scalars"] for e in events.Scalars(tag)]
+    if not times:
+        raise SystemExit(f"{logs[-1]} holds no scalars yet")
+    start = min(times)
     out = {}
     for tag in TAGS:
         if tag in events.Tags()["scalars"]:

@@ -19,7 +19,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from legowheel_gym import TASK_IDS, standard_control_freq
-from legowheel_learn.shipped import MAX_MODEL_BYTES, POLICY_DIR, PolicyCard
+from legowheel_learn.shipped import MAX_MODEL_BYTES, POLICY_DIR, PolicyCard, statistics_beside
 
 
 def rebuilt_card(config: dict) -> PolicyCard:
@@ -44,19 +44,11 @@ def run_card(run: Path) -> PolicyCard:
     return rebuilt_card(config)
 
 
-def statistics_beside(model: Path, file_name: str) -> Path:
-    """The statistics file ``file_name`` saved with ``model`` (beside it or one folder up)."""
-    for candidate in (model.parent / file_name, model.parent.parent / file_name):
-        if candidate.exists():
-            return candidate
-    raise SystemExit(f"no {file_name} beside {model}")
-
-
 def with_evaluation(card: PolicyCard, results: dict, name: str) -> PolicyCard:
     """``card`` with its policy's and the expert's success from a ``compare.py`` results file
     (``{run: {policy: [episode rows]}}``; the run whose policies include ``name``)."""
     for per_policy in results.values():
-        mine = [rows for label, rows in per_policy.items() if label.split(" (")[0] == name]
+        mine = [rows for label, rows in per_policy.items() if label == f"{name} ({card.kind})"]
         if mine:
             expert = per_policy.get("expert (MPC+WBC)")
             evaluation = {"success_rate": float(sum(r["success"] for r in mine[0]) / len(mine[0])),
@@ -83,7 +75,11 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     if card.vecnormalize is not None:
         stats_name = f"{args.name}_vecnormalize.pkl"
-        shutil.copyfile(statistics_beside(model, card.vecnormalize), args.out / stats_name)
+        stats = statistics_beside(model, card.vecnormalize)
+        if stats is None:  # a checkpoint needs its own statistics, not the end of training's
+            raise SystemExit(f"no observation statistics saved with {model} ({card.vecnormalize} or, for a "
+                             "checkpoint, model_vecnormalize_<N>_steps.pkl)")
+        shutil.copyfile(stats, args.out / stats_name)
         card = replace(card, vecnormalize=stats_name)
     if args.description is not None:
         card = replace(card, description=args.description)

@@ -25,7 +25,6 @@ import argparse
 import json
 import os
 import shlex
-import sys
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
@@ -110,7 +109,19 @@ def run_card(args: Args) -> PolicyCard:
     freq = args.control_freq or standard_control_freq(args.control_mode)
     return PolicyCard(env_id=TASK_IDS[args.task], env_kwargs={"control_mode": args.control_mode, "control_freq": freq},
                       algo=args.algo.upper(), kind="rl", vecnormalize="vecnormalize.pkl",
-                      training_command=shlex.join(["python", "scripts/train_rl.py", *sys.argv[1:]]))
+                      training_command=command_line(args))
+
+
+def command_line(args: Args) -> str:
+    """The ``train_rl.py`` command that repeats ``args`` (the settings that differ from the defaults)."""
+    parts = ["python", "scripts/train_rl.py"]
+    for f in fields(Args):
+        value = getattr(args, f.name)
+        if value == f.default or f.name == "out":
+            continue
+        flag = "--" + f.name.replace("_", "-")
+        parts += [flag] if value is True else [flag.replace("--", "--no-", 1)] if value is False else [flag, str(value)]
+    return shlex.join(parts)
 
 
 def vec_env(args: Args, n: int, seed: int):

@@ -81,6 +81,40 @@ def test_bad_cards_and_files_are_refused_by_name(tmp_path):
     policy = load_policy(tmp_path / "tiny.json")
     with pytest.raises(ValueError, match="does not fit"):
         policy.predict(np.zeros(3))
+    (tmp_path / "short.json").write_text(json.dumps({k: v for k, v in card.items() if k != "training_command"}))
+    with pytest.raises(ValueError, match="lacks the field.*training_command"):
+        load_policy(tmp_path / "short.json")
+    import pickle
+
+    (tmp_path / "foreign.pkl").write_bytes(pickle.dumps({"mean": 0.0}))
+    (tmp_path / "foreign.json").write_text(json.dumps({**card, "vecnormalize": "foreign.pkl"}))
+    (tmp_path / "foreign.zip").write_bytes((tmp_path / "tiny.zip").read_bytes())
+    with pytest.raises(ValueError, match="not a VecNormalize"):
+        load_policy(tmp_path / "foreign.json")
+
+
+def test_the_statistics_of_a_checkpoint_are_its_own(tmp_path):
+    from legowheel_learn.shipped import statistics_beside
+
+    (tmp_path / "checkpoints").mkdir()
+    (tmp_path / "vecnormalize.pkl").write_bytes(b"end of training")
+    checkpoint = tmp_path / "checkpoints" / "model_500_steps.zip"
+    assert statistics_beside(checkpoint) is None  # never the end of training's statistics
+    (tmp_path / "checkpoints" / "model_vecnormalize_500_steps.pkl").write_bytes(b"at 500 steps")
+    assert statistics_beside(checkpoint).name == "model_vecnormalize_500_steps.pkl"
+    assert statistics_beside(tmp_path / "model.zip") == tmp_path / "vecnormalize.pkl"
+    assert statistics_beside(tmp_path / "eval" / "best_model.zip") == tmp_path / "vecnormalize.pkl"
+
+
+def test_compare_refuses_flag_mode_options_without_a_policy_flag():
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    done = subprocess.run([sys.executable, str(root / "scripts" / "compare.py"), "--tasks", "trench"],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and "--tasks need --expert, --rl or --distilled" in done.stderr
 
 
 def test_compare_with_no_policy_flags_runs_the_shipped_policies_beside_the_expert(tmp_path):

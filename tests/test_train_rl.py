@@ -57,6 +57,8 @@ def test_ppo_trains_saves_reloads_and_resumes(tmp_path):
                     str(shipped)], check=True, capture_output=True, timeout=120)
     policy = load_policy("tiny_flat", directory=shipped)
     assert policy.card.kind == "rl" and policy.card.vecnormalize == "tiny_flat_vecnormalize.pkl"
+    assert policy.card.training_command == ("python scripts/train_rl.py --task flat --steps 300 --n-envs 1 "
+                                            "--checkpoint-freq 1000 --eval-freq 1000 --eval-episodes 1 --no-progress")
     obs, _ = policy.make_env().reset(seed=0)
     want, _ = model.predict(venv.normalize_obs(obs), deterministic=True)
     assert np.array_equal(policy.predict(obs), want)
