@@ -62,6 +62,7 @@ from mpc_expert.models.rigid_body import srbd_accelerations
 from mpc_expert.models.tire import tire_residuals
 from mpc_expert.models.wheel_dynamics import wheel_dynamics_residual
 from mpc_expert.params import VehicleParams, vehicle_params
+from mpc_expert.solver_kernels import relaxed_barriers
 
 __all__ = ["NX", "NU", "X", "U", "default_Q", "default_R", "Barrier", "LegoWheelOCP"]
 
@@ -299,6 +300,14 @@ class LegoWheelOCP:
         self.n_g = 4 * n_eq_leg
         self.n_h = int(h.shape[0])
         self._barrier_slices = barriers  # (barrier, rows of h) pairs
+        # per row of h, the barrier's constants as Barrier's own expressions compute them
+        rows = [(b, j) for b, sl in barriers for j in range(self.n_h)[sl]]
+        if sorted(j for _, j in rows) != list(range(self.n_h)):
+            raise ValueError("the barriers' slices must cover each inequality row once")
+        per_row = sorted(rows, key=lambda bj: bj[1])
+        self._barrier_rows = tuple(np.array([f(b) for b, _ in per_row], dtype=float) for f in (
+            lambda b: b.mu, lambda b: b.delta, lambda b: b.mu / 2, lambda b: b.mu * np.log(b.delta),
+            lambda b: b.delta**2))
 
     # -- constraint selection ----------------------------------------------------------------
     def active_rows(self, stance: np.ndarray, first_node: bool = False) -> np.ndarray:
@@ -336,3 +345,13 @@ class LegoWheelOCP:
             val[sl] = b.value(h[sl])
             d1[sl], d2[sl] = b.derivatives(h[sl])
         return val * mask, d1 * mask, d2 * mask
+
+    def barrier_terms_into(self, h: np.ndarray, mask: np.ndarray, value_t: np.ndarray, d1: np.ndarray,
+                           d2: np.ndarray) -> None:
+        """:meth:`barrier_terms` for node-major ``h`` and ``mask`` (N x 28), in one compiled pass
+        (numpy's dozen ufunc calls took 50-90 us): writes the values transposed into ``value_t``
+        (28 x N, :meth:`barrier_terms`' layout, so that their sum is numpy's in the same order)
+        and the derivatives node-major into ``d1, d2`` (N x 28); the same numbers."""
+        mu, delta, half_mu, mu_log_delta, delta_sq = self._barrier_rows
+        log_h = np.log(np.maximum(h, delta))  # numpy's log, as Barrier.value's
+        relaxed_barriers(h, log_h, mask, mu, delta, half_mu, mu_log_delta, delta_sq, value_t, d1, d2)

@@ -25,7 +25,7 @@ from mpc_expert.models.skid_steer import steady_turn, wheel_speed_reference
 from mpc_expert.modes import ModeSchedule
 from mpc_expert.params import VehicleParams
 from mpc_expert.problem import NU, NX, U, X
-from mpc_expert.reference_kernels import node_gradient
+from mpc_expert.reference_kernels import all_constant, node_gradient, sliding_tire_inputs
 
 __all__ = ["standing_com_height", "standing_contacts", "input_reference", "forward_speed", "VelocityReference", "TrajectoryReference"]
 
@@ -192,20 +192,13 @@ class VelocityReference:
         stance = schedule.flags_array(np.asarray(times))
         ur = input_reference(P, stance)
         if self.tire is not None:  # the turn's sliding tire forces (a skid-steer turn slides every wheel)
-            t = np.asarray(times, dtype=float)
-            accel = node_gradient(vk[:, None], t)[:, 0] if len(t) > 1 else np.zeros_like(vk)
-            yaw_accel = node_gradient(wk[:, None], t)[:, 0] if len(t) > 1 else np.zeros_like(wk)
             # and the ramp's accelerations: m a shared by the wheels, I_zz alpha as a left/right
-            # difference of their longitudinal forces
-            fx = (f[:, :, 0] + (P.total_mass * accel / 4)[:, None]
-                  + (self._yaw_inertia * yaw_accel)[:, None] * self._yaw_side[None, :])
-            wheel_acc = node_gradient(w, t) if len(t) > 1 else np.zeros_like(w)
-            full = np.all(stance, axis=1, keepdims=True)
-            c, s = np.cos(xr[:, X.yaw])[:, None], np.sin(xr[:, X.yaw])[:, None]
-            ur[:, U.lam_x] = full * (c * fx - s * f[:, :, 1])
-            ur[:, U.lam_y] = full * (s * fx + c * f[:, :, 1])
-            ur[:, U.a] = wheel_acc
-            ur[:, U.T] = full * P.wheel_radius * fx + P.wheel_inertia * wheel_acc  # Eq. (6)
+            # difference of their longitudinal forces; the wheels' torques by Eq. (6)
+            yaw = xr[:, X.yaw]
+            sliding_tire_inputs(f, w, np.asarray(times, dtype=float), vk, wk, np.all(stance, axis=1).astype(float),
+                                np.cos(yaw), np.sin(yaw), P.total_mass, self._yaw_inertia, self._yaw_side,
+                                P.wheel_radius, P.wheel_inertia, ur, U.lam_x.start, U.lam_y.start, U.a.start,
+                                U.T.start)
         return xr, ur
 
     def states(self, times: np.ndarray, x0: np.ndarray) -> np.ndarray:
@@ -232,7 +225,7 @@ class VelocityReference:
             node_speeds = (np.full(len(t), self.vx), np.full(len(t), self.wz), np.full(len(t), vy))
         vx, wz, vy = node_speeds
         xr = np.zeros((len(t), NX))
-        if np.ptp(vx) == 0 and np.ptp(wz) == 0 and np.ptp(vy) == 0:  # constant: Eqs. (19)-(20) exactly
+        if all_constant(vx, wz, vy):  # constant: Eqs. (19)-(20) exactly
             vx, wz, vy = float(vx[0]), float(wz[0]), float(vy[0])
             yaw = x0[X.yaw] + wz * t
             c, s = np.cos(yaw), np.sin(yaw)

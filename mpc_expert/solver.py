@@ -12,9 +12,9 @@ In closed loop (:meth:`SqpSolver.solve` with ``max_iterations=1``) this is a rea
 iteration warm-started from the previous, shifted solution; offline, iterate to convergence.
 A solve never raises on numerical trouble: it returns the best plan seen with a status.
 
-The LQ step (stage expansion, projection, Riccati recursion, rollout) and the line search's
-cost are compiled (:mod:`mpc_expert.solver_kernels`), node by node, on the node derivatives as
-casadi writes them; what stays in numpy here is per solve, not per node.
+The LQ step (stage expansion, projection, Riccati recursion, rollout), the line search's
+cost and the barriers are compiled (:mod:`mpc_expert.solver_kernels`), node by node, on the node
+derivatives as casadi writes them; what stays in numpy here is per solve, not per node.
 """
 
 from __future__ import annotations
@@ -126,10 +126,6 @@ class _ActiveSet:
     n_rows: np.ndarray
     eq_mask: np.ndarray
     ineq_mask: np.ndarray
-    ineq_mask_t: np.ndarray = field(init=False)  # the problem's layout (n_h x N)
-
-    def __post_init__(self) -> None:
-        self.ineq_mask_t = np.ascontiguousarray(self.ineq_mask.T)
 
 
 class SqpSolver:
@@ -153,6 +149,7 @@ class SqpSolver:
         self._Qdt = ocp.Q * ocp.dt
         self._Rdt = ocp.R * ocp.dt
         self._Qf = ocp.Q * ocp.terminal_scale
+        self._Qf_matrix = np.diag(self._Qf)  # the terminal cost's Hessian, the LQ step's S_N
         self.x = np.zeros((N + 1, NX))
         self.u = np.zeros((N, NU))
         self.has_solution = False
@@ -162,6 +159,9 @@ class SqpSolver:
         self._eval_values = _Evaluator(ocp.node_values, N, [NX, ng, nh], [1, 1, 1])
         # through a buffer: a casadi call from Python converts its arguments (~30 us)
         self._eval_wheel_centres = _Evaluator(ocp.wheel_centres, 1, [3], [4], in_sizes=(NX,))
+        # the barriers' values (n_h x N, the problem's layout) and derivatives (N x n_h, the LQ
+        # step's), overwritten by each evaluation
+        self._barrier = (np.empty((nh, N)), np.empty((N, nh)), np.empty((N, nh)))
 
     # -- setup -------------------------------------------------------------------------------
     def initialize(self, x0: np.ndarray, u_guess: np.ndarray) -> None:
@@ -198,9 +198,11 @@ class SqpSolver:
         return cost + float(barrier.sum()), defect, eqv
 
     def _barrier_terms(self, h: np.ndarray, active: _ActiveSet):
-        """The problem's barrier values and derivatives of ``h`` (node-major), each (n_h, N).
-        Given C-order copies: numpy's ufuncs on the transposed views took 66 us a call against 50."""
-        return self.ocp.barrier_terms(np.ascontiguousarray(h.T), active.ineq_mask_t)
+        """The problem's barrier values (n_h x N) and derivatives (N x n_h) of ``h`` (node-major),
+        in buffers that the next call overwrites."""
+        value_t, d1, d2 = self._barrier
+        self.ocp.barrier_terms_into(h, active.ineq_mask, value_t, d1, d2)
+        return value_t, d1, d2
 
     def _active_set(self, stance: np.ndarray) -> _ActiveSet:
         """The active constraints of every node, asked of the problem once per distinct contact
@@ -328,9 +330,8 @@ class SqpSolver:
         B0, D1, D2 = self._barrier_terms(h, active)
         cost0, defect0, eqv0 = self._cost_and_violations(x, u, xr, ur, xn, g, h, active, barrier=B0)
         defects = xn - x[1:]
-        dx, du, max_costate = lq_step(x, u, xr, ur, self._Qdt, self._Rdt, At, Bt, Ct, Dt, Hxt, Hut, g, defects,
-                                      np.ascontiguousarray(D1.T), np.ascontiguousarray(D2.T), active.rows,
-                                      active.n_rows, np.diag(self._Qf), self._Qf * (x[-1] - xr[-1]))
+        dx, du, max_costate = lq_step(x, u, xr, ur, self._Qdt, self._Rdt, At, Bt, Ct, Dt, Hxt, Hut, g, defects, D1, D2,
+                                      active.rows, active.n_rows, self._Qf_matrix, self._Qf * (x[-1] - xr[-1]))
         # the l1 merit ``cost + rho |violation|_1``; rho exceeds twice the largest costate (the
         # dynamics multipliers), which makes the SQP step a descent direction of the merit
         rho = max(self.merit_weight, 2.0 * max_costate)

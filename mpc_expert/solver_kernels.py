@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 
 __all__ = ["householder_basis", "interpolate_rows", "lower_triangular_solve", "lu_solve", "lq_step", "project_node",
-           "riccati_step", "rollout", "tracking_cost_and_violations"]
+           "relaxed_barriers", "riccati_step", "rollout", "tracking_cost_and_violations"]
 
 
 @njit(cache=True)
@@ -412,6 +412,36 @@ def tracking_cost_and_violations(x, u, xr, ur, Qdt, Rdt, Qf, xn, g, eq_mask):
         d = x[N, i] - xr[N, i]
         terminal += d * d * Qf[i]
     return 0.5 * state + 0.5 * inputs + 0.5 * terminal, defect, eqv
+
+
+@njit(cache=True)
+def relaxed_barriers(h, log_h, mask, mu, delta, half_mu, mu_log_delta, delta_sq, value_t, d1, d2):
+    """OCS2's relaxed log-barrier of every inequality (:class:`~mpc_expert.problem.Barrier`, one
+    ``mu, delta`` per row ``j``) at the node-major ``h`` (N x n_h), masked by ``mask`` (N x n_h, 1 =
+    active): writes the values transposed, ``value_t`` (n_h x N), and the first and second
+    derivatives ``d1, d2`` (N x n_h).
+
+    ``log_h`` holds numpy's ``log(max(h, delta))``, and the constants ``mu / 2``, ``mu log(delta)``
+    and ``delta ** 2`` come from Python: numba's ``log`` differs from numpy's in the last bit, and
+    with those given the rest is :class:`Barrier`'s arithmetic operation by operation, so the
+    numbers are the same.
+    """
+    N, n = h.shape
+    for k in range(N):
+        for j in range(n):
+            hk, d, m, w = h[k, j], delta[j], mu[j], mask[k, j]
+            if hk > d:
+                v = -m * log_h[k, j]
+                g1 = -m / hk
+                g2 = m / (hk * hk)
+            else:
+                r = (hk - 2 * d) / d
+                v = half_mu[j] * (r * r - 1) - mu_log_delta[j]
+                g1 = m * (hk - 2 * d) / delta_sq[j]
+                g2 = m / delta_sq[j]
+            value_t[j, k] = v * w
+            d1[k, j] = g1 * w
+            d2[k, j] = g2 * w
 
 
 @njit(cache=True)

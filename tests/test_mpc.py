@@ -129,6 +129,56 @@ def test_every_solver_derivative_matches_finite_differences(ocp, x_stand):
     np.testing.assert_allclose(d2, (b.derivatives(h + 1e-6)[0] - b.derivatives(h - 1e-6)[0]) / 2e-6, rtol=1e-4)
 
 
+def test_compiled_barriers_equal_the_barrier_formulas_bit_for_bit(ocp):
+    """The solver's one-pass barriers (:meth:`LegoWheelOCP.barrier_terms_into`) against
+    :meth:`~LegoWheelOCP.barrier_terms`: both branches, masked rows, NaN, infinities; and the sum
+    of the values, which enters the cost, in numpy's order."""
+    rng = np.random.default_rng(0)
+    N, nh = ocp.num_nodes, ocp.n_h
+    for trial in range(50):
+        h = rng.normal(size=(N, nh)) * rng.choice([0.01, 0.1, 1.0, 10.0, 100.0], size=(N, nh))
+        h[trial % N, trial % nh] = [np.nan, np.inf, -np.inf, 0.5, 5.0][trial % 5]  # and the branch points
+        mask = (rng.random((N, nh)) > 0.3).astype(float)
+        with np.errstate(invalid="ignore", over="ignore"):  # inf * 0 of a masked row: NaN, as intended
+            expected = ocp.barrier_terms(np.ascontiguousarray(h.T), np.ascontiguousarray(mask.T))
+        value_t, d1, d2 = np.empty((nh, N)), np.empty((N, nh)), np.empty((N, nh))
+        ocp.barrier_terms_into(h, mask, value_t, d1, d2)
+        for got, want in zip((value_t, d1.T, d2.T), expected):
+            np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(value_t.sum(), expected[0].sum())
+
+
+def test_sliding_reference_kernels_equal_numpys_expressions():
+    """The velocity reference's compiled pieces against the NumPy expressions they replace:
+    ``np.ptp(x) == 0`` and the sliding tire's inputs (ramp forces, rotation, Eq. 6), bit for bit."""
+    from mpc_expert.reference_kernels import all_constant, node_gradient, sliding_tire_inputs
+
+    for x in ([1.0, 1.0], [1.0, 2.0], [np.nan, np.nan], [np.inf, np.inf], [-np.inf, np.inf], [0.0, -0.0]):
+        x = np.array(x)
+        with np.errstate(invalid="ignore"):  # inf - inf
+            assert all_constant(x, x, x) == (np.ptp(x) == 0)
+    rng = np.random.default_rng(1)
+    n, m, Izz, r, Iw = 26, 52.0, 3.1, 0.1, 0.02
+    side = np.array([-1.0, 1.0, -1.0, 1.0]) / 0.8
+    for _ in range(20):
+        t = np.sort(rng.uniform(0, 1, n))
+        f, w = rng.normal(size=(n, 4, 2)) * 50, rng.normal(size=(n, 4)) * 10
+        vk, wk = rng.normal(size=n), rng.normal(size=n)
+        full = rng.random((n, 1)) > 0.3
+        yaw = rng.normal(size=n) * 3
+        c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+        fx = f[:, :, 0] + (m * node_gradient(vk[:, None], t)[:, 0] / 4)[:, None] + (
+            Izz * node_gradient(wk[:, None], t)[:, 0])[:, None] * side[None, :]
+        wheel_acc = node_gradient(w, t)
+        want = np.zeros((n, NU))
+        want[:, 0:12:3], want[:, 1:12:3] = full * (c * fx - s * f[:, :, 1]), full * (s * fx + c * f[:, :, 1])
+        want[:, 20:24], want[:, 24:28] = wheel_acc, full * r * fx + Iw * wheel_acc
+        got = np.zeros((n, NU))
+        sliding_tire_inputs(f, w, t, vk, wk, full[:, 0].astype(float), c[:, 0], s[:, 0], m, Izz, side, r, Iw, got,
+                            0, 1, 20, 24)
+        np.testing.assert_array_equal(got, want)
+
+
 def test_offline_solve_from_standstill_to_half_a_metre_per_second(ocp, x_stand):
     mpc = LegoWheelMPC(ocp)
     mpc.set_command(0.5, 0.0)
