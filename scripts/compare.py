@@ -10,7 +10,9 @@ table), ``results.json`` and ``results.png`` under ``--out``.
 
 With no policy flags it compares every shipped policy (``assets/policies``, each in its card's
 environment) with the MPC expert and the scripted Eq. (22) driver in the same environment, on
-held-out seeds, and writes ``docs/results.md``, ``docs/results.json`` and ``docs/results.png``:
+held-out seeds, nominal and again with random pushes, per-episode randomisation and a friction
+range (:data:`PERTURBED`), and writes ``docs/results.md``, ``docs/results.json`` and
+``docs/results.png``:
 
     python scripts/compare.py
 
@@ -234,6 +236,11 @@ def run_episode(env: gym.Env, policy, seed: int, wrapper_times: list[float] | No
 
 
 FLAG_MODE_OPTIONS = ("tasks", "control_mode", "env_kwargs", "plan_features", "no_last_action")
+# the shipped comparison's second condition: legowheel_gym.perturbations' default pushes (20-60 N
+# for 0.05-0.2 s every 2-5 s) and randomisation (tires, trunk mass, motors), and friction drawn
+# per episode
+PERTURBED = {"pushes": {}, "randomization": {}, "friction": [0.4, 0.8]}
+PERTURBED_LABEL = "pushes, randomisation, friction 0.4-0.8"
 
 
 def parse_args() -> argparse.Namespace:
@@ -306,7 +313,12 @@ def shipped_runs(directory: Path, episode_seconds: float | None,
         groups[key][2][f"{name} ({policy.card.kind})"] = CardPolicy(policy)
     if not groups:
         raise SystemExit(f"no shipped policies in {directory}")
-    return [(key, env_id, kwargs, [], policies) for key, (env_id, kwargs, policies) in groups.items()]
+    runs = []
+    for key, (env_id, kwargs, policies) in groups.items():
+        runs.append((key, env_id, kwargs, [], policies))
+        # the same seeds again with Playground-style pushes and per-episode randomisation
+        runs.append((f"{key} + {PERTURBED_LABEL}", env_id, {**kwargs, **PERTURBED}, [], policies))
+    return runs
 
 
 def evaluate(runs, seeds: range, expert_kwargs: dict) -> dict[str, dict[str, list]]:

@@ -129,7 +129,9 @@ def test_compare_with_no_policy_flags_runs_the_shipped_policies_beside_the_exper
                     "--seeds", "1", "--episode-seconds", "0.3", "--out", str(out)],
                    check=True, capture_output=True, timeout=300)
     results = json.loads((out / "results.json").read_text())
-    (run,) = results.values()
-    assert set(run) == {"expert (MPC+WBC)", "scripted (Eq. 22)", "tiny (rl)"}
-    assert all(rows[0]["steps"] == 15 for rows in run.values())
+    nominal, perturbed = results  # the card's environment, then with pushes and randomisation
+    assert perturbed.startswith(nominal) and "pushes" in perturbed
+    for run in results.values():
+        assert set(run) == {"expert (MPC+WBC)", "scripted (Eq. 22)", "tiny (rl)"}
+        assert all(rows[0]["steps"] == 15 for rows in run.values())
     assert "tiny (rl)" in (out / "results.md").read_text() and (out / "results.png").exists()

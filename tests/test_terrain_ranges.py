@@ -201,7 +201,7 @@ def test_a_ranged_environment_passes_gymnasiums_checker():
 
 
 def test_the_expert_plans_each_episodes_terrain():
-    """MPCExpert re-plans when a reset draws a new trench (cold plans: about 1.5 s each), and its
+    """MPCExpert re-plans when a reset draws a new trench (cold plans: 3-4 s each on 2 shared cores), and its
     plan is the episode's."""
     from mpc_expert import MPCExpert
 
