@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import math
-from dataclasses import fields
+from dataclasses import MISSING, fields
+from typing import Any
 
-__all__ = ["require_non_negative_numbers"]
+__all__ = ["require_non_negative_numbers", "dataclass_from_dict"]
 
 
 def require_non_negative_numbers(settings) -> None:
@@ -15,3 +16,19 @@ def require_non_negative_numbers(settings) -> None:
         value = getattr(settings, f.name)
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
             raise ValueError(f"{owner}.{f.name} must be a finite number >= 0, got {value!r}")
+
+
+def dataclass_from_dict(cls, values: Any, what: str):
+    """``cls(**values)`` for the dict ``values`` of a dataclass's fields; not a dict, an unknown
+    name or a missing required one raises ``ValueError`` that names it (``what``: the settings)."""
+    if not isinstance(values, dict):
+        raise ValueError(f"{what} must be a dict of settings, got {type(values).__name__}")
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise ValueError(f"unknown {what} field(s) {unknown}; known: {sorted(known)}")
+    missing = sorted(f.name for f in fields(cls)
+                     if f.default is MISSING and f.default_factory is MISSING and f.name not in values)
+    if missing:
+        raise ValueError(f"{what} lacks the field(s) {missing}")
+    return cls(**values)

@@ -28,7 +28,7 @@ from __future__ import annotations
 import json
 import pickle
 import sys
-from dataclasses import MISSING, asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +38,7 @@ from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.vec_env import VecNormalize
 
 import legowheel_gym  # noqa: F401  (registers the environments)
+from legowheel_gym.validation import dataclass_from_dict
 
 __all__ = ["POLICY_DIR", "PolicyCard", "ShippedPolicy", "shipped_policies", "load_policy", "statistics_beside"]
 
@@ -76,17 +77,7 @@ class PolicyCard:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "PolicyCard":
         """A card from its JSON fields; an unknown or missing field is an error that names it."""
-        if not isinstance(data, dict):
-            raise ValueError(f"a policy card is a JSON object, got {type(data).__name__}")
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(f"unknown policy card field(s) {unknown}; known: {sorted(known)}")
-        required = {f.name for f in fields(cls) if f.default is MISSING and f.default_factory is MISSING}
-        missing = sorted(required - set(data))
-        if missing:
-            raise ValueError(f"policy card lacks the field(s) {missing}")
-        return cls(**data)
+        return dataclass_from_dict(cls, data, "policy card")
 
     @classmethod
     def read(cls, path: Path) -> "PolicyCard":

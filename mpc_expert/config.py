@@ -18,6 +18,7 @@ import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
+from legowheel_gym.validation import dataclass_from_dict
 from mpc_expert.anti_slip import AntiSlipGains
 from mpc_expert.balance import BalanceGains
 from mpc_expert.mpc import VELOCITY_RAMP_LEAD
@@ -104,11 +105,11 @@ class ExpertConfig:
                                            or not math.isfinite(self.ramp_lead) or self.ramp_lead <= 0):
             raise ValueError(f"ExpertConfig.ramp_lead must be a positive speed (m/s) or None, got {self.ramp_lead!r}")
         if isinstance(self.balance_gains, dict):
-            object.__setattr__(self, "balance_gains", _from_fields(BalanceGains, self.balance_gains, "balance_gains"))
+            object.__setattr__(self, "balance_gains", dataclass_from_dict(BalanceGains, self.balance_gains, "balance_gains"))
         if not isinstance(self.balance_gains, BalanceGains):
             raise ValueError(f"ExpertConfig.balance_gains must be a BalanceGains, got {self.balance_gains!r}")
         if isinstance(self.anti_slip, dict):
-            object.__setattr__(self, "anti_slip", _from_fields(AntiSlipGains, self.anti_slip, "anti_slip"))
+            object.__setattr__(self, "anti_slip", dataclass_from_dict(AntiSlipGains, self.anti_slip, "anti_slip"))
         if not (self.anti_slip is None or isinstance(self.anti_slip, AntiSlipGains)):
             raise ValueError(f"ExpertConfig.anti_slip must be an AntiSlipGains or None, got {self.anti_slip!r}")
         object.__setattr__(self, "plan_options", _plan_overrides(self.plan_options))
@@ -124,7 +125,7 @@ class ExpertConfig:
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> ExpertConfig:
         """The config from :meth:`to_dict`'s form (or any subset of it); unknown names raise."""
-        return _from_fields(cls, values, "ExpertConfig")
+        return dataclass_from_dict(cls, values, "ExpertConfig")
 
     @classmethod
     def from_json(cls, text: str) -> ExpertConfig:
@@ -138,15 +139,6 @@ class ExpertConfig:
         return replace(self, **overrides)
 
 
-def _from_fields(cls, values: dict[str, Any], what: str):
-    """``cls(**values)`` with unknown names rejected by name."""
-    if not isinstance(values, dict):
-        raise ValueError(f"{what} must be a dict of settings, got {type(values).__name__}")
-    known = {f.name for f in fields(cls)}
-    unknown = sorted(set(values) - known)
-    if unknown:
-        raise ValueError(f"unknown {what} field(s) {unknown}; known: {sorted(known)}")
-    return cls(**values)
 
 
 def _plan_overrides(options: Any) -> dict[str, Any] | None:
