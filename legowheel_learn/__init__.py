@@ -25,6 +25,8 @@ The learning code lives here, apart from the expert (:mod:`mpc_expert`) and the 
   PPO model).
 * :mod:`legowheel_learn.wrappers` — the students' observation wrappers (:class:`PlanFeatures`,
   :class:`DropLastAction`) and :func:`make_env`.
+* :mod:`legowheel_learn.finetune` — :class:`StudentRegularizedPPO`: PPO from a student, with a
+  behaviour-cloning term that holds it near the student.
 * :mod:`legowheel_learn.shipped` — the shipped policies of ``assets/policies``:
   :func:`load_policy` runs one from its JSON card (:class:`PolicyCard`) alone,
   :func:`shipped_policies` lists them.
@@ -38,6 +40,7 @@ from __future__ import annotations
 
 from legowheel_learn.collect import collect, rollout_episodes
 from legowheel_learn.dataset import ExpertDataset
+from legowheel_learn.finetune import StudentRegularizedPPO
 from legowheel_learn.policies import NormalizedObservations, NumpyPolicy, ensemble_students, new_student
 from legowheel_learn.shipped import PolicyCard, ShippedPolicy, load_policy, shipped_policies
 from legowheel_learn.training import behaviour_cloning, dagger
@@ -45,4 +48,4 @@ from legowheel_learn.wrappers import WRAPPERS, DropLastAction, PlanFeatures, mak
 
 __all__ = ["ExpertDataset", "PlanFeatures", "DropLastAction", "NumpyPolicy", "NormalizedObservations", "WRAPPERS",
            "make_env", "wrapper_names", "rollout_episodes", "collect", "behaviour_cloning", "dagger", "new_student",
-           "ensemble_students", "PolicyCard", "ShippedPolicy", "load_policy", "shipped_policies"]
+           "ensemble_students", "StudentRegularizedPPO", "PolicyCard", "ShippedPolicy", "load_policy", "shipped_policies"]

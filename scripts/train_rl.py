@@ -1,10 +1,12 @@
-"""Train an SB3 policy from scratch on a LegoWheel task (PPO or SAC).
+"""Train an SB3 policy on a LegoWheel task (PPO or SAC) from scratch, or fine-tune a distilled student.
 
 Reads top to bottom: arguments, environments, model, callbacks, training, saving.
 
     python scripts/train_rl.py --task trench --algo ppo --steps 2000000 --seed 0 [--n-envs 2]
     python scripts/train_rl.py --task trench --algo ppo --steps 500000 --resume runs/rl/trench_ppo_s0/checkpoints/model_500000_steps.zip
     # on resume --steps counts the *additional* steps (here to 1 M in all)
+    python scripts/train_rl.py --task trench --control-freq 100 --init-policy runs/distill/trench/model.zip --bc-coef 1.0
+    # PPO from the student, a behaviour-cloning term holding it near the student (legowheel_learn.finetune)
     tensorboard --logdir runs/rl
 
 Writes under ``--out`` (default ``runs/rl/<task>_<algo>_s<seed>``): ``model.zip`` (opens with
@@ -16,7 +18,9 @@ the policy), ``checkpoints/`` (model and statistics every ``--checkpoint-freq`` 
 Defaults per task: the environment's own reward terms and scales (see each task's docstring),
 ``"pd"`` control at 50 Hz (``--control-mode torque`` trains at 500 Hz), observations normalised by
 ``VecNormalize`` (rewards too, for PPO). On ``--resume``, ``--steps`` counts additional steps;
-SAC's replay buffer is checkpointed and reloaded. Ctrl-C saves the model learnt so far.
+SAC's replay buffer is checkpointed and reloaded. Ctrl-C saves the model learnt so far. With
+``--init-policy`` the student's own observation standardisation stays (VecNormalize standardises
+rewards only) and the control mode and rate must be the student's.
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ from stable_baselines3.common.monitor import Monitor  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize  # noqa: E402
 
 from legowheel_gym import TASK_IDS, standard_control_freq  # noqa: E402
+from legowheel_learn.finetune import StudentRegularizedPPO  # noqa: E402
 from legowheel_learn.shipped import PolicyCard  # noqa: E402
 
 ALGOS = {"ppo": PPO, "sac": SAC}
@@ -57,6 +62,9 @@ class Args:
     eval_freq: int = 50_000
     eval_episodes: int = 5
     resume: str = ""
+    init_policy: str = ""  # a distilled student's model.zip to fine-tune (PPO)
+    bc_coef: float = 0.0  # weight of the behaviour-cloning term towards that student
+    bc_decay_steps: int = 0  # steps over which bc_coef decays linearly to 0; 0: constant
     progress: bool = True
     tensorboard: bool = True
 
@@ -74,6 +82,10 @@ def parse_args() -> Args:
         parser.error(f"--task must be one of {sorted(TASK_IDS)}")
     if args.algo not in ALGOS:
         parser.error(f"--algo must be one of {sorted(ALGOS)}")
+    if args.init_policy and (args.algo != "ppo" or args.resume):
+        parser.error("--init-policy fine-tunes a PPO student: it needs --algo ppo and no --resume")
+    if args.bc_coef and not args.init_policy:
+        parser.error("--bc-coef holds the policy near the --init-policy student: give one")
     args.out = args.out or f"runs/rl/{args.task}_{args.algo}_s{args.seed}"
     return args
 
@@ -108,7 +120,7 @@ def run_card(args: Args) -> PolicyCard:
     """The card of the run's ``model.zip`` (``scripts/ship_policy.py`` ships it)."""
     freq = args.control_freq or standard_control_freq(args.control_mode)
     return PolicyCard(env_id=TASK_IDS[args.task], env_kwargs={"control_mode": args.control_mode, "control_freq": freq},
-                      algo=args.algo.upper(), kind="rl", vecnormalize="vecnormalize.pkl",
+                      algo=args.algo.upper(), kind="rl", vecnormalize=None if args.init_policy else "vecnormalize.pkl",
                       training_command=command_line(args))
 
 
@@ -122,6 +134,20 @@ def command_line(args: Args) -> str:
         flag = "--" + f.name.replace("_", "-")
         parts += [flag] if value is True else [flag.replace("--", "--no-", 1)] if value is False else [flag, str(value)]
     return shlex.join(parts)
+
+
+def student_model(args: Args, venv: VecNormalize, tensorboard_log: str | None) -> StudentRegularizedPPO:
+    """The distilled student ``args.init_policy`` as the PPO model to fine-tune in ``venv``, held
+    near the student with ``args.bc_coef``."""
+    try:
+        model = StudentRegularizedPPO.load(args.init_policy, env=venv, device="cpu", tensorboard_log=tensorboard_log)
+        student = PPO.load(args.init_policy, device="cpu")
+    except Exception as err:  # a missing file, a foreign zip, or spaces that do not match the task
+        raise ValueError(f"cannot fine-tune {args.init_policy} on this task: {err}") from err
+    model.set_random_seed(args.seed)
+    if args.bc_coef > 0:
+        model.regularize_towards(student, args.bc_coef, decay_steps=args.bc_decay_steps or None)
+    return model
 
 
 def vec_env(args: Args, n: int, seed: int):
@@ -155,11 +181,13 @@ def main(args: Args) -> Path:
             model.load_replay_buffer(str(buffer))
         reset = False
     else:
-        venv = VecNormalize(venv, norm_obs=True, norm_reward=norm_reward)
+        # a student standardises its observations inside its policy: the raw ones go to it
+        venv = VecNormalize(venv, norm_obs=not args.init_policy, norm_reward=norm_reward)
         tb = str(out / "tb") if args.tensorboard else None
-        model = algo("MlpPolicy", venv, seed=args.seed, verbose=0, tensorboard_log=tb, device="cpu")
+        model = (student_model(args, venv, tb) if args.init_policy else
+                 algo("MlpPolicy", venv, seed=args.seed, verbose=0, tensorboard_log=tb, device="cpu"))
         reset = True
-    eval_venv = VecNormalize(eval_venv, norm_obs=True, norm_reward=False, training=False)
+    eval_venv = VecNormalize(eval_venv, norm_obs=not args.init_policy, norm_reward=False, training=False)
 
     callbacks = CallbackList([
         CheckpointCallback(max(args.checkpoint_freq // args.n_envs, 1), str(out / "checkpoints"),

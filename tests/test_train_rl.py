@@ -72,3 +72,28 @@ def test_resume_from_an_unreadable_checkpoint_names_it(tmp_path):
     with pytest.raises(ValueError, match="model_100_steps.zip"):
         tr.main(tr.Args(task="flat", steps=10, n_envs=1, out=str(tmp_path / "r"), progress=False,
                         resume=str(bad)))
+
+
+def test_fine_tuning_starts_from_the_student_and_the_bc_term_holds_it_near(tmp_path):
+    from legowheel_learn import behaviour_cloning, rollout_episodes
+
+    tr = load_script()
+    data = rollout_episodes("LegoWheel-Flat-v0", {"control_mode": "pd"}, seeds=[0])
+    student = behaviour_cloning(data, epochs=5)
+    student.save(tmp_path / "student.zip")
+    obs = data.obs[::10]
+    want, _ = student.predict(obs, deterministic=True)
+
+    def drift(bc_coef: float) -> float:
+        out = tr.main(tr.Args(task="flat", algo="ppo", steps=2048, n_envs=1, out=str(tmp_path / f"ft_{bc_coef}"),
+                              checkpoint_freq=10_000, eval_freq=10_000, eval_episodes=1, progress=False,
+                              tensorboard=False, init_policy=str(tmp_path / "student.zip"), bc_coef=bc_coef))
+        tuned = PPO.load(out / "model.zip", device="cpu")
+        got, _ = tuned.predict(obs, deterministic=True)  # raw observations, as the student's
+        return float(np.abs(got - want).mean())
+
+    free, held = drift(0.0), drift(5.0)
+    assert held < 0.5 * free  # the BC term keeps the fine-tuned policy near the student
+    with pytest.raises(ValueError, match="cannot fine-tune"):
+        tr.main(tr.Args(task="trench", algo="ppo", steps=64, n_envs=1, out=str(tmp_path / "bad"), progress=False,
+                        tensorboard=False, init_policy=str(tmp_path / "student.zip")))
