@@ -3,9 +3,8 @@
     python scripts/ship_policy.py runs/rl/flat_ppo_s0 flat_ppo [--model eval/best_model.zip] \\
         [--evaluation docs/results.json] [--description "..."]
 
-The run is a ``train_rl.py`` or ``distill.py`` output folder with its ``policy.json`` card
-(``legowheel_learn.shipped.PolicyCard``; the card of a ``train_rl.py`` run from before the
-scripts wrote one is rebuilt from its ``config.json``). Writes ``assets/policies/<name>.zip``,
+The run is a ``train_rl.py`` or ``distill.py`` output folder with the ``policy.json`` card the
+script wrote (``legowheel_learn.shipped.PolicyCard``). Writes ``assets/policies/<name>.zip``,
 ``<name>.json`` and, when the card names one, ``<name>_vecnormalize.pkl``. ``--evaluation``
 copies the policy's and the expert's success from a ``compare.py`` results file into the card.
 """
@@ -18,30 +17,7 @@ import shutil
 from dataclasses import replace
 from pathlib import Path
 
-from legowheel_gym import TASK_IDS, standard_control_freq
 from legowheel_learn.shipped import MAX_MODEL_BYTES, POLICY_DIR, PolicyCard, statistics_beside
-
-
-def rebuilt_card(config: dict) -> PolicyCard:
-    """The card of a ``train_rl.py`` run from its ``config.json``."""
-    mode = config["control_mode"]
-    freq = config.get("control_freq") or standard_control_freq(mode)
-    command = " ".join(["python scripts/train_rl.py", f"--task {config['task']}", f"--algo {config['algo']}",
-                        f"--steps {config['steps']}", f"--seed {config['seed']}", f"--n-envs {config['n_envs']}",
-                        f"--control-mode {mode}"] + ([f"--control-freq {config['control_freq']}"]
-                                                      if config.get("control_freq") else []))
-    return PolicyCard(env_id=TASK_IDS[config["task"]], env_kwargs={"control_mode": mode, "control_freq": freq},
-                      algo=config["algo"].upper(), kind="rl", vecnormalize="vecnormalize.pkl", training_command=command)
-
-
-def run_card(run: Path) -> PolicyCard:
-    """The card a training script wrote in ``run``, or one rebuilt from a ``train_rl.py`` config."""
-    if (run / "policy.json").exists():
-        return PolicyCard.read(run / "policy.json")
-    config = json.loads((run / "config.json").read_text())
-    if "algo" not in config:
-        raise SystemExit(f"{run} has no policy.json (a student trained with observation wrappers cannot ship)")
-    return rebuilt_card(config)
 
 
 def with_evaluation(card: PolicyCard, results: dict, name: str) -> PolicyCard:
@@ -71,7 +47,10 @@ def main() -> None:
     model = args.run / args.model
     if model.stat().st_size > MAX_MODEL_BYTES:
         raise SystemExit(f"{model} is {model.stat().st_size} bytes, over the {MAX_MODEL_BYTES} a shipped model may have")
-    card = run_card(args.run)
+    if not (args.run / "policy.json").exists():
+        raise SystemExit(f"{args.run} has no policy.json: train_rl.py and distill.py write one (not for a "
+                         "student trained with observation wrappers, which cannot ship)")
+    card = PolicyCard.read(args.run / "policy.json")
     args.out.mkdir(parents=True, exist_ok=True)
     if card.vecnormalize is not None:
         stats_name = f"{args.name}_vecnormalize.pkl"

@@ -141,12 +141,11 @@ def student_model(args: Args, venv: VecNormalize, tensorboard_log: str | None) -
     near the student with ``args.bc_coef``."""
     try:
         model = StudentRegularizedPPO.load(args.init_policy, env=venv, device="cpu", tensorboard_log=tensorboard_log)
-        student = PPO.load(args.init_policy, device="cpu")
     except Exception as err:  # a missing file, a foreign zip, or spaces that do not match the task
         raise ValueError(f"cannot fine-tune {args.init_policy} on this task: {err}") from err
     model.set_random_seed(args.seed)
-    if args.bc_coef > 0:
-        model.regularize_towards(student, args.bc_coef, decay_steps=args.bc_decay_steps or None)
+    if args.bc_coef > 0:  # the frozen copy it keeps is the student, before any PPO step
+        model.regularize_towards(model, args.bc_coef, decay_steps=args.bc_decay_steps or None)
     return model
 
 
