@@ -1,7 +1,7 @@
 """Trajectory mode: offline plans over trench and stairs (paper Sections 3.3-3.4, Figs. 5 and 7).
 
 The planner reads the terrain through the same exact height function the environment uses
-(``terrain.height(x, y)``), along the driving direction (+x). It works in two stages:
+(``terrain.height(x, y)``), along the driving direction (+x). It works in three stages:
 
 1. **Contact schedule and wheel paths (heuristic, kinematic).** The height profile is cut into
    flat segments at its jumps. A wheel can stand on a segment between margins (``edge_margin_m``
@@ -14,19 +14,24 @@ The planner reads the terrain through the same exact height function the environ
    longer reach: the paper's "lowered its CoM during the step-preparation phase") and shifted
    ``com_shift_m`` away from the lifting leg, so the CoM sits inside the three-wheel support.
    After each block the body rises back while driving on.
-2. **Full state.** At every plan node the trunk pose follows from the wheels (x at the mean of
-   the wheel positions less the hip offsets, pitch from the front/rear height difference, z a
-   hip height above the wheels); leg angles by planar two-link inverse kinematics; CoM position
-   and velocity, Euler rates, joint and wheel speeds by the models of the MPC
-   (:mod:`mpc_expert.models`); contact forces share the weight among the stance wheels. This is
-   the full-state reference ``x_ref(t)``, ``u_ref(t)`` with the mode schedule and each wheel's
-   planned centre height, which the MPC tracks (Eqs. 19-21 replaced by the plan).
+2. **Body (an NLP).** The trunk's path along the heading and up, and its pitch, at knots every
+   80 ms; the legs by inverse kinematics onto the wheel paths; the CoM by the MPC's model.
+   IPOPT minimises smoothness and each swing's shortfall of support margin from
+   ``target_support_margin_m`` (the CoM and the zero-moment point of its planned motion inside
+   the three-wheel support triangle), within the joint limits and the legs' reach
+   (:mod:`mpc_expert.body_nlp`). The sequencer's heuristic body (lowered before each swing, CoM
+   moved towards the three wheels that stay, base shifted off joint limits) is its initial
+   guess; with ``optimise_body=False`` it is the plan. The full state at every 20 ms node
+   follows: wheel centres by the MPC's kinematics, velocities and rates by differences, the
+   static loads that carry the weight with no moment about the CoM. This is the full-state
+   reference ``x_ref(t)``, ``u_ref(t)`` with the mode schedule and each wheel's planned centre
+   height, which the MPC tracks (Eqs. 19-21 replaced by the plan).
 3. **Dynamics.** The whole plan as one multiple-shooting NLP over the MPC's own models and
    constraints (the contact schedule from stage 1, the full state of stage 2 as reference and
    initial guess), solved offline by the project's SQP: a certificate that the motion is
    consistent with the rigid-body dynamics, the tire equalities, friction cones and limits
    (``plan.checks["nlp_*"]``; the solution is ``plan.nlp``). The MPC tracks the stage-2
-   reference, the one validated in closed loop.
+   plan; the forces it carries are the MPC's, online.
 
 **Feasibility.** :meth:`TerrainPlan.check` (run by :func:`plan_for_terrain`) checks every node:
 leg reach and joint limits, stance wheels on their footholds, swing wheels clear of the
@@ -56,6 +61,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from mpc_expert.body_nlp import BodyNlpOptions, body_frames, leg_ik, optimise_body
 from mpc_expert.models.kinematics import com_base
 from mpc_expert.modes import ModeSchedule, SwingProfile, mode_number
 from mpc_expert.params import VehicleParams, vehicle_params
@@ -112,6 +118,10 @@ class PlanOptions:
             ``["nlp_problem"]``; see the README for why it is not a hard gate yet).
         joint_margin_rad, max_body_shift_m: body placement: where a joint comes within this
             margin of its limit, the base is shifted (up to this far) to restore it.
+        optimise_body: choose the CoM, attitude and joints by the body NLP
+            (:mod:`mpc_expert.body_nlp`, the sequencer's poses its initial guess), which
+            maximises each swing's support margin up to ``target_support_margin_m``; off, the
+            sequencer's poses are the plan.
     """
 
     speed: float = 0.3
@@ -145,6 +155,8 @@ class PlanOptions:
     nlp_inequality_tolerance: float = 0.1
     nlp_joint_barrier: tuple = (1.0, 0.05)
     require_dynamics_certificate: bool = False
+    optimise_body: bool = True
+    target_support_margin_m: float = 0.04
 
     @classmethod
     def for_terrain(cls, terrain, **overrides) -> "PlanOptions":
@@ -200,21 +212,6 @@ def footholds(terrain, params: VehicleParams, options: PlanOptions, x_start: flo
 def _smooth(s):
     s = np.clip(s, 0.0, 1.0)
     return s * s * (3 - 2 * s)
-
-
-def _leg_ik(dx: np.ndarray, dz: np.ndarray, l1: float, l2: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Planar IK: hip-to-wheel vector (dx, dz) in the trunk frame -> (hfe, kfe, distance).
-
-    ``wheel = -l1 sin(q1) - l2 sin(q1 + q2)``, ``z = -l1 cos(q1) - l2 cos(q1 + q2)``, knee bent
-    backwards (kfe < 0) as in the standing posture."""
-    d = np.hypot(dx, dz)
-    c2 = np.clip((d**2 - l1**2 - l2**2) / (2 * l1 * l2), -1.0, 1.0)
-    q2 = -np.arccos(c2)
-    # angle of the hip-wheel line from straight down, then the thigh angle
-    phi = np.arctan2(-dx, -dz)
-    beta = np.arctan2(l2 * np.sin(-q2), l1 + l2 * np.cos(q2))
-    q1 = phi + beta
-    return q1, q2, d
 
 
 @dataclass
@@ -339,8 +336,9 @@ class TerrainPlan:
             kk = int(np.argmin((corners[..., 2] - hz).min(axis=1)))
             raise PlanInfeasible(f"the trunk comes within {tc:.3f} m of the terrain at t = {self.times[kk]:.2f} s")
         # static support: CoM inside the polygon of the stance wheels
-        sm = self._support_margin()
+        sm = self.support_margin()
         checks["min_support_margin_m"] = float(sm.min())
+        checks["min_zmp_support_margin_m"] = float(self.zmp_support_margin(params).min())
         if sm.min() < o.min_support_margin_m:
             kk = int(np.argmin(sm))
             raise PlanInfeasible(f"the CoM is {sm[kk]:.3f} m inside the support polygon at t = {self.times[kk]:.2f} s "
@@ -348,7 +346,17 @@ class TerrainPlan:
         self.checks = checks
         return checks
 
-    def _support_margin(self) -> np.ndarray:
+    def zmp_support_margin(self, params: VehicleParams) -> np.ndarray:
+        """Distance of the zero-moment point (cart-table: the CoM less its height over the stance
+        wheels' contact plane times its horizontal acceleration over g) inside the stance
+        wheels' polygon at every node; the planned accelerations by differences."""
+        acc = np.gradient(self.x_ref[:, X.v], self.options.dt, axis=0)
+        contact_z = np.array([self.wheels[k, 2, st > 0].mean() for k, st in enumerate(self.stance)]) - params.wheel_radius
+        zmp = self.x_ref[:, X.p_xy] - ((self.x_ref[:, X.p_z] - contact_z) / -params.gravity[2])[:, None] * acc[:, :2]
+        return np.array([_margin_2d(self.wheels[k, 0], self.wheels[k, 1], self.stance[k], zmp[k])
+                         for k in range(len(self.times))])
+
+    def support_margin(self) -> np.ndarray:
         """CoM distance inside the stance wheels' polygon at every node (see :func:`_margin_2d`)."""
         return np.array([_margin_2d(self.wheels[k, 0], self.wheels[k, 1], self.stance[k], self.x_ref[k, X.p_xy])
                          for k in range(len(self.times))])
@@ -623,7 +631,7 @@ def plan_crossing(terrain, params: VehicleParams | None = None, options: PlanOpt
             dzw = W_z[:, i] - base_z
             bx = cp * dxw - sp * dzw  # world offset base -> wheel centre, in the trunk frame
             bz = sp * dxw + cp * dzw
-            q1, q2, d = _leg_ik(bx - hip_x[i], bz - P.legs[i].hip[2], l1, l2)
+            q1, q2, d = leg_ik(bx - hip_x[i], bz - P.legs[i].hip[2], l1, l2)
             q_[:, 2 * i], q_[:, 2 * i + 1], reach_[:, i] = q1, q2, d
         cb = np.array(com_f(q_.T)).T  # (T, 3), trunk frame
         return q_, reach_, cb, bx_ + cp * cb[:, 0] + sp * cb[:, 2]
@@ -634,47 +642,96 @@ def plan_crossing(terrain, params: VehicleParams | None = None, options: PlanOpt
         base_x = base_x + (CX - com_x)
     base_x = base_x + _place_body(legs_at, base_x, W_x, hip_y, ST, lo, hi, max_reach, o)
     q, reach, c_b, com_x = legs_at(base_x)
-    # CoM and the state vector, in the heading frame (s, l, z), then rotated into the world
+    # the sequencer's CoM, in the heading frame (s, l, z), then rotated into the world
     rot = lambda s_, l_: (cy * s_ - sy * l_, sy * s_ + cy * l_)  # noqa: E731
     com_s = base_x + cp * c_b[:, 0] + sp * c_b[:, 2]
     com_z = base_z - sp * c_b[:, 0] + cp * c_b[:, 2]
     com = np.column_stack([*rot(com_s, c_b[:, 1]), com_z])
-    grad = lambda a: np.gradient(a, o.dt, axis=0)  # noqa: E731
-    x = np.zeros((T, NX))
-    x[:, X.v] = grad(com)
-    pitch_rate = grad(pitch)
-    x[:, X.omega_xy] = np.column_stack(rot(np.zeros(T), pitch_rate))  # about the heading frame's y axis
-    x[:, X.p] = com
-    x[:, X.pitch] = pitch
-    x[:, X.yaw] = yaw
-    x[:, X.q] = q
-    x[:, X.w] = np.where(ST > 0, grad(W_x) / r, 0.0)
-    u = input_reference(P, ST)
-    u[:, U.uj] = grad(q)
-    u[:, U.a] = grad(x[:, X.w])
-    wx_w, wy_w = rot(W_x, np.broadcast_to(hip_y, W_x.shape))
-    wheels = np.stack([wx_w, wy_w, W_z], axis=1)  # (T, 3, 4)
-    schedule = _schedule_from(events)
-    plan = TerrainPlan(times=times, x_ref=x, u_ref=u, stance=ST, wheels=wheels, wheel_vel=grad(wheels),
-                       schedule=schedule, support_heights=G_z, terrain=terrain.as_dict(), options=o)
-    plan._reach = reach
-    # trunk corners (bottom face) for the clearance check
-    hx, hy, hz = P.trunk_half_size
-    corners = []
-    for cx_ in (-hx, hx):
-        for cy_ in (-hy, hy):
-            cs = base_x + cp * cx_ + sp * (-hz)
-            corners.append(np.column_stack([*rot(cs, np.full(T, cy_)), base_z - sp * cx_ + cp * (-hz)]))
-    plan._trunk_corners = np.stack(corners, axis=1)
+    roll = np.zeros(T)  # no abduction joints: the trunk stays level across the heading
+    body = None
+    if o.optimise_body:
+        try:
+            body = optimise_body(P, W_x, W_z, hip_y, ST, base_x, base_z, pitch, o.dt, o.joint_margin_rad, max_reach,
+                                 BodyNlpOptions(target_support_margin_m=o.target_support_margin_m))
+        except RuntimeError as err:
+            raise PlanInfeasible(f"{err}: the wheel paths leave the legs no pose within their limits "
+                                 f"(the plan's longest step is {max(steps, default=0.0):.3f} m; {terrain!r})") from None
+        pitch, q = body.pitch, body.q
+        com = np.column_stack([*rot(body.com[:, 0], body.com[:, 1]), body.com[:, 2]])
+    plan = _assemble_plan(P, times, com, roll, pitch, q, yaw, ST, G_z, events, terrain, o)
     try:
         plan.check(terrain, P)
     except PlanInfeasible as err:
         raise PlanInfeasible(f"{err} (the plan's longest step is {max(steps, default=0.0):.3f} m; "
                              f"{terrain!r})") from None
+    if body is not None:
+        plan.checks.update({"body_nlp_status": body.status, "body_nlp_iterations": body.iterations,
+                            "body_nlp_time_s": body.solve_time_s,
+                            "body_nlp_swing_margins_m": [float(v) for v in body.swing_margins]})
     if o.optimise:
         _optimise(plan, P)
     plan.planning_time_s = time.perf_counter() - start
     return plan
+
+
+def _assemble_plan(P: VehicleParams, times: np.ndarray, com: np.ndarray, roll: np.ndarray, pitch: np.ndarray,
+                   q: np.ndarray, yaw: float, ST: np.ndarray, G_z: np.ndarray, events: list, terrain,
+                   o: PlanOptions) -> "TerrainPlan":
+    """The full-state plan from the body poses at every node: wheel centres by the MPC's
+    kinematics, velocities and rates by differences, the weight shared among the stance wheels
+    as the CoM's position over them demands (static loads: with three wheels the only
+    solution, with four the least-norm one)."""
+    T = len(times)
+    theta = np.column_stack([roll, pitch, np.full(T, yaw)])
+    base, R, wheels = body_frames(P, com, theta, q)
+    grad = lambda a: np.gradient(a, o.dt, axis=0)  # noqa: E731
+    x = np.zeros((T, NX))
+    x[:, X.v] = grad(com)
+    x[:, X.omega] = _world_rates(theta, grad(theta))
+    x[:, X.p] = com
+    x[:, X.theta] = theta
+    x[:, X.q] = q
+    r = P.wheel_radius
+    cyaw, syaw = math.cos(yaw), math.sin(yaw)
+    wheel_vel = grad(wheels)
+    rolling = cyaw * wheel_vel[:, 0, :] + syaw * wheel_vel[:, 1, :]  # along the heading
+    x[:, X.w] = np.where(ST > 0, rolling / r, 0.0)
+    u = input_reference(P, ST)
+    u[:, U.lam_z] = _static_loads(com, wheels, ST, -P.total_mass * P.gravity[2])
+    u[:, U.uj] = grad(q)
+    u[:, U.a] = grad(x[:, X.w])
+    plan = TerrainPlan(times=times, x_ref=x, u_ref=u, stance=ST, wheels=wheels, wheel_vel=wheel_vel,
+                       schedule=_schedule_from(events), support_heights=G_z, terrain=terrain.as_dict(), options=o)
+    # hip-wheel distances in the leg planes (the trunk's x-z), and the trunk's bottom corners
+    hips = np.array([leg.hip for leg in P.legs])  # (4, 3), trunk frame
+    rel = np.einsum("kji,kjl->kil", R, wheels - base[:, :, None]) - hips.T[None]  # trunk frame (T, 3, 4)
+    plan._reach = np.hypot(rel[:, 0], rel[:, 2])
+    hx, hy, hz = P.trunk_half_size
+    corners = np.array([(cx_, cy_, -hz) for cx_ in (-hx, hx) for cy_ in (-hy, hy)])  # (4, 3)
+    plan._trunk_corners = base[:, None, :] + np.einsum("kij,cj->kci", R, corners)
+    return plan
+
+
+def _world_rates(theta: np.ndarray, theta_dot: np.ndarray) -> np.ndarray:
+    """World angular velocity from ZYX Euler angles and their rates (T, 3 each)."""
+    roll, pitch, yaw = theta.T
+    dr, dp, dy = theta_dot.T
+    cyw, syw, cp_, sp_ = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch)
+    wx = cyw * cp_ * dr - syw * dp
+    wy = syw * cp_ * dr + cyw * dp
+    wz = -sp_ * dr + dy
+    return np.column_stack([wx, wy, wz])
+
+
+def _static_loads(com: np.ndarray, wheels: np.ndarray, ST: np.ndarray, weight: float) -> np.ndarray:
+    """Normal loads (T, 4) that carry ``weight`` with no moment about the CoM's ground point
+    (least norm over the stance wheels; zero in swing)."""
+    loads = np.zeros(ST.shape)
+    for k in range(len(ST)):
+        idx = np.flatnonzero(ST[k] > 0)
+        A = np.vstack([np.ones(len(idx)), wheels[k, 0, idx] - com[k, 0], wheels[k, 1, idx] - com[k, 1]])
+        loads[k, idx] = np.linalg.lstsq(A, [weight, 0.0, 0.0], rcond=None)[0]
+    return loads
 
 
 def _optimise(plan: "TerrainPlan", P: VehicleParams) -> None:
@@ -706,7 +763,8 @@ def _optimise(plan: "TerrainPlan", P: VehicleParams) -> None:
     plan.nlp = sol
     plan.checks.update({"nlp_max_violation": float(violation), "nlp_min_inequality": float(sol.min_inequality),
                         "nlp_iterations": int(sol.iterations), "nlp_time_s": time.perf_counter() - start,
-                        "nlp_max_state_deviation": float(np.abs(sol.x - xr).max())})
+                        "nlp_max_state_deviation": float(np.abs(sol.x - xr).max()),
+                        "nlp_max_com_deviation_m": float(np.abs(sol.x[:, X.p] - xr[:, X.p]).max())})
     problem = None
     if not np.isfinite(violation) or violation > o.nlp_tolerance:
         problem = (f"the dynamics NLP over the plan ends with constraint violation {violation:.2e} "
@@ -746,7 +804,7 @@ _disk_warned = False
 
 # the sources a plan depends on (the planner, the MPC problem and solver its NLP stage uses, the
 # models, the terrain, the vehicle's geometry), relative to the repository root
-_PLAN_SOURCES = ("mpc_expert/planner.py", "mpc_expert/modes.py", "mpc_expert/params.py", "mpc_expert/problem.py",
+_PLAN_SOURCES = ("mpc_expert/planner.py", "mpc_expert/body_nlp.py", "mpc_expert/modes.py", "mpc_expert/params.py", "mpc_expert/problem.py",
                  "mpc_expert/reference.py", "mpc_expert/solver*.py", "mpc_expert/codegen.py", "mpc_expert/models/*.py",
                  "legowheel_gym/terrain.py", "legowheel_gym/robot.py", "assets/*.xml")
 

@@ -10,7 +10,7 @@ from mpc_expert.modes import contact_flags
 from mpc_expert.params import vehicle_params
 from mpc_expert.planner import (PlanInfeasible, PlanOptions, PlanReference, footholds, plan_crossing,
                                 plan_for_terrain)
-from mpc_expert.problem import X, LegoWheelOCP
+from mpc_expert.problem import U, X, LegoWheelOCP
 
 
 @pytest.fixture(scope="module")
@@ -54,11 +54,14 @@ def test_dynamics_nlp_certifies_the_plan_and_rejects_a_too_fast_one(trench_plan)
     n = len(trench_plan.nlp.u)
     assert trench_plan.nlp.x.shape == (n + 1, 24)
     assert c["nlp_certified"] and c["nlp_problem"] is None
-    # braking at 8 m/s^2 on mu = 0.5 cannot be done: the NLP says which cone and when
-    fast = PlanOptions(accel=8.0, speed=1.0)
+    # braking at 8 m/s^2 on mu = 0.5 cannot be done: the NLP says which cone and when (the
+    # sequencer's body: the body NLP smooths the CoM's braking to 7.8 m/s^2, and the NLP's
+    # certificate is then one of a neighbouring motion, up to 9 cm away; docs/trajectory_mode.md)
+    fast = PlanOptions(accel=8.0, speed=1.0, optimise_body=False)
     assert not plan_crossing(Trench(), options=fast).checks["nlp_certified"]
     with pytest.raises(PlanInfeasible, match="friction cone"):
-        plan_crossing(Trench(), options=PlanOptions(accel=8.0, speed=1.0, require_dynamics_certificate=True))
+        plan_crossing(Trench(), options=PlanOptions(accel=8.0, speed=1.0, optimise_body=False,
+                                                    require_dynamics_certificate=True))
 
 
 def test_plan_states_agree_with_the_mpc_kinematics(trench_plan):
@@ -66,6 +69,27 @@ def test_plan_states_agree_with_the_mpc_kinematics(trench_plan):
     for k in range(0, len(trench_plan.times), 37):
         centres = np.asarray(ocp.wheel_centres(trench_plan.x_ref[k]))
         np.testing.assert_allclose(centres, trench_plan.wheels[k], atol=3e-3)
+
+
+def test_body_nlp_moves_the_trunk_not_the_wheels_and_holds_three_cm_of_support():
+    P = vehicle_params()
+    sequencer = plan_crossing(Trench(), options=PlanOptions(optimise=False, optimise_body=False))
+    optimised = plan_crossing(Trench(), options=PlanOptions(optimise=False))
+    # the wheel paths are the sequencer's to 1e-6 (legs by IK, wheels by the MPC's kinematics)...
+    np.testing.assert_allclose(optimised.wheels, sequencer.wheels, atol=1e-6)
+    # ...the trunk is not: the NLP moved the CoM, and the support margin is its doing
+    assert np.abs(optimised.x_ref[:, X.p_xy] - sequencer.x_ref[:, X.p_xy]).max() > 0.01
+    three = optimised.stance.sum(axis=1) == 3
+    assert optimised.zmp_support_margin(P)[three].min() >= 0.03
+    assert optimised.support_margin()[three].min() >= 0.03
+    assert sequencer.support_margin()[three].min() < 0.02
+    assert optimised.checks["body_nlp_status"] == "Solve_Succeeded"
+    # the static loads carry the weight with no moment about the CoM
+    u = optimised.u_ref
+    np.testing.assert_allclose(u[:, U.lam_z].sum(axis=1), -P.total_mass * P.gravity[2], rtol=1e-9)
+    k = int(np.flatnonzero(three)[0])
+    moment = ((optimised.wheels[k, :2] - optimised.x_ref[k, X.p_xy, None]) * u[k, U.lam_z]).sum(axis=1)
+    np.testing.assert_allclose(moment, 0.0, atol=1e-6)
 
 
 def test_yawed_start_is_planned_per_wheel():

@@ -1,0 +1,193 @@
+"""Does the body NLP carry its weight? Trajectory mode with the optimised plan and with the sequencer's.
+
+    python scripts/ablate_plan.py [--tasks trench stairs] [--workers 2] [--out docs]
+
+The sequencer (``PlanOptions(optimise_body=False)``) places the trunk by rules: lowered before
+each swing, the CoM moved a fixed fraction towards the three wheels that stay. The body NLP
+(the default, :mod:`mpc_expert.body_nlp`) chooses the trunk path, the CoM and the joints for
+support margin and smoothness. Everything else is the same: the wheel paths, the schedule, the
+MPC, the WBC. Per task (torque mode, 500 Hz, no observation noise, seed 0):
+
+* ``margin``: the plan's least support margin in a three-wheel phase, of the CoM and of the
+  zero-moment point of its planned motion (cm).
+* ``push``: the strongest horizontal push on the trunk (0.1 s) survived during the swing that is
+  thinnest in the sequencer's plan, at its middle, outward across the support triangle's edge
+  nearest the CoM; bisection over 0-200 N, 6 episodes, a run survives when it neither tips nor
+  touches the terrain with the trunk within 2 s. Degraded: the sequencer's plan survives at
+  least 10 N less.
+* ``crossings``: crossings of 5 (seeds 0-4) under the correlated motor-torque disturbance of
+  ``scripts/ablate_mpc.py`` (1 N m on the legs, 0.25 N m on the wheels).
+
+Writes ``<out>/ablation_plan.json`` (``{task: {"optimised": metrics, "sequencer": metrics,
+"degraded": bool}}``) and ``<out>/ablation_plan.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+import warnings
+from multiprocessing import Pool
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+
+import legowheel_gym  # noqa: E402
+from mpc_expert.body_nlp import support_edges  # noqa: E402
+from mpc_expert.expert import MPCExpert  # noqa: E402
+from mpc_expert.params import vehicle_params  # noqa: E402
+from mpc_expert.planner import PlanOptions, plan_crossing  # noqa: E402
+from mpc_expert.problem import X  # noqa: E402
+
+VARIANTS = {"optimised": True, "sequencer": False}  # name -> PlanOptions.optimise_body
+PUSH_S, WATCH_S, MAX_PUSH_N, BISECTIONS = 0.1, 2.0, 200.0, 6
+DISTURBANCE = {"legs_Nm": 1.0, "wheels_Nm": 0.25, "time_constant_s": 0.1}
+CROSSING_SEEDS = range(5)
+
+
+def _make(task: str, **kwargs):
+    return gym.make(legowheel_gym.TASK_IDS[task], control_mode="torque", control_freq=500, obs_noise=0.0, **kwargs)
+
+
+def swings(plan) -> list[np.ndarray]:
+    """The plan's three-wheel node ranges, one per swing."""
+    three = np.flatnonzero(plan.stance.sum(axis=1) == 3)
+    return np.split(three, np.flatnonzero(np.diff(three) > 1) + 1)
+
+
+def thinnest_swing(task: str) -> int:
+    """Index of the swing whose CoM margin is least in the sequencer's plan of the task's terrain."""
+    env = _make(task)
+    terrain = env.unwrapped.terrain
+    env.close()
+    plan = plan_crossing(terrain, options=PlanOptions.for_terrain(terrain, optimise=False, optimise_body=False))
+    margin = plan.support_margin()
+    return int(np.argmin([margin[run].min() for run in swings(plan)]))
+
+
+def plan_margins(plan) -> dict:
+    three = plan.stance.sum(axis=1) == 3
+    com, zmp = plan.support_margin(), plan.zmp_support_margin(vehicle_params())
+    return {"min_com_margin_cm": 100 * float(com[three].min()), "min_zmp_margin_cm": 100 * float(zmp[three].min())}
+
+
+def survives(task: str, optimise_body: bool, swing: int, force: float) -> tuple[bool, dict]:
+    """One run with a push of ``force`` N in the middle of swing ``swing``; survived, and the plan's margins."""
+    env = _make(task)
+    obs, _ = env.reset(seed=0)
+    u = env.unwrapped
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        expert = MPCExpert(env, plan_options={"optimise_body": optimise_body})
+    window, direction, margins, info = None, None, {}, {}
+    while True:
+        action, _ = expert.predict(obs)
+        ref = expert.plan_reference
+        if window is None and ref is not None:
+            run = swings(ref.plan)[swing]
+            k = int(run[len(run) // 2])
+            edges = support_edges(ref.plan.wheels[k, :2], ref.plan.stance[k])
+            c = ref.plan.x_ref[k, X.p_xy]
+            point, normal = min(edges, key=lambda e: e[1] @ (c - e[0]))
+            direction = -normal  # outward, across the nearest edge
+            window = (ref.t0 + ref.plan.times[k], ref.t0 + ref.plan.times[k] + PUSH_S)
+            margins = plan_margins(ref.plan)
+        t = u.data.time
+        pushing = window is not None and window[0] <= t < window[1]
+        u.data.xfrc_applied[u.trunk_id, :2] = force * direction if pushing else 0.0
+        obs, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated or (window is not None and t > window[1] + WATCH_S):
+            break
+    env.close()
+    return not (info.get("tipped") or info.get("body_contact")), margins
+
+
+def push_threshold(task: str, optimise_body: bool) -> dict:
+    """Bisection for the strongest push survived (N), and the plan's margins."""
+    swing = thinnest_swing(task)
+    lo, hi = 0.0, MAX_PUSH_N
+    ok, margins = survives(task, optimise_body, swing, hi)
+    if ok:
+        return {"push_survived_N": hi, "swing": swing, **margins}
+    for _ in range(BISECTIONS - 1):
+        mid = 0.5 * (lo + hi)
+        ok, _ = survives(task, optimise_body, swing, mid)
+        lo, hi = (mid, hi) if ok else (lo, mid)
+    return {"push_survived_N": lo, "swing": swing, **margins}
+
+
+def crossings(task: str, optimise_body: bool) -> dict:
+    done = 0
+    for seed in CROSSING_SEEDS:
+        env = _make(task, motor_disturbance=DISTURBANCE)
+        obs, _ = env.reset(seed=seed)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            expert = MPCExpert(env, plan_options={"optimise_body": optimise_body})
+        info, over = {}, False
+        while not over:
+            action, _ = expert.predict(obs)
+            obs, _, terminated, truncated, info = env.step(action)
+            over = terminated or truncated or bool(info.get("success"))
+        done += bool(info.get("success"))
+        env.close()
+    return {"crossings": done, "episodes": len(CROSSING_SEEDS)}
+
+
+def _job(args):
+    kind, task, variant = args
+    run = push_threshold if kind == "push" else crossings
+    return kind, task, variant, run(task, VARIANTS[variant])
+
+
+def markdown(results: dict, command: str) -> str:
+    lines = ["# Does the body NLP carry its weight?", "",
+             "Trajectory mode with the optimised plan (the body NLP, `mpc_expert/body_nlp.py`) and with the "
+             "sequencer's rule-placed body (`PlanOptions(optimise_body=False)`); the same wheel paths, schedule, "
+             "MPC and WBC. Torque mode, 500 Hz, no observation noise.", "", f"Regenerate: `{command}`", "",
+             "| task | plan | least margin, CoM / ZMP (cm) | strongest push survived (N, 0.1 s) | "
+             "crossings of 5, 1 N m disturbance |", "|---|---|---|---|---|"]
+    for task, r in results.items():
+        for variant in VARIANTS:
+            m = r[variant]
+            lines.append(f"| {task} | {variant} | {m['min_com_margin_cm']:.1f} / {m['min_zmp_margin_cm']:.1f} | "
+                         f"{m['push_survived_N']:.0f} | {m['crossings']} |")
+    lines += ["", "Degraded (the sequencer's plan survives at least 10 N less): "
+              + ", ".join(f"{task} {'yes' if r['degraded'] else '**no**'}" for task, r in results.items()), ""]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--tasks", nargs="+", choices=("trench", "stairs"), default=["trench", "stairs"])
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", type=Path, default=Path("docs"))
+    args = ap.parse_args(argv)
+    todo = [(kind, task, variant) for kind in ("push", "crossings") for task in args.tasks for variant in VARIANTS]
+    start = time.perf_counter()
+    with Pool(args.workers) as pool:
+        done = pool.map(_job, todo, chunksize=1)
+    results: dict = {}
+    for _, task, variant, metrics in done:
+        results.setdefault(task, {}).setdefault(variant, {}).update(metrics)
+    for r in results.values():
+        r["degraded"] = bool(r["sequencer"]["push_survived_N"] <= r["optimised"]["push_survived_N"] - 10.0)
+    args.out.mkdir(parents=True, exist_ok=True)
+    command = "python scripts/ablate_plan.py --tasks " + " ".join(args.tasks) + f" --out {args.out}"
+    (args.out / "ablation_plan.json").write_text(json.dumps(results, indent=2))
+    (args.out / "ablation_plan.md").write_text(markdown(results, command))
+    print(markdown(results, command))
+    print(f"wall time {time.perf_counter() - start:.0f} s")
+    return results
+
+
+if __name__ == "__main__":
+    main()
