@@ -116,7 +116,9 @@ def leg_ik(dx, dz, l1: float, l2: float):
     lib = ca if isinstance(dx, (ca.SX, ca.MX)) else np
     d = lib.sqrt(dx**2 + dz**2)
     c2 = (d**2 - l1**2 - l2**2) / (2 * l1 * l2)
-    c2 = ca.fmin(ca.fmax(c2, -1.0), 1.0) if lib is ca else np.clip(c2, -1.0, 1.0)
+    # clipped just inside +-1: arccos' slope is infinite at +-1, and the clip's zero slope times
+    # it was NaN in the NLP's derivatives whenever an iterate stretched a leg straight
+    c2 = ca.fmin(ca.fmax(c2, -1.0 + 1e-6), 1.0 - 1e-6) if lib is ca else np.clip(c2, -1.0, 1.0)
     q2 = -lib.arccos(c2)
     phi = lib.arctan2(-dx, -dz)  # the hip-wheel line's angle from straight down
     q1 = phi + lib.arctan2(l2 * lib.sin(-q2), l1 + l2 * lib.cos(q2))

@@ -238,3 +238,34 @@ def test_a_foreign_or_corrupt_cache_file_is_planned_again(tmp_path, monkeypatch)
     assert plan_for_terrain(terrain, options).x_ref.shape[1] == 24
     assert not list(path.parent.glob("*.tmp"))
     clear_plan_cache()
+
+
+def test_the_body_nlps_margin_is_what_holds_a_mid_swing_push():
+    """The ablation (scripts/ablate_plan.py): a 45 N push for 0.1 s in the middle of the trench's
+    thinnest swing, outward across the nearest support edge. The optimised plan (3.6 cm of
+    margin there) holds it; the sequencer's rule-placed body (under 1 cm) does not."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("ablate_plan", Path(__file__).parents[1] / "scripts" / "ablate_plan.py")
+    ablate = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ablate)
+    swing = ablate.thinnest_swing("trench")
+    held, optimised = ablate.survives("trench", True, swing, 45.0)
+    fell, sequencer = ablate.survives("trench", False, swing, 45.0)
+    assert held and not fell
+    assert optimised["min_zmp_margin_cm"] >= 3.0 > sequencer["min_zmp_margin_cm"]
+
+
+def test_the_body_nlp_plans_stairs_the_sequencers_body_cannot_reach():
+    """0.10 m rises: with the rule-placed body a leg would have to reach past 97 % of its length;
+    the body NLP places the trunk so that every leg stays within reach, with 3 cm of margin."""
+    steep = Stairs(rise_m=0.10, run_m=0.40)
+    with pytest.raises(PlanInfeasible, match="reach"):
+        plan_crossing(steep, options=PlanOptions.for_terrain(steep, optimise=False, optimise_body=False))
+    plan = plan_crossing(steep, options=PlanOptions.for_terrain(steep, optimise=False))
+    three = plan.stance.sum(axis=1) == 3
+    assert plan.support_margin()[three].min() >= 0.03
+    leg = vehicle_params().legs[0]
+    assert plan.checks["max_reach_m"] <= plan.options.max_reach_fraction * (np.linalg.norm(leg.knee)
+                                                                         + np.linalg.norm(leg.wheel[[0, 2]]))
