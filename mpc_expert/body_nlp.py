@@ -39,7 +39,7 @@ import numpy as np
 from mpc_expert.models.kinematics import com_base, rotation_zyx, wheel_centres_world
 from mpc_expert.params import VehicleParams
 
-__all__ = ["BodyNlpOptions", "BodyPoses", "optimise_body", "support_edges", "leg_ik", "body_frames"]
+__all__ = ["BodyNlpOptions", "BodyPoses", "optimise_body", "support_edges", "swing_runs", "leg_ik", "body_frames"]
 
 _POLYGON_ORDER = (0, 1, 3, 2)  # LF RF RH LH: around the support polygon
 
@@ -52,12 +52,15 @@ class BodyNlpOptions:
         target_support_margin_m: a swing's margin is not pushed beyond this.
         margin_weight: on each swing's squared shortfall from the target margin (per m^2).
         acceleration_weight: on the squared CoM acceleration (per (m/s^2)^2 s).
-        attitude_weight, joint_weight: on the squared roll/pitch and joint accelerations.
-        guess_weight: pull towards the sequencer's CoM (per m^2 s) and joints (per rad^2 s).
+        attitude_weight, joint_weight: on the squared pitch and joint accelerations.
+        guess_weight: pull towards the sequencer's trunk pose (base s, z in m, pitch in rad;
+            per unit^2 s) and joints (per rad^2 s).
+        reach_reserve_m: kept back from ``max_reach`` at the knots: between knots the
+            interpolated trunk can stretch a leg a little further.
         knot_stride: the NLP places the trunk at every this many plan nodes (its knots) and
             is solved there; between knots the trunk pose is a cubic Hermite interpolation and
             the legs follow by IK, so the wheel paths hold at every node.
-        max_iterations: IPOPT's iteration limit.
+        max_iterations, tolerance: IPOPT's iteration limit and convergence tolerance.
     """
 
     target_support_margin_m: float = 0.04
@@ -67,7 +70,9 @@ class BodyNlpOptions:
     joint_weight: float = 0.05
     guess_weight: float = 100.0
     knot_stride: int = 4
+    reach_reserve_m: float = 0.002
     max_iterations: int = 300
+    tolerance: float = 1e-5
 
 
 @dataclass
@@ -101,7 +106,7 @@ def support_edges(wheels_xy: np.ndarray, stance: np.ndarray) -> list[tuple[np.nd
     return edges
 
 
-def _swing_runs(stance: np.ndarray) -> list[np.ndarray]:
+def swing_runs(stance: np.ndarray) -> list[np.ndarray]:
     """The node ranges with exactly three wheels in contact, one array per swing."""
     three = np.flatnonzero(stance.sum(axis=1) == 3)
     if not len(three):
@@ -193,8 +198,11 @@ def optimise_body(params: VehicleParams, wheel_s: np.ndarray, wheel_z: np.ndarra
     # a knot counts as in a swing if any node within a knot spacing is: the interpolated pose
     # between a four-wheel knot and a three-wheel one must already hold the margin
     near = np.array([stance[max(k - stride + 1, 0):k + stride].min(axis=0) for k in knots])
+    if len(swing_runs(near)) != len(swing_runs(stance)):
+        raise RuntimeError(f"two swings come within {stride} nodes of each other: the body NLP's knots "
+                           f"cannot tell them apart (a smaller knot_stride can)")
     b, margins, stats = _solve_knots(params, wheel_s[knots], wheel_z[knots], wheel_l, near, base_s0[knots],
-                                     base_z0[knots], pitch0[knots], dt * max(o.knot_stride, 1), joint_margin,
+                                     base_z0[knots], pitch0[knots], dt * stride, joint_margin,
                                      max_reach, o)
     b = np.column_stack([_hermite(times[knots], b[:, j], times) for j in range(3)])
     legs = _legs_function(params).map(T)
@@ -220,7 +228,7 @@ def _solve_knots(params, wheel_s, wheel_z, wheel_l, stance, base_s0, base_z0, pi
     legs = _legs_function(params).map(T)
     B = ca.MX.sym("b", 3, T)  # base s, base z, pitch per node
     q, reach, com = legs(B[0, :], B[1, :], B[2, :], ca.DM(wheel_s.T), ca.DM(wheel_z.T))
-    runs = _swing_runs(stance)
+    runs = swing_runs(stance)
     m = ca.MX.sym("m", len(runs))
     wheels_sl = np.stack([wheel_s, np.broadcast_to(wheel_l, wheel_s.shape)], axis=1)  # (T, 2, 4)
     lo = np.tile(params.joint_lower + joint_margin, (T, 1)).T
@@ -228,8 +236,7 @@ def _solve_knots(params, wheel_s, wheel_z, wheel_l, stance, base_s0, base_z0, pi
     ground = np.array([wheel_z[k, stance[k] > 0].mean() for k in range(T)]) - params.wheel_radius
     support = ca.vertcat(_support_rows(_zmp(com, ground, dt, -float(params.gravity[2])), m, wheels_sl, stance, runs),
                          _support_rows(com[:2, :], m, wheels_sl, stance, runs))
-    # 2 mm of reach kept back: between knots the interpolated trunk may stretch a leg a little further
-    g = ca.vertcat(ca.vec(q - ca.DM(lo)), ca.vec(ca.DM(hi) - q), ca.vec(max_reach - 0.002 - reach), support)
+    g = ca.vertcat(ca.vec(q - ca.DM(lo)), ca.vec(ca.DM(hi) - q), ca.vec(max_reach - o.reach_reserve_m - reach), support)
 
     def acc(Z):  # second differences at the interior nodes
         return (Z[:, 2:] - 2 * Z[:, 1:-1] + Z[:, :-2]) / dt**2
@@ -243,7 +250,7 @@ def _solve_knots(params, wheel_s, wheel_z, wheel_l, stance, base_s0, base_z0, pi
     z = ca.vertcat(ca.vec(B), m)
     solver = ca.nlpsol("body", "ipopt", {"x": z, "f": f, "g": g},
                        {"ipopt.print_level": 0, "print_time": 0, "ipopt.max_iter": o.max_iterations,
-                        "ipopt.tol": 1e-5, "ipopt.constr_viol_tol": 1e-7, "ipopt.acceptable_tol": 1e-3,
+                        "ipopt.tol": o.tolerance, "ipopt.constr_viol_tol": 1e-7, "ipopt.acceptable_tol": 1e-3,
                         "ipopt.acceptable_constr_viol_tol": 1e-6, "ipopt.acceptable_iter": 5})
     ng = g.shape[0]
     sol = solver(x0=np.concatenate([b0.T.ravel(), np.zeros(len(runs))]),

@@ -222,7 +222,8 @@ class TerrainPlan:
         times: node times (T,), from 0.
         x_ref, u_ref: states (T, 24) and inputs (T, 28) in the MPC's layout (Eqs. 15-16).
         stance: contact flags (T, 4).
-        wheels: planned wheel centres (T, 3, 4), world; ``wheel_vel`` their velocities.
+        wheels: the wheel centres of the plan's states (T, 3, 4), world, by the MPC's kinematics;
+            ``wheel_vel`` their velocities; ``wheel_paths``: the sequencer's paths they follow.
         schedule: the mode schedule (times from 0).
         support_heights: terrain height under each wheel's foothold (T, 4).
         terrain: the terrain's parameters; ``options``: the planner's; ``planning_time_s``.
@@ -244,6 +245,7 @@ class TerrainPlan:
     planning_time_s: float = 0.0
     checks: dict = field(default_factory=dict)
     nlp: object = None  # the dynamics NLP's solution (a solver Plan), when optimised
+    wheel_paths: np.ndarray | None = None  # the sequencer's wheel paths (T, 3, 4), world
     _reach: np.ndarray | None = field(default=None, repr=False)  # hip-wheel distances (T, 4)
     _trunk_corners: np.ndarray | None = field(default=None, repr=False)  # trunk bottom corners (T, 4, 3)
 
@@ -274,6 +276,13 @@ class TerrainPlan:
         q = self.x_ref[:, X.q]
         lo, hi = params.joint_lower, params.joint_upper
         checks = {}
+        # the legs put each wheel on its path (a leg clipped at full reach would not)
+        if self.wheel_paths is not None:
+            off = np.abs(self.wheels - self.wheel_paths).max(axis=1)
+            checks["wheels_off_paths_m"] = float(off.max())
+            if off.max() > 1e-3:
+                kk, i = np.unravel_index(np.argmax(off), off.shape)
+                raise PlanInfeasible(f"wheel {i} is {off[kk, i]:.3f} m off its path at t = {self.times[kk]:.2f} s")
         # joint limits (IK clipped to reach shows up here and in the reach check)
         margin = np.minimum(q - lo, hi - q)
         k, j = np.unravel_index(np.argmin(margin), margin.shape)
@@ -659,6 +668,7 @@ def plan_crossing(terrain, params: VehicleParams | None = None, options: PlanOpt
         pitch, q = body.pitch, body.q
         com = np.column_stack([*rot(body.com[:, 0], body.com[:, 1]), body.com[:, 2]])
     plan = _assemble_plan(P, times, com, roll, pitch, q, yaw, ST, G_z, events, terrain, o)
+    plan.wheel_paths = np.stack([*rot(W_x, np.broadcast_to(hip_y, W_x.shape)), W_z], axis=1)
     try:
         plan.check(terrain, P)
     except PlanInfeasible as err:

@@ -41,7 +41,7 @@ import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
 import legowheel_gym  # noqa: E402
-from mpc_expert.body_nlp import support_edges  # noqa: E402
+from mpc_expert.body_nlp import support_edges, swing_runs  # noqa: E402
 from mpc_expert.expert import MPCExpert  # noqa: E402
 from mpc_expert.params import vehicle_params  # noqa: E402
 from mpc_expert.planner import PlanOptions, plan_crossing  # noqa: E402
@@ -57,12 +57,6 @@ def _make(task: str, **kwargs):
     return gym.make(legowheel_gym.TASK_IDS[task], control_mode="torque", control_freq=500, obs_noise=0.0, **kwargs)
 
 
-def swings(plan) -> list[np.ndarray]:
-    """The plan's three-wheel node ranges, one per swing."""
-    three = np.flatnonzero(plan.stance.sum(axis=1) == 3)
-    return np.split(three, np.flatnonzero(np.diff(three) > 1) + 1)
-
-
 def thinnest_swing(task: str) -> int:
     """Index of the swing whose CoM margin is least in the sequencer's plan of the task's terrain."""
     env = _make(task)
@@ -70,7 +64,7 @@ def thinnest_swing(task: str) -> int:
     env.close()
     plan = plan_crossing(terrain, options=PlanOptions.for_terrain(terrain, optimise=False, optimise_body=False))
     margin = plan.support_margin()
-    return int(np.argmin([margin[run].min() for run in swings(plan)]))
+    return int(np.argmin([margin[run].min() for run in swing_runs(plan.stance)]))
 
 
 def plan_margins(plan) -> dict:
@@ -92,7 +86,7 @@ def survives(task: str, optimise_body: bool, swing: int, force: float) -> tuple[
         action, _ = expert.predict(obs)
         ref = expert.plan_reference
         if window is None and ref is not None:
-            run = swings(ref.plan)[swing]
+            run = swing_runs(ref.plan.stance)[swing]
             k = int(run[len(run) // 2])
             edges = support_edges(ref.plan.wheels[k, :2], ref.plan.stance[k])
             c = ref.plan.x_ref[k, X.p_xy]

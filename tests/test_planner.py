@@ -68,15 +68,17 @@ def test_plan_states_agree_with_the_mpc_kinematics(trench_plan):
     ocp = LegoWheelOCP(num_nodes=2)
     for k in range(0, len(trench_plan.times), 37):
         centres = np.asarray(ocp.wheel_centres(trench_plan.x_ref[k]))
-        np.testing.assert_allclose(centres, trench_plan.wheels[k], atol=3e-3)
+        np.testing.assert_allclose(centres, trench_plan.wheel_paths[k], atol=1e-6)  # the sequencer's paths
 
 
 def test_body_nlp_moves_the_trunk_not_the_wheels_and_holds_three_cm_of_support():
     P = vehicle_params()
     sequencer = plan_crossing(Trench(), options=PlanOptions(optimise=False, optimise_body=False))
     optimised = plan_crossing(Trench(), options=PlanOptions(optimise=False))
-    # the wheel paths are the sequencer's to 1e-6 (legs by IK, wheels by the MPC's kinematics)...
-    np.testing.assert_allclose(optimised.wheels, sequencer.wheels, atol=1e-6)
+    # the wheels (the MPC's kinematics of the plan's states) are on the sequencer's paths to 1e-6...
+    for plan in (sequencer, optimised):
+        np.testing.assert_allclose(plan.wheels, plan.wheel_paths, atol=1e-6)
+    np.testing.assert_allclose(optimised.wheel_paths, sequencer.wheel_paths, atol=1e-12)
     # ...the trunk is not: the NLP moved the CoM, and the support margin is its doing
     assert np.abs(optimised.x_ref[:, X.p_xy] - sequencer.x_ref[:, X.p_xy]).max() > 0.01
     three = optimised.stance.sum(axis=1) == 3
@@ -84,12 +86,12 @@ def test_body_nlp_moves_the_trunk_not_the_wheels_and_holds_three_cm_of_support()
     assert optimised.support_margin()[three].min() >= 0.03
     assert sequencer.support_margin()[three].min() < 0.02
     assert optimised.checks["body_nlp_status"] == "Solve_Succeeded"
-    # the static loads carry the weight with no moment about the CoM
+    # the static loads carry the weight with no moment about the CoM, pushing only, on stance wheels only
     u = optimised.u_ref
     np.testing.assert_allclose(u[:, U.lam_z].sum(axis=1), -P.total_mass * P.gravity[2], rtol=1e-9)
-    k = int(np.flatnonzero(three)[0])
-    moment = ((optimised.wheels[k, :2] - optimised.x_ref[k, X.p_xy, None]) * u[k, U.lam_z]).sum(axis=1)
-    np.testing.assert_allclose(moment, 0.0, atol=1e-6)
+    arms = optimised.wheels[:, :2] - optimised.x_ref[:, X.p_xy, None]
+    np.testing.assert_allclose((arms * u[:, None, U.lam_z]).sum(axis=2), 0.0, atol=1e-6)
+    assert np.all(u[:, U.lam_z][optimised.stance > 0] > 0) and np.all(u[:, U.lam_z][optimised.stance == 0] == 0)
 
 
 def test_yawed_start_is_planned_per_wheel():
@@ -266,6 +268,4 @@ def test_the_body_nlp_plans_stairs_the_sequencers_body_cannot_reach():
     plan = plan_crossing(steep, options=PlanOptions.for_terrain(steep, optimise=False))
     three = plan.stance.sum(axis=1) == 3
     assert plan.support_margin()[three].min() >= 0.03
-    leg = vehicle_params().legs[0]
-    assert plan.checks["max_reach_m"] <= plan.options.max_reach_fraction * (np.linalg.norm(leg.knee)
-                                                                         + np.linalg.norm(leg.wheel[[0, 2]]))
+    assert plan.checks["body_nlp_status"] == "Solve_Succeeded"
