@@ -276,13 +276,6 @@ class TerrainPlan:
         q = self.x_ref[:, X.q]
         lo, hi = params.joint_lower, params.joint_upper
         checks = {}
-        # the legs put each wheel on its path (a leg clipped at full reach would not)
-        if self.wheel_paths is not None:
-            off = np.abs(self.wheels - self.wheel_paths).max(axis=1)
-            checks["wheels_off_paths_m"] = float(off.max())
-            if off.max() > 1e-3:
-                kk, i = np.unravel_index(np.argmax(off), off.shape)
-                raise PlanInfeasible(f"wheel {i} is {off[kk, i]:.3f} m off its path at t = {self.times[kk]:.2f} s")
         # joint limits (IK clipped to reach shows up here and in the reach check)
         margin = np.minimum(q - lo, hi - q)
         k, j = np.unravel_index(np.argmin(margin), margin.shape)
@@ -298,6 +291,13 @@ class TerrainPlan:
                 f"leg {i} would have to reach {reach[kk, i]:.3f} m from its hip at t = {self.times[kk]:.2f} s; "
                 f"the leg reaches {o.max_reach_fraction * (l1 + l2):.3f} m ({o.max_reach_fraction:.0%} of "
                 f"thigh + shank): the terrain feature is beyond what the kinematics allow")
+        # the legs put each wheel on its path (after the reach check: a leg clipped at full reach would not)
+        if self.wheel_paths is not None:
+            off = np.abs(self.wheels - self.wheel_paths).max(axis=1)
+            checks["wheels_off_paths_m"] = float(off.max())
+            if off.max() > 1e-3:
+                kk, i = np.unravel_index(np.argmax(off), off.shape)
+                raise PlanInfeasible(f"wheel {i} is {off[kk, i]:.3f} m off its path at t = {self.times[kk]:.2f} s")
         # stance wheels on their footholds, at foothold height
         zs = self.wheels[:, 2, :]
         hs = np.asarray(terrain.height(self.wheels[:, 0, :], self.wheels[:, 1, :]))
