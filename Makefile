@@ -20,8 +20,12 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/python scripts/run_expert.py --task trench --video --out runs/demo
 
+# two workers: the suite is mostly single-threaded simulation and planning (plans are shared
+# through the on-disk cache); TEST_WORKERS=0 runs it in one process
+TEST_WORKERS ?= 2
+
 test: $(STAMP)
-	$(VENV)/bin/python -m pytest -q
+	$(VENV)/bin/python -m pytest -q -n $(TEST_WORKERS)
 
 bench: $(STAMP)
 	$(VENV)/bin/python scripts/bench_env.py

@@ -39,7 +39,7 @@ import numpy as np
 from mpc_expert.models.kinematics import com_base, rotation_zyx, wheel_centres_world
 from mpc_expert.params import VehicleParams
 
-__all__ = ["BodyNlpOptions", "BodyPoses", "optimise_body", "support_edges", "swing_runs", "leg_ik", "body_frames"]
+__all__ = ["BodyNlpOptions", "BodyPoses", "optimise_body", "support_edges", "support_margins", "swing_runs", "leg_ik", "body_frames"]
 
 _POLYGON_ORDER = (0, 1, 3, 2)  # LF RF RH LH: around the support polygon
 
@@ -104,6 +104,28 @@ def support_edges(wheels_xy: np.ndarray, stance: np.ndarray) -> list[tuple[np.nd
         n = np.array([e[1], -e[0]]) / np.linalg.norm(e)
         edges.append((A, n if (centre - A) @ n > 0 else -n))
     return edges
+
+
+def support_margins(wheels_xy: np.ndarray, stance: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Least distance of each of ``points`` (T, 2) inside its node's stance polygon (negative
+    outside; ``-inf`` with fewer than three wheels down), vectorised over the nodes:
+    ``wheels_xy`` is (T, 2, 4), ``stance`` (T, 4); the edges are those of :func:`support_edges`."""
+    order = list(_POLYGON_ORDER)
+    xy = np.asarray(wheels_xy, dtype=float)[:, :, order]  # (T, 2, 4) around the polygon
+    down = np.asarray(stance)[:, order] > 0
+    T = len(down)
+    pos = np.arange(4)
+    # each stance wheel's edge runs to the next stance wheel round the polygon (at most one is up)
+    nxt = np.where(down[:, (pos + 1) % 4], (pos + 1) % 4, (pos + 2) % 4)  # (T, 4)
+    A = xy
+    B = np.take_along_axis(xy, np.broadcast_to(nxt[:, None, :], xy.shape), axis=2)
+    e = B - A
+    n = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.linalg.norm(e, axis=1, keepdims=True)
+    centre = (xy * down[:, None, :]).sum(axis=2) / np.maximum(down.sum(axis=1), 1)[:, None]
+    flip = np.sign(np.einsum("tdk,tdk->tk", centre[:, :, None] - A, n))  # make each normal inward
+    d = np.einsum("tdk,tdk->tk", np.asarray(points, dtype=float)[:, :, None] - A, n) * flip
+    d = np.where(down, d, np.inf)
+    return np.where(down.sum(axis=1) >= 3, d.min(axis=1), -np.inf).reshape(T)
 
 
 def swing_runs(stance: np.ndarray) -> list[np.ndarray]:
@@ -262,10 +284,27 @@ def _solve_knots(params, wheel_s, wheel_z, wheel_l, stance, base_s0, base_z0, pi
     # an iteration limit reached at a feasible point keeps that point: its margins hold, only
     # the objective's last digits are not settled
     if not stats["success"] and violation > 1e-6:
-        raise RuntimeError(f"the body NLP found no feasible pose sequence ({stats['return_status']}, "
-                           f"violation {violation:.1e})")
+        raise RuntimeError(f"the body NLP found no feasible pose sequence ({stats['return_status']}; "
+                           f"{_worst_row(g_end, T, dt)})")
     zs = np.array(sol["x"]).ravel()
     return zs[:3 * T].reshape(T, 3), zs[3 * T:], stats
+
+
+def _worst_row(g: np.ndarray, K: int, dt: float) -> str:
+    """Which constraint the NLP's last iterate violates most, in words: the rows of
+    :func:`_solve_knots` are the joints' lower and upper limits and the legs' reach (per knot,
+    ``dt`` apart), then the support rows."""
+    i = int(np.argmin(g))
+    by = f"by {-g[i]:.3f}"
+    if i < 16 * K:
+        j, k = i % 8, (i % (8 * K)) // 8
+        side = "lower" if i < 8 * K else "upper"
+        return (f"joint {j} ({'HFE' if j % 2 == 0 else 'KFE'} of leg {j // 2}) past its {side} limit "
+                f"{by} rad at t = {k * dt:.2f} s")
+    if i < 20 * K:
+        leg, k = (i - 16 * K) % 4, (i - 16 * K) // 4
+        return f"leg {leg} past its reach {by} m at t = {k * dt:.2f} s"
+    return f"the support margin short {by} m"
 
 
 def body_frames(params: VehicleParams, p: np.ndarray, theta: np.ndarray, q: np.ndarray):

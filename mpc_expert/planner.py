@@ -61,7 +61,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from mpc_expert.body_nlp import BodyNlpOptions, body_frames, leg_ik, optimise_body
+from mpc_expert.body_nlp import BodyNlpOptions, body_frames, leg_ik, optimise_body, support_margins
 from mpc_expert.models.kinematics import com_base
 from mpc_expert.modes import ModeSchedule, SwingProfile, mode_number
 from mpc_expert.params import VehicleParams, vehicle_params
@@ -362,27 +362,12 @@ class TerrainPlan:
         acc = np.gradient(self.x_ref[:, X.v], self.options.dt, axis=0)
         contact_z = np.array([self.wheels[k, 2, st > 0].mean() for k, st in enumerate(self.stance)]) - params.wheel_radius
         zmp = self.x_ref[:, X.p_xy] - ((self.x_ref[:, X.p_z] - contact_z) / -params.gravity[2])[:, None] * acc[:, :2]
-        return np.array([_margin_2d(self.wheels[k, 0], self.wheels[k, 1], self.stance[k], zmp[k])
-                         for k in range(len(self.times))])
+        return support_margins(self.wheels[:, :2], self.stance, zmp)
 
     def support_margin(self) -> np.ndarray:
-        """CoM distance inside the stance wheels' polygon at every node (see :func:`_margin_2d`)."""
-        return np.array([_margin_2d(self.wheels[k, 0], self.wheels[k, 1], self.stance[k], self.x_ref[k, X.p_xy])
-                         for k in range(len(self.times))])
-
-def _margin_2d(ws: np.ndarray, wl: np.ndarray, stance: np.ndarray, c: np.ndarray) -> float:
-    """Least distance of ``c`` inside the polygon of the stance wheels at (ws, wl) (4 each)."""
-    pts = np.array([(ws[i], wl[i]) for i in (0, 1, 3, 2) if stance[i] > 0])  # LF RF RH LH
-    if len(pts) < 3:
-        return -np.inf
-    area = sum(a[0] * b[1] - a[1] * b[0] for a, b in zip(pts, np.roll(pts, -1, axis=0)))
-    out = np.inf
-    for a, b in zip(pts, np.roll(pts, -1, axis=0)):
-        e = b - a
-        n = np.array([e[1], -e[0]]) / np.linalg.norm(e)  # inward for a clockwise polygon
-        out = min(out, (c - a) @ n if area < 0 else -(c - a) @ n)
-    return float(out)
-
+        """CoM distance inside the stance wheels' polygon at every node (see
+        :func:`~mpc_expert.body_nlp.support_margins`)."""
+        return support_margins(self.wheels[:, :2], self.stance, self.x_ref[:, X.p_xy])
 
 def _place_body(legs_at, base_x, W_x, hip_y, ST, lo, hi, max_reach, o) -> np.ndarray:
     """Body placement: where the heuristic base position leaves a joint within
@@ -404,11 +389,13 @@ def _place_body(legs_at, base_x, W_x, hip_y, ST, lo, hi, max_reach, o) -> np.nda
         return np.zeros(T)
     grid = np.linspace(-o.max_body_shift_m, o.max_body_shift_m, 33)
     cand = [margins(base_x + d) for d in grid]
+    wheels_sl = np.stack([W_x, np.broadcast_to(hip_y, W_x.shape)], axis=1)
+    support = [support_margins(wheels_sl, ST, np.column_stack([cs_d, cl_d])) for _, _, cs_d, cl_d in cand]
     best = np.zeros(T)
     for k in np.flatnonzero(bad):
         scores = []
-        for d, (jm_d, rm_d, cs_d, cl_d) in zip(grid, cand):
-            sm = _margin_2d(W_x[k], hip_y, ST[k], np.array([cs_d[k], cl_d[k]]))
+        for d, (jm_d, rm_d, _, _), sm_d in zip(grid, cand, support):
+            sm = sm_d[k]
             feasible = jm_d[k] >= o.joint_margin_rad and rm_d[k] >= 0 and sm >= o.min_support_margin_m
             worst = min(jm_d[k] / o.joint_margin_rad, rm_d[k] / 0.01, sm / 0.01 if np.isfinite(sm) else 1.0)
             scores.append((0 if feasible else 1, abs(d) if feasible else -worst, d))

@@ -15,7 +15,7 @@ from mpc_expert.problem import U, X, LegoWheelOCP
 
 @pytest.fixture(scope="module")
 def trench_plan():
-    return plan_crossing(Trench())
+    return plan_for_terrain(Trench())  # the expert's plan of the default trench, shared through the cache
 
 
 def test_footholds_leave_out_the_trench_floor_and_keep_margins():
@@ -107,8 +107,11 @@ def test_yawed_start_is_planned_per_wheel():
 def test_terrains_the_planner_cannot_handle_fail_with_a_reason():
     with pytest.raises(PlanInfeasible, match="no edge"):
         plan_crossing(Flat())
-    with pytest.raises(PlanInfeasible, match="longest step"):
-        plan_crossing(Trench(length_m=0.30))
+    with pytest.raises(PlanInfeasible, match="wheelbase"):
+        plan_crossing(Stairs(run_m=0.15))
+    # the body NLP's refusal names the constraint its last iterate violates most
+    with pytest.raises(PlanInfeasible, match=r"joint \d \((HFE|KFE) of leg \d\) past its (upper|lower) limit.*longest step"):
+        plan_crossing(Trench(length_m=0.30), options=PlanOptions(optimise=False))
 
 
 
@@ -121,7 +124,7 @@ def test_planner_defaults_follow_the_kind_of_terrain_not_its_name():
 
 
 def test_default_stairs_are_planned_with_both_pairs_stepping_at_each_riser():
-    plan = plan_crossing(Stairs())
+    plan = plan_for_terrain(Stairs())
     s = Stairs()
     lifted = [m for m in plan.schedule.modes if m != 15]
     assert len(lifted) == 4 * s.num_steps  # every wheel climbs every step once
@@ -166,11 +169,12 @@ def test_expert_picks_trajectory_mode_and_hands_over_to_the_plan():
     assert expert.phase == "plan"
     assert np.isfinite(expert.mpc.plan.u).all()
     # an explicit trajectory mode on a terrain it cannot plan raises; auto mode warns and drives
-    long_trench = gym.make("LegoWheel-Trench-v0", control_mode="torque", control_freq=500, length_m=0.3)
-    with pytest.raises(PlanInfeasible):
-        MPCExpert(long_trench, mode="trajectory")
+    # (stairs too short for the wheelbase: the sequencer refuses them before any NLP runs)
+    short_steps = gym.make("LegoWheel-Stairs-v0", control_mode="torque", control_freq=500, run_m=0.15)
+    with pytest.raises(PlanInfeasible, match="wheelbase"):
+        MPCExpert(short_steps, mode="trajectory")
     with pytest.warns(UserWarning, match="velocity mode"):
-        fallback = MPCExpert(long_trench)
+        fallback = MPCExpert(short_steps)
     assert fallback.mode == "velocity" and fallback.plan_error
     with pytest.raises(ValueError, match="mode"):
         MPCExpert(env, mode="walk")
@@ -197,11 +201,11 @@ def test_plans_are_cached_on_disk_and_the_hand_over_never_plans(tmp_path, monkey
     clear_plan_cache()
     assert cached_plan(terrain, options) is None
     np.testing.assert_array_equal(plan_for_terrain(terrain, options).x_ref, plan.x_ref)
-    # a refusal is cached as well
-    too_long = Trench(length_m=0.6)
+    # a refusal is cached as well (steps too short for the wheelbase: refused before any NLP)
+    too_short = Stairs(run_m=0.15)
     for _ in range(2):
         with pytest.raises(PlanInfeasible):
-            plan_for_terrain(too_long, options)
+            plan_for_terrain(too_short, options)
     assert len(list((tmp_path / "plans").glob("*.pkl"))) == 2
     # the hand-over: a heading nobody planned for falls back to the base plan, and says so
     yaw = 0.043

@@ -25,7 +25,7 @@ def compiled(terrain):
     return model, data
 
 
-@pytest.mark.parametrize("terrain", TERRAINS, ids=lambda t: f"{t.name}-{id(t) % 997}")
+@pytest.mark.parametrize("terrain", TERRAINS, ids=[f"{t.name}-{i}" for i, t in enumerate(TERRAINS)])
 def test_height_function_matches_mujoco_ray_casts(terrain):
     model, data = compiled(terrain)
     assert all(model.geom_contype[g] == TERRAIN_CONTYPE for g in range(model.ngeom))
