@@ -108,8 +108,9 @@ def support_edges(wheels_xy: np.ndarray, stance: np.ndarray) -> list[tuple[np.nd
 
 def support_margins(wheels_xy: np.ndarray, stance: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Least distance of each of ``points`` (T, 2) inside its node's stance polygon (negative
-    outside; ``-inf`` with fewer than three wheels down), vectorised over the nodes:
-    ``wheels_xy`` is (T, 2, 4), ``stance`` (T, 4); the edges are those of :func:`support_edges`."""
+    outside; ``-inf`` with fewer than three wheels down, a degenerate polygon or a non-finite
+    point), vectorised over the nodes: ``wheels_xy`` is (T, 2, 4), ``stance`` (T, 4); the edges
+    are those of :func:`support_edges`."""
     order = list(_POLYGON_ORDER)
     xy = np.asarray(wheels_xy, dtype=float)[:, :, order]  # (T, 2, 4) around the polygon
     down = np.asarray(stance)[:, order] > 0
@@ -120,12 +121,15 @@ def support_margins(wheels_xy: np.ndarray, stance: np.ndarray, points: np.ndarra
     A = xy
     B = np.take_along_axis(xy, np.broadcast_to(nxt[:, None, :], xy.shape), axis=2)
     e = B - A
-    n = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.linalg.norm(e, axis=1, keepdims=True)
-    centre = (xy * down[:, None, :]).sum(axis=2) / np.maximum(down.sum(axis=1), 1)[:, None]
+    length = np.linalg.norm(e, axis=1, keepdims=True)
+    n = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.where(length > 0, length, 1.0)
+    centre = np.where(down[:, None, :], xy, 0.0).sum(axis=2) / np.maximum(down.sum(axis=1), 1)[:, None]
     flip = np.sign(np.einsum("tdk,tdk->tk", centre[:, :, None] - A, n))  # make each normal inward
     d = np.einsum("tdk,tdk->tk", np.asarray(points, dtype=float)[:, :, None] - A, n) * flip
-    d = np.where(down, d, np.inf)
-    return np.where(down.sum(axis=1) >= 3, d.min(axis=1), -np.inf).reshape(T)
+    # a stance edge of no length, or one through the centre (collinear wheels), holds nothing
+    d = np.where(down & ((length[:, 0] == 0) | (flip == 0)), -np.inf, np.where(down, d, np.inf))
+    margin = np.where(down.sum(axis=1) >= 3, d.min(axis=1), -np.inf).reshape(T)
+    return np.where(np.isnan(margin), -np.inf, margin)
 
 
 def swing_runs(stance: np.ndarray) -> list[np.ndarray]:
@@ -225,7 +229,7 @@ def optimise_body(params: VehicleParams, wheel_s: np.ndarray, wheel_z: np.ndarra
                            f"cannot tell them apart (a smaller knot_stride can)")
     b, margins, stats = _solve_knots(params, wheel_s[knots], wheel_z[knots], wheel_l, near, base_s0[knots],
                                      base_z0[knots], pitch0[knots], dt * stride, joint_margin,
-                                     max_reach, o)
+                                     max_reach, o, times[knots])
     b = np.column_stack([_hermite(times[knots], b[:, j], times) for j in range(3)])
     legs = _legs_function(params).map(T)
     q, _, com = (np.array(v).T for v in legs(*b.T, wheel_s.T, wheel_z.T))
@@ -244,8 +248,10 @@ def _hermite(tk: np.ndarray, yk: np.ndarray, t: np.ndarray) -> np.ndarray:
     return h00 * yk[j] + h10 * h * slope[j] + h01 * yk[j + 1] + h11 * h * slope[j + 1]
 
 
-def _solve_knots(params, wheel_s, wheel_z, wheel_l, stance, base_s0, base_z0, pitch0, dt, joint_margin, max_reach, o):
-    """The NLP at the knots: trunk poses (K, 3), each swing's margin, IPOPT's statistics."""
+def _solve_knots(params, wheel_s, wheel_z, wheel_l, stance, base_s0, base_z0, pitch0, dt, joint_margin, max_reach, o,
+                 knot_times):
+    """The NLP at the knots (``knot_times``, s): trunk poses (K, 3), each swing's margin, IPOPT's
+    statistics."""
     T = len(stance)
     legs = _legs_function(params).map(T)
     B = ca.MX.sym("b", 3, T)  # base s, base z, pitch per node
@@ -285,26 +291,29 @@ def _solve_knots(params, wheel_s, wheel_z, wheel_l, stance, base_s0, base_z0, pi
     # the objective's last digits are not settled
     if not stats["success"] and violation > 1e-6:
         raise RuntimeError(f"the body NLP found no feasible pose sequence ({stats['return_status']}; "
-                           f"{_worst_row(g_end, T, dt)})")
+                           f"{_worst_row(g_end, knot_times)})")
     zs = np.array(sol["x"]).ravel()
     return zs[:3 * T].reshape(T, 3), zs[3 * T:], stats
 
 
-def _worst_row(g: np.ndarray, K: int, dt: float) -> str:
+def _worst_row(g: np.ndarray, knot_times: np.ndarray) -> str:
     """Which constraint the NLP's last iterate violates most, in words: the rows of
-    :func:`_solve_knots` are the joints' lower and upper limits and the legs' reach (per knot,
-    ``dt`` apart), then the support rows."""
+    :func:`_solve_knots` are the joints' lower and upper limits and the legs' reach at each of
+    the knots (at ``knot_times``), then the support rows (ZMP, then CoM)."""
+    if not np.all(np.isfinite(g)):
+        return "non-finite constraint values"
+    K = len(knot_times)
     i = int(np.argmin(g))
-    by = f"by {-g[i]:.3f}"
+    by = f"by {-g[i]:.2g}"
     if i < 16 * K:
         j, k = i % 8, (i % (8 * K)) // 8
         side = "lower" if i < 8 * K else "upper"
         return (f"joint {j} ({'HFE' if j % 2 == 0 else 'KFE'} of leg {j // 2}) past its {side} limit "
-                f"{by} rad at t = {k * dt:.2f} s")
+                f"{by} rad at t = {knot_times[k]:.2f} s")
     if i < 20 * K:
         leg, k = (i - 16 * K) % 4, (i - 16 * K) // 4
-        return f"leg {leg} past its reach {by} m at t = {k * dt:.2f} s"
-    return f"the support margin short {by} m"
+        return f"leg {leg} past its reach {by} m at t = {knot_times[k]:.2f} s"
+    return f"a support row short {by} m"
 
 
 def body_frames(params: VehicleParams, p: np.ndarray, theta: np.ndarray, q: np.ndarray):

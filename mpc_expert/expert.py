@@ -61,7 +61,8 @@ Modes (``mode="auto"`` picks by terrain):
   ``plan_error`` and drives in velocity mode (the plan is never executed; with ranges, until an
   episode's terrain it can cross). In this mode the WBC tracks the offline plan's pose, posture
   and wheel paths, the MPC supplies the contact forces and wheel torques (tracking the MPC's own
-  predicted pose instead let the trunk pitch 0.2-0.4 rad nose-down while the legs reconfigured).
+  predicted pose instead, ``track_plan_in_wbc=False``, let the legs drift up to 1 rad from the
+  plan and the trunk touch the terrain: ``docs/trajectory_mode.md``).
 """
 
 from __future__ import annotations

@@ -109,8 +109,10 @@ def test_terrains_the_planner_cannot_handle_fail_with_a_reason():
         plan_crossing(Flat())
     with pytest.raises(PlanInfeasible, match="wheelbase"):
         plan_crossing(Stairs(run_m=0.15))
-    # the body NLP's refusal names the constraint its last iterate violates most
-    with pytest.raises(PlanInfeasible, match=r"joint \d \((HFE|KFE) of leg \d\) past its (upper|lower) limit.*longest step"):
+    # the body NLP's refusal names the constraint its last iterate violates most (which one
+    # depends on the solver's path: a joint limit here)
+    with pytest.raises(PlanInfeasible, match=r"(joint \d \((HFE|KFE) of leg \d\) past its (upper|lower) limit|"
+                                             r"leg \d past its reach) by .* at t = .*longest step"):
         plan_crossing(Trench(length_m=0.30), options=PlanOptions(optimise=False))
 
 
@@ -273,3 +275,20 @@ def test_the_body_nlp_plans_stairs_the_sequencers_body_cannot_reach():
     three = plan.stance.sum(axis=1) == 3
     assert plan.support_margin()[three].min() >= 0.03
     assert plan.checks["body_nlp_status"] == "Solve_Succeeded"
+
+
+def test_support_margins_are_distances_inside_the_stance_polygon():
+    from mpc_expert.body_nlp import support_margins
+
+    # wheels LF, RF, LH, RH at the corners of a 0.4 m x 0.3 m rectangle
+    rect = np.array([[0.2, 0.2, -0.2, -0.2], [0.15, -0.15, 0.15, -0.15]])
+    wheels = np.repeat(rect[None], 6, axis=0)
+    stance = np.array([[1, 1, 1, 1], [1, 1, 1, 1], [0, 1, 1, 1], [1, 1, 0, 0], [1, 1, 1, 1], [1, 1, 1, 1]])
+    points = np.array([[0.0, 0.0], [0.3, 0.0], [0.05, -0.05], [0.0, 0.0], [np.nan, 0.0], [0.0, 0.0]])
+    wheels[5, :, 2] = wheels[5, :, 0]  # LH on top of LF: a stance edge of no length
+    m = support_margins(wheels, stance, points)
+    assert m[0] == pytest.approx(0.15)  # the centre: half the track inside the side edges
+    assert m[1] == pytest.approx(-0.1)  # 0.1 m ahead of the front edge
+    # without LF: the triangle RF-RH-LH; its diagonal LH-RF (0.3 x + 0.4 y = 0) passes 0.01 m from the point
+    assert m[2] == pytest.approx(0.01)
+    assert m[3] == -np.inf and m[4] == -np.inf and m[5] == -np.inf

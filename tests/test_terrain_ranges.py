@@ -164,9 +164,8 @@ def test_the_stairs_geometry_follows_the_draw():
     ("LegoWheel-Trench-v0", {"depth_m": (0.1, 0.3)}, "depth_m"),
     ("LegoWheel-Trench-v0", {"friction": (0.2, 0.8)}, "friction"),
     ("LegoWheel-Trench-v0", {"start_x_m": (0.5, 1.0)}, "start_x_m"),           # not a ranged keyword
-    ("LegoWheel-Stairs-v0", {"rise_m": (0.04, 0.10)}, "rise_m"),                # beyond reach
-    ("LegoWheel-Stairs-v0", {"rise_m": (0.05, 0.08), "run_m": (0.40, 0.50)}, "rise_m"),
-    ("LegoWheel-Stairs-v0", {"run_m": (0.40, 0.50)}, "rise_m"),                 # the default 0.08 m rise
+    ("LegoWheel-Stairs-v0", {"rise_m": (0.04, 0.12)}, "rise_m"),                # beyond what was crossed
+    ("LegoWheel-Stairs-v0", {"rise_m": (0.02, 0.08)}, "rise_m"),
     ("LegoWheel-Stairs-v0", {"rise_m": 0.05, "run_m": (0.30, 0.50)}, "run_m"),
     ("LegoWheel-Stairs-v0", {"num_steps": (3, 5)}, "num_steps"),
     ("LegoWheel-Slope-v0", {"angle_deg": (20.0, 30.0)}, "angle_deg"),

@@ -13,15 +13,16 @@ drawn at every reset from the episode's seed (:mod:`legowheel_gym.terrain_ranges
 ``gym.make("LegoWheel-Stairs-v0", rise_m=(0.04, 0.06), run_m=(0.40, 0.60))``; ``num_steps`` stays
 fixed. ``info["terrain"]`` and ``info["friction"]``, at reset and every step, report the draw,
 and ``env.unwrapped.terrain`` is the episode's flight. The ranges must lie within
-:attr:`StairsEnv.range_limits`, the stairs the expert's planner is documented to climb
-(``docs/trajectory_mode.md``): rise 0.04-0.06 m at any run of 0.35-0.60 m; rises up to 0.08 m
-only with ``run_m`` fixed at 0.40 m (at 0.45-0.50 m runs, 0.07-0.08 m rises fail the planner's
-reach and support checks; 0.10 m fails on reach); friction 0.3-0.9. A number is a fixed value,
+:attr:`StairsEnv.range_limits`, the stairs the expert is measured to climb
+(``docs/trajectory_mode.md``): rise 0.04-0.10 m at any run of 0.35-0.60 m (the planner plans
+rises up to 0.12 m, ``docs/plan_limits.md``; the closed loop was run up to 0.10 m:
+``docs/robustness``, ``docs/expert_variants``), friction 0.3-0.9. A number is a fixed value,
 as without ranges.
 
 Version history: v0, first release (time limit 40 s: the expert stops at every riser and lifts
 each wheel, 16 swings in all; 30 s did not fit); later in v0, ranges of ``rise_m``, ``run_m``
-and ``friction`` (numbers behave as before).
+and ``friction`` (numbers behave as before); later in v0, rises up to 0.10 m at every run of
+0.35-0.60 m (had been 0.06 m, or 0.08 m at a fixed 0.40 m run).
 """
 
 from __future__ import annotations
@@ -40,10 +41,7 @@ class StairsEnv(GoalTaskEnv):
 
     default_episode_duration_s = 40.0
     default_height_scan = True
-    range_limits = {"rise_m": (0.04, 0.08), "run_m": (0.35, 0.60), "friction": (0.3, 0.9)}
-    max_rise_at_any_run_m = 0.06
-    """A rise range above this needs ``run_m`` fixed at :attr:`run_for_high_rise_m` (see the module docstring)."""
-    run_for_high_rise_m = 0.40
+    range_limits = {"rise_m": (0.04, 0.10), "run_m": (0.35, 0.60), "friction": (0.3, 0.9)}
 
     def __init__(
         self,
@@ -60,21 +58,11 @@ class StairsEnv(GoalTaskEnv):
         dims = dict(start_x_m=start_x_m, rise_m=rise_m, run_m=run_m, num_steps=num_steps, landing_m=landing_m,
                     width_m=width_m)
         terrain, ranges = ranged_terrain(Stairs, self.range_limits, **dims)
-        if ranges:
-            self._check_rise_and_run(ranges.get("rise_m", (terrain.rise_m,) * 2),
-                                     ranges.get("run_m", (terrain.run_m,) * 2))
         self._init_goal(target_speed, goal_margin_m)
         task_kwargs = dict(terrain.as_dict(), target_speed=target_speed, goal_margin_m=goal_margin_m)
         task_kwargs.pop("type")
         task_kwargs.update({k: dims[k] for k in ranges})  # the ranges as given (pickling, gym.make(env.spec))
         super().__init__(_terrain=terrain, _terrain_ranges=ranges, _task_kwargs=task_kwargs, **kwargs)
-
-    def _check_rise_and_run(self, rise: tuple[float, float], run: tuple[float, float]) -> None:
-        """Rises above :attr:`max_rise_at_any_run_m` only on runs of :attr:`run_for_high_rise_m`."""
-        if rise[1] > self.max_rise_at_any_run_m and run != (self.run_for_high_rise_m,) * 2:
-            raise ValueError(f"rise_m up to {rise[1]:g} m: the planner climbs rises above "
-                             f"{self.max_rise_at_any_run_m:g} m only with run_m fixed at {self.run_for_high_rise_m:g} m, "
-                             f"got run_m {run} (docs/trajectory_mode.md)")
 
     def _done_now(self) -> bool:
         t = self.terrain
