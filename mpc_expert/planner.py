@@ -59,6 +59,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import casadi as ca
+import mujoco
 import numpy as np
 
 from mpc_expert.body_nlp import BodyNlpOptions, body_frames, leg_ik, optimise_body, support_margins
@@ -809,11 +810,12 @@ _PLAN_SOURCES = ("mpc_expert/planner.py", "mpc_expert/body_nlp.py", "mpc_expert/
 @functools.cache
 def _code_stamp() -> str:
     """A hash of everything a plan depends on besides its arguments (:data:`_PLAN_SOURCES` and
-    the solver libraries' versions): a plan cached on disk by another version of any of them is
-    never loaded, and edits elsewhere (the expert, the learning code) keep the cache."""
+    the versions of casadi, numpy and mujoco, whose compiler gives the vehicle's masses and
+    inertias from the MJCF): a plan cached on disk by another version of any of them is never
+    loaded, and edits elsewhere (the expert, the learning code) keep the cache."""
     root = Path(__file__).resolve().parents[1]
     files = sorted(f for pattern in _PLAN_SOURCES for f in root.glob(pattern))
-    digest = hashlib.sha1(f"{ca.__version__} {np.__version__}".encode())
+    digest = hashlib.sha1(f"{ca.__version__} {np.__version__} {mujoco.__version__}".encode())
     for f in files:
         digest.update(f.read_bytes())
     return digest.hexdigest()
