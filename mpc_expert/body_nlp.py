@@ -92,18 +92,31 @@ class BodyPoses:
     solve_time_s: float
 
 
+def _polygon_edges(wheels_xy: np.ndarray, stance: np.ndarray):
+    """The stance polygons' edges, vectorised over the nodes: ``wheels_xy`` (T, 2, 4), ``stance``
+    (T, 4). Returns, in polygon order (LF RF RH LH), each wheel's ground point ``A`` and the
+    inward unit normal ``n`` of the edge from it to the next stance wheel (T, 2, 4 each), which
+    wheels are down (T, 4), and which of their edges are degenerate (no length, or through the
+    polygon's centre: collinear wheels) (T, 4)."""
+    order = list(_POLYGON_ORDER)
+    A = np.asarray(wheels_xy, dtype=float)[:, :, order]
+    down = np.asarray(stance)[:, order] > 0
+    pos = np.arange(4)
+    # each stance wheel's edge runs to the next stance wheel round the polygon (at most one is up)
+    nxt = np.where(down[:, (pos + 1) % 4], (pos + 1) % 4, (pos + 2) % 4)
+    e = np.take_along_axis(A, np.broadcast_to(nxt[:, None, :], A.shape), axis=2) - A
+    length = np.linalg.norm(e, axis=1, keepdims=True)
+    n = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.where(length > 0, length, 1.0)
+    centre = np.where(down[:, None, :], A, 0.0).sum(axis=2) / np.maximum(down.sum(axis=1), 1)[:, None]
+    flip = np.sign(np.einsum("tdk,tdk->tk", centre[:, :, None] - A, n))
+    return A, n * flip[:, None, :], down, down & ((length[:, 0] == 0) | (flip == 0))
+
+
 def support_edges(wheels_xy: np.ndarray, stance: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
     """Edges of the stance wheels' polygon as (point, inward unit normal) pairs; ``wheels_xy``
     is 2 x 4 (the wheels' ground positions), ``stance`` 4 flags (at least three set)."""
-    pts = [i for i in _POLYGON_ORDER if stance[i] > 0]
-    centre = wheels_xy[:, pts].mean(axis=1)
-    edges = []
-    for a, b in zip(pts, pts[1:] + pts[:1]):
-        A, B = wheels_xy[:, a], wheels_xy[:, b]
-        e = B - A
-        n = np.array([e[1], -e[0]]) / np.linalg.norm(e)
-        edges.append((A, n if (centre - A) @ n > 0 else -n))
-    return edges
+    A, n, down, _ = _polygon_edges(np.asarray(wheels_xy)[None], np.asarray(stance)[None])
+    return [(A[0, :, j], n[0, :, j]) for j in np.flatnonzero(down[0])]
 
 
 def support_margins(wheels_xy: np.ndarray, stance: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -111,24 +124,11 @@ def support_margins(wheels_xy: np.ndarray, stance: np.ndarray, points: np.ndarra
     outside; ``-inf`` with fewer than three wheels down, a degenerate polygon or a non-finite
     point), vectorised over the nodes: ``wheels_xy`` is (T, 2, 4), ``stance`` (T, 4); the edges
     are those of :func:`support_edges`."""
-    order = list(_POLYGON_ORDER)
-    xy = np.asarray(wheels_xy, dtype=float)[:, :, order]  # (T, 2, 4) around the polygon
-    down = np.asarray(stance)[:, order] > 0
-    T = len(down)
-    pos = np.arange(4)
-    # each stance wheel's edge runs to the next stance wheel round the polygon (at most one is up)
-    nxt = np.where(down[:, (pos + 1) % 4], (pos + 1) % 4, (pos + 2) % 4)  # (T, 4)
-    A = xy
-    B = np.take_along_axis(xy, np.broadcast_to(nxt[:, None, :], xy.shape), axis=2)
-    e = B - A
-    length = np.linalg.norm(e, axis=1, keepdims=True)
-    n = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.where(length > 0, length, 1.0)
-    centre = np.where(down[:, None, :], xy, 0.0).sum(axis=2) / np.maximum(down.sum(axis=1), 1)[:, None]
-    flip = np.sign(np.einsum("tdk,tdk->tk", centre[:, :, None] - A, n))  # make each normal inward
-    d = np.einsum("tdk,tdk->tk", np.asarray(points, dtype=float)[:, :, None] - A, n) * flip
-    # a stance edge of no length, or one through the centre (collinear wheels), holds nothing
-    d = np.where(down & ((length[:, 0] == 0) | (flip == 0)), -np.inf, np.where(down, d, np.inf))
-    margin = np.where(down.sum(axis=1) >= 3, d.min(axis=1), -np.inf).reshape(T)
+    A, n, down, degenerate = _polygon_edges(wheels_xy, stance)
+    d = np.einsum("tdk,tdk->tk", np.asarray(points, dtype=float)[:, :, None] - A, n)
+    # a degenerate stance edge holds nothing
+    d = np.where(degenerate, -np.inf, np.where(down, d, np.inf))
+    margin = np.where(down.sum(axis=1) >= 3, d.min(axis=1), -np.inf)
     return np.where(np.isnan(margin), -np.inf, margin)
 
 
@@ -199,12 +199,10 @@ def _support_rows(point, m, wheels_sl: np.ndarray, stance: np.ndarray, runs: lis
     pick[swing_of, np.arange(len(nodes))] = 1.0
     m_k = ca.mtimes(m.T, ca.DM(pick))  # 1 x K: each node's swing margin
     c = point[:, nodes.tolist()]
-    edges = [support_edges(wheels_sl[k], stance[k]) for k in nodes]
-    rows = []
-    for e in range(3):
-        A = ca.DM(np.array([edges[j][e][0] for j in range(len(nodes))]).T)  # 2 x K
-        n = ca.DM(np.array([edges[j][e][1] for j in range(len(nodes))]).T)
-        rows.append(ca.sum1(n * (c - A)) - m_k)
+    A, n, down, _ = _polygon_edges(wheels_sl[nodes], stance[nodes])
+    # the three stance wheels' edges of each node, in polygon order: (K, 3, 2)
+    A, n = (v.transpose(0, 2, 1)[down].reshape(len(nodes), 3, 2) for v in (A, n))
+    rows = [ca.sum1(ca.DM(n[:, e].T) * (c - ca.DM(A[:, e].T))) - m_k for e in range(3)]
     return ca.vec(ca.vertcat(*rows))
 
 
