@@ -140,9 +140,11 @@ class ContactPointOCP(LegoWheelOCP):
         self._finish_build(x, u, wheel_ref, x_next, xdot, centres, eq, ineq + [self.joint_limits(qj)], _EQ_PER_LEG,
                            [(self.friction_barrier, slice(0, 4)), (self.joint_barrier, slice(4, 28))])
 
-    def active_rows(self, stance: np.ndarray, first_node: bool = False) -> np.ndarray:
+    def active_rows(self, stance: np.ndarray, first_node: bool = False, positions: bool = False) -> np.ndarray:
         """Equality rows for contact flags ``stance``: normal, (lateral,) rolling in contact;
-        normal and ``lambda = 0`` in swing."""
+        normal and ``lambda = 0`` in swing. No wheel-position rows (``positions``) here."""
+        if positions:
+            raise ValueError("ContactPointOCP has no wheel-position rows")
         # at the first node (the measured state) no lateral row: there it turned the measured
         # sideways velocity of the wheels into HAA velocities, which the impedance law's HAA
         # damping (kd = 10) then fed back (it spun the standing robot at 2 rad/s within 0.6 s)

@@ -689,14 +689,14 @@ def _assemble_plan(P: VehicleParams, times: np.ndarray, com: np.ndarray, roll: n
     x[:, X.p] = com
     x[:, X.theta] = theta
     x[:, X.q] = q
-    r = P.wheel_radius
     cyaw, syaw = math.cos(yaw), math.sin(yaw)
     wheel_vel = grad(wheels)
     rolling = cyaw * wheel_vel[:, 0, :] + syaw * wheel_vel[:, 1, :]  # along the heading
-    x[:, X.w] = np.where(ST > 0, rolling / r, 0.0)
+    qd = grad(q)
+    x[:, X.w] = np.where(ST > 0, _rolling_wheel_speeds(P, rolling, R[:, :, 1], x[:, X.omega], qd), 0.0)
     u = input_reference(P, ST)
     u[:, U.lam_z] = _static_loads(com, wheels, ST, -P.total_mass * P.gravity[2])
-    u[:, U.uj] = grad(q)
+    u[:, U.uj] = qd
     u[:, U.a] = grad(x[:, X.w])
     plan = TerrainPlan(times=times, x_ref=x, u_ref=u, stance=ST, wheels=wheels, wheel_vel=wheel_vel,
                        schedule=_schedule_from(events), support_heights=G_z, terrain=terrain.as_dict(), options=o)
@@ -708,6 +708,19 @@ def _assemble_plan(P: VehicleParams, times: np.ndarray, com: np.ndarray, roll: n
     corners = np.array([(cx_, cy_, -hz) for cx_ in (-hx, hx) for cy_ in (-hy, hy)])  # (4, 3)
     plan._trunk_corners = base[:, None, :] + np.einsum("kij,cj->kci", R, corners)
     return plan
+
+
+def _rolling_wheel_speeds(P: VehicleParams, rolling: np.ndarray, axle: np.ndarray, omega: np.ndarray,
+                          qd: np.ndarray) -> np.ndarray:
+    """Wheel joint speeds (T, 4) that roll each wheel centre at ``rolling`` (T, 4, m/s along the
+    heading) without slip: the wheel's true spin about the axle (``axle``, T x 3, world) is the
+    trunk's ``omega`` along it plus the leg's HFE and KFE rates plus the joint's own
+    (:func:`~mpc_expert.models.kinematics.contact_point_velocity`), so the joint turns at
+    ``rolling / r`` less the rest. On the trench plan the legs' pitching makes the difference up
+    to 2.3 rad/s."""
+    trunk_pitch_rate = np.einsum("ki,ki->k", omega, axle)
+    leg_rates = qd[:, 0::2] + qd[:, 1::2]  # HFE + KFE, leg by leg (the state's joint order)
+    return rolling / P.wheel_radius - trunk_pitch_rate[:, None] - leg_rates
 
 
 def _world_rates(theta: np.ndarray, theta_dot: np.ndarray) -> np.ndarray:
@@ -1040,6 +1053,16 @@ class PlanReference:
         out[:, 4:8] = z0
         out[:, 10] = 1.0
         return out
+
+    def wheel_positions(self, times: np.ndarray) -> np.ndarray:
+        """Per node the planned wheel centres (4 x [x, y]) and their velocities (4 x [x, y]), world,
+        for the MPC's wheel-position rows: (len(times), 16)."""
+        pos, vel = self.plan.wheels_at(np.asarray(times, dtype=float) - self.t0)
+        pos = pos[:, :2, :].copy()
+        pos[:, 1, :] += self.y_offset
+        n = len(pos)
+        return np.concatenate([pos.transpose(0, 2, 1).reshape(n, 8), vel[:, :2, :].transpose(0, 2, 1).reshape(n, 8)],
+                              axis=1)
 
     def state_at(self, t: float) -> np.ndarray:
         """The planned state (24) at controller time ``t``: the first row of ``self([t], ...)[0]``."""

@@ -137,6 +137,12 @@ _EQ_NORMAL_VEL, _EQ_WHEEL, _EQ_TIRE_X, _EQ_TIRE_Y, _EQ_LAM = 0, 1, 2, 3, 4  # _E
 _EQ_PER_LEG = 7
 _STANCE_ROWS = (_EQ_NORMAL_VEL, _EQ_WHEEL, _EQ_TIRE_X, _EQ_TIRE_Y)
 _SWING_ROWS = (_EQ_NORMAL_VEL, _EQ_WHEEL, _EQ_LAM, _EQ_LAM + 1, _EQ_LAM + 2)
+_EQ_POSITION = _EQ_PER_LEG  # with wheel_position_time_constant: one more row per leg
+
+WHEEL_REF_HEIGHTS = 11
+"""Per-node wheel reference without positions: ``[v_ref_n (4), d_ref (4), n (3)]``."""
+WHEEL_REF_POSITIONS = 27
+"""With positions: and the planned wheel centres ``c_ref`` (4 x [x, y]) and velocities ``v_ref`` (4 x [x, y]), world."""
 
 
 @dataclass
@@ -162,6 +168,7 @@ class LegoWheelOCP:
     cone_eps: float = 0.5
     tire_model: str = "saturating"
     height_time_constant: float = 0.08
+    wheel_position_time_constant: float | None = None
     compile: bool = True
 
     def __post_init__(self) -> None:
@@ -169,6 +176,9 @@ class LegoWheelOCP:
             raise ValueError("LegoWheelOCP needs num_nodes >= 2 and horizon_s > 0")
         if self.tire_model not in ("linear", "saturating"):
             raise ValueError(f"tire_model must be 'linear' or 'saturating', got {self.tire_model!r}")
+        tau = self.wheel_position_time_constant
+        if tau is not None and not (isinstance(tau, (int, float)) and np.isfinite(tau) and tau > 0):
+            raise ValueError(f"wheel_position_time_constant must be a positive time (s) or None, got {tau!r}")
         self.dt = self.horizon_s / self.num_nodes
         self.Q = np.asarray(self.Q, dtype=float)
         self.R = np.asarray(self.R, dtype=float)
@@ -186,7 +196,8 @@ class LegoWheelOCP:
         u = ca.SX.sym("u", NU)
         # per leg: v_ref_n (4), d_ref (4); then the ground normal n (3): the rows keep
         # n . v = v_ref_n and n . centre = d_ref (flat ground: n = z, d_ref = height)
-        wheel_ref = ca.SX.sym("wheel_ref", 11)
+        positions = self.wheel_position_time_constant is not None
+        wheel_ref = ca.SX.sym("wheel_ref", WHEEL_REF_POSITIONS if positions else WHEEL_REF_HEIGHTS)
         vz_ref, z_ref, normal = wheel_ref[0:4], wheel_ref[4:8], wheel_ref[8:11]
         v, omega, p, theta, qj, w = (x[X.v], x[X.omega], x[X.p], x[X.theta], x[X.q], x[X.w])
         lam = ca.reshape(u[U.lam], 3, 4)
@@ -214,6 +225,10 @@ class LegoWheelOCP:
                    wheel_dynamics_residual(P, torque[i], acc[i], fx),    # Eq. (6)
                    res_x, res_y,                                         # Eq. (7)
                    lam[0, i], lam[1, i], lam[2, i]]                      # Eq. (39)
+            if positions:  # the wheel centre along the heading on the plan's path
+                c_ref = wheel_ref[11 + 2 * i:13 + 2 * i]
+                v_ref = wheel_ref[19 + 2 * i:21 + 2 * i]
+                eq.append(self.position_row(ex, vel, centres[:, i], v_ref, c_ref))
             # the saturating tire stays inside its cone by itself: only the normal force's sign is
             # a constraint (the smoothed cone row is negative at full slide, and its barrier held
             # the plan off the slide a skid-steer turn needs: 0.01 rad/s planned for 0.3)
@@ -221,7 +236,7 @@ class LegoWheelOCP:
         lim = P.torque_limit
         ineq_t = ca.vertcat(lim - torque, lim + torque)
         self._finish_build(x, u, wheel_ref, x_next, xdot, centres, eq, ineq + [ineq_t, self.joint_limits(qj)],
-                           _EQ_PER_LEG, [(self.friction_barrier, slice(0, 4)), (self.torque_barrier, slice(4, 12)),
+                           _EQ_PER_LEG + int(positions), [(self.friction_barrier, slice(0, 4)), (self.torque_barrier, slice(4, 12)),
                                          (self.joint_barrier, slice(12, 28))])
 
     def _slip_velocities_function(self) -> ca.Function:
@@ -271,6 +286,12 @@ class LegoWheelOCP:
         drift correction towards the planned height."""
         return ca.dot(normal, vel) - vz_ref + (ca.dot(normal, centre) - z_ref) / self.height_time_constant
 
+    def position_row(self, ex, vel, centre, v_ref, c_ref):
+        """The wheel centre's velocity along the heading ``ex`` on the planned one, with Baumgarte
+        correction of its position error along ``ex`` (planned ``c_ref``, ``v_ref``: world x-y)."""
+        return (ex[0] * (vel[0] - v_ref[0]) + ex[1] * (vel[1] - v_ref[1])
+                + (ex[0] * (centre[0] - c_ref[0]) + ex[1] * (centre[1] - c_ref[1])) / self.wheel_position_time_constant)
+
     def friction_cone(self, fx, fy, fz):
         """Eq. (37), smoothed: ``mu F_n - sqrt(F_x^2 + F_y^2 + eps^2) >= 0``."""
         return self.tire.mu * fz - ca.sqrt(fx**2 + fy**2 + self.cone_eps**2)
@@ -298,6 +319,7 @@ class LegoWheelOCP:
         self.xdot = ca.Function("xdot", [x, u], [ca.substitute(xdot, wheel_ref, flat)])  # on flat ground
         self.n_eq_leg = n_eq_leg
         self.n_g = 4 * n_eq_leg
+        self.n_wheel_ref = int(wheel_ref.shape[0])
         self.n_h = int(h.shape[0])
         self._barrier_slices = barriers  # (barrier, rows of h) pairs
         # per row of h, the barrier's constants as Barrier's own expressions compute them
@@ -310,7 +332,7 @@ class LegoWheelOCP:
             lambda b: b.delta**2))
 
     # -- constraint selection ----------------------------------------------------------------
-    def active_rows(self, stance: np.ndarray, first_node: bool = False) -> np.ndarray:
+    def active_rows(self, stance: np.ndarray, first_node: bool = False, positions: bool = False) -> np.ndarray:
         """Indices of the equality rows active for contact flags ``stance`` (4 bools).
 
         With the linear tire the first node's (the measured state's) tire rows are left out:
@@ -319,16 +341,21 @@ class LegoWheelOCP:
         60 N per wheel and drove the real-time iteration unstable on the simulator. The
         saturating tire keeps them: its slip is taken at the node's end (implicit), and its
         first forces are the ones the whole-body controller is given.
+
+        ``positions``: the wheel-position rows too (a problem built with
+        ``wheel_position_time_constant``, given the plan's wheel paths).
         """
+        if positions and self.n_eq_leg == _EQ_PER_LEG:
+            raise ValueError("positions=True needs a problem built with wheel_position_time_constant")
         rows = []
         drop_tire = first_node and self.tire_model != "saturating"
         for i, s in enumerate(stance):
-            base = i * _EQ_PER_LEG
+            base = i * self.n_eq_leg
             if s:
                 keep = (_EQ_NORMAL_VEL, _EQ_WHEEL) if drop_tire else _STANCE_ROWS
             else:
                 keep = _SWING_ROWS
-            rows += [base + k for k in keep]
+            rows += [base + k for k in keep + ((_EQ_POSITION,) if positions else ())]
         return np.array(rows)
 
     def ineq_mask(self, stance: np.ndarray) -> np.ndarray:

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mpc_expert.modes import ModeSchedule
-from mpc_expert.problem import NU, NX, LegoWheelOCP
+from mpc_expert.problem import NU, NX, WHEEL_REF_HEIGHTS, LegoWheelOCP
 from mpc_expert.solver_kernels import interpolate_rows, lq_step, tracking_cost_and_violations
 
 __all__ = ["SolveStatus", "Plan", "SqpSolver", "interp_rows"]
@@ -91,7 +91,7 @@ class _Evaluator:
     ``(N m, n)`` array whose block ``k`` is node ``k``'s matrix transposed.
     """
 
-    def __init__(self, fun, N: int, out_rows: list[int], out_cols: list[int], in_sizes=(NX, NU, 11)) -> None:
+    def __init__(self, fun, N: int, out_rows: list[int], out_cols: list[int], in_sizes=(NX, NU, WHEEL_REF_HEIGHTS)) -> None:
         self.buf, self.run = fun.buffer()
         self.N = N
         self.inputs = [np.zeros((N, n)) for n in in_sizes]
@@ -154,9 +154,10 @@ class SqpSolver:
         self.u = np.zeros((N, NU))
         self.has_solution = False
         ng, nh = ocp.n_g, ocp.n_h
+        sizes = (NX, NU, ocp.n_wheel_ref)
         self._eval_derivatives = _Evaluator(ocp.node_derivatives, N, [NX, NX, NX, ng, ng, ng, nh, nh, nh],
-                                            [1, NX, NU, 1, NX, NU, 1, NX, NU])
-        self._eval_values = _Evaluator(ocp.node_values, N, [NX, ng, nh], [1, 1, 1])
+                                            [1, NX, NU, 1, NX, NU, 1, NX, NU], in_sizes=sizes)
+        self._eval_values = _Evaluator(ocp.node_values, N, [NX, ng, nh], [1, 1, 1], in_sizes=sizes)
         # through a buffer: a casadi call from Python converts its arguments (~30 us)
         self._eval_wheel_centres = _Evaluator(ocp.wheel_centres, 1, [3], [4], in_sizes=(NX,))
         # the barriers' values (n_h x N, the problem's layout) and derivatives (N x n_h, the LQ
@@ -181,7 +182,7 @@ class SqpSolver:
     # -- evaluation --------------------------------------------------------------------------
     def evaluate(self, x: np.ndarray, u: np.ndarray, vz_ref: np.ndarray, derivatives: bool):
         """The problem's node functions at nodes 0..N-1 of states ``x`` (N+1) and inputs ``u`` (N),
-        with the per-node wheel references ``vz_ref`` (N, 11): with ``derivatives`` the derivative
+        with the per-node wheel references ``vz_ref`` (N, ``ocp.n_wheel_ref``): with ``derivatives`` the derivative
         evaluation, else the values (next states, equalities, inequalities); copies, vectors as
         (n, N), matrices as (N, rows, cols)."""
         f = self._eval_derivatives if derivatives else self._eval_values
@@ -204,10 +205,10 @@ class SqpSolver:
         self.ocp.barrier_terms_into(h, active.ineq_mask, value_t, d1, d2)
         return value_t, d1, d2
 
-    def _active_set(self, stance: np.ndarray) -> _ActiveSet:
+    def _active_set(self, stance: np.ndarray, positions: bool = False) -> _ActiveSet:
         """The active constraints of every node, asked of the problem once per distinct contact
         pattern (and the first node apart): the answer may change between solves (a problem's
-        settings), not within one."""
+        settings), not within one. ``positions``: with the wheel-position rows."""
         ocp = self.ocp
         codes = (stance @ _FLAG_BITS).tolist()
         codes[0] = -1.0  # the first node has its own rows
@@ -220,7 +221,7 @@ class SqpSolver:
         eq_mask = np.zeros((len(first_nodes), ocp.n_g))
         ineq_mask = np.empty((len(first_nodes), ocp.n_h))
         for i, k in enumerate(first_nodes):
-            r = ocp.active_rows(stance[k], first_node=(k == 0))
+            r = ocp.active_rows(stance[k], first_node=(k == 0), positions=positions)
             rows[i, :len(r)] = r
             n_rows[i] = len(r)
             eq_mask[i, r] = 1.0
@@ -248,7 +249,7 @@ class SqpSolver:
         else:
             plane = float(n[2] * ground_height)
         dt = self.ocp.dt
-        out = np.zeros((len(times), 11))
+        out = np.zeros((len(times), self.ocp.n_wheel_ref))  # any position part stays unused (zeros)
         out[:, 8:11] = n
         no_more_events = not schedule.event_times or schedule.event_times[-1] < times[0]
         if no_more_events and schedule.modes[-1] == 15:
@@ -259,6 +260,15 @@ class SqpSolver:
         # the mean velocity over the node interval: Euler then lands on the profile
         out[:, 0:4] = (z1 - z0) / dt
         out[:, 4:8] = plane + r + z0
+        return out
+
+    def padded(self, wheel_heights: np.ndarray) -> np.ndarray:
+        """Per-node wheel heights ``[v_ref (4), d_ref (4), n (3)]`` as the problem's wheel reference
+        (zeros in any position part)."""
+        if self.ocp.n_wheel_ref == wheel_heights.shape[1]:
+            return wheel_heights
+        out = np.zeros((len(wheel_heights), self.ocp.n_wheel_ref))
+        out[:, :WHEEL_REF_HEIGHTS] = wheel_heights
         return out
 
     def solve(self, x0: np.ndarray, t0: float, reference, schedule: ModeSchedule,
@@ -279,11 +289,14 @@ class SqpSolver:
         xr, ur_full = reference(times, x0, schedule)
         ur = ur_full[:N]
         stance = schedule.flags_array(times[:N])
-        if hasattr(reference, "wheel_heights"):  # trajectory mode: the plan's wheel heights
-            vz_ref = reference.wheel_heights(times[:N], ocp.dt)
+        positions = ocp.n_wheel_ref > WHEEL_REF_HEIGHTS and hasattr(reference, "wheel_positions")
+        if hasattr(reference, "wheel_heights"):  # trajectory mode: the plan's wheel heights (and paths)
+            vz_ref = self.padded(reference.wheel_heights(times[:N], ocp.dt))
+            if positions:
+                vz_ref[:, WHEEL_REF_HEIGHTS:] = reference.wheel_positions(times[:N])
         else:
             vz_ref = self.wheel_height_reference(times[:N], x0, schedule, ground_height, ground_normal)
-        active = self._active_set(stance)
+        active = self._active_set(stance, positions)
         if not self.has_solution:
             self.initialize(x0, ur[0])
         self.x[0] = x0  # the initial-state constraint (Eq. 11), met exactly; defects do the rest

@@ -71,6 +71,40 @@ def test_plan_states_agree_with_the_mpc_kinematics(trench_plan):
         np.testing.assert_allclose(centres, trench_plan.wheel_paths[k], atol=1e-6)  # the sequencer's paths
 
 
+def test_planned_wheel_speeds_roll_the_stance_wheels_without_slip(trench_plan):
+    # the wheel joint's speed is the rolling speed less the trunk's and the leg's pitch rates: the
+    # contact point of every stance wheel then stands still in the MPC's tire model
+    ocp = LegoWheelOCP(num_nodes=2, tire_model="linear")
+    x, u = trench_plan.x_ref, trench_plan.u_ref
+    slip = np.array([np.asarray(ocp.slip_velocities(x[k], u[k, U.uj], [0.0, 0.0, 1.0]))[1] for k in range(len(x))])
+    stance = trench_plan.stance > 0
+    assert np.abs(slip[stance]).max() < 2e-3  # m/s, finite differences of the planned paths
+    legs = trench_plan.u_ref[:, U.uj][:, 0::2] + trench_plan.u_ref[:, U.uj][:, 1::2]
+    assert np.abs(legs[stance]).max() > 1.0  # the legs do pitch while rolling (so the test is not void)
+
+
+def test_wheel_position_rows_hold_the_planned_wheel_paths(trench_plan):
+    ocp = LegoWheelOCP(num_nodes=2, tire_model="linear", wheel_position_time_constant=0.1)
+    ref = PlanReference(trench_plan, t0=0.0)
+    times = trench_plan.times[::50]
+    x, u = ref(times, None, None)
+    wheel_ref = np.zeros((len(times), ocp.n_wheel_ref))
+    wheel_ref[:, :11] = ref.wheel_heights(times, 0.04)
+    wheel_ref[:, 11:] = ref.wheel_positions(times)
+    rows = [ocp.n_eq_leg * i + ocp.n_eq_leg - 1 for i in range(4)]  # the last row of each leg's block
+    on_plan = np.array([np.asarray(ocp.node_single(x[k], u[k], wheel_ref[k])[3]).ravel()[rows] for k in range(len(x))])
+    assert np.abs(on_plan).max() < 2e-3  # m/s: the plan's own wheel paths meet the rows
+    shifted = x.copy()
+    shifted[:, X.p_x] += 0.01  # the whole vehicle 1 cm ahead of the plan along its heading (+x)
+    off = np.array([np.asarray(ocp.node_single(shifted[k], u[k], wheel_ref[k])[3]).ravel()[rows] for k in range(len(x))])
+    np.testing.assert_allclose(off - on_plan, 0.01 / 0.1, rtol=1e-3)  # Baumgarte: error / time constant
+    assert ocp.active_rows(np.ones(4), positions=True).size == ocp.active_rows(np.ones(4)).size + 4
+    with pytest.raises(ValueError, match="wheel_position_time_constant"):
+        LegoWheelOCP(num_nodes=2).active_rows(np.ones(4), positions=True)
+    with pytest.raises(ValueError, match="wheel_position_time_constant"):
+        LegoWheelOCP(num_nodes=2, wheel_position_time_constant=0.0)
+
+
 def test_body_nlp_moves_the_trunk_not_the_wheels_and_holds_three_cm_of_support():
     P = vehicle_params()
     sequencer = plan_crossing(Trench(), options=PlanOptions(optimise=False, optimise_body=False))
