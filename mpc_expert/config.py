@@ -29,7 +29,7 @@ __all__ = ["ExpertConfig"]
 _CHOICES = {
     "mode": ("auto", "velocity", "trajectory"),
     "drive": ("auto", "wbc", "mpc"),
-    "plan": ("mpc", "frozen"),
+    "plan": ("mpc", "frozen", "frozen_crossing"),
     "wheel_contact": ("auto", "rolling", "slip"),
 }
 _POSITIVE = ("mpc_rate", "goal_slowdown_m", "slip_time_constant")
@@ -44,7 +44,8 @@ class ExpertConfig:
         mpc_rate: MPC calls per second of simulated time (paper: 100).
         mode: ``"auto"``, ``"velocity"`` or ``"trajectory"``.
         drive: ``"auto"``, ``"wbc"`` or ``"mpc"``: who makes the motion with sliding wheels.
-        plan: ``"mpc"`` (solve the OCP) or ``"frozen"`` (the ablation's plan).
+        plan: ``"mpc"`` (solve the OCP), ``"frozen"`` (the ablation's plan) or ``"frozen_crossing"``
+            (frozen only while the terrain plan is tracked).
         wheel_contact: ``"auto"``, ``"rolling"`` or ``"slip"``.
         balance: balance on diagonal wheel pairs; ``None`` picks by task and schedule.
         balance_gains: :class:`~mpc_expert.balance.BalanceGains`.

@@ -113,7 +113,9 @@ class MPCExpert:
               every phase, not the plan's first-node pose. ``balance_gains`` are its gains.
             * ``plan``: ``"mpc"`` (solve the OCP every MPC tick) or ``"frozen"``, the ablation's
               plan (every node the measured state, gravity shared by the wheels in contact;
-              ``scripts/ablate_mpc.py``).
+              ``scripts/ablate_mpc.py``); ``"frozen_crossing"``: frozen only while the terrain
+              plan is tracked (trajectory mode's ablation: a plan frozen from the start never
+              drives to the terrain).
             * ``drive``: with sliding wheels, who makes the motion: ``"auto"`` is ``"mpc"`` on
               ``LegoWheel-Flat-v0`` in torque mode at 500 Hz and ``"wbc"`` elsewhere (on the slope
               ``"mpc"`` crossed 10 of 10 seeds but rolled up to 0.13 rad; in PD mode at 50 Hz it
@@ -493,7 +495,7 @@ class MPCExpert:
         by_reference = self.wheel_contact == "slip" and self.drive == "wbc"
         if by_reference and isinstance(self.mpc.reference, VelocityReference):
             self._adapt_slip(x)
-        if self.plan_source == "frozen":
+        if self.plan_source == "frozen" or (self.plan_source == "frozen_crossing" and self.phase == "plan"):
             self.mpc.hold(x, t)
         else:
             self.mpc.solve(x, t)

@@ -19,8 +19,11 @@ is as good with it as with the real MPC, the MPC did not drive it. Manoeuvres (t
 
 * ``trench``, ``stairs`` (trajectory mode, listed under ``trajectory``): the default crossing of
   each task on seeds 0-4 under a correlated motor-torque disturbance (AR(1), 0.1 s; 1 N m on the
-  legs, 0.25 N m on the wheels; ``motor_disturbance=`` of the environment); crossings. Degraded:
-  at least 2 fewer crossings of 5.
+  legs, 0.25 N m on the wheels; ``motor_disturbance=`` of the environment); crossings, and on
+  seed 0 without the disturbance the CoM's RMS error from the terrain plan. The frozen arm is
+  ``plan="frozen_crossing"``: the MPC drives the approach and is frozen while the terrain plan
+  is tracked (a plan frozen from the start never drives to the terrain). Degraded: at least 2
+  fewer crossings of 5.
 
 A frozen run that tips is degraded in every manoeuvre (its other figures cover less time).
 
@@ -51,6 +54,7 @@ import numpy as np  # noqa: E402
 import legowheel_gym  # noqa: E402
 from mpc_expert.expert import MPCExpert  # noqa: E402
 from mpc_expert.modes import ModeSchedule  # noqa: E402
+from mpc_expert.problem import X  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import run_expert  # noqa: E402
@@ -156,23 +160,33 @@ def slope(drive: str, plan: str, seconds_fig4: float) -> dict:
             "mpc_median_ms": expert.stats()["mpc_median_ms"], "wbc_failures": expert.stats()["wbc_failures"]}
 
 
+def crossing_episode(task: str, plan: str, seed: int, disturbance: dict | None) -> tuple[bool, float]:
+    """One crossing: success, and the CoM's RMS distance from the terrain plan while it is tracked (m)."""
+    extra = {} if disturbance is None else {"motor_disturbance": disturbance}
+    env = gym.make(legowheel_gym.TASK_IDS[task], control_mode="torque", control_freq=500, obs_noise=0.0, **extra)
+    u = env.unwrapped
+    obs, _ = env.reset(seed=seed)
+    expert = MPCExpert(env, plan="frozen_crossing" if plan == "frozen" else plan)
+    done, info, errors = False, {}, []
+    while not done:
+        action, _ = expert.predict(obs)
+        obs, _, terminated, truncated, info = env.step(action)
+        done = terminated or truncated or bool(info.get("success"))
+        if expert.phase == "plan":
+            planned = expert.plan_reference.state_at(u.time_s)[X.p]
+            errors.append(float(np.linalg.norm(u.data.subtree_com[u.trunk_id] - planned)))
+    env.close()
+    return bool(info.get("success")), float(np.sqrt(np.mean(np.square(errors)))) if errors else math.nan
+
+
 def crossing(task: str, plan: str) -> dict:
-    """The task's crossing on :data:`CROSSING_SEEDS` under :data:`DISTURBANCE`: how many succeed."""
-    outcomes = []
-    for seed in CROSSING_SEEDS:
-        env = gym.make(legowheel_gym.TASK_IDS[task], control_mode="torque", control_freq=500, obs_noise=0.0,
-                       motor_disturbance=DISTURBANCE)
-        obs, _ = env.reset(seed=seed)
-        expert = MPCExpert(env, plan=plan)
-        done, info = False, {}
-        while not done:
-            action, _ = expert.predict(obs)
-            obs, _, terminated, truncated, info = env.step(action)
-            done = terminated or truncated or bool(info.get("success"))
-        outcomes.append(bool(info.get("success")))
-        env.close()
+    """The task's crossing on :data:`CROSSING_SEEDS` under :data:`DISTURBANCE` (how many succeed),
+    and on the first seed without it (the CoM's RMS error from the plan)."""
+    outcomes = [crossing_episode(task, plan, seed, DISTURBANCE)[0] for seed in CROSSING_SEEDS]
+    nominal_ok, nominal_rms = crossing_episode(task, plan, CROSSING_SEEDS[0], None)
     return {"terminated": False, "crossings": int(sum(outcomes)), "episodes": len(outcomes),
-            "seeds": list(CROSSING_SEEDS), "disturbance": DISTURBANCE}
+            "seeds": list(CROSSING_SEEDS), "disturbance": DISTURBANCE,
+            "nominal_crossed": nominal_ok, "nominal_com_rms_error_m": nominal_rms}
 
 
 RUNNERS = {"spot_turn": spot_turn, "fig4": fig4, "slope": slope, "trot": trot, "fig9": fig9,
@@ -219,8 +233,10 @@ HEADLINE = {"spot_turn": ("mean_yaw_rate_last_5s_rad_s", "mean yaw rate, last 5 
             "slope": (("crossed", "max_abs_roll_rad"), "crossed / max abs roll (rad)"),
             "trot": (("terminated", "max_abs_roll_rad", "max_abs_pitch_rad"), "tipped / max abs roll / pitch (rad)"),
             "fig9": ("rise_time_90pct_s", "rise time to 90 % of 0.8 m/s (s)"),
-            "trench": ("crossings", "crossings of 5, 1 N m motor disturbance"),
-            "stairs": ("crossings", "crossings of 5, 1 N m motor disturbance")}
+            "trench": (("crossings", "nominal_com_rms_error_m"),
+                       "crossings of 5 under a 1 N m motor disturbance / CoM RMS error from the plan, seed 0 undisturbed (m)"),
+            "stairs": (("crossings", "nominal_com_rms_error_m"),
+                       "crossings of 5 under a 1 N m motor disturbance / CoM RMS error from the plan, seed 0 undisturbed (m)")}
 
 
 DRIVES = {"wbc": "`MPCExpert(env, drive=\"wbc\")` (the default on the slope): the WBC tracks the velocity "
@@ -231,7 +247,9 @@ DRIVES = {"wbc": "`MPCExpert(env, drive=\"wbc\")` (the default on the slope): th
                  "tire, steady-turn reference) and the WBC tracks the plan's state, forces, torques and feed-forward.",
           "trajectory": "Trajectory mode on the trench and stairs (`MPCExpert(env)`): the MPC tracks the offline plan "
                         "and supplies the contact forces and wheel torques; the WBC tracks the plan's pose, posture "
-                        "and wheel paths. Seeds 0-4, under a motor-torque disturbance."}
+                        "and wheel paths. The frozen arm (`plan=\"frozen_crossing\"`) is frozen only while the "
+                        "terrain plan is tracked; the MPC drives the approach. Seeds 0-4 under a motor-torque "
+                        "disturbance, and seed 0 without it."}
 
 
 def _fmt(metrics: dict, keys) -> str:

@@ -232,6 +232,26 @@ def test_with_the_wbc_tracking_the_plan_a_frozen_plan_does_not_turn():
                            {"terminated": frozen_tipped, "mean_yaw_rate_last_5s_rad_s": frozen})
 
 
+def test_a_plan_frozen_for_the_crossing_drives_the_approach_with_the_mpc():
+    """Trajectory mode's ablation arm: the MPC solves on the way to the terrain and is frozen
+    only while the terrain plan is tracked."""
+    env = gym.make("LegoWheel-Trench-v0", control_mode="torque", control_freq=500, obs_noise=0.0)
+    obs, _ = env.reset(seed=0)
+    expert = MPCExpert(env, plan="frozen_crossing")
+    phases = []
+    for _ in range(1250):  # 2.5 s: the hand-over comes at about 1.6 s
+        phases.append(expert.phase)
+        frozen_before = expert.mpc.status_counts["frozen"]
+        action, _ = expert.predict(obs)
+        obs, _, terminated, _, _ = env.step(action)
+        assert not terminated
+        if phases[-1] == "approach":
+            assert expert.mpc.status_counts["frozen"] == frozen_before
+    assert "approach" in phases and phases[-1] == "plan"
+    counts = expert.mpc.status_counts
+    assert counts["frozen"] > 50 and sum(v for k, v in counts.items() if k != "frozen") > 50
+
+
 def test_bad_plan_and_drive_options_are_refused():
     env = gym.make("LegoWheel-Flat-v0")
     with pytest.raises(ValueError, match="plan must be"):
