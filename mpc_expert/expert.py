@@ -202,6 +202,9 @@ class MPCExpert:
         self.replan_failures = 0
         self._auto_mode = auto
         self._tracks_terrain = mode == "trajectory"  # each episode's terrain is planned (see reset)
+        if plan == "frozen_crossing" and not self._tracks_terrain:
+            raise ValueError("plan='frozen_crossing' freezes the plan while a terrain plan is tracked: it needs "
+                             f"trajectory mode (trench, stairs), got mode={mode!r} on {u.terrain.name!r}")
         self._planned_terrain = None
         if self._tracks_terrain:
             self._plan_terrain(u.terrain)

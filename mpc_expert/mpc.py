@@ -183,6 +183,7 @@ class LegoWheelMPC:
                          status="frozen")
         self.status_counts["frozen"] += 1
         self._last_t = t
+        self.solver.has_solution = False  # a solve after a hold starts cold, from its measured state
         return self.plan
 
     @staticmethod

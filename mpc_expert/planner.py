@@ -66,7 +66,7 @@ from mpc_expert.body_nlp import BodyNlpOptions, body_frames, leg_ik, optimise_bo
 from mpc_expert.models.kinematics import com_base
 from mpc_expert.modes import ModeSchedule, SwingProfile, mode_number
 from mpc_expert.params import VehicleParams, vehicle_params
-from mpc_expert.problem import NX, U, X
+from mpc_expert.problem import NX, WHEEL_REF_HEIGHTS, U, X
 from mpc_expert.reference import input_reference
 from mpc_expert.solver_kernels import interpolate_rows
 
@@ -697,7 +697,7 @@ def _assemble_plan(P: VehicleParams, times: np.ndarray, com: np.ndarray, roll: n
     u = input_reference(P, ST)
     u[:, U.lam_z] = _static_loads(com, wheels, ST, -P.total_mass * P.gravity[2])
     u[:, U.uj] = qd
-    u[:, U.a] = grad(x[:, X.w])
+    u[:, U.a] = grad(x[:, X.w])  # with the legs' pitch rates in the wheel speeds, their changes too
     plan = TerrainPlan(times=times, x_ref=x, u_ref=u, stance=ST, wheels=wheels, wheel_vel=wheel_vel,
                        schedule=_schedule_from(events), support_heights=G_z, terrain=terrain.as_dict(), options=o)
     # hip-wheel distances in the leg planes (the trunk's x-z), and the trunk's bottom corners
@@ -716,8 +716,9 @@ def _rolling_wheel_speeds(P: VehicleParams, rolling: np.ndarray, axle: np.ndarra
     heading) without slip: the wheel's true spin about the axle (``axle``, T x 3, world) is the
     trunk's ``omega`` along it plus the leg's HFE and KFE rates plus the joint's own
     (:func:`~mpc_expert.models.kinematics.contact_point_velocity`), so the joint turns at
-    ``rolling / r`` less the rest. On the trench plan the legs' pitching makes the difference up
-    to 2.3 rad/s."""
+    ``rolling / r`` less the rest. Exact for the plans' level trunk (no roll) on level treads, where
+    the axle lies in the ground plane. On the trench plan the legs' pitching makes the difference
+    up to 2.3 rad/s."""
     trunk_pitch_rate = np.einsum("ki,ki->k", omega, axle)
     leg_rates = qd[:, 0::2] + qd[:, 1::2]  # HFE + KFE, leg by leg (the state's joint order)
     return rolling / P.wheel_radius - trunk_pitch_rate[:, None] - leg_rates
@@ -781,7 +782,7 @@ def _optimise(plan: "TerrainPlan", P: VehicleParams) -> None:
         problem = (f"the dynamics NLP over the plan ends with constraint violation {violation:.2e} "
                    f"(> {o.nlp_tolerance:g}) after {sol.iterations} iterations ({sol.status})")
     elif sol.min_inequality < -o.nlp_inequality_tolerance:
-        _, _, h = solver.evaluate(sol.x, sol.u, ref.wheel_heights(times[:N], ocp.dt), derivatives=False)
+        _, _, h = solver.evaluate(sol.x, sol.u, solver.padded(ref.wheel_heights(times[:N], ocp.dt)), derivatives=False)
         mask = np.stack([ocp.ineq_mask(st) for st in sol.stance], axis=1)
         row, k = np.unravel_index(np.argmin(np.where(mask, h, np.inf)), h.shape)
         legs = ("LF", "RF", "LH", "RH")
@@ -1048,7 +1049,7 @@ class PlanReference:
         tp = np.asarray(times, dtype=float) - self.t0
         z0 = self.plan.wheels_at(tp)[0][:, 2, :]
         z1 = self.plan.wheels_at(tp + dt)[0][:, 2, :]
-        out = np.zeros((len(tp), 11))
+        out = np.zeros((len(tp), WHEEL_REF_HEIGHTS))
         out[:, 0:4] = (z1 - z0) / dt
         out[:, 4:8] = z0
         out[:, 10] = 1.0

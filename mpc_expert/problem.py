@@ -39,10 +39,11 @@ Constraints per leg, chosen by the contact mode (the switched system):
 * optional (``wheel_position_time_constant``, off by default), with a terrain plan's wheel paths
   (:class:`~mpc_expert.planner.PlanReference`): each wheel centre's velocity along the heading on
   the planned one, ``e_x . (v_c - v_ref) + e_x . (c - c_ref) / tau = 0``, so that the plan says
-  where a wheel is along the ground (without it the MPC's rows and cost never do). Measured with
-  the WBC tracking the MPC's prediction (``track_plan_in_wbc=False``): the trench crossed with
-  the wheels 2 mm from their paths, but under the 1 N m motor disturbance the posture sank
-  within 3 s (``docs/trajectory_mode.md``); not the expert's default;
+  where a wheel is along the ground (without it the MPC's rows and cost never do); in stance and
+  swing. Measured with the WBC tracking the MPC's prediction (``track_plan_in_wbc=False``): the
+  trench crossed with the wheels 2 mm from their paths, but under the 1 N m motor disturbance the
+  posture sank within 2-7 s (``docs/trajectory_mode.md``, "Tracking the MPC instead"); not the
+  expert's default;
 * inequalities, soft: friction cone Eq. (37) in stance (linear tire),
   ``mu F_n - sqrt(F_x^2 + F_y^2 + eps^2) >= 0``, or ``mu F_n >= 0`` (saturating tire);
   wheel torque limits ``|T| <= 33.5 N m``; joint limits.
@@ -56,6 +57,7 @@ node, times the node spacing, with Q and R of the paper's Tables 4 and 5.
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -150,6 +152,8 @@ WHEEL_REF_HEIGHTS = 11
 """Per-node wheel reference without positions: ``[v_ref_n (4), d_ref (4), n (3)]``."""
 WHEEL_REF_POSITIONS = 27
 """With positions: and the planned wheel centres ``c_ref`` (4 x [x, y]) and velocities ``v_ref`` (4 x [x, y]), world."""
+_REF_NORMAL_Z = 10  # the ground normal's z in the wheel reference
+_REF_CENTRES, _REF_VELOCITIES = 11, 19  # where the planned centres and their velocities start (x, y per wheel)
 
 
 @dataclass
@@ -184,7 +188,8 @@ class LegoWheelOCP:
         if self.tire_model not in ("linear", "saturating"):
             raise ValueError(f"tire_model must be 'linear' or 'saturating', got {self.tire_model!r}")
         tau = self.wheel_position_time_constant
-        if tau is not None and not (isinstance(tau, (int, float)) and np.isfinite(tau) and tau > 0):
+        if tau is not None and (isinstance(tau, bool) or not isinstance(tau, numbers.Real) or not np.isfinite(tau)
+                                or tau <= 0):
             raise ValueError(f"wheel_position_time_constant must be a positive time (s) or None, got {tau!r}")
         self.dt = self.horizon_s / self.num_nodes
         self.Q = np.asarray(self.Q, dtype=float)
@@ -233,8 +238,8 @@ class LegoWheelOCP:
                    res_x, res_y,                                         # Eq. (7)
                    lam[0, i], lam[1, i], lam[2, i]]                      # Eq. (39)
             if positions:  # the wheel centre along the heading on the plan's path
-                c_ref = wheel_ref[11 + 2 * i:13 + 2 * i]
-                v_ref = wheel_ref[19 + 2 * i:21 + 2 * i]
+                c_ref = wheel_ref[_REF_CENTRES + 2 * i:_REF_CENTRES + 2 * i + 2]
+                v_ref = wheel_ref[_REF_VELOCITIES + 2 * i:_REF_VELOCITIES + 2 * i + 2]
                 eq.append(self.position_row(ex, vel, centres[:, i], v_ref, c_ref))
             # the saturating tire stays inside its cone by itself: only the normal force's sign is
             # a constraint (the smoothed cone row is negative at full slide, and its barrier held
@@ -322,7 +327,7 @@ class LegoWheelOCP:
         self.node_single = ca.Function("node_single", args, outs, opts)
         self.wheel_centres = ca.Function("wheel_centres", [x], [centres])
         flat = ca.DM.zeros(wheel_ref.shape[0])
-        flat[-1] = 1.0  # the wheel reference's ground normal, last: z
+        flat[_REF_NORMAL_Z] = 1.0  # the wheel reference's ground normal: z
         self.xdot = ca.Function("xdot", [x, u], [ca.substitute(xdot, wheel_ref, flat)])  # on flat ground
         self.n_eq_leg = n_eq_leg
         self.n_g = 4 * n_eq_leg

@@ -181,12 +181,12 @@ def crossing_episode(task: str, plan: str, seed: int, disturbance: dict | None) 
 
 def crossing(task: str, plan: str) -> dict:
     """The task's crossing on :data:`CROSSING_SEEDS` under :data:`DISTURBANCE` (how many succeed),
-    and on the first seed without it (the CoM's RMS error from the plan)."""
+    and on the first seed without it (the CoM's RMS error from the plan, mm)."""
     outcomes = [crossing_episode(task, plan, seed, DISTURBANCE)[0] for seed in CROSSING_SEEDS]
     nominal_ok, nominal_rms = crossing_episode(task, plan, CROSSING_SEEDS[0], None)
     return {"terminated": False, "crossings": int(sum(outcomes)), "episodes": len(outcomes),
             "seeds": list(CROSSING_SEEDS), "disturbance": DISTURBANCE,
-            "nominal_crossed": nominal_ok, "nominal_com_rms_error_m": nominal_rms}
+            "nominal_crossed": nominal_ok, "nominal_com_rms_error_mm": 1000 * nominal_rms}
 
 
 RUNNERS = {"spot_turn": spot_turn, "fig4": fig4, "slope": slope, "trot": trot, "fig9": fig9,
@@ -233,10 +233,10 @@ HEADLINE = {"spot_turn": ("mean_yaw_rate_last_5s_rad_s", "mean yaw rate, last 5 
             "slope": (("crossed", "max_abs_roll_rad"), "crossed / max abs roll (rad)"),
             "trot": (("terminated", "max_abs_roll_rad", "max_abs_pitch_rad"), "tipped / max abs roll / pitch (rad)"),
             "fig9": ("rise_time_90pct_s", "rise time to 90 % of 0.8 m/s (s)"),
-            "trench": (("crossings", "nominal_com_rms_error_m"),
-                       "crossings of 5 under a 1 N m motor disturbance / CoM RMS error from the plan, seed 0 undisturbed (m)"),
-            "stairs": (("crossings", "nominal_com_rms_error_m"),
-                       "crossings of 5 under a 1 N m motor disturbance / CoM RMS error from the plan, seed 0 undisturbed (m)")}
+            "trench": (("crossings", "nominal_com_rms_error_mm"),
+                       "crossings of 5 under a 1 N m motor disturbance / CoM RMS error from the plan, seed 0 undisturbed (mm)"),
+            "stairs": (("crossings", "nominal_com_rms_error_mm"),
+                       "crossings of 5 under a 1 N m motor disturbance / CoM RMS error from the plan, seed 0 undisturbed (mm)")}
 
 
 DRIVES = {"wbc": "`MPCExpert(env, drive=\"wbc\")` (the default on the slope): the WBC tracks the velocity "

@@ -95,7 +95,7 @@ def solver_at_revision(rev: str):
 def derivative_baseline_ms(ocp: LegoWheelOCP, x0: np.ndarray) -> float:
     """Median time of one mapped casadi evaluation of all derivatives."""
     solver = LegoWheelMPC(ocp).solver
-    wheel_ref = np.zeros((ocp.num_nodes, 11))
+    wheel_ref = np.zeros((ocp.num_nodes, ocp.n_wheel_ref))
     wheel_ref[:, 10] = 1.0  # ground normal z
     x, u = np.tile(x0, (ocp.num_nodes + 1, 1)), np.zeros((ocp.num_nodes, 28))
     evals = []

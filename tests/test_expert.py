@@ -240,9 +240,9 @@ def test_a_plan_frozen_for_the_crossing_drives_the_approach_with_the_mpc():
     expert = MPCExpert(env, plan="frozen_crossing")
     phases = []
     for _ in range(1250):  # 2.5 s: the hand-over comes at about 1.6 s
-        phases.append(expert.phase)
         frozen_before = expert.mpc.status_counts["frozen"]
         action, _ = expert.predict(obs)
+        phases.append(expert.phase)  # the phase this call ran in (predict hands over before it plans)
         obs, _, terminated, _, _ = env.step(action)
         assert not terminated
         if phases[-1] == "approach":
@@ -250,6 +250,20 @@ def test_a_plan_frozen_for_the_crossing_drives_the_approach_with_the_mpc():
     assert "approach" in phases and phases[-1] == "plan"
     counts = expert.mpc.status_counts
     assert counts["frozen"] > 50 and sum(v for k, v in counts.items() if k != "frozen") > 50
+    while expert.phase == "plan":  # on to the plan's end: the MPC solves again, from a cold start
+        action, _ = expert.predict(obs)
+        obs, _, terminated, _, _ = env.step(action)
+        assert not terminated
+    frozen, solved = counts["frozen"], sum(counts.values()) - counts["frozen"]
+    for _ in range(100):
+        action, _ = expert.predict(obs)
+        obs, _, terminated, _, _ = env.step(action)
+        assert not terminated
+    assert expert.phase == "velocity" and counts["frozen"] == frozen
+    assert sum(counts.values()) - counts["frozen"] >= solved + 19  # 100 steps at 500 Hz: 20 MPC calls
+    assert expert.mpc.plan.status != "frozen" and np.isfinite(expert.mpc.plan.cost)
+    with pytest.raises(ValueError, match="frozen_crossing"):
+        MPCExpert(gym.make("LegoWheel-Flat-v0"), plan="frozen_crossing")
 
 
 def test_bad_plan_and_drive_options_are_refused():

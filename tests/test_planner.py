@@ -10,7 +10,7 @@ from mpc_expert.modes import contact_flags
 from mpc_expert.params import vehicle_params
 from mpc_expert.planner import (PlanInfeasible, PlanOptions, PlanReference, footholds, plan_crossing,
                                 plan_for_terrain)
-from mpc_expert.problem import U, X, LegoWheelOCP
+from mpc_expert.problem import WHEEL_REF_HEIGHTS, WHEEL_REF_POSITIONS, U, X, LegoWheelOCP
 
 
 @pytest.fixture(scope="module")
@@ -74,7 +74,7 @@ def test_plan_states_agree_with_the_mpc_kinematics(trench_plan):
 def test_planned_wheel_speeds_roll_the_stance_wheels_without_slip(trench_plan):
     # the wheel joint's speed is the rolling speed less the trunk's and the leg's pitch rates: the
     # contact point of every stance wheel then stands still in the MPC's tire model
-    ocp = LegoWheelOCP(num_nodes=2, tire_model="linear")
+    ocp = LegoWheelOCP(num_nodes=2, tire_model="linear", compile=False)
     x, u = trench_plan.x_ref, trench_plan.u_ref
     slip = np.array([np.asarray(ocp.slip_velocities(x[k], u[k, U.uj], [0.0, 0.0, 1.0]))[1] for k in range(len(x))])
     stance = trench_plan.stance > 0
@@ -84,14 +84,15 @@ def test_planned_wheel_speeds_roll_the_stance_wheels_without_slip(trench_plan):
 
 
 def test_wheel_position_rows_hold_the_planned_wheel_paths(trench_plan):
-    ocp = LegoWheelOCP(num_nodes=2, tire_model="linear", wheel_position_time_constant=0.1)
+    ocp = LegoWheelOCP(num_nodes=2, tire_model="linear", wheel_position_time_constant=0.1, compile=False)
+    assert ocp.n_wheel_ref == WHEEL_REF_POSITIONS
     ref = PlanReference(trench_plan, t0=0.0)
     times = trench_plan.times[::50]
     x, u = ref(times, None, None)
     wheel_ref = np.zeros((len(times), ocp.n_wheel_ref))
-    wheel_ref[:, :11] = ref.wheel_heights(times, 0.04)
-    wheel_ref[:, 11:] = ref.wheel_positions(times)
-    rows = [ocp.n_eq_leg * i + ocp.n_eq_leg - 1 for i in range(4)]  # the last row of each leg's block
+    wheel_ref[:, :WHEEL_REF_HEIGHTS] = ref.wheel_heights(times, 0.04)
+    wheel_ref[:, WHEEL_REF_HEIGHTS:] = ref.wheel_positions(times)
+    rows = [ocp.n_eq_leg * i + ocp.n_eq_leg - 1 for i in range(4)]  # the position row ends each leg's block
     on_plan = np.array([np.asarray(ocp.node_single(x[k], u[k], wheel_ref[k])[3]).ravel()[rows] for k in range(len(x))])
     assert np.abs(on_plan).max() < 2e-3  # m/s: the plan's own wheel paths meet the rows
     shifted = x.copy()
@@ -100,9 +101,10 @@ def test_wheel_position_rows_hold_the_planned_wheel_paths(trench_plan):
     np.testing.assert_allclose(off - on_plan, 0.01 / 0.1, rtol=1e-3)  # Baumgarte: error / time constant
     assert ocp.active_rows(np.ones(4), positions=True).size == ocp.active_rows(np.ones(4)).size + 4
     with pytest.raises(ValueError, match="wheel_position_time_constant"):
-        LegoWheelOCP(num_nodes=2).active_rows(np.ones(4), positions=True)
-    with pytest.raises(ValueError, match="wheel_position_time_constant"):
-        LegoWheelOCP(num_nodes=2, wheel_position_time_constant=0.0)
+        LegoWheelOCP(num_nodes=2, compile=False).active_rows(np.ones(4), positions=True)
+    for bad in (0.0, -1.0, float("nan"), True):
+        with pytest.raises(ValueError, match="wheel_position_time_constant"):
+            LegoWheelOCP(num_nodes=2, wheel_position_time_constant=bad, compile=False)
 
 
 def test_body_nlp_moves_the_trunk_not_the_wheels_and_holds_three_cm_of_support():
