@@ -969,39 +969,51 @@ def plan_at_start_line(terrain, options: PlanOptions, base: TerrainPlan, yaw: fl
                        prepared: tuple[float, ...] = ()) -> tuple[TerrainPlan, float, str | None]:
     """The hand-over to a plan when the front wheels reach its start line at time ``t``.
 
-    The plan for the heading reached (cached per 5 mrad; the edges run along y, so with a yaw
-    each wheel meets them at its own distance), trying the nearest headings first, and falls
-    back to ``base`` (the straight-ahead plan). With ``compute=False`` it only takes plans
-    computed before (:func:`prepare_start_plans`; a plan takes 2-11 s, too long for a control
-    call); when none is within 0.02 rad, the nearest to ``yaw`` of the plans prepared for the
-    headings ``prepared`` and of ``base`` (heading 0). Returns the plan, its start time on the
-    caller's clock (``t`` less the time since the front wheels passed the plan's start line at
-    its speed) and the first error (None when a plan for the heading was found).
+    With ``compute`` the plan for the heading reached (cached per 5 mrad; the edges run along
+    y, so with a yaw each wheel meets them at its own distance), trying the nearest headings
+    first, and ``base`` (the straight-ahead plan) when none is feasible. With ``compute=False``
+    (a plan takes 2-11 s, too long for a control call) the nearest to ``yaw`` of the plans
+    prepared for the headings ``prepared`` (:func:`prepare_start_plans`) and of ``base``
+    (heading 0), and only those: other headings' plans in the cache, from other episodes or
+    runs, are never taken, so the hand-over does not depend on what the cache holds. Returns
+    the plan, its start time on the caller's clock (``t`` less the time since the front wheels
+    passed the plan's start line at its speed) and the first error (None when the plan is for a
+    heading within 0.02 rad of ``yaw``).
     """
-    plan, errors = None, []
-    for dyaw in START_LINE_HEADINGS:
-        if not compute:
-            plan = cached_plan(terrain, options, yaw=yaw + dyaw)
-            if plan is not None:
-                break
-            continue
-        try:
-            plan = plan_for_terrain(terrain, options, yaw=yaw + dyaw)
-            break
-        except PlanInfeasible as err:
-            errors.append(str(err))
-    error = None
-    if plan is None:
-        plan = base
-        if not compute:
-            errors.append(f"no plan prepared within 0.02 rad of the heading {yaw:.3f} rad")
-            for near in sorted(prepared, key=lambda h: abs(h - yaw)):
-                if abs(near - yaw) < abs(yaw):  # nearer than the straight-ahead plan
-                    plan = cached_plan(terrain, options, yaw=near) or base
-                break
-        error = errors[0] if errors else None
+    if compute:
+        plan, error = _plan_for_heading(terrain, options, base, yaw)
+    else:
+        plan, error = _prepared_plan(terrain, options, base, yaw, prepared)
     t0 = t - (front_x - plan.start_front_x) / max(plan.options.speed, 1e-3)
     return plan, t0, error
+
+
+def _plan_for_heading(terrain, options: PlanOptions, base: TerrainPlan, yaw: float) -> tuple[TerrainPlan, str | None]:
+    """The plan for heading ``yaw`` or the nearest feasible of :data:`START_LINE_HEADINGS` around
+    it (planned if need be), else ``base`` and the first refusal."""
+    errors = []
+    for dyaw in START_LINE_HEADINGS:
+        try:
+            return plan_for_terrain(terrain, options, yaw=yaw + dyaw), None
+        except PlanInfeasible as err:
+            errors.append(str(err))
+    return base, errors[0]
+
+
+def _prepared_plan(terrain, options: PlanOptions, base: TerrainPlan, yaw: float,
+                   prepared: tuple[float, ...]) -> tuple[TerrainPlan, str | None]:
+    """The nearest to ``yaw`` of the plans for the headings ``prepared`` (those the cache holds)
+    and of ``base`` (heading 0); an error when it is more than 0.02 rad off."""
+    plan, gap = base, abs(yaw)
+    for heading in sorted(prepared, key=lambda h: abs(h - yaw)):
+        if abs(heading - yaw) < gap:
+            found = cached_plan(terrain, options, yaw=heading)
+            if found is not None:
+                plan, gap = found, abs(heading - yaw)
+                break
+    if gap > max(abs(h) for h in START_LINE_HEADINGS) + 1e-9:
+        return plan, f"no plan prepared within 0.02 rad of the heading {yaw:.3f} rad"
+    return plan, None
 
 
 def prepare_start_plans(terrain, options: PlanOptions, yaw: float) -> tuple[float | None, str | None]:

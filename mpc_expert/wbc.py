@@ -27,7 +27,12 @@ legged_control. One QP object per number of equality rows (it depends on the con
 each built once and warm-started; a failed solve returns the previous torques (or zero) and is
 counted in ``failures``. The QP's numbers are written each tick by compiled kernels
 (:mod:`mpc_expert.wbc_qp`) into arrays allocated once: what is left in Python is Pinocchio's
-kinematics and proxsuite's solve.
+kinematics and proxsuite's solve. proxsuite solves the QP with the torques eliminated
+(:meth:`~mpc_expert.wbc_qp.WbcQp.condense`: the equations of motion's actuated rows give
+``tau`` from ``qdd`` and ``f``), 30 variables in place of 42 and 12 equality rows fewer, the
+same minimiser: its solve took about 40 % less (0.10 against 0.13-0.18 ms on recorded ticks of
+straight driving, the spot turn and the trot), and the actions of 3000 closed-loop ticks
+stayed equal to float32 rounding.
 """
 
 from __future__ import annotations
@@ -42,7 +47,7 @@ import proxsuite
 from legowheel_gym import robot
 from mpc_expert.wbc_qp import Kinematics, QpLayout, WbcQp, all_finite, clipped
 
-__all__ = ["WbcWeights", "WbcTarget", "PinocchioRobot", "WholeBodyController"]
+__all__ = ["WbcWeights", "WbcTarget", "PinocchioRobot", "WholeBodyController", "new_qp"]
 
 
 @dataclass
@@ -146,6 +151,18 @@ class WbcTarget:
 
 
 _SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
+
+
+def new_qp(n: int, n_eq: int, n_in: int) -> proxsuite.proxqp.dense.QP:
+    """A dense proxsuite QP with the WBC's settings: 1e-6 absolute accuracy, at most 200
+    iterations (a tick that needs more is a failure: the fallback), warm-started from the
+    previous solution."""
+    qp = proxsuite.proxqp.dense.QP(n, n_eq, n_in)
+    qp.settings.eps_abs = 1e-6
+    qp.settings.max_iter = 200
+    qp.settings.verbose = False
+    qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+    return qp
 _PINOCCHIO_QUATERNION = [4, 5, 6, 3]  # MuJoCo's qpos of the base quaternion (w x y z), in Pinocchio's order (x y z w)
 
 
@@ -246,9 +263,9 @@ class WholeBodyController:
         self.na = len(self.robot.act_v)
         layout = QpLayout(nv=self.nv, leg_v=tuple(self.robot.leg_v), wheel_v=tuple(self.robot.wheel_v))
         self.n = layout.n
+        self.n_reduced = layout.torque0  # the QP proxsuite solves: [qdd, f], the torques eliminated
         self._problem = WbcQp(layout, tuple(f.name for f in fields(WbcWeights)), self.torque_limit)
         self._forces = slice(layout.force0, layout.torque0)
-        self._torques = slice(layout.torque0, layout.n)
         self._qps: dict[int, proxsuite.proxqp.dense.QP] = {}
         self._initialized: set[int] = set()
         self.failures = 0
@@ -264,14 +281,15 @@ class WholeBodyController:
         """Generalised accelerations (nv, Pinocchio's velocity order) of the last solved QP, a copy."""
         return self._accelerations.copy()
 
+    @property
+    def problem(self) -> WbcQp:
+        """The QP of the last tick, full and condensed (its arrays are rewritten by the next)."""
+        return self._problem
+
     def _qp(self, n_eq: int, n_in: int):
         qp = self._qps.get(n_eq)  # keyed by n_eq: one object per active-row count
         if qp is None:
-            qp = proxsuite.proxqp.dense.QP(self.n, n_eq, n_in)
-            qp.settings.eps_abs = 1e-6
-            qp.settings.max_iter = 200  # a tick that needs more is a failure (fallback)
-            qp.settings.verbose = False
-            qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+            qp = new_qp(self.n_reduced, n_eq, n_in)
             self._qps[n_eq] = qp
         return qp
 
@@ -297,19 +315,21 @@ class WholeBodyController:
         with_centres = t.swing_x is not None or not all(t.stance)
         problem = self._problem
         problem.assemble(self.robot.kinematics(q, v, t.balance is not None, with_centres), q, v, mu, self.r, self.w)
-        z = self._solve_qp(problem)
-        if z is None:
+        problem.condense()
+        y = self._solve_qp(problem)
+        if y is None:
             return None
-        if t.balance is not None:  # (planned, requested) acceleration of the balance task
-            self.last_balance = (float(problem.balance_row @ z + problem.balance_drift), float(t.balance[1]))
-        self.last_forces = z[self._forces].reshape(4, 3).T.copy()
-        self._accelerations[:] = z[:self.nv]
-        return clipped(z[self._torques], self.torque_limit)
+        if t.balance is not None:  # (planned, requested) acceleration of the balance task (its row: qdd only)
+            self.last_balance = (float(problem.balance_row[:self.nv] @ y[:self.nv] + problem.balance_drift),
+                                 float(t.balance[1]))
+        self.last_forces = y[self._forces].reshape(4, 3).T.copy()
+        self._accelerations[:] = y[:self.nv]
+        return clipped(problem.torques(y), self.torque_limit)
 
     def _solve_qp(self, problem: WbcQp) -> np.ndarray | None:
-        """The QP's solution, warm-started from the last one with as many equality rows; None if
-        proxsuite does not solve it."""
-        H, g, A, b, C, lo, up = problem.H, problem.g, problem.A, problem.b, problem.C, problem.lo, problem.up
+        """The condensed QP's solution ``[qdd, f]`` (:meth:`WbcQp.condense`), warm-started from the
+        last one with as many equality rows; None if proxsuite does not solve it."""
+        H, g, A, b, C, lo, up = problem.Hr, problem.gr, problem.Ar, problem.br, problem.Cr, problem.lor, problem.upr
         key = len(A)
         qp = self._qp(key, len(C))
         if key not in self._initialized:

@@ -24,7 +24,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-__all__ = ["QpLayout", "Kinematics", "WbcQp", "TARGET_FIELDS", "all_finite", "clipped", "assemble_qp", "target_offsets"]
+__all__ = ["QpLayout", "Kinematics", "WbcQp", "TARGET_FIELDS", "all_finite", "clipped", "assemble_qp", "condense_torques",
+           "target_offsets"]
 
 N_WHEELS = 4
 # rows of a contact frame: the unit normal, the heading (axle x normal: the rolling direction) and
@@ -590,6 +591,95 @@ def assemble_qp(q, v, mass_matrix, nonlinear_effects, trunk_rotation, wheel_jaco
     return n_eq, drift
 
 
+@njit(cache=True)
+def condense_torques(H, g, A, b, n_eq, C, lo, up, nv, act_v, HP, T, t0, Hr, gr, Ar, br, Cr, lor, upr) -> int:
+    """The QP in ``y = [qdd, f]`` alone: the motor torques eliminated by the equations of
+    motion's actuated rows (``M qdd - J^T f - tau = -h`` there), ``tau = T y + t0``.
+
+    With ``z = P y + p`` (``P = [I; T]``, ``p = [0; t0]``): ``Hr = P^T H P``, ``gr = P^T (H p + g)``;
+    the unactuated (floating-base) rows of the equations of motion and the contact rows, which
+    hold no torque, are ``Ar y = br``; the pyramid rows keep their bounds, and the torque
+    limits (``C``'s last ``n_act`` rows, the identity on the torques) become
+    ``lo - t0 <= T y <= up - t0``. The same minimiser in 30 variables rather than 42, and 12
+    equality rows fewer: proxsuite's solve took about 40 % less. ``HP`` is a work array
+    (``n x nt``). Returns the number of rows of ``Ar``."""
+    na, nt = T.shape
+    for j in range(na):
+        r = act_v[j]
+        for c in range(nt):
+            T[j, c] = A[r, c]
+        t0[j] = -b[r]
+    _condensed_cost(H, g, T, t0, HP, Hr, gr)
+    n_pyr = C.shape[0] - na
+    for r in range(n_pyr):
+        for c in range(nt):
+            Cr[r, c] = C[r, c]
+        lor[r], upr[r] = lo[r], up[r]
+    for j in range(na):
+        for c in range(nt):
+            Cr[n_pyr + j, c] = T[j, c]
+        lor[n_pyr + j] = lo[n_pyr + j] - t0[j]
+        upr[n_pyr + j] = up[n_pyr + j] - t0[j]
+    return _unactuated_rows(A, b, n_eq, nv, act_v, nt, Ar, br)
+
+
+@njit(cache=True)
+def _condensed_cost(H, g, T, t0, HP, Hr, gr):
+    """``Hr = P^T H P`` (symmetrised) and ``gr = P^T (H p + g)`` for ``P = [I; T]``, ``p = [0; t0]``.
+    Products over the nonzeros only: the torques' columns of ``H`` hold just the regulariser's
+    diagonal, and a torque row of ``T`` (a joint's row of ``M`` and of its wheel's ``J^T``) is
+    about 20 of 30 entries."""
+    n, nt = HP.shape
+    na = T.shape[0]
+    for r in range(n):  # HP = H P, Hp_g = H p + g
+        for c in range(nt):
+            HP[r, c] = H[r, c]
+    Hp_g = g.copy()
+    for j in range(na):
+        for r in range(n):
+            h = H[r, nt + j]
+            if h == 0.0:
+                continue
+            Hp_g[r] += h * t0[j]
+            for c in range(nt):
+                HP[r, c] += h * T[j, c]
+    for a in range(nt):
+        gr[a] = Hp_g[a]
+        for c in range(nt):
+            Hr[a, c] = HP[a, c]
+    for j in range(na):  # += T^T (H P)[nt:], (T^T (H p + g))[nt:]
+        for a in range(nt):
+            t = T[j, a]
+            if t == 0.0:
+                continue
+            gr[a] += t * Hp_g[nt + j]
+            for c in range(nt):
+                Hr[a, c] += t * HP[nt + j, c]
+    for a in range(nt):
+        for c in range(a + 1, nt):
+            mean = 0.5 * (Hr[a, c] + Hr[c, a])
+            Hr[a, c] = mean
+            Hr[c, a] = mean
+
+
+@njit(cache=True)
+def _unactuated_rows(A, b, n_eq, nv, act_v, nt, Ar, br) -> int:
+    """The equality rows without a torque, over the first ``nt`` columns: the equations of
+    motion's unactuated rows, then every contact row. Returns their number."""
+    actuated = np.zeros(nv, dtype=np.bool_)
+    for j in range(act_v.shape[0]):
+        actuated[act_v[j]] = True
+    row = 0
+    for r in range(n_eq):
+        if r < nv and actuated[r]:
+            continue
+        for c in range(nt):
+            Ar[row, c] = A[r, c]
+        br[row] = b[r]
+        row += 1
+    return row
+
+
 # -- the QP's buffers ---------------------------------------------------------------------------
 
 class WbcQp:
@@ -631,6 +721,14 @@ class WbcQp:
         self._world_x = np.array([1.0, 0.0])
         self._no_balance = (np.zeros(2), 0.0)
         self._forces, self._normals, self._tire_forces = np.zeros((3, N_WHEELS)), self._vertical, self._no_tire_forces
+        # the condensed QP in y = [qdd, f] (condense): tau = T y + t0
+        nt = L.torque0
+        self.Hr, self.gr = np.zeros((nt, nt)), np.zeros(nt)
+        self._Ar, self._br = np.zeros((L.max_eq - L.n_act, nt)), np.zeros(L.max_eq - L.n_act)
+        self.Cr, self.lor, self.upr = np.zeros((L.n_in, nt)), np.zeros(L.n_in), np.zeros(L.n_in)
+        self.T, self.t0 = np.zeros((L.n_act, nt)), np.zeros(L.n_act)
+        self._HP = np.zeros((L.n, nt))
+        self.n_eq_reduced = L.nv - L.n_act
 
     @property
     def A(self) -> np.ndarray:
@@ -640,6 +738,27 @@ class WbcQp:
     @property
     def b(self) -> np.ndarray:
         return self._b[:self.n_eq]
+
+    @property
+    def Ar(self) -> np.ndarray:
+        """The condensed QP's equality rows (``n_eq_reduced`` of them), see :meth:`condense`."""
+        return self._Ar[:self.n_eq_reduced]
+
+    @property
+    def br(self) -> np.ndarray:
+        return self._br[:self.n_eq_reduced]
+
+    def condense(self) -> None:
+        """Write the QP of the last :meth:`assemble` without its torques, in ``y = [qdd, f]``
+        (:func:`condense_torques`): ``Hr, gr, Ar, br, Cr, lor, upr``; the torques of a solution
+        ``y`` are ``T y + t0`` (:meth:`torques`)."""
+        self.n_eq_reduced = condense_torques(self.H, self.g, self._A, self._b, self.n_eq, self.C, self.lo, self.up,
+                                             self.layout.nv, self._act_v, self._HP, self.T, self.t0, self.Hr, self.gr,
+                                             self._Ar, self._br, self.Cr, self.lor, self.upr)
+
+    def torques(self, y: np.ndarray) -> np.ndarray:
+        """The motor torques (action order) of the condensed QP's solution ``y``."""
+        return self.T @ y + self.t0
 
     def set_target(self, t) -> None:
         """Take the target ``t`` (:class:`~mpc_expert.wbc.WbcTarget`) for the next

@@ -253,15 +253,19 @@ def test_plans_are_cached_on_disk_and_the_hand_over_never_plans(tmp_path, monkey
     heading, refusal = prepare_start_plans(terrain, options, yaw)
     assert refusal is None and heading == pytest.approx(yaw)
     turned, _, error = plan_at_start_line(terrain, options, plan, yaw + 0.001, t=1.0, front_x=plan.start_front_x,
-                                          compute=False)
+                                          compute=False, prepared=(heading,))
     assert error is None and turned is not plan and turned is cached_plan(terrain, options, yaw=yaw)
+    # a plan in the cache for a heading this episode did not prepare is never taken
+    unprepared, _, error = plan_at_start_line(terrain, options, plan, yaw + 0.001, t=1.0,
+                                              front_x=plan.start_front_x, compute=False)
+    assert unprepared is plan and "no plan prepared" in error
     # further off than 0.02 rad: the nearest prepared heading, if nearer than straight ahead
     drifted, _, error = plan_at_start_line(terrain, options, plan, yaw + 0.03, t=1.0, front_x=plan.start_front_x,
                                            compute=False, prepared=(heading,))
     assert "no plan prepared" in error and drifted is turned
     back, _, _ = plan_at_start_line(terrain, options, plan, 0.01, t=1.0, front_x=plan.start_front_x,
                                     compute=False, prepared=(heading,))
-    assert back is cached_plan(terrain, options, yaw=0.0)  # within 0.02 rad of straight ahead
+    assert back is plan  # the straight-ahead plan: within 0.02 rad
     clear_plan_cache()
 
 

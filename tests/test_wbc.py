@@ -7,6 +7,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 import pinocchio as pin
+import proxsuite
 import pytest
 
 import legowheel_gym  # noqa: F401
@@ -356,6 +357,57 @@ def test_compiled_qp_matches_a_numpy_reference(vehicle):
                                                                problem.lo, problem.up), expected):
             assert got.shape == ref.shape, name
             np.testing.assert_allclose(got, ref, rtol=1e-10, atol=1e-10 * max(1.0, np.abs(ref).max()), err_msg=name)
+
+
+def _solved(n, H, g, A, b, C, lo, up):
+    """proxsuite's solution to 1e-10, or None."""
+    qp = proxsuite.proxqp.dense.QP(n, len(A), len(C))
+    qp.settings.eps_abs = 1e-10
+    qp.settings.max_iter = 2000
+    qp.init(H, g, A, b, C, lo, up)
+    qp.solve()
+    return qp.results.x.copy() if qp.results.info.status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED else None
+
+
+@VEHICLES
+def test_condensed_qp_has_the_full_qps_minimiser(vehicle):
+    """With the torques eliminated (the QP the WBC solves), each constraint row of a point
+    ``y = [qdd, f]`` is the full QP's at ``z = [y, T y + t0]``, its cost differs by a constant,
+    and the two QPs have the same minimiser, at random states and targets."""
+    wbc = make_wbc(vehicle)
+    L = QpLayout(wbc.nv, tuple(wbc.robot.leg_v), tuple(wbc.robot.wheel_v))
+    problem = WbcQp(L, tuple(f.name for f in fields(WbcWeights)), wbc.torque_limit)
+    rm = wbc.robot.model
+    rng = np.random.default_rng(2)
+    compared = 0
+    for _ in range(30):
+        q = pin.randomConfiguration(rm, -np.ones(rm.nq), np.ones(rm.nq))
+        v = rng.normal(size=rm.nv)
+        problem.set_target(random_target(rng, wbc.n_leg))
+        problem.assemble(wbc.robot.kinematics(q, v, with_com=True, with_centres=True), q, v, 0.6, wbc.r, wbc.w)
+        problem.condense()
+        assert problem.Ar.shape == (problem.n_eq - L.n_act, L.torque0)
+        full = lambda y: np.concatenate([y, problem.torques(y)])  # noqa: E731
+        cost = lambda H, g, z: 0.5 * z @ H @ z + g @ z  # noqa: E731
+        y1, y2 = rng.normal(size=(2, L.torque0))
+        for y in (y1, y2):
+            z = full(y)
+            eq = problem.A @ z - problem.b
+            np.testing.assert_allclose(problem.Ar @ y - problem.br, np.delete(eq, list(L.leg_v + L.wheel_v)),
+                                       atol=1e-8 * max(1.0, np.abs(eq).max()))
+            np.testing.assert_allclose(eq[list(L.leg_v + L.wheel_v)], 0.0, atol=1e-9 * max(1.0, np.abs(z).max()))
+            np.testing.assert_allclose(problem.Cr @ y - np.minimum(problem.upr, 1e19),
+                                       problem.C @ z - np.minimum(problem.up, 1e19), rtol=1e-9, atol=1e-6)
+            np.testing.assert_allclose(problem.Cr @ y - problem.lor, problem.C @ z - problem.lo, rtol=1e-9, atol=1e-6)
+        gap = [cost(problem.H, problem.g, full(y)) - cost(problem.Hr, problem.gr, y) for y in (y1, y2)]
+        assert abs(gap[0] - gap[1]) < 1e-8 * max(1.0, abs(gap[0]))
+        z = _solved(L.n, problem.H, problem.g, problem.A, problem.b, problem.C, problem.lo, problem.up)
+        y = _solved(L.torque0, problem.Hr, problem.gr, problem.Ar, problem.br, problem.Cr, problem.lor, problem.upr)
+        if z is None or y is None:
+            continue  # random states often sit at the torque limits' edge: proxsuite calls either infeasible
+        np.testing.assert_allclose(full(y), z, atol=1e-5 * max(1.0, np.abs(z).max()))
+        compared += 1
+    assert compared >= 10
 
 
 def test_clipped_and_all_finite_match_numpy():
