@@ -12,7 +12,8 @@ Public names (imported on first use, so that ``import mpc_expert`` stays light):
 * :class:`ModeSchedule` — contact-mode schedules and gaits (:mod:`mpc_expert.modes`).
 * :class:`PlanOptions`, :class:`PlanInfeasible` — trajectory-mode planning (:mod:`mpc_expert.planner`).
 * :class:`LegoWheelOCP`, :class:`LegoWheelMPC` — the optimal control problem and the real-time MPC.
-* :class:`WbcWeights`, :class:`BalanceGains`, :class:`ImpedanceGains`, :class:`AntiSlipGains` — settings dataclasses.
+* :class:`WbcWeights`, :class:`BalanceGains`, :class:`ImpedanceGains`, :class:`AntiSlipGains`,
+  :class:`ObserverGains` — settings dataclasses.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ _EXPORTS = {
     "WbcWeights": "mpc_expert.wbc",
     "BalanceGains": "mpc_expert.balance",
     "AntiSlipGains": "mpc_expert.anti_slip",
+    "ObserverGains": "mpc_expert.torque_observer",
 }
 
 __all__ = sorted(_EXPORTS)

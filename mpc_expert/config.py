@@ -23,6 +23,7 @@ from mpc_expert.anti_slip import AntiSlipGains
 from mpc_expert.balance import BalanceGains
 from mpc_expert.mpc import VELOCITY_RAMP_LEAD
 from mpc_expert.planner import PlanOptions
+from mpc_expert.torque_observer import ObserverGains
 
 __all__ = ["ExpertConfig"]
 
@@ -69,6 +70,11 @@ class ExpertConfig:
             own clock; Fig. 9's 0.8 m/s step then rose to 90 % in 0.24 s instead of 0.19 s).
         anti_slip: Eq. (35)'s anti-slip control of the wheel torques
             (:class:`~mpc_expert.anti_slip.AntiSlipGains`, on by default), or ``None`` for none.
+        torque_observer: the motor-torque disturbance observer (:mod:`mpc_expert.torque_observer`);
+            ``None`` (auto): on in trajectory mode under torque control, where it is measured
+            (``docs/robustness``); off in PD mode (its one-tick lag is 10-20 ms at 50-100 Hz, not
+            measured) and in velocity mode (its results are the expert's without it).
+        observer_gains: :class:`~mpc_expert.torque_observer.ObserverGains`.
     """
 
     mpc_rate: float = 100.0
@@ -87,6 +93,8 @@ class ExpertConfig:
     angular_feedforward: bool | None = None
     ramp_lead: float | None = VELOCITY_RAMP_LEAD
     anti_slip: AntiSlipGains | None = field(default_factory=AntiSlipGains)
+    torque_observer: bool | None = None
+    observer_gains: ObserverGains = field(default_factory=ObserverGains)
 
     def __post_init__(self) -> None:
         for name, allowed in _CHOICES.items():
@@ -98,9 +106,10 @@ class ExpertConfig:
                 raise ValueError(f"ExpertConfig.{name} must be a finite number, got {value!r}")
             if value <= 0 if name in _POSITIVE else value < 0:
                 raise ValueError(f"ExpertConfig.{name} must be {'> 0' if name in _POSITIVE else '>= 0'}, got {value!r}")
-        for name in ("balance", "track_plan_in_wbc", "angular_feedforward"):
+        for name in ("balance", "track_plan_in_wbc", "angular_feedforward", "torque_observer"):
             value = getattr(self, name)
-            if not (isinstance(value, bool) or (value is None and name in ("balance", "angular_feedforward"))):
+            if not (isinstance(value, bool) or (value is None and name in ("balance", "angular_feedforward",
+                                                                           "torque_observer"))):
                 raise ValueError(f"ExpertConfig.{name} must be a bool, got {value!r}")
         if self.ramp_lead is not None and (isinstance(self.ramp_lead, bool) or not isinstance(self.ramp_lead, (int, float))
                                            or not math.isfinite(self.ramp_lead) or self.ramp_lead <= 0):
@@ -113,6 +122,11 @@ class ExpertConfig:
             object.__setattr__(self, "anti_slip", dataclass_from_dict(AntiSlipGains, self.anti_slip, "anti_slip"))
         if not (self.anti_slip is None or isinstance(self.anti_slip, AntiSlipGains)):
             raise ValueError(f"ExpertConfig.anti_slip must be an AntiSlipGains or None, got {self.anti_slip!r}")
+        if isinstance(self.observer_gains, dict):
+            object.__setattr__(self, "observer_gains",
+                               dataclass_from_dict(ObserverGains, self.observer_gains, "observer_gains"))
+        if not isinstance(self.observer_gains, ObserverGains):
+            raise ValueError(f"ExpertConfig.observer_gains must be an ObserverGains, got {self.observer_gains!r}")
         object.__setattr__(self, "plan_options", _plan_overrides(self.plan_options))
 
     # -- JSON --------------------------------------------------------------------------------

@@ -87,6 +87,7 @@ from mpc_expert.planner import (PlanInfeasible, PlanOptions, PlanReference, plan
 from mpc_expert.problem import U, X, LegoWheelOCP, default_Q, default_R
 from mpc_expert.reference import VelocityReference, forward_speed
 from mpc_expert.timing import ControllerTiming
+from mpc_expert.torque_observer import TorqueObserver
 from mpc_expert.wbc import WbcTarget, WbcWeights, WholeBodyController
 
 __all__ = ["MPCExpert"]
@@ -228,6 +229,11 @@ class MPCExpert:
             warnings.warn(f"MPCExpert: drive='mpc' plans the slide with the tire of mu = {u.tire_params.mu:g} "
                           f"(the environment's at construction) while friction is drawn from {u.friction_range} per "
                           "episode; the WBC uses each episode's mu", stacklevel=2)
+        observe = config.torque_observer
+        if observe is None:
+            observe = self.mode == "trajectory" and u.control_mode == "torque"
+        self.torque_observer = TorqueObserver(self.wbc.robot.act_v, self.wbc.robot.wheel_v, u.info.wheel_radius_m,
+                                              config.observer_gains) if observe else None
         self._user_schedule = self.mpc.schedule
         self._velocity_reference = self.mpc.reference
         self.reset()
@@ -322,6 +328,8 @@ class MPCExpert:
             self.balance.reset()
         if self.anti_slip is not None:
             self.anti_slip.reset()
+        if self.torque_observer is not None:
+            self.torque_observer.reset()
         if self.mode == "trajectory":
             # plan ahead for this episode's heading (seconds, once per 5 mrad of heading, then
             # cached on disk): the hand-over at the start line only looks the plan up
@@ -428,10 +436,18 @@ class MPCExpert:
                 self._warned_trot_turn = True
             target = self.balance.apply(target, x_now, u.wheel_positions(), vx_cmd, u.dt, u.tires.fy)
         q, v = self.wbc.robot.from_mujoco(m, d)
+        observer = self.torque_observer
+        if observer is not None:  # before the WBC's solve overwrites the last tick's dynamics terms
+            tires = u.tires
+            observer.estimate(v, t, d.qfrc_actuator, np.stack([tires.fx, tires.fy, tires.fz], axis=1),
+                              tires.contact_normal)
         tau = self.wbc.compute(q, v, target, u.tire_params.mu)
         if self.anti_slip is not None:
             wheels = slice(u.n_leg, None)  # the actuators: legs, then wheels
             tau[wheels] = self._anti_slip_torques(tau[wheels], x_now, target)
+        if observer is not None:
+            observer.remember(self.wbc.last_kinematics, v, t)
+            tau = observer.compensated(tau, u.info.torque_limit_Nm)
         self.timing.wbc.add(time.perf_counter() - start)
         if u.control_mode == "pd":
             return self._pd_targets(tau), state
@@ -646,5 +662,6 @@ class MPCExpert:
                 "replan_failures": self.replan_failures,
                 "balance_ticks": 0 if self.balance is None else self.balance.active_ticks,
                 "anti_slip_ticks": 0 if self.anti_slip is None else self.anti_slip.active_ticks,
+                "observer_updates": 0 if self.torque_observer is None else self.torque_observer.updates,
                 "reset_solves": self.reset_solves,
                 "pd_clipped_fraction": self.pd_clipped / self.pd_targets if self.pd_targets else 0.0}

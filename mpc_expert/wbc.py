@@ -275,6 +275,8 @@ class WholeBodyController:
         self.last_forces = np.zeros((3, 4))
         self._accelerations = np.zeros(self.nv)  # q̈ of the last solved QP, written in place: no allocation per tick
         self.last_balance = (float("nan"), float("nan"))  # (planned, requested) balance acceleration
+        # Pinocchio's terms at the last tick's state (views, valid until the next compute), or None
+        self.last_kinematics: Kinematics | None = None
 
     @property
     def last_accelerations(self) -> np.ndarray:
@@ -298,6 +300,7 @@ class WholeBodyController:
         A target of the wrong size for this vehicle raises ``ValueError``."""
         self._problem.set_target(target)
         self.solves += 1
+        self.last_kinematics = None
         try:
             tau = self._solve(np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(v, dtype=float), target, mu)
         except (RuntimeError, ValueError, np.linalg.LinAlgError):
@@ -314,7 +317,8 @@ class WholeBodyController:
         # a wheel's centre enters only its position tasks: swinging, or a planned x (trajectory mode)
         with_centres = t.swing_x is not None or not all(t.stance)
         problem = self._problem
-        problem.assemble(self.robot.kinematics(q, v, t.balance is not None, with_centres), q, v, mu, self.r, self.w)
+        self.last_kinematics = self.robot.kinematics(q, v, t.balance is not None, with_centres)
+        problem.assemble(self.last_kinematics, q, v, mu, self.r, self.w)
         problem.condense()
         y = self._solve_qp(problem)
         if y is None:

@@ -10,7 +10,9 @@ seeds (100, 101, ...), one factor changed from the default task at a time:
 * stair rise 0.04-0.10 m (``rise_m=``);
 * motor-torque disturbance 0-3 N m on the legs, a quarter of it on the wheels (AR(1), 0.1 s;
   ``motor_disturbance=``), trench and stairs;
-* a lateral push of 60 N for 0.1 s at a random moment (``pushes=``), trench and stairs.
+* a lateral push of 60 N for 0.1 s at a random moment (``pushes=``), trench and stairs;
+* the motor-torque disturbance again with the torque observer off (``torque_observer=False``):
+  the observer's ablation.
 
 An episode succeeds when the task reports success before the time limit. A terrain the planner
 cannot handle is reported with the planner's reason and counts as a failure. Writes
@@ -52,6 +54,9 @@ FACTORS = {
                        lambda v: {"pushes": {"magnitude_N": (v, v), "duration_s": (0.1, 0.1), "interval_s": (2.0, 8.0),
                                              "lateral": True}} if v else {}),
 }
+FACTORS["motor_disturbance_Nm_no_observer"] = FACTORS["motor_disturbance_Nm"]
+# expert settings of a factor (the default expert elsewhere)
+EXPERT_SETTINGS = {"motor_disturbance_Nm_no_observer": {"torque_observer": False}}
 
 
 def episode(job: tuple[str, str, float, int]) -> dict:
@@ -65,7 +70,7 @@ def episode(job: tuple[str, str, float, int]) -> dict:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            expert = MPCExpert(env, mode="trajectory")
+            expert = MPCExpert(env, mode="trajectory", **EXPERT_SETTINGS.get(factor, {}))
     except PlanInfeasible as err:
         out["reason"] = f"no plan: {err}"
         env.close()
@@ -142,7 +147,8 @@ def main() -> None:
     cmd = f"python scripts/robustness.py --seeds {args.seeds} --workers {args.workers} --out {args.out}"
     text = (f"# Robustness of the MPC expert: success rate, {args.seeds} seeds a point\n\nCommand: `{cmd}` "
             f"({len(todo)} episodes, {wall / 60:.0f} min on {args.workers} workers)\n\nTorque mode, 500 Hz, default "
-            f"expert; seeds {FIRST_SEED}-{FIRST_SEED + args.seeds - 1}; one factor changed at a time.\n\n"
+            f"expert (`motor_disturbance_Nm_no_observer`: with `torque_observer=False`, the observer's ablation); "
+            f"seeds {FIRST_SEED}-{FIRST_SEED + args.seeds - 1}; one factor changed at a time.\n\n"
             + tables(results) + "\n![success rates](robustness.png)\n")
     (args.out / "robustness.md").write_text(text)
     plot(results, args.out / "robustness.png")
