@@ -71,9 +71,10 @@ class ExpertConfig:
         anti_slip: Eq. (35)'s anti-slip control of the wheel torques
             (:class:`~mpc_expert.anti_slip.AntiSlipGains`, on by default), or ``None`` for none.
         torque_observer: the motor-torque disturbance observer (:mod:`mpc_expert.torque_observer`);
-            ``None`` (auto): on in trajectory mode under torque control, where it is measured
-            (``docs/robustness``); off in PD mode (its one-tick lag is 10-20 ms at 50-100 Hz, not
-            measured) and in velocity mode (its results are the expert's without it).
+            ``None`` (auto): on in trajectory mode under torque control with one simulation
+            substep per tick (500 Hz), where it is exact and measured (``docs/robustness``); off
+            at lower rates and in PD mode (it mixes several substeps there), and in velocity
+            mode (not measured there: velocity mode's published results are without it).
         observer_gains: :class:`~mpc_expert.torque_observer.ObserverGains`.
     """
 

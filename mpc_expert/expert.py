@@ -230,10 +230,11 @@ class MPCExpert:
                           f"(the environment's at construction) while friction is drawn from {u.friction_range} per "
                           "episode; the WBC uses each episode's mu", stacklevel=2)
         observe = config.torque_observer
-        if observe is None:
-            observe = self.mode == "trajectory" and u.control_mode == "torque"
+        if observe is None:  # where it is exact and measured: one simulation substep per torque-control tick
+            observe = (self.mode == "trajectory" and u.control_mode == "torque"
+                       and abs(u.dt - u.model.opt.timestep) < 1e-12)
         self.torque_observer = TorqueObserver(self.wbc.robot.act_v, self.wbc.robot.wheel_v, u.info.wheel_radius_m,
-                                              config.observer_gains) if observe else None
+                                              u.dt, config.observer_gains) if observe else None
         self._user_schedule = self.mpc.schedule
         self._velocity_reference = self.mpc.reference
         self.reset()
@@ -437,9 +438,9 @@ class MPCExpert:
             target = self.balance.apply(target, x_now, u.wheel_positions(), vx_cmd, u.dt, u.tires.fy)
         q, v = self.wbc.robot.from_mujoco(m, d)
         observer = self.torque_observer
-        if observer is not None:  # before the WBC's solve overwrites the last tick's dynamics terms
+        if observer is not None:  # the last control step's disturbance, from the tick remembered below
             tires = u.tires
-            observer.estimate(v, t, d.qfrc_actuator, np.stack([tires.fx, tires.fy, tires.fz], axis=1),
+            observer.estimate(v, t, d.qfrc_actuator, d.qfrc_constraint, np.stack([tires.fx, tires.fy], axis=1),
                               tires.contact_normal)
         tau = self.wbc.compute(q, v, target, u.tire_params.mu)
         if self.anti_slip is not None:

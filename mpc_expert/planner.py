@@ -980,6 +980,8 @@ def plan_at_start_line(terrain, options: PlanOptions, base: TerrainPlan, yaw: fl
     passed the plan's start line at its speed) and the first error (None when the plan is for a
     heading within 0.02 rad of ``yaw``).
     """
+    if not math.isfinite(yaw):
+        raise ValueError(f"plan_at_start_line needs a finite heading, got yaw={yaw!r}")
     if compute:
         plan, error = _plan_for_heading(terrain, options, base, yaw)
     else:

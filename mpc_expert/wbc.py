@@ -29,10 +29,12 @@ counted in ``failures``. The QP's numbers are written each tick by compiled kern
 (:mod:`mpc_expert.wbc_qp`) into arrays allocated once: what is left in Python is Pinocchio's
 kinematics and proxsuite's solve. proxsuite solves the QP with the torques eliminated
 (:meth:`~mpc_expert.wbc_qp.WbcQp.condense`: the equations of motion's actuated rows give
-``tau`` from ``qdd`` and ``f``), 30 variables in place of 42 and 12 equality rows fewer, the
-same minimiser: its solve took about 40 % less (0.10 against 0.13-0.18 ms on recorded ticks of
-straight driving, the spot turn and the trot), and the actions of 3000 closed-loop ticks
-stayed equal to float32 rounding.
+``tau`` from ``qdd`` and ``f``), 30 variables in place of 42 and 12 equality rows fewer (34,
+50 and 16 on the HAA variant), the same minimiser: proxsuite's update and solve took 0.62-0.65
+of the full QP's on recorded ticks of straight driving, the spot turn and the trot
+(``scripts/bench_wbc.py``; the condensation itself about 7 us), and the actions of 3000
+closed-loop ticks stayed equal to float32 rounding. Where proxsuite calls the condensed QP
+infeasible, the full one is solved before the tick falls back (``full_qp_solves``).
 """
 
 from __future__ import annotations
@@ -163,6 +165,8 @@ def new_qp(n: int, n_eq: int, n_in: int) -> proxsuite.proxqp.dense.QP:
     qp.settings.verbose = False
     qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
     return qp
+
+
 _PINOCCHIO_QUATERNION = [4, 5, 6, 3]  # MuJoCo's qpos of the base quaternion (w x y z), in Pinocchio's order (x y z w)
 
 
@@ -270,12 +274,14 @@ class WholeBodyController:
         self._initialized: set[int] = set()
         self.failures = 0
         self.retries = 0  # solves retried with a fresh QP object (see _solve_qp)
+        self.full_qp_solves = 0  # ticks solved with the full QP after the condensed one failed
         self.solves = 0
         self.last_tau = np.zeros(self.na)
         self.last_forces = np.zeros((3, 4))
         self._accelerations = np.zeros(self.nv)  # q̈ of the last solved QP, written in place: no allocation per tick
         self.last_balance = (float("nan"), float("nan"))  # (planned, requested) balance acceleration
-        # Pinocchio's terms at the last tick's state (views, valid until the next compute), or None
+        # Pinocchio's terms at the last tick's state, or None: views of Pinocchio's data that the
+        # next compute overwrites (copy what must outlive it)
         self.last_kinematics: Kinematics | None = None
 
     @property
@@ -285,7 +291,8 @@ class WholeBodyController:
 
     @property
     def problem(self) -> WbcQp:
-        """The QP of the last tick, full and condensed (its arrays are rewritten by the next)."""
+        """The QP of the last tick that reached the solve, full and condensed (its arrays are
+        rewritten by the next)."""
         return self._problem
 
     def _qp(self, n_eq: int, n_in: int):
@@ -355,5 +362,18 @@ class WholeBodyController:
             qp.solve()
             results = qp.results
         if results.info.status != _SOLVED:
-            return None
+            return self._solve_full_qp(problem)
         return results.x
+
+    def _solve_full_qp(self, problem: WbcQp) -> np.ndarray | None:
+        """The full QP's ``[qdd, f]`` (cold), when proxsuite called the condensed one infeasible:
+        near the torque limits its infeasibility test (at its default tolerance) can flip between
+        the two forms of the same problem (random states: 1 in 30 declared infeasible condensed
+        and solved full, 4 the other way round)."""
+        self.full_qp_solves += 1
+        qp = new_qp(problem.layout.n, len(problem.A), len(problem.C))
+        qp.init(problem.H, problem.g, problem.A, problem.b, problem.C, problem.lo, problem.up)
+        qp.solve()
+        if qp.results.info.status != _SOLVED:
+            return None
+        return qp.results.x[:self.n_reduced].copy()

@@ -601,8 +601,8 @@ def condense_torques(H, g, A, b, n_eq, C, lo, up, nv, act_v, HP, T, t0, Hr, gr, 
     hold no torque, are ``Ar y = br``; the pyramid rows keep their bounds, and the torque
     limits (``C``'s last ``n_act`` rows, the identity on the torques) become
     ``lo - t0 <= T y <= up - t0``. The same minimiser in 30 variables rather than 42, and 12
-    equality rows fewer: proxsuite's solve took about 40 % less. ``HP`` is a work array
-    (``n x nt``). Returns the number of rows of ``Ar``."""
+    equality rows fewer (HAA: 34, 50, 16): proxsuite's update and solve took 0.62-0.65 of the
+    full QP's. ``HP`` is a work array (``n x nt``). Returns the number of rows of ``Ar``."""
     na, nt = T.shape
     for j in range(na):
         r = act_v[j]
@@ -627,8 +627,8 @@ def condense_torques(H, g, A, b, n_eq, C, lo, up, nv, act_v, HP, T, t0, Hr, gr, 
 def _condensed_cost(H, g, T, t0, HP, Hr, gr):
     """``Hr = P^T H P`` (symmetrised) and ``gr = P^T (H p + g)`` for ``P = [I; T]``, ``p = [0; t0]``.
     Products over the nonzeros only: the torques' columns of ``H`` hold just the regulariser's
-    diagonal, and a torque row of ``T`` (a joint's row of ``M`` and of its wheel's ``J^T``) is
-    about 20 of 30 entries."""
+    diagonal, and a torque row of ``T`` (a joint's row of ``M`` and of its wheel's ``J^T``) has
+    11 (a leg joint) or 7 (a wheel) of 30 entries."""
     n, nt = HP.shape
     na = T.shape[0]
     for r in range(n):  # HP = H P, Hp_g = H p + g
@@ -750,8 +750,8 @@ class WbcQp:
 
     def condense(self) -> None:
         """Write the QP of the last :meth:`assemble` without its torques, in ``y = [qdd, f]``
-        (:func:`condense_torques`): ``Hr, gr, Ar, br, Cr, lor, upr``; the torques of a solution
-        ``y`` are ``T y + t0`` (:meth:`torques`)."""
+        (:func:`condense_torques`): ``Hr, gr, Ar, br, Cr, lor, upr`` (stale until called after
+        each assemble); the torques of a solution ``y`` are ``T y + t0`` (:meth:`torques`)."""
         self.n_eq_reduced = condense_torques(self.H, self.g, self._A, self._b, self.n_eq, self.C, self.lo, self.up,
                                              self.layout.nv, self._act_v, self._HP, self.T, self.t0, self.Hr, self.gr,
                                              self._Ar, self._br, self.Cr, self.lor, self.upr)

@@ -266,6 +266,8 @@ def test_plans_are_cached_on_disk_and_the_hand_over_never_plans(tmp_path, monkey
     back, _, _ = plan_at_start_line(terrain, options, plan, 0.01, t=1.0, front_x=plan.start_front_x,
                                     compute=False, prepared=(heading,))
     assert back is plan  # the straight-ahead plan: within 0.02 rad
+    with pytest.raises(ValueError, match="finite heading"):
+        plan_at_start_line(terrain, options, plan, float("nan"), t=1.0, front_x=plan.start_front_x, compute=False)
     clear_plan_cache()
 
 

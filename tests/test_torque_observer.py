@@ -50,11 +50,37 @@ def test_the_observer_measures_a_steady_motor_torque():
     assert deviation < without / 3
 
 
-def test_the_observer_is_on_in_trajectory_mode_under_torque_control_only():
+def test_undisturbed_the_observer_sees_nothing_while_driving_and_turning():
+    """Driving at 0.8 m/s while turning at 1 rad/s on sliding wheels, undisturbed, with the raw
+    one-step estimate (no filter) observed but not compensated: every motor's stays near zero.
+    The tangential tire forces, their frame and their moment about the wheel centre must be
+    right for this (standing still they are about zero)."""
+    env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0)
+    obs, _ = env.reset(seed=0)
+    env.unwrapped.set_command(0.8, 1.0)
+    expert = MPCExpert(env, torque_observer=True,
+                       observer_gains=ObserverGains(time_constant_s=0.0, compensation=0.0))
+    largest = 0.0
+    for k in range(1000):
+        action, _ = expert.predict(obs)
+        obs, _, terminated, _, _ = env.step(action)
+        assert not terminated
+        if k >= 250:
+            largest = max(largest, float(np.abs(expert.torque_observer.torque).max()))
+    assert expert.torque_observer.updates > 900
+    assert np.abs(env.unwrapped.tires.fy).max() > 1.0  # the wheels slide sideways: lateral forces act
+    assert largest < 0.1
+
+
+def test_the_observer_is_on_in_trajectory_mode_under_500_hz_torque_control_only():
     env = gym.make("LegoWheel-Trench-v0", control_mode="torque", control_freq=500)
     env.reset(seed=0)
     assert MPCExpert(env).torque_observer is not None
     assert MPCExpert(env, torque_observer=False).torque_observer is None
+    for kwargs in ({"control_mode": "torque", "control_freq": 100}, {"control_mode": "pd", "control_freq": 500}):
+        slow = gym.make("LegoWheel-Trench-v0", **kwargs)
+        slow.reset(seed=0)
+        assert MPCExpert(slow).torque_observer is None
     flat = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500)
     flat.reset(seed=0)
     assert MPCExpert(flat).torque_observer is None
@@ -67,6 +93,8 @@ def test_bad_observer_settings_are_refused():
         ObserverGains(time_constant_s=-0.1)
     with pytest.raises(ValueError, match="torque_observer"):
         ExpertConfig(torque_observer="on")
+    with pytest.raises(ValueError, match="max_torque_Nm"):
+        ObserverGains(max_torque_Nm=float("nan"))
     assert ExpertConfig.from_dict({"observer_gains": {"time_constant_s": 0.02}}).observer_gains.time_constant_s == 0.02
 
 
