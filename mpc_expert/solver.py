@@ -208,9 +208,9 @@ class SqpSolver:
 
     def _active_set(self, stance: np.ndarray, positions: bool = False) -> _ActiveSet:
         """The active constraints of every node (``positions``: with the wheel-position rows),
-        kept for the last few horizons' contact patterns (a set is never written to): the rows
-        depend only on the flags and on the problem's build (its tire model, whether it has the
-        position rows), and rebuilding them took about 0.1 ms a call."""
+        kept per horizon contact pattern, up to 64 patterns, then all forgotten (a set is never
+        written to): the rows depend only on the flags and on the problem's build (its tire
+        model, whether it has the position rows), and rebuilding them took about 0.1 ms a call."""
         key = (stance.tobytes(), positions, self.ocp.tire_model)
         active = self._active_sets.get(key)
         if active is None:

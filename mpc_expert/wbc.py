@@ -30,7 +30,7 @@ counted in ``failures``. The QP's numbers are written each tick by compiled kern
 kinematics and proxsuite's solve. proxsuite solves the QP with the torques eliminated
 (:meth:`~mpc_expert.wbc_qp.WbcQp.condense`: the equations of motion's actuated rows give
 ``tau`` from ``qdd`` and ``f``), 30 variables in place of 42 and 12 equality rows fewer (34,
-50 and 16 on the HAA variant), the same minimiser: proxsuite's update and solve took 0.62-0.65
+50 and 16 on the HAA variant), the same minimiser: proxsuite's update and solve took 0.65-0.67
 of the full QP's on recorded ticks of straight driving, the spot turn and the trot
 (``scripts/bench_wbc.py``; the condensation itself about 7 us), and the actions of 3000
 closed-loop ticks stayed equal to float32 rounding. Where proxsuite calls the condensed QP

@@ -601,7 +601,7 @@ def condense_torques(H, g, A, b, n_eq, C, lo, up, nv, act_v, HP, T, t0, Hr, gr, 
     hold no torque, are ``Ar y = br``; the pyramid rows keep their bounds, and the torque
     limits (``C``'s last ``n_act`` rows, the identity on the torques) become
     ``lo - t0 <= T y <= up - t0``. The same minimiser in 30 variables rather than 42, and 12
-    equality rows fewer (HAA: 34, 50, 16): proxsuite's update and solve took 0.62-0.65 of the
+    equality rows fewer (HAA: 34, 50, 16): proxsuite's update and solve took 0.65-0.67 of the
     full QP's. ``HP`` is a work array (``n x nt``). Returns the number of rows of ``Ar``."""
     na, nt = T.shape
     for j in range(na):

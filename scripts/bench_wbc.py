@@ -6,7 +6,8 @@ torque mode, 500 Hz, after a second of warm-up: straight at 1 m/s and the spot t
 with ``drive="mpc"``, the trot at 0.3 m/s), then solves each recorded sequence with proxsuite,
 warm-started tick to tick as the WBC does (:func:`mpc_expert.wbc.new_qp`), in both forms, the
 rounds alternating. Reports the median over rounds of the mean µs per tick (proxsuite's update
-and solve), the mean iterations, and the largest difference of the two forms' torques.
+and solve; the condensation itself, about 7 us a tick, is not in it), the mean iterations, and
+the largest difference of the two forms' torques. A tick either form does not solve raises.
 
     python scripts/bench_wbc.py [--seconds 2] [--rounds 5] [--json PATH]
     taskset -c 0 python scripts/bench_wbc.py   # on one core
@@ -25,6 +26,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
+import proxsuite  # noqa: E402
 
 import legowheel_gym  # noqa: E402,F401
 from mpc_expert.expert import MPCExpert  # noqa: E402
@@ -76,6 +78,8 @@ def solve_all(ticks: list[dict[str, np.ndarray]], keys: tuple[str, ...]) -> tupl
         results = qp.results
         x = results.x
         spent += time.perf_counter() - start
+        if results.info.status != proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED:
+            raise RuntimeError(f"proxsuite did not solve a recorded tick ({results.info.status}) in the form {keys[0]}")
         iterations += results.info.iter
         nt = tick["T"].shape[1]
         torques.append(tick["T"] @ x + tick["t0"] if len(x) == nt else x[nt:].copy())
