@@ -36,7 +36,7 @@ import numpy as np
 from numba import njit
 
 from legowheel_gym.validation import require_non_negative_numbers
-from mpc_expert.wbc_qp import Kinematics
+from mpc_expert.wbc_qp import HEADING, LATERAL, Kinematics, contact_frame
 
 __all__ = ["ObserverGains", "TorqueObserver", "observed_torques"]
 
@@ -73,7 +73,8 @@ def observed_torques(M, h, wheel_jacobians, wheel_v, v_prev, v, dt, qfrc_actuato
     upper triangle), ``h``, wheel-centre Jacobians (4, 6, nv; world-aligned), the actuators' and
     the constraints' generalised forces and per wheel the tire's tangential forces
     ``tire_forces`` (4, 2: longitudinal, lateral; N) with the contact ``normals`` (4, 3). The
-    heading is the axle (the wheel dof's angular column) x normal, as the tire's."""
+    heading is the axle (the wheel dof's angular column) x normal, as the tire's and the WBC's
+    (:func:`~mpc_expert.wbc_qp.contact_frame`)."""
     nv = v.shape[0]
     gen = np.empty(nv)
     for r in range(nv):
@@ -81,24 +82,15 @@ def observed_torques(M, h, wheel_jacobians, wheel_v, v_prev, v, dt, qfrc_actuato
         for c in range(nv):
             acc += (M[r, c] if r <= c else M[c, r]) * ((v[c] - v_prev[c]) / dt)
         gen[r] = acc
-    force, moment, heading, lateral = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    force, moment, frame = np.empty(3), np.empty(3), np.empty((3, 3))
     for i in range(N_WHEELS):
         fx, fy = tire_forces[i, 0], tire_forces[i, 1]
         if fx == 0.0 and fy == 0.0:
             continue  # in the air (or no tangential force)
         J, n = wheel_jacobians[i], normals[i]
-        axle = J[3:6, wheel_v[i]]
-        heading[0] = axle[1] * n[2] - axle[2] * n[1]
-        heading[1] = axle[2] * n[0] - axle[0] * n[2]
-        heading[2] = axle[0] * n[1] - axle[1] * n[0]
-        norm = max(math.sqrt(heading[0] ** 2 + heading[1] ** 2 + heading[2] ** 2), 1e-9)
+        contact_frame(J, wheel_v[i], n, True, 0.0, 0.0, frame)  # the WBC's frame: normal, heading, lateral
         for k in range(3):
-            heading[k] /= norm
-        lateral[0] = n[1] * heading[2] - n[2] * heading[1]
-        lateral[1] = n[2] * heading[0] - n[0] * heading[2]
-        lateral[2] = n[0] * heading[1] - n[1] * heading[0]
-        for k in range(3):
-            force[k] = fx * heading[k] + fy * lateral[k]
+            force[k] = fx * frame[HEADING, k] + fy * frame[LATERAL, k]
         # at the contact point o = -r n from the centre: J_p^T F = J_lin^T F + J_ang^T (o x F)
         ox, oy, oz = -radius * n[0], -radius * n[1], -radius * n[2]
         moment[0] = oy * force[2] - oz * force[1]

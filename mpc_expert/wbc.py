@@ -339,7 +339,8 @@ class WholeBodyController:
 
     def _solve_qp(self, problem: WbcQp) -> np.ndarray | None:
         """The condensed QP's solution ``[qdd, f]`` (:meth:`WbcQp.condense`), warm-started from the
-        last one with as many equality rows; None if proxsuite does not solve it."""
+        last one with as many equality rows; the full QP's where proxsuite does not solve it; None
+        if neither is solved."""
         H, g, A, b, C, lo, up = problem.Hr, problem.gr, problem.Ar, problem.br, problem.Cr, problem.lor, problem.upr
         key = len(A)
         qp = self._qp(key, len(C))

@@ -24,7 +24,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-__all__ = ["QpLayout", "Kinematics", "WbcQp", "TARGET_FIELDS", "all_finite", "clipped", "assemble_qp", "condense_torques",
+__all__ = ["QpLayout", "Kinematics", "WbcQp", "TARGET_FIELDS", "all_finite", "clipped", "assemble_qp", "condense_torques", "contact_frame",
            "target_offsets"]
 
 N_WHEELS = 4
@@ -195,7 +195,7 @@ def _contact_jacobian(J, dJ, offset, v, Jc, dJv):
 
 
 @njit(cache=True)
-def _contact_frame(J, wheel_dof, n, has_normal, cos_yaw, sin_yaw, frame):
+def contact_frame(J, wheel_dof, n, has_normal, cos_yaw, sin_yaw, frame):
     """``frame`` rows NORMAL, HEADING, LATERAL of a wheel with contact normal ``n``: with a given
     normal the heading is axle x normal (the axle: the wheel joint's world axis, its column of
     the angular Jacobian), else (flat ground) the trunk's yaw."""
@@ -232,7 +232,7 @@ def _contact_model(R, wheel_jacobians, wheel_jacobian_rates, wheel_v, v, normals
         for k in range(3):
             offset[k] = -radius * n[k]
         _contact_jacobian(wheel_jacobians[i], wheel_jacobian_rates[i], offset, v, Jc[i], dJv[i])
-        _contact_frame(wheel_jacobians[i], wheel_v[i], n, has_normals, cos_yaw, sin_yaw, frames[i])
+        contact_frame(wheel_jacobians[i], wheel_v[i], n, has_normals, cos_yaw, sin_yaw, frames[i])
         for k in range(2):
             if pin_forces:
                 tangential[i, k] = _dot3(frames[i, HEADING + k], forces[:, i])

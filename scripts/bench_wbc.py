@@ -87,19 +87,19 @@ def solve_all(ticks: list[dict[str, np.ndarray]], keys: tuple[str, ...]) -> tupl
 
 
 def compare(ticks, rounds: int) -> dict[str, float]:
-    times = {"full": [], "condensed": []}
+    """Both forms over ``ticks``, ``rounds`` times alternating: median µs per tick, the last
+    round's mean iterations, and the largest difference of the two forms' torques."""
+    times, last = {"full": [], "condensed": []}, {}
     for _ in range(rounds):
         for form, keys in (("full", FULL), ("condensed", CONDENSED)):
             mean_s, iters, tau = solve_all(ticks, keys)
             times[form].append(mean_s)
-            if form == "full":
-                iters_full, tau_full = iters, tau
-            else:
-                iters_condensed, tau_condensed = iters, tau
+            last[form] = (iters, tau)
     full_us, condensed_us = (1e6 * float(np.median(times[f])) for f in ("full", "condensed"))
     return {"full_us": full_us, "condensed_us": condensed_us, "ratio": condensed_us / full_us,
-            "full_iterations": iters_full, "condensed_iterations": iters_condensed,
-            "max_torque_difference_Nm": float(np.abs(tau_full - tau_condensed).max()), "ticks": len(ticks)}
+            "full_iterations": last["full"][0], "condensed_iterations": last["condensed"][0],
+            "max_torque_difference_Nm": float(np.abs(last["full"][1] - last["condensed"][1]).max()),
+            "ticks": len(ticks)}
 
 
 def main() -> None:
