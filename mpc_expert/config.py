@@ -55,11 +55,12 @@ class ExpertConfig:
             task's target speed).
         heading_gain: yaw-rate command per rad of bearing error on the goal tasks, 1/s.
         goal_slowdown_m: the goal tasks slow down over this last distance, m.
-        wheel_position_gain: trajectory mode's correction of a rolling wheel's position error
-            along its heading, 1/s (3: 12/20 stair climbs, the rest tipped).
+        wheel_position_gain: with ``track_plan_in_wbc``, the WBC's correction of a rolling wheel's
+            position error along its heading, 1/s (3: 12/20 stair climbs, the rest tipped).
         slip_time_constant: s, of the online ``1 - s`` adaptation (``drive="wbc"``).
         track_plan_in_wbc: trajectory mode: the WBC tracks the offline plan's pose and posture
-            (off: the MPC's predicted pose).
+            and the paper's OCP is used (off, the default: the WBC tracks the MPC's predicted
+            state, and the MPC holds the wheels on their paths).
         angular_feedforward: the WBC's angular-acceleration target is the MPC plan's (the slope
             of its angular velocity), which carries the plan's corrective wrench; ``None`` (auto):
             on with rolling wheels outside the trot's balance (a steady 2 N m on a knee pitched
@@ -90,7 +91,7 @@ class ExpertConfig:
     goal_slowdown_m: float = 1.0
     wheel_position_gain: float = 6.0
     slip_time_constant: float = 0.3
-    track_plan_in_wbc: bool = True
+    track_plan_in_wbc: bool = False
     angular_feedforward: bool | None = None
     ramp_lead: float | None = VELOCITY_RAMP_LEAD
     anti_slip: AntiSlipGains | None = field(default_factory=AntiSlipGains)

@@ -59,10 +59,13 @@ Modes (``mode="auto"`` picks by terrain):
   plan ends, velocity mode towards the goal. ``phase`` says which part runs. With
   ``mode="trajectory"`` an infeasible plan raises; with ``"auto"`` it warns, keeps the reason in
   ``plan_error`` and drives in velocity mode (the plan is never executed; with ranges, until an
-  episode's terrain it can cross). In this mode the WBC tracks the offline plan's pose, posture
-  and wheel paths, the MPC supplies the contact forces and wheel torques (tracking the MPC's own
-  predicted pose instead, ``track_plan_in_wbc=False``, let the legs drift up to 1 rad from the
-  plan and the trunk touch the terrain: ``docs/trajectory_mode.md``).
+  episode's terrain it can cross). In this mode the MPC re-plans from the measured state every
+  call, tracking the offline plan (the dynamics NLP's solution) with each wheel held on its
+  path (:meth:`default_ocp` with ``terrain_plan``); the WBC tracks the MPC: its predicted state,
+  contact forces, wheel torques, joint velocities and wheel accelerations. With the MPC's plan
+  frozen during the crossing, the crossings fail (``docs/ablation.md``). ``track_plan_in_wbc=True``
+  has the WBC track the offline plan's pose, posture and wheel paths itself instead (then the
+  crossings hold with a frozen MPC: the WBC, not the MPC, carries them).
 """
 
 from __future__ import annotations
@@ -170,7 +173,7 @@ class MPCExpert:
         if ocp is None:
             # drive="mpc": the saturating tire, whose plan slides the wheels (the plan turns the
             # vehicle); otherwise the paper's linear tire
-            ocp = self.default_ocp(lifts, drive, u.tire_params)
+            ocp = self.default_ocp(lifts, drive, u.tire_params, terrain_plan=tracks_plan and not config.track_plan_in_wbc)
         # on the obstacle tasks the ground is estimated as a plane through the wheels (the slope)
         self.mpc = LegoWheelMPC(ocp, schedule=schedule, ground="flat" if u.command_size == 2 else "plane",
                                 ramp_lead=config.ramp_lead)
@@ -245,14 +248,25 @@ class MPCExpert:
         return env.control_mode != "torque" or env.control_freq < 500
 
     @staticmethod
-    def default_ocp(lifts: bool, drive: str, tire: TireParams) -> LegoWheelOCP:
+    def default_ocp(lifts: bool, drive: str, tire: TireParams, terrain_plan: bool = False) -> LegoWheelOCP:
         """The OCP for a schedule that lifts wheels (or not) and a ``drive``: the paper's Q and R,
         except R = 1000 on joint velocities when wheels lift or the MPC drives, and with
         ``drive="mpc"`` the saturating tire with the environment's parameters ``tire`` (mu and
         stiffnesses; the default drive keeps the MPC's default tire) and Q = 100 on wheel speeds
         (1000 held the plan to the steady-turn wheel speeds, whose geometry is the standing
-        posture's: the spot turn settled 6 % fast; 10 let it settle 18 % slow)."""
+        posture's: the spot turn settled 6 % fast; 10 let it settle 18 % slow).
+
+        ``terrain_plan``: trajectory mode with the WBC tracking the MPC's prediction. The MPC's
+        plan then carries the posture and the wheels, so it gets the wheel-position rows
+        (``wheel_position_time_constant`` 0.1 s: each wheel held on its planned path along the
+        heading), R = 50 on joint velocities (the paper's 80000 all but froze the predicted legs,
+        which drifted from the plan) and Q = 10 on wheel speeds (the position rows, not the
+        plan's speeds, say where a wheel rolls)."""
         Q, R = default_Q(), default_R()
+        if terrain_plan:
+            Q[X.w] = 10.0
+            R[U.uj] = 50.0
+            return LegoWheelOCP(Q=Q, R=R, tire_model="linear", wheel_position_time_constant=0.1)
         if lifts or drive == "mpc":
             R[U.uj] = 1000.0
         if drive == "mpc":

@@ -25,13 +25,20 @@ The planner reads the terrain through the same exact height function the environ
    follows: wheel centres by the MPC's kinematics, velocities and rates by differences, the
    static loads that carry the weight with no moment about the CoM. This is the full-state
    reference ``x_ref(t)``, ``u_ref(t)`` with the mode schedule and each wheel's planned centre
-   height, which the MPC tracks (Eqs. 19-21 replaced by the plan).
-3. **Dynamics.** The whole plan as one multiple-shooting NLP over the MPC's own models and
-   constraints (the contact schedule from stage 1, the full state of stage 2 as reference and
-   initial guess), solved offline by the project's SQP: a certificate that the motion is
-   consistent with the rigid-body dynamics, the tire equalities, friction cones and limits
-   (``plan.checks["nlp_*"]``; the solution is ``plan.nlp``). The MPC tracks the stage-2
-   plan; the forces it carries are the MPC's, online.
+   height: stage 3's initial guess and reference (Eqs. 19-21 replaced by the plan).
+3. **Dynamics (the NLP whose solution is the plan).** The whole plan as one multiple-shooting
+   NLP over the MPC's own models and constraints, at the plan's 20 ms nodes: the single rigid
+   body, the wheel dynamics, the tire equalities, friction cones, torque and joint limits, the
+   contact schedule and wheel heights of stage 1, and each wheel held on its path along the
+   heading (``nlp_wheel_position_time_constant``). The CoM, attitude, joints, wheel speeds, the
+   contact forces (tangential ones from the tires' slip) and the wheel torques are free; the
+   cost is the MPC's Q/R about stage 2's body and its static loads (the least-norm loads: an
+   effort term), so the NLP keeps stage 2's margins where the dynamics allow and chooses the
+   forces that make the motion consistent. It is solved offline by the project's SQP; its
+   result is a certificate (``plan.checks["nlp_*"]``) and, when it certifies, the plan itself
+   (``plan_from_nlp``): ``x_ref`` and ``u_ref`` are the NLP's, checked again as a plan (stage 2's
+   are kept as ``kinematic_x_ref`` / ``kinematic_u_ref``). The MPC tracks it online from the
+   measured state, with the same models.
 
 **Feasibility.** :meth:`TerrainPlan.check` (run by :func:`plan_for_terrain`) checks every node:
 leg reach and joint limits, stance wheels on their footholds, swing wheels clear of the
@@ -116,7 +123,16 @@ class PlanOptions:
             an inequality may end (they are relaxed barriers, soft as in the MPC; units of the
             constraint: N, N m, rad). ``require_dynamics_certificate``: raise when the NLP does
             not certify the plan (default: record it in ``plan.checks["nlp_certified"]`` and
-            ``["nlp_problem"]``; see the README for why it is not a hard gate yet).
+            ``["nlp_problem"]``, and track stage 2's plan). ``nlp_joint_barrier``: the joint
+            limits' relaxed barrier (mu, delta) in the NLP (mu 1 let the stairs' NLP take a hind
+            HFE 0.016 rad past its limit); ``nlp_friction_barrier`` the friction cones' (20, 1
+            left the trench of 0.16 m 3.9 N short of a cone, against 1.4 N with the default).
+            ``nlp_wheel_position_time_constant``: the NLP's
+            wheel-position rows (None: off; the stairs' stance wheels then slid 2.8 cm along
+            the treads). ``plan_from_nlp``: a certified NLP solution replaces stage 2's states and
+            inputs as the plan (off: the NLP only certifies). ``nlp_wheel_path_tolerance_m``:
+            the farthest the NLP's wheel centres may be from the sequencer's paths for it to be
+            the plan.
         joint_margin_rad, max_body_shift_m: body placement: where a joint comes within this
             margin of its limit, the base is shifted (up to this far) to restore it.
         optimise_body: choose the CoM, attitude and joints by the body NLP
@@ -150,12 +166,16 @@ class PlanOptions:
     joint_margin_rad: float = 0.05
     max_body_shift_m: float = 0.08
     optimise: bool = True
-    nlp_dt: float = 0.04
-    nlp_iterations: int = 40
+    nlp_dt: float = 0.02
+    nlp_iterations: int = 80
     nlp_tolerance: float = 1e-2
     nlp_inequality_tolerance: float = 0.1
-    nlp_joint_barrier: tuple = (1.0, 0.05)
+    nlp_joint_barrier: tuple = (10.0, 0.05)
+    nlp_friction_barrier: tuple = (5.0, 0.5)
     require_dynamics_certificate: bool = False
+    nlp_wheel_position_time_constant: float | None = 0.1
+    nlp_wheel_path_tolerance_m: float = 0.01
+    plan_from_nlp: bool = True
     optimise_body: bool = True
     target_support_margin_m: float = 0.04
 
@@ -247,6 +267,8 @@ class TerrainPlan:
     checks: dict = field(default_factory=dict)
     nlp: object = None  # the dynamics NLP's solution (a solver Plan), when optimised
     wheel_paths: np.ndarray | None = None  # the sequencer's wheel paths (T, 3, 4), world
+    kinematic_x_ref: np.ndarray | None = None  # stage 2's states and inputs, when the NLP's replaced them
+    kinematic_u_ref: np.ndarray | None = None
     _reach: np.ndarray | None = field(default=None, repr=False)  # hip-wheel distances (T, 4)
     _trunk_corners: np.ndarray | None = field(default=None, repr=False)  # trunk bottom corners (T, 4, 3)
 
@@ -668,6 +690,8 @@ def plan_crossing(terrain, params: VehicleParams | None = None, options: PlanOpt
                             "body_nlp_swing_margins_m": [float(v) for v in body.swing_margins]})
     if o.optimise:
         _optimise(plan, P)
+        if plan.kinematic_x_ref is not None:  # the NLP's solution is the plan: check it as such
+            _check_nlp_plan(plan, terrain, P)
     plan.planning_time_s = time.perf_counter() - start
     return plan
 
@@ -754,7 +778,8 @@ def _optimise(plan: "TerrainPlan", P: VehicleParams) -> None:
     result certifies that the plan can be carried out under the rigid-body dynamics, the tire
     equalities, the friction cones and the torque and joint limits (``plan.checks``); with
     ``require_dynamics_certificate`` a plan it cannot make consistent raises
-    :class:`PlanInfeasible`. The solution is kept as ``plan.nlp``."""
+    :class:`PlanInfeasible`. The solution is kept as ``plan.nlp`` and, when it certifies and
+    ``plan_from_nlp``, becomes the plan (:func:`_adopt_nlp_solution`)."""
     from mpc_expert.problem import Barrier, LegoWheelOCP
     from mpc_expert.solver import SqpSolver
 
@@ -762,7 +787,8 @@ def _optimise(plan: "TerrainPlan", P: VehicleParams) -> None:
     start = time.perf_counter()
     N = max(int(round(plan.duration / o.nlp_dt)), 2)
     ocp = LegoWheelOCP(params=P, horizon_s=N * o.nlp_dt, num_nodes=N, joint_barrier=Barrier(*o.nlp_joint_barrier),
-                       tire_model="linear")
+                       friction_barrier=Barrier(*o.nlp_friction_barrier), tire_model="linear",
+                       wheel_position_time_constant=o.nlp_wheel_position_time_constant)
     solver = SqpSolver(ocp, tolerance=1e-3)  # stops once steps and violation are small
     ref = PlanReference(plan, t0=0.0)
     times = np.arange(N + 1) * ocp.dt
@@ -791,10 +817,61 @@ def _optimise(plan: "TerrainPlan", P: VehicleParams) -> None:
                  + [f"{j} lower limit" for j in joints] + [f"{j} upper limit" for j in joints])
         problem = (f"the dynamics NLP over the plan violates the {names[row]} by {-h[row, k]:.3g} at "
                    f"t = {times[k]:.2f} s (accepted: {o.nlp_inequality_tolerance:g})")
+    if problem is None and o.plan_from_nlp:
+        problem = _adopt_nlp_solution(plan, P, sol, ocp.dt)
     plan.checks["nlp_certified"] = problem is None
     plan.checks["nlp_problem"] = problem
     if problem is not None and o.require_dynamics_certificate:
         raise PlanInfeasible(problem)
+
+
+def _check_nlp_plan(plan: "TerrainPlan", terrain, P: VehicleParams) -> None:
+    """Run the feasibility checks on the NLP's solution as the plan; one it fails leaves the
+    NLP uncertified and stage 2's plan in place (it passed them), or raises with
+    ``require_dynamics_certificate``."""
+    nlp_checks = plan.checks
+    try:
+        plan.check(terrain, P)
+        plan.checks = {**nlp_checks, **plan.checks}
+    except PlanInfeasible as err:
+        problem = f"the dynamics NLP's plan fails a check: {err}"
+        if plan.options.require_dynamics_certificate:
+            raise PlanInfeasible(f"{problem} ({terrain!r})") from None
+        plan.x_ref, plan.u_ref = plan.kinematic_x_ref, plan.kinematic_u_ref
+        plan.kinematic_x_ref = plan.kinematic_u_ref = None
+        plan.check(terrain, P)
+        plan.checks = {**nlp_checks, **plan.checks, "nlp_certified": False, "nlp_problem": problem}
+
+
+def _adopt_nlp_solution(plan: "TerrainPlan", P: VehicleParams, sol, nlp_dt: float) -> str | None:
+    """Make the dynamics NLP's solution the plan: its states and inputs, resampled at the plan's
+    nodes (states linearly; inputs held over each NLP interval, as the NLP applies them; no force
+    on a swinging wheel), become ``x_ref`` and ``u_ref``; the sequencer's wheel paths stay the
+    wheel targets, and the stage-2 body's are kept as ``kinematic_x_ref`` and ``kinematic_u_ref``.
+    Returns why the solution cannot be the plan (its wheels off their paths, or its CoM short of
+    the support margin), or None. Without it, stage 2's states and its static loads are the
+    plan, and the MPC alone finds forces consistent with them online."""
+    o = plan.options
+    nodes = np.arange(len(sol.x)) * nlp_dt
+    x = interpolate_rows(plan.times, nodes, sol.x)
+    k = np.clip(np.searchsorted(nodes, plan.times + 1e-6 * nlp_dt, side="right") - 1, 0, len(sol.u) - 1)
+    u = sol.u[k].copy()
+    u[:, U.lam] *= np.repeat(plan.stance > 0, 3, axis=1)
+    _, _, wheels = body_frames(P, x[:, X.p], x[:, X.theta], x[:, X.q])
+    off = np.abs(wheels - plan.wheels).max(axis=1)
+    margin = support_margins(plan.wheels[:, :2], plan.stance, x[:, X.p_xy])
+    plan.checks.update({"nlp_wheels_off_paths_m": float(off.max()), "nlp_min_support_margin_m": float(margin.min())})
+    if off.max() > o.nlp_wheel_path_tolerance_m:
+        kk, i = np.unravel_index(np.argmax(off), off.shape)
+        return (f"the dynamics NLP's wheel {i} is {off[kk, i]:.3f} m off its path at t = {plan.times[kk]:.2f} s "
+                f"(accepted: {o.nlp_wheel_path_tolerance_m:g} m)")
+    if margin.min() < o.min_support_margin_m:
+        kk = int(np.argmin(margin))
+        return (f"the dynamics NLP's CoM is {margin[kk]:.3f} m inside the support polygon at t = {plan.times[kk]:.2f} s "
+                f"(needs {o.min_support_margin_m} m)")
+    plan.kinematic_x_ref, plan.kinematic_u_ref = plan.x_ref, plan.u_ref
+    plan.x_ref, plan.u_ref = x, u
+    return None
 
 def _schedule_from(events: list[tuple[float, int]]) -> ModeSchedule:
     times, modes = [], [15]

@@ -36,14 +36,11 @@ Constraints per leg, chosen by the contact mode (the switched system):
   multiplied through by the denominator, in N m/s: dividing by a speed that passes near zero
   made the residual after a Newton step hundreds of N in trot;
 * swing: zero force Eq. (39), ``lambda = 0``;
-* optional (``wheel_position_time_constant``, off by default), with a terrain plan's wheel paths
-  (:class:`~mpc_expert.planner.PlanReference`): each wheel centre's velocity along the heading on
-  the planned one, ``e_x . (v_c - v_ref) + e_x . (c - c_ref) / tau = 0``, so that the plan says
-  where a wheel is along the ground (without it the MPC's rows and cost never do); in stance and
-  swing. Measured with the WBC tracking the MPC's prediction (``track_plan_in_wbc=False``): the
-  trench crossed with the wheels 2 mm from their paths, but under the 1 N m motor disturbance the
-  posture sank within 2-7 s (``docs/trajectory_mode.md``, "Tracking the MPC instead"); not the
-  expert's default;
+* optional (``wheel_position_time_constant``, off by default; trajectory mode's default OCP sets
+  0.1 s), with a terrain plan's wheel paths (:class:`~mpc_expert.planner.PlanReference`): each
+  wheel centre's velocity along the heading on the planned one,
+  ``e_x . (v_c - v_ref) + e_x . (c - c_ref) / tau = 0``, so that the plan says where a wheel is
+  along the ground (without it the MPC's rows and cost never do); in stance and swing;
 * inequalities, soft: friction cone Eq. (37) in stance (linear tire),
   ``mu F_n - sqrt(F_x^2 + F_y^2 + eps^2) >= 0``, or ``mu F_n >= 0`` (saturating tire);
   wheel torque limits ``|T| <= 33.5 N m``; joint limits.

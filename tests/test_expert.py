@@ -234,10 +234,11 @@ def test_with_the_wbc_tracking_the_plan_a_frozen_plan_does_not_turn():
 
 def test_a_plan_frozen_for_the_crossing_drives_the_approach_with_the_mpc():
     """Trajectory mode's ablation arm: the MPC solves on the way to the terrain and is frozen
-    only while the terrain plan is tracked."""
+    only while the terrain plan is tracked (here with the WBC tracking the offline plan itself,
+    which crosses without the MPC, so that the arm's whole episode can be followed)."""
     env = gym.make("LegoWheel-Trench-v0", control_mode="torque", control_freq=500, obs_noise=0.0)
     obs, _ = env.reset(seed=0)
-    expert = MPCExpert(env, plan="frozen_crossing")
+    expert = MPCExpert(env, plan="frozen_crossing", track_plan_in_wbc=True)
     phases = []
     for _ in range(1250):  # 2.5 s: the hand-over comes at about 1.6 s
         frozen_before = expert.mpc.status_counts["frozen"]
@@ -423,3 +424,24 @@ def test_holding_the_ramp_near_the_body_makes_the_speed_step_fast():
     held = _rise_time_of_a_speed_step(0.05)
     free = _rise_time_of_a_speed_step(None)
     assert held < 0.24 and free > held + 0.05
+
+
+def test_the_mpc_carries_the_crossing():
+    """The ablation of trajectory mode's default: with the MPC's plan frozen while the terrain
+    plan is tracked (the measured state at every node, gravity shared by the stance wheels), the
+    WBC, which tracks the MPC, cannot cross the trench; the full expert does
+    (``docs/ablation.md``)."""
+    env = gym.make("LegoWheel-Trench-v0", control_mode="torque", control_freq=500, obs_noise=0.0)
+    results = {}
+    for plan in ("mpc", "frozen_crossing"):
+        obs, _ = env.reset(seed=0)
+        expert = MPCExpert(env, plan=plan)
+        info, done = {}, False
+        while not done:
+            action, _ = expert.predict(obs)
+            obs, _, terminated, truncated, info = env.step(action)
+            done = terminated or truncated or bool(info.get("success"))
+        results[plan] = info
+    assert results["mpc"].get("success")
+    frozen = results["frozen_crossing"]
+    assert not frozen.get("success") and (frozen.get("body_contact") or frozen.get("tipped"))

@@ -54,32 +54,60 @@ def test_dynamics_nlp_certifies_the_plan_and_rejects_a_too_fast_one(trench_plan)
     n = len(trench_plan.nlp.u)
     assert trench_plan.nlp.x.shape == (n + 1, 24)
     assert c["nlp_certified"] and c["nlp_problem"] is None
-    # braking at 8 m/s^2 on mu = 0.5 cannot be done: the NLP says which cone and when (the
-    # sequencer's body: the body NLP smooths the CoM's braking to 7.8 m/s^2, and the NLP's
-    # certificate is then one of a neighbouring motion, up to 9 cm away; docs/trajectory_mode.md)
+    # braking at 8 m/s^2 on mu = 0.5 cannot be done: the NLP says so, and why (the sequencer's
+    # body: the body NLP smooths the CoM's braking to 7.8 m/s^2)
     fast = PlanOptions(accel=8.0, speed=1.0, optimise_body=False)
-    assert not plan_crossing(Trench(), options=fast).checks["nlp_certified"]
-    with pytest.raises(PlanInfeasible, match="friction cone"):
+    refused = plan_crossing(Trench(), options=fast)
+    assert not refused.checks["nlp_certified"] and "dynamics NLP" in refused.checks["nlp_problem"]
+    assert refused.kinematic_x_ref is None  # an uncertified solution is never the plan
+    with pytest.raises(PlanInfeasible, match="the dynamics NLP over the plan"):
         plan_crossing(Trench(), options=PlanOptions(accel=8.0, speed=1.0, optimise_body=False,
                                                     require_dynamics_certificate=True))
 
 
 def test_plan_states_agree_with_the_mpc_kinematics(trench_plan):
     ocp = LegoWheelOCP(num_nodes=2)
+    tolerance = trench_plan.options.nlp_wheel_path_tolerance_m
     for k in range(0, len(trench_plan.times), 37):
+        # stage 2's body puts the wheels on the sequencer's paths exactly, the NLP's within its tolerance
+        centres = np.asarray(ocp.wheel_centres(trench_plan.kinematic_x_ref[k]))
+        np.testing.assert_allclose(centres, trench_plan.wheel_paths[k], atol=1e-6)
         centres = np.asarray(ocp.wheel_centres(trench_plan.x_ref[k]))
-        np.testing.assert_allclose(centres, trench_plan.wheel_paths[k], atol=1e-6)  # the sequencer's paths
+        np.testing.assert_allclose(centres, trench_plan.wheel_paths[k], atol=tolerance)
+
+
+def test_the_dynamics_nlps_solution_is_the_plan(trench_plan):
+    """The plan the MPC tracks is the NLP's: its states follow the MPC's dynamics under its own
+    inputs, and its forces are chosen, not the static loads: the tires push and brake and the
+    loads shift as the body accelerates."""
+    plan, sol = trench_plan, trench_plan.nlp
+    np.testing.assert_array_equal(plan.x_ref[:len(sol.x)], sol.x)
+    np.testing.assert_allclose(plan.u_ref[:len(sol.u)], sol.u, atol=1e-12)  # swing forces: exactly 0
+    ocp = LegoWheelOCP(num_nodes=2, tire_model="linear", compile=False)
+    dt = plan.options.nlp_dt
+    assert dt == plan.options.dt  # the NLP's nodes are the plan's
+    nodes = range(0, len(sol.u), 23)
+    step = np.array([plan.x_ref[k] + dt * np.asarray(ocp.xdot(plan.x_ref[k], plan.u_ref[k])).ravel() for k in nodes])
+    np.testing.assert_allclose(step, plan.x_ref[[k + 1 for k in nodes]], atol=1e-5)  # explicit Euler, the MPC's
+    loads_shift = np.abs(plan.u_ref[:, U.lam_z] - plan.kinematic_u_ref[:, U.lam_z]).max()
+    assert loads_shift > 5.0  # N
+    assert np.abs(plan.u_ref[:, U.lam_x]).max() > 1.0  # N: drive and brake forces from the tires
+    assert plan.checks["nlp_wheels_off_paths_m"] <= plan.options.nlp_wheel_path_tolerance_m
+    # with plan_from_nlp=False the NLP only certifies, and stage 2's body is the plan
+    kinematic = plan_crossing(Trench(), options=PlanOptions(plan_from_nlp=False, nlp_iterations=2))
+    assert kinematic.kinematic_x_ref is None
+    np.testing.assert_allclose(kinematic.x_ref, plan.kinematic_x_ref, atol=1e-9)
 
 
 def test_planned_wheel_speeds_roll_the_stance_wheels_without_slip(trench_plan):
     # the wheel joint's speed is the rolling speed less the trunk's and the leg's pitch rates: the
     # contact point of every stance wheel then stands still in the MPC's tire model
     ocp = LegoWheelOCP(num_nodes=2, tire_model="linear", compile=False)
-    x, u = trench_plan.x_ref, trench_plan.u_ref
+    x, u = trench_plan.kinematic_x_ref, trench_plan.kinematic_u_ref  # stage 2's: no force, no slip
     slip = np.array([np.asarray(ocp.slip_velocities(x[k], u[k, U.uj], [0.0, 0.0, 1.0]))[1] for k in range(len(x))])
     stance = trench_plan.stance > 0
     assert np.abs(slip[stance]).max() < 2e-3  # m/s, finite differences of the planned paths
-    legs = trench_plan.u_ref[:, U.uj][:, 0::2] + trench_plan.u_ref[:, U.uj][:, 1::2]
+    legs = u[:, U.uj][:, 0::2] + u[:, U.uj][:, 1::2]
     assert np.abs(legs[stance]).max() > 1.0  # the legs do pitch while rolling (so the test is not void)
 
 
