@@ -59,8 +59,10 @@ class ExpertConfig:
             position error along its heading, 1/s (3: 12/20 stair climbs, the rest tipped).
         slip_time_constant: s, of the online ``1 - s`` adaptation (``drive="wbc"``).
         track_plan_in_wbc: trajectory mode: the WBC tracks the offline plan's pose and posture
-            and the paper's OCP is used (off, the default: the WBC tracks the MPC's predicted
-            state, and the MPC holds the wheels on their paths).
+            and the paper's OCP is used; off, the WBC tracks the MPC's predicted state, and the
+            MPC holds the wheels on their paths. ``None`` (auto): off under torque control at
+            500 Hz, on where the torques are held longer (PD mode, lower rates: tracking the MPC
+            there, the stairs' climb in PD mode at 100 Hz touched the trunk down at 25 s).
         angular_feedforward: the WBC's angular-acceleration target is the MPC plan's (the slope
             of its angular velocity), which carries the plan's corrective wrench; ``None`` (auto):
             on with rolling wheels outside the trot's balance (a steady 2 N m on a knee pitched
@@ -91,7 +93,7 @@ class ExpertConfig:
     goal_slowdown_m: float = 1.0
     wheel_position_gain: float = 6.0
     slip_time_constant: float = 0.3
-    track_plan_in_wbc: bool = False
+    track_plan_in_wbc: bool | None = None
     angular_feedforward: bool | None = None
     ramp_lead: float | None = VELOCITY_RAMP_LEAD
     anti_slip: AntiSlipGains | None = field(default_factory=AntiSlipGains)
@@ -110,8 +112,8 @@ class ExpertConfig:
                 raise ValueError(f"ExpertConfig.{name} must be {'> 0' if name in _POSITIVE else '>= 0'}, got {value!r}")
         for name in ("balance", "track_plan_in_wbc", "angular_feedforward", "torque_observer"):
             value = getattr(self, name)
-            if not (isinstance(value, bool) or (value is None and name in ("balance", "angular_feedforward",
-                                                                           "torque_observer"))):
+            if not (isinstance(value, bool) or (value is None and name in ("balance", "track_plan_in_wbc",
+                                                                           "angular_feedforward", "torque_observer"))):
                 raise ValueError(f"ExpertConfig.{name} must be a bool, got {value!r}")
         if self.ramp_lead is not None and (isinstance(self.ramp_lead, bool) or not isinstance(self.ramp_lead, (int, float))
                                            or not math.isfinite(self.ramp_lead) or self.ramp_lead <= 0):

@@ -63,9 +63,11 @@ Modes (``mode="auto"`` picks by terrain):
   call, tracking the offline plan (the dynamics NLP's solution) with each wheel held on its
   path (:meth:`default_ocp` with ``terrain_plan``); the WBC tracks the MPC: its predicted state,
   contact forces, wheel torques, joint velocities and wheel accelerations. With the MPC's plan
-  frozen during the crossing, the crossings fail (``docs/ablation.md``). ``track_plan_in_wbc=True``
-  has the WBC track the offline plan's pose, posture and wheel paths itself instead (then the
-  crossings hold with a frozen MPC: the WBC, not the MPC, carries them).
+  frozen during the crossing, the crossings fail (``docs/ablation.md``). That is under torque
+  control at 500 Hz; where the torques are held longer (PD mode, lower rates) and with
+  ``track_plan_in_wbc=True``, the WBC tracks the offline plan's pose, posture and wheel paths
+  itself instead (then the crossings hold with a frozen MPC: the WBC, not the MPC, carries
+  them).
 """
 
 from __future__ import annotations
@@ -170,10 +172,15 @@ class MPCExpert:
             raise ValueError("drive='mpc' is for sliding wheels in velocity mode (wheel_contact='slip': flat ground, "
                              f"slope); got wheel_contact={wheel_contact!r}")
         self.drive = drive
+        # trajectory mode: the WBC tracks the MPC under 500 Hz torque control; where its torques
+        # are held longer (PD mode, lower rates) it tracks the offline plan itself (the stairs'
+        # climb in PD mode at 100 Hz touched the trunk down at 25 s tracking the MPC)
+        track = config.track_plan_in_wbc
+        self.track_plan_in_wbc = self._zero_order_hold(u) if track is None else track
         if ocp is None:
             # drive="mpc": the saturating tire, whose plan slides the wheels (the plan turns the
             # vehicle); otherwise the paper's linear tire
-            ocp = self.default_ocp(lifts, drive, u.tire_params, terrain_plan=tracks_plan and not config.track_plan_in_wbc)
+            ocp = self.default_ocp(lifts, drive, u.tire_params, terrain_plan=tracks_plan and not self.track_plan_in_wbc)
         # on the obstacle tasks the ground is estimated as a plane through the wheels (the slope)
         self.mpc = LegoWheelMPC(ocp, schedule=schedule, ground="flat" if u.command_size == 2 else "plane",
                                 ramp_lead=config.ramp_lead)
@@ -432,7 +439,7 @@ class MPCExpert:
         us = plan.input_at(tp)
         start = time.perf_counter()
         wheels = self._plan_ref.wheels_at(tp) if self.phase == "plan" else None  # planned wheel paths
-        if self.phase == "plan" and self.config.track_plan_in_wbc:
+        if self.phase == "plan" and self.track_plan_in_wbc:
             xs = self._offline_plan_state(tp, wheels)
         elif self.wheel_contact == "slip" and self.drive == "wbc" and self._velocity_ref_state is not None:
             xs, us = self._velocity_reference_targets(xs, us, tp)

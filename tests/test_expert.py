@@ -445,3 +445,15 @@ def test_the_mpc_carries_the_crossing():
     assert results["mpc"].get("success")
     frozen = results["frozen_crossing"]
     assert not frozen.get("success") and (frozen.get("body_contact") or frozen.get("tipped"))
+
+
+def test_trajectory_mode_tracks_the_mpc_under_500_hz_torque_control_and_the_plan_where_torques_are_held():
+    expected = {("torque", 500): False, ("pd", 100): True, ("torque", 100): True}
+    for (control_mode, freq), tracks_plan in expected.items():
+        env = gym.make("LegoWheel-Trench-v0", control_mode=control_mode, control_freq=freq)
+        env.reset(seed=0)
+        expert = MPCExpert(env)
+        assert expert.track_plan_in_wbc is tracks_plan
+        # tracking the MPC, the MPC holds each wheel on its path; tracking the plan, the paper's OCP
+        assert (expert.mpc.ocp.wheel_position_time_constant is None) is tracks_plan
+    assert MPCExpert(env, track_plan_in_wbc=False).track_plan_in_wbc is False
