@@ -1,6 +1,6 @@
 """Does the MPC carry the motion? Each velocity-mode manoeuvre with the real MPC and with a frozen plan.
 
-    python scripts/ablate_mpc.py [--drive wbc mpc] [--seconds-fig4 12] [--workers 2] [--out docs]
+    python scripts/ablate_mpc.py [--drive wbc mpc] [--manoeuvres ...] [--seconds-fig4 12] [--workers 2] [--out docs]
 
 The frozen plan (``MPCExpert(env, plan="frozen")``) holds the measured state at every node and
 shares gravity equally among the wheels in contact; every other input is zero. If a manoeuvre
@@ -24,6 +24,9 @@ is as good with it as with the real MPC, the MPC did not drive it. Manoeuvres (t
   ``plan="frozen_crossing"``: the MPC drives the approach and is frozen while the terrain plan
   is tracked (a plan frozen from the start never drives to the terrain). Degraded: at least 2
   fewer crossings of 5.
+* ``trench_wbc_plan``, ``stairs_wbc_plan`` (listed under ``trajectory_wbc_plan``): the same with
+  ``track_plan_in_wbc=True``, the WBC tracking the offline plan itself (PD mode's default): does
+  the MPC carry the crossing there?
 
 A frozen run that tips is degraded in every manoeuvre (its other figures cover less time).
 
@@ -37,6 +40,7 @@ plan: its state, contact forces, wheel torques and feed-forward; the default on 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import os
@@ -59,8 +63,9 @@ from mpc_expert.problem import X  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import run_expert  # noqa: E402
 
-MANOEUVRES = ("spot_turn", "fig4", "slope", "trot", "fig9", "trench", "stairs")
-CROSSINGS = ("trench", "stairs")  # trajectory mode: no drive; listed under "trajectory"
+MANOEUVRES = ("spot_turn", "fig4", "slope", "trot", "fig9", "trench", "stairs", "trench_wbc_plan", "stairs_wbc_plan")
+CROSSINGS = ("trench", "stairs", "trench_wbc_plan", "stairs_wbc_plan")  # trajectory mode: no drive
+WBC_TRACKS_PLAN = "_wbc_plan"  # a crossing with the WBC tracking the offline plan (track_plan_in_wbc=True)
 DISTURBANCE = {"legs_Nm": 1.0, "wheels_Nm": 0.25, "time_constant_s": 0.1}
 CROSSING_SEEDS = range(5)
 
@@ -160,13 +165,14 @@ def slope(drive: str, plan: str, seconds_fig4: float) -> dict:
             "mpc_median_ms": expert.stats()["mpc_median_ms"], "wbc_failures": expert.stats()["wbc_failures"]}
 
 
-def crossing_episode(task: str, plan: str, seed: int, disturbance: dict | None) -> tuple[bool, float]:
+def crossing_episode(task: str, plan: str, seed: int, disturbance: dict | None,
+                     wbc_tracks_plan: bool = False) -> tuple[bool, float]:
     """One crossing: success, and the CoM's RMS distance from the terrain plan while it is tracked (m)."""
     extra = {} if disturbance is None else {"motor_disturbance": disturbance}
     env = gym.make(legowheel_gym.TASK_IDS[task], control_mode="torque", control_freq=500, obs_noise=0.0, **extra)
     u = env.unwrapped
     obs, _ = env.reset(seed=seed)
-    expert = MPCExpert(env, plan="frozen_crossing" if plan == "frozen" else plan)
+    expert = MPCExpert(env, plan="frozen_crossing" if plan == "frozen" else plan, track_plan_in_wbc=wbc_tracks_plan)
     done, info, errors = False, {}, []
     while not done:
         action, _ = expert.predict(obs)
@@ -179,19 +185,21 @@ def crossing_episode(task: str, plan: str, seed: int, disturbance: dict | None) 
     return bool(info.get("success")), float(np.sqrt(np.mean(np.square(errors)))) if errors else math.nan
 
 
-def crossing(task: str, plan: str) -> dict:
-    """The task's crossing on :data:`CROSSING_SEEDS` under :data:`DISTURBANCE` (how many succeed),
-    and on the first seed without it (the CoM's RMS error from the plan, mm)."""
-    outcomes = [crossing_episode(task, plan, seed, DISTURBANCE)[0] for seed in CROSSING_SEEDS]
-    nominal_ok, nominal_rms = crossing_episode(task, plan, CROSSING_SEEDS[0], None)
+def crossing(name: str, plan: str) -> dict:
+    """The crossing ``name`` (a task, or a task with :data:`WBC_TRACKS_PLAN`) on
+    :data:`CROSSING_SEEDS` under :data:`DISTURBANCE` (how many succeed), and on the first seed
+    without it (the CoM's RMS error from the plan, mm)."""
+    task, wbc_tracks_plan = name.removesuffix(WBC_TRACKS_PLAN), name.endswith(WBC_TRACKS_PLAN)
+    outcomes = [crossing_episode(task, plan, seed, DISTURBANCE, wbc_tracks_plan)[0] for seed in CROSSING_SEEDS]
+    nominal_ok, nominal_rms = crossing_episode(task, plan, CROSSING_SEEDS[0], None, wbc_tracks_plan)
     return {"terminated": False, "crossings": int(sum(outcomes)), "episodes": len(outcomes),
             "seeds": list(CROSSING_SEEDS), "disturbance": DISTURBANCE,
             "nominal_crossed": nominal_ok, "nominal_com_rms_error_mm": 1000 * nominal_rms}
 
 
 RUNNERS = {"spot_turn": spot_turn, "fig4": fig4, "slope": slope, "trot": trot, "fig9": fig9,
-           "trench": lambda drive, plan, seconds_fig4: crossing("trench", plan),
-           "stairs": lambda drive, plan, seconds_fig4: crossing("stairs", plan)}
+           **{name: functools.partial(lambda name, drive, plan, seconds_fig4: crossing(name, plan), name)
+              for name in CROSSINGS}}
 
 
 def degraded(name: str, mpc: dict, frozen: dict) -> bool:
@@ -225,7 +233,8 @@ def jobs(drives, manoeuvres, seconds_fig4):
     crossings are trajectory mode (drive "trajectory")."""
     runs = [(m, d, p, seconds_fig4) for d in drives for m in manoeuvres for p in ("mpc", "frozen")
             if not (m == "trot" and d == "mpc") and m not in CROSSINGS]
-    return runs + [(m, "trajectory", p, seconds_fig4) for m in manoeuvres if m in CROSSINGS for p in ("mpc", "frozen")]
+    return runs + [(m, "trajectory_wbc_plan" if m.endswith(WBC_TRACKS_PLAN) else "trajectory", p, seconds_fig4)
+                   for m in manoeuvres if m in CROSSINGS for p in ("mpc", "frozen")]
 
 
 HEADLINE = {"spot_turn": ("mean_yaw_rate_last_5s_rad_s", "mean yaw rate, last 5 s (rad/s; command 2.5)"),
@@ -233,10 +242,8 @@ HEADLINE = {"spot_turn": ("mean_yaw_rate_last_5s_rad_s", "mean yaw rate, last 5 
             "slope": (("crossed", "max_abs_roll_rad"), "crossed / max abs roll (rad)"),
             "trot": (("terminated", "max_abs_roll_rad", "max_abs_pitch_rad"), "tipped / max abs roll / pitch (rad)"),
             "fig9": ("rise_time_90pct_s", "rise time to 90 % of 0.8 m/s (s)"),
-            "trench": (("crossings", "nominal_com_rms_error_mm"),
-                       "crossings of 5 under a 1 N m motor disturbance / CoM RMS error from the plan, seed 0 undisturbed (mm)"),
-            "stairs": (("crossings", "nominal_com_rms_error_mm"),
-                       "crossings of 5 under a 1 N m motor disturbance / CoM RMS error from the plan, seed 0 undisturbed (mm)")}
+            **{name: (("crossings", "nominal_com_rms_error_mm"), "crossings of 5 under a 1 N m motor disturbance / "
+                      "CoM RMS error from the plan, seed 0 undisturbed (mm)") for name in CROSSINGS}}
 
 
 DRIVES = {"wbc": "`MPCExpert(env, drive=\"wbc\")` (the default on the slope): the WBC tracks the velocity "
@@ -245,11 +252,15 @@ DRIVES = {"wbc": "`MPCExpert(env, drive=\"wbc\")` (the default on the slope): th
                  "support-line balance (mpc_expert/balance.py) make its motion.",
           "mpc": "`MPCExpert(env, drive=\"mpc\")` (the default on flat ground): the MPC plans the slide (saturating "
                  "tire, steady-turn reference) and the WBC tracks the plan's state, forces, torques and feed-forward.",
-          "trajectory": "Trajectory mode on the trench and stairs (`MPCExpert(env)`): the MPC tracks the offline plan "
-                        "and supplies the contact forces and wheel torques; the WBC tracks the plan's pose, posture "
-                        "and wheel paths. The frozen arm (`plan=\"frozen_crossing\"`) is frozen only while the "
+          "trajectory": "Trajectory mode on the trench and stairs (`MPCExpert(env)`, the default): the MPC tracks "
+                        "the offline plan (the dynamics NLP's solution) from the measured state, each wheel held on "
+                        "its path; the WBC tracks the MPC: its predicted state, contact forces, wheel torques and "
+                        "feed-forward. The frozen arm (`plan=\"frozen_crossing\"`) is frozen only while the "
                         "terrain plan is tracked; the MPC drives the approach. Seeds 0-4 under a motor-torque "
-                        "disturbance, and seed 0 without it."}
+                        "disturbance, and seed 0 without it.",
+          "trajectory_wbc_plan": "The same with `track_plan_in_wbc=True` (the default in PD mode and below 500 Hz): "
+                                 "the WBC tracks the offline plan's pose, posture and wheel paths itself, the MPC "
+                                 "(the paper's Q and R) supplies the forces and wheel torques."}
 
 
 def _fmt(metrics: dict, keys) -> str:
