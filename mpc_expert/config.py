@@ -62,7 +62,9 @@ class ExpertConfig:
             and the paper's OCP is used; off, the WBC tracks the MPC's predicted state, and the
             MPC holds the wheels on their paths. ``None`` (auto): off under torque control at
             500 Hz, on where the torques are held longer (PD mode, lower rates: tracking the MPC
-            there, the stairs' climb in PD mode at 100 Hz touched the trunk down at 25 s).
+            there, the stairs' climb in PD mode at 100 Hz touched the trunk down at 25 s). The OCP
+            follows only where the expert builds it (no ``ocp=`` given): a given OCP without
+            ``wheel_position_time_constant`` leaves the MPC's wheels free along the ground.
         angular_feedforward: the WBC's angular-acceleration target is the MPC plan's (the slope
             of its angular velocity), which carries the plan's corrective wrench; ``None`` (auto):
             on with rolling wheels outside the trot's balance (a steady 2 N m on a knee pitched

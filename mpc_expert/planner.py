@@ -122,17 +122,19 @@ class PlanOptions:
             iterations, the largest equality/dynamics violation accepted, and how far below zero
             an inequality may end (they are relaxed barriers, soft as in the MPC; units of the
             constraint: N, N m, rad). ``require_dynamics_certificate``: raise when the NLP does
-            not certify the plan (default: record it in ``plan.checks["nlp_certified"]`` and
-            ``["nlp_problem"]``, and track stage 2's plan). ``nlp_joint_barrier``: the joint
+            not certify the plan, or its solution cannot be the plan (default: record it in
+            ``plan.checks["nlp_certified"]``, ``["nlp_problem"]``, ``["nlp_adopted"]`` and
+            ``["nlp_adoption_problem"]``, and track stage 2's plan). ``nlp_joint_barrier``: the joint
             limits' relaxed barrier (mu, delta) in the NLP (mu 1 let the stairs' NLP take a hind
             HFE 0.016 rad past its limit); ``nlp_friction_barrier`` the friction cones' (20, 1
             left the trench of 0.16 m 3.9 N short of a cone, against 1.4 N with the default).
             ``nlp_wheel_position_time_constant``: the NLP's
             wheel-position rows (None: off; the stairs' stance wheels then slid 2.8 cm along
             the treads). ``plan_from_nlp``: a certified NLP solution replaces stage 2's states and
-            inputs as the plan (off: the NLP only certifies). ``nlp_wheel_path_tolerance_m``:
-            the farthest the NLP's wheel centres may be from the sequencer's paths for it to be
-            the plan.
+            inputs as the plan, once it passes the feasibility checks on its own wheel centres,
+            reach and trunk (off: the NLP only certifies). ``nlp_wheel_path_tolerance_m``: the
+            farthest the NLP's wheel centres may be from the sequencer's paths for it to be the
+            plan.
         joint_margin_rad, max_body_shift_m: body placement: where a joint comes within this
             margin of its limit, the base is shifted (up to this far) to restore it.
         optimise_body: choose the CoM, attitude and joints by the body NLP
@@ -243,8 +245,10 @@ class TerrainPlan:
         times: node times (T,), from 0.
         x_ref, u_ref: states (T, 24) and inputs (T, 28) in the MPC's layout (Eqs. 15-16).
         stance: contact flags (T, 4).
-        wheels: the wheel centres of the plan's states (T, 3, 4), world, by the MPC's kinematics;
-            ``wheel_vel`` their velocities; ``wheel_paths``: the sequencer's paths they follow.
+        wheels: the wheel-centre targets (T, 3, 4), world: stage 2's states' by the MPC's
+            kinematics, on the sequencer's paths (``wheel_paths``); ``wheel_vel`` their
+            velocities. The MPC's wheel rows and the WBC's swing tasks track them; the dynamics
+            NLP's own wheel centres stay within ``nlp_wheel_path_tolerance_m`` of them.
         schedule: the mode schedule (times from 0).
         support_heights: terrain height under each wheel's foothold (T, 4).
         terrain: the terrain's parameters; ``options``: the planner's; ``planning_time_s``.
@@ -269,6 +273,7 @@ class TerrainPlan:
     wheel_paths: np.ndarray | None = None  # the sequencer's wheel paths (T, 3, 4), world
     kinematic_x_ref: np.ndarray | None = None  # stage 2's states and inputs, when the NLP's replaced them
     kinematic_u_ref: np.ndarray | None = None
+    _state_wheels: np.ndarray | None = field(default=None, repr=False)  # the states' wheel centres (T, 3, 4)
     _reach: np.ndarray | None = field(default=None, repr=False)  # hip-wheel distances (T, 4)
     _trunk_corners: np.ndarray | None = field(default=None, repr=False)  # trunk bottom corners (T, 4, 3)
 
@@ -314,16 +319,19 @@ class TerrainPlan:
                 f"leg {i} would have to reach {reach[kk, i]:.3f} m from its hip at t = {self.times[kk]:.2f} s; "
                 f"the leg reaches {o.max_reach_fraction * (l1 + l2):.3f} m ({o.max_reach_fraction:.0%} of "
                 f"thigh + shank): the terrain feature is beyond what the kinematics allow")
-        # the legs put each wheel on its path (after the reach check: a leg clipped at full reach would not)
+        wheels = self.state_wheels
+        # the legs put each wheel on its path (after the reach check: a leg clipped at full reach
+        # would not); stage 2's by construction, the dynamics NLP's within its tolerance
         if self.wheel_paths is not None:
-            off = np.abs(self.wheels - self.wheel_paths).max(axis=1)
+            tolerance = 1e-3 if self.kinematic_x_ref is None else o.nlp_wheel_path_tolerance_m
+            off = np.abs(wheels - self.wheel_paths).max(axis=1)
             checks["wheels_off_paths_m"] = float(off.max())
-            if off.max() > 1e-3:
+            if off.max() > tolerance:
                 kk, i = np.unravel_index(np.argmax(off), off.shape)
                 raise PlanInfeasible(f"wheel {i} is {off[kk, i]:.3f} m off its path at t = {self.times[kk]:.2f} s")
         # stance wheels on their footholds, at foothold height
-        zs = self.wheels[:, 2, :]
-        hs = np.asarray(terrain.height(self.wheels[:, 0, :], self.wheels[:, 1, :]))
+        zs = wheels[:, 2, :]
+        hs = np.asarray(terrain.height(wheels[:, 0, :], wheels[:, 1, :]))
         off = np.where(self.stance > 0, np.abs(hs - self.support_heights), 0.0)
         checks["stance_off_foothold_m"] = float(off.max())
         if off.max() > 1e-3:
@@ -332,14 +340,14 @@ class TerrainPlan:
                                  f"(terrain {hs[kk, i]:.3f} m, planned {self.support_heights[kk, i]:.3f} m)")
         # swing wheels clear of the terrain (sphere vs the height profile with its risers): no
         # penetration anywhere, and ``min_clearance_m`` while over the edge (off both footholds)
-        prof_x = np.arange(self.wheels[:, 0].min() - 0.3, self.wheels[:, 0].max() + 0.3, 0.002)
+        prof_x = np.arange(wheels[:, 0].min() - 0.3, wheels[:, 0].max() + 0.3, 0.002)
         prof_z = np.asarray(terrain.height(prof_x, np.zeros_like(prof_x)))
         clear = np.full(zs.shape, np.inf)
         for i in range(4):
             swing = np.flatnonzero(self.stance[:, i] == 0)
             if not len(swing):
                 continue
-            wx, wz = self.wheels[swing, 0, i], zs[swing, i]
+            wx, wz = wheels[swing, 0, i], zs[swing, i]
             dxs = np.abs(prof_x[None, :] - wx[:, None])
             dzs = np.maximum(wz[:, None] - prof_z[None, :], 0.0)
             dist = np.where(dxs <= r + 0.05, np.hypot(dxs, dzs), np.inf).min(axis=1)
@@ -383,14 +391,28 @@ class TerrainPlan:
         wheels' contact plane times its horizontal acceleration over g) inside the stance
         wheels' polygon at every node; the planned accelerations by differences."""
         acc = np.gradient(self.x_ref[:, X.v], self.options.dt, axis=0)
-        contact_z = np.array([self.wheels[k, 2, st > 0].mean() for k, st in enumerate(self.stance)]) - params.wheel_radius
+        wheels = self.state_wheels
+        contact_z = np.array([wheels[k, 2, st > 0].mean() for k, st in enumerate(self.stance)]) - params.wheel_radius
         zmp = self.x_ref[:, X.p_xy] - ((self.x_ref[:, X.p_z] - contact_z) / -params.gravity[2])[:, None] * acc[:, :2]
-        return support_margins(self.wheels[:, :2], self.stance, zmp)
+        return support_margins(wheels[:, :2], self.stance, zmp)
 
     def support_margin(self) -> np.ndarray:
         """CoM distance inside the stance wheels' polygon at every node (see
         :func:`~mpc_expert.body_nlp.support_margins`)."""
-        return support_margins(self.wheels[:, :2], self.stance, self.x_ref[:, X.p_xy])
+        return support_margins(self.state_wheels[:, :2], self.stance, self.x_ref[:, X.p_xy])
+
+    @property
+    def state_wheels(self) -> np.ndarray:
+        """The wheel centres of the plan's states (T, 3, 4), by the MPC's kinematics: ``wheels``
+        for stage 2's plan, the dynamics NLP's own for its."""
+        return self.wheels if self._state_wheels is None else self._state_wheels
+
+    def set_states(self, params: VehicleParams, x_ref: np.ndarray, u_ref: np.ndarray) -> None:
+        """Make ``x_ref``, ``u_ref`` the plan's states and inputs, with the geometry the
+        feasibility checks read from them (wheel centres, leg reach, trunk corners)."""
+        base, R, wheels = body_frames(params, x_ref[:, X.p], x_ref[:, X.theta], x_ref[:, X.q])
+        self.x_ref, self.u_ref, self._state_wheels = x_ref, u_ref, wheels
+        self._reach, self._trunk_corners = _reach_and_corners(params, base, R, wheels)
 
 def _place_body(legs_at, base_x, W_x, hip_y, ST, lo, hi, max_reach, o) -> np.ndarray:
     """Body placement: where the heuristic base position leaves a joint within
@@ -690,7 +712,7 @@ def plan_crossing(terrain, params: VehicleParams | None = None, options: PlanOpt
                             "body_nlp_swing_margins_m": [float(v) for v in body.swing_margins]})
     if o.optimise:
         _optimise(plan, P)
-        if plan.kinematic_x_ref is not None:  # the NLP's solution is the plan: check it as such
+        if plan.checks["nlp_adopted"]:  # the NLP's solution is the plan: check it as such
             _check_nlp_plan(plan, terrain, P)
     plan.planning_time_s = time.perf_counter() - start
     return plan
@@ -724,14 +746,18 @@ def _assemble_plan(P: VehicleParams, times: np.ndarray, com: np.ndarray, roll: n
     u[:, U.a] = grad(x[:, X.w])  # with the legs' pitch rates in the wheel speeds, their changes too
     plan = TerrainPlan(times=times, x_ref=x, u_ref=u, stance=ST, wheels=wheels, wheel_vel=wheel_vel,
                        schedule=_schedule_from(events), support_heights=G_z, terrain=terrain.as_dict(), options=o)
-    # hip-wheel distances in the leg planes (the trunk's x-z), and the trunk's bottom corners
+    plan._reach, plan._trunk_corners = _reach_and_corners(P, base, R, wheels)
+    return plan
+
+
+def _reach_and_corners(P: VehicleParams, base: np.ndarray, R: np.ndarray, wheels: np.ndarray):
+    """Per node the hip-wheel distances in the leg planes (the trunk's x-z; T, 4) and the
+    trunk's bottom corners (T, 4, 3), from the trunk origin, rotation and wheel centres."""
     hips = np.array([leg.hip for leg in P.legs])  # (4, 3), trunk frame
     rel = np.einsum("kji,kjl->kil", R, wheels - base[:, :, None]) - hips.T[None]  # trunk frame (T, 3, 4)
-    plan._reach = np.hypot(rel[:, 0], rel[:, 2])
     hx, hy, hz = P.trunk_half_size
     corners = np.array([(cx_, cy_, -hz) for cx_ in (-hx, hx) for cy_ in (-hy, hy)])  # (4, 3)
-    plan._trunk_corners = base[:, None, :] + np.einsum("kij,cj->kci", R, corners)
-    return plan
+    return np.hypot(rel[:, 0], rel[:, 2]), base[:, None, :] + np.einsum("kij,cj->kci", R, corners)
 
 
 def _rolling_wheel_speeds(P: VehicleParams, rolling: np.ndarray, axle: np.ndarray, omega: np.ndarray,
@@ -803,75 +829,94 @@ def _optimise(plan: "TerrainPlan", P: VehicleParams) -> None:
                         "nlp_iterations": int(sol.iterations), "nlp_time_s": time.perf_counter() - start,
                         "nlp_max_state_deviation": float(np.abs(sol.x - xr).max()),
                         "nlp_max_com_deviation_m": float(np.abs(sol.x[:, X.p] - xr[:, X.p]).max())})
-    problem = None
-    if not np.isfinite(violation) or violation > o.nlp_tolerance:
-        problem = (f"the dynamics NLP over the plan ends with constraint violation {violation:.2e} "
-                   f"(> {o.nlp_tolerance:g}) after {sol.iterations} iterations ({sol.status})")
-    elif sol.min_inequality < -o.nlp_inequality_tolerance:
-        _, _, h = solver.evaluate(sol.x, sol.u, solver.padded(ref.wheel_heights(times[:N], ocp.dt)), derivatives=False)
-        mask = np.stack([ocp.ineq_mask(st) for st in sol.stance], axis=1)
-        row, k = np.unravel_index(np.argmin(np.where(mask, h, np.inf)), h.shape)
-        legs = ("LF", "RF", "LH", "RH")
-        joints = [f"{leg} {j}" for leg in legs for j in ("HFE", "KFE")]
-        names = ([f"{leg} friction cone" for leg in legs] + [f"{leg} wheel torque" for leg in legs] * 2
-                 + [f"{j} lower limit" for j in joints] + [f"{j} upper limit" for j in joints])
-        problem = (f"the dynamics NLP over the plan violates the {names[row]} by {-h[row, k]:.3g} at "
-                   f"t = {times[k]:.2f} s (accepted: {o.nlp_inequality_tolerance:g})")
-    if problem is None and o.plan_from_nlp:
-        problem = _adopt_nlp_solution(plan, P, sol, ocp.dt)
+    problem = _certificate_problem(solver, sol, ref, times, o)
     plan.checks["nlp_certified"] = problem is None
     plan.checks["nlp_problem"] = problem
+    plan.checks["nlp_adopted"] = False
     if problem is not None and o.require_dynamics_certificate:
+        raise PlanInfeasible(problem)
+    if problem is None and o.plan_from_nlp:
+        _adopt_nlp_solution(plan, P, sol, ocp.dt)
+
+
+def _certificate_problem(solver, sol, ref: "PlanReference", times: np.ndarray, o: PlanOptions) -> str | None:
+    """Why the NLP's solution ``sol`` does not certify the plan (its dynamics and equality
+    residual, or its worst inequality, which constraint and when), or None."""
+    violation = sol.max_constraint_violation
+    if not np.isfinite(violation) or violation > o.nlp_tolerance:
+        return (f"the dynamics NLP over the plan ends with constraint violation {violation:.2e} "
+                f"(> {o.nlp_tolerance:g}) after {sol.iterations} iterations ({sol.status})")
+    if sol.min_inequality >= -o.nlp_inequality_tolerance:
+        return None
+    ocp, N = solver.ocp, len(sol.u)
+    _, _, h = solver.evaluate(sol.x, sol.u, solver.padded(ref.wheel_heights(times[:N], ocp.dt)), derivatives=False)
+    mask = np.stack([ocp.ineq_mask(st) for st in sol.stance], axis=1)
+    row, k = np.unravel_index(np.argmin(np.where(mask, h, np.inf)), h.shape)
+    legs = ("LF", "RF", "LH", "RH")
+    joints = [f"{leg} {j}" for leg in legs for j in ("HFE", "KFE")]
+    names = ([f"{leg} friction cone" for leg in legs] + [f"{leg} wheel torque" for leg in legs] * 2
+             + [f"{j} lower limit" for j in joints] + [f"{j} upper limit" for j in joints])
+    return (f"the dynamics NLP over the plan violates the {names[row]} by {-h[row, k]:.3g} at "
+            f"t = {times[k]:.2f} s (accepted: {o.nlp_inequality_tolerance:g})")
+
+
+def _resample_nlp(sol, nlp_dt: float, times: np.ndarray, stance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The NLP's states and inputs at the plan's node ``times``: states linearly; inputs held
+    over each NLP interval, as the NLP applies them; no force on a wheel the plan has in swing."""
+    nodes = np.arange(len(sol.x)) * nlp_dt
+    x = interpolate_rows(times, nodes, sol.x)
+    k = np.clip(np.searchsorted(nodes, times + 1e-6 * nlp_dt, side="right") - 1, 0, len(sol.u) - 1)
+    u = sol.u[k].copy()
+    u[:, U.lam] *= np.repeat(stance > 0, 3, axis=1)
+    return x, u
+
+
+def _adopt_nlp_solution(plan: "TerrainPlan", P: VehicleParams, sol, nlp_dt: float) -> None:
+    """Make the certified NLP solution the plan (``plan.checks["nlp_adopted"]``): its states
+    and inputs at the plan's nodes become ``x_ref`` and ``u_ref``, stage 2's are kept as
+    ``kinematic_x_ref`` and ``kinematic_u_ref``, and the sequencer's paths stay the wheel
+    targets. Refused (``nlp_adoption_problem``) when its wheels are further than
+    ``nlp_wheel_path_tolerance_m`` from their paths; :func:`_check_nlp_plan` then checks it as
+    a plan. Without it, stage 2's states and its static loads are the plan, and the MPC alone
+    finds forces consistent with them online."""
+    o = plan.options
+    x, u = _resample_nlp(sol, nlp_dt, plan.times, plan.stance)
+    _, _, wheels = body_frames(P, x[:, X.p], x[:, X.theta], x[:, X.q])
+    off = np.abs(wheels - plan.wheels).max(axis=1)
+    plan.checks["nlp_wheels_off_paths_m"] = float(off.max())
+    if off.max() > o.nlp_wheel_path_tolerance_m:
+        kk, i = np.unravel_index(np.argmax(off), off.shape)
+        _refuse_adoption(plan, f"the dynamics NLP's wheel {i} is {off[kk, i]:.3f} m off its path at "
+                               f"t = {plan.times[kk]:.2f} s (accepted: {o.nlp_wheel_path_tolerance_m:g} m)")
+        return
+    plan.kinematic_x_ref, plan.kinematic_u_ref = plan.x_ref, plan.u_ref
+    plan.set_states(P, x, u)
+    plan.checks["nlp_adopted"] = True
+
+
+def _refuse_adoption(plan: "TerrainPlan", problem: str) -> None:
+    """Record why the NLP's solution is not the plan; raise with ``require_dynamics_certificate``."""
+    plan.checks.update({"nlp_adopted": False, "nlp_adoption_problem": problem})
+    if plan.options.require_dynamics_certificate:
         raise PlanInfeasible(problem)
 
 
 def _check_nlp_plan(plan: "TerrainPlan", terrain, P: VehicleParams) -> None:
-    """Run the feasibility checks on the NLP's solution as the plan; one it fails leaves the
-    NLP uncertified and stage 2's plan in place (it passed them), or raises with
-    ``require_dynamics_certificate``."""
+    """Run the feasibility checks on the adopted NLP solution as the plan, on its own wheel
+    centres, reach and trunk; one it fails puts stage 2's plan (which passed them) back, or
+    raises with ``require_dynamics_certificate``."""
     nlp_checks = plan.checks
     try:
         plan.check(terrain, P)
         plan.checks = {**nlp_checks, **plan.checks}
+        return
     except PlanInfeasible as err:
-        problem = f"the dynamics NLP's plan fails a check: {err}"
-        if plan.options.require_dynamics_certificate:
-            raise PlanInfeasible(f"{problem} ({terrain!r})") from None
-        plan.x_ref, plan.u_ref = plan.kinematic_x_ref, plan.kinematic_u_ref
+        plan.set_states(P, plan.kinematic_x_ref, plan.kinematic_u_ref)
         plan.kinematic_x_ref = plan.kinematic_u_ref = None
         plan.check(terrain, P)
-        plan.checks = {**nlp_checks, **plan.checks, "nlp_certified": False, "nlp_problem": problem}
+        plan.checks = {**nlp_checks, **plan.checks}
+        _refuse_adoption(plan, f"the dynamics NLP's plan fails a check: {err} ({terrain!r})")
 
-
-def _adopt_nlp_solution(plan: "TerrainPlan", P: VehicleParams, sol, nlp_dt: float) -> str | None:
-    """Make the dynamics NLP's solution the plan: its states and inputs, resampled at the plan's
-    nodes (states linearly; inputs held over each NLP interval, as the NLP applies them; no force
-    on a swinging wheel), become ``x_ref`` and ``u_ref``; the sequencer's wheel paths stay the
-    wheel targets, and the stage-2 body's are kept as ``kinematic_x_ref`` and ``kinematic_u_ref``.
-    Returns why the solution cannot be the plan (its wheels off their paths, or its CoM short of
-    the support margin), or None. Without it, stage 2's states and its static loads are the
-    plan, and the MPC alone finds forces consistent with them online."""
-    o = plan.options
-    nodes = np.arange(len(sol.x)) * nlp_dt
-    x = interpolate_rows(plan.times, nodes, sol.x)
-    k = np.clip(np.searchsorted(nodes, plan.times + 1e-6 * nlp_dt, side="right") - 1, 0, len(sol.u) - 1)
-    u = sol.u[k].copy()
-    u[:, U.lam] *= np.repeat(plan.stance > 0, 3, axis=1)
-    _, _, wheels = body_frames(P, x[:, X.p], x[:, X.theta], x[:, X.q])
-    off = np.abs(wheels - plan.wheels).max(axis=1)
-    margin = support_margins(plan.wheels[:, :2], plan.stance, x[:, X.p_xy])
-    plan.checks.update({"nlp_wheels_off_paths_m": float(off.max()), "nlp_min_support_margin_m": float(margin.min())})
-    if off.max() > o.nlp_wheel_path_tolerance_m:
-        kk, i = np.unravel_index(np.argmax(off), off.shape)
-        return (f"the dynamics NLP's wheel {i} is {off[kk, i]:.3f} m off its path at t = {plan.times[kk]:.2f} s "
-                f"(accepted: {o.nlp_wheel_path_tolerance_m:g} m)")
-    if margin.min() < o.min_support_margin_m:
-        kk = int(np.argmin(margin))
-        return (f"the dynamics NLP's CoM is {margin[kk]:.3f} m inside the support polygon at t = {plan.times[kk]:.2f} s "
-                f"(needs {o.min_support_margin_m} m)")
-    plan.kinematic_x_ref, plan.kinematic_u_ref = plan.x_ref, plan.u_ref
-    plan.x_ref, plan.u_ref = x, u
-    return None
 
 def _schedule_from(events: list[tuple[float, int]]) -> ModeSchedule:
     times, modes = [], [15]
@@ -1049,7 +1094,7 @@ def plan_at_start_line(terrain, options: PlanOptions, base: TerrainPlan, yaw: fl
     With ``compute`` the plan for the heading reached (cached per 5 mrad; the edges run along
     y, so with a yaw each wheel meets them at its own distance), trying the nearest headings
     first, and ``base`` (the straight-ahead plan) when none is feasible. With ``compute=False``
-    (a plan takes 2-11 s, too long for a control call) the nearest to ``yaw`` of the plans
+    (a plan takes 5-30 s, far too long for a control call) the nearest to ``yaw`` of the plans
     prepared for the headings ``prepared`` (:func:`prepare_start_plans`) and of ``base``
     (heading 0), and only those: other headings' plans in the cache, from other episodes or
     runs, are never taken, so the hand-over does not depend on what the cache holds. Returns

@@ -166,7 +166,7 @@ def slope(drive: str, plan: str, seconds_fig4: float) -> dict:
 
 
 def crossing_episode(task: str, plan: str, seed: int, disturbance: dict | None,
-                     wbc_tracks_plan: bool = False) -> tuple[bool, float]:
+                     wbc_tracks_plan: bool | None = None) -> tuple[bool, float]:
     """One crossing: success, and the CoM's RMS distance from the terrain plan while it is tracked (m)."""
     extra = {} if disturbance is None else {"motor_disturbance": disturbance}
     env = gym.make(legowheel_gym.TASK_IDS[task], control_mode="torque", control_freq=500, obs_noise=0.0, **extra)
@@ -189,7 +189,7 @@ def crossing(name: str, plan: str) -> dict:
     """The crossing ``name`` (a task, or a task with :data:`WBC_TRACKS_PLAN`) on
     :data:`CROSSING_SEEDS` under :data:`DISTURBANCE` (how many succeed), and on the first seed
     without it (the CoM's RMS error from the plan, mm)."""
-    task, wbc_tracks_plan = name.removesuffix(WBC_TRACKS_PLAN), name.endswith(WBC_TRACKS_PLAN)
+    task, wbc_tracks_plan = name.removesuffix(WBC_TRACKS_PLAN), (True if name.endswith(WBC_TRACKS_PLAN) else None)
     outcomes = [crossing_episode(task, plan, seed, DISTURBANCE, wbc_tracks_plan)[0] for seed in CROSSING_SEEDS]
     nominal_ok, nominal_rms = crossing_episode(task, plan, CROSSING_SEEDS[0], None, wbc_tracks_plan)
     return {"terminated": False, "crossings": int(sum(outcomes)), "episodes": len(outcomes),
@@ -230,7 +230,8 @@ def _job(args):
 
 def jobs(drives, manoeuvres, seconds_fig4):
     """(manoeuvre, drive, plan) runs; the trot rolls its wheels, so it has only drive='wbc'; the
-    crossings are trajectory mode (drive "trajectory")."""
+    crossings are trajectory mode (listed as drive "trajectory", or "trajectory_wbc_plan" with the
+    WBC tracking the offline plan)."""
     runs = [(m, d, p, seconds_fig4) for d in drives for m in manoeuvres for p in ("mpc", "frozen")
             if not (m == "trot" and d == "mpc") and m not in CROSSINGS]
     return runs + [(m, "trajectory_wbc_plan" if m.endswith(WBC_TRACKS_PLAN) else "trajectory", p, seconds_fig4)

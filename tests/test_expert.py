@@ -456,4 +456,9 @@ def test_trajectory_mode_tracks_the_mpc_under_500_hz_torque_control_and_the_plan
         assert expert.track_plan_in_wbc is tracks_plan
         # tracking the MPC, the MPC holds each wheel on its path; tracking the plan, the paper's OCP
         assert (expert.mpc.ocp.wheel_position_time_constant is None) is tracks_plan
-    assert MPCExpert(env, track_plan_in_wbc=False).track_plan_in_wbc is False
+        env.close()
+    env = gym.make("LegoWheel-Trench-v0", control_mode="pd", control_freq=100)
+    env.reset(seed=0)
+    forced = MPCExpert(env, track_plan_in_wbc=False)  # the setting overrides the rule, OCP included
+    assert forced.track_plan_in_wbc is False and forced.mpc.ocp.wheel_position_time_constant == 0.1
+    env.close()

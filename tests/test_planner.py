@@ -1,5 +1,7 @@
 """Trajectory mode: the trench/stairs planner, its feasibility checks, and the expert's hand-over."""
 
+import re
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -10,6 +12,7 @@ from mpc_expert.modes import contact_flags
 from mpc_expert.params import vehicle_params
 from mpc_expert.planner import (PlanInfeasible, PlanOptions, PlanReference, footholds, plan_crossing,
                                 plan_for_terrain)
+from mpc_expert.body_nlp import support_margins
 from mpc_expert.problem import WHEEL_REF_HEIGHTS, WHEEL_REF_POSITIONS, U, X, LegoWheelOCP
 
 
@@ -58,9 +61,10 @@ def test_dynamics_nlp_certifies_the_plan_and_rejects_a_too_fast_one(trench_plan)
     # body: the body NLP smooths the CoM's braking to 7.8 m/s^2)
     fast = PlanOptions(accel=8.0, speed=1.0, optimise_body=False)
     refused = plan_crossing(Trench(), options=fast)
-    assert not refused.checks["nlp_certified"] and "dynamics NLP" in refused.checks["nlp_problem"]
-    assert refused.kinematic_x_ref is None  # an uncertified solution is never the plan
-    with pytest.raises(PlanInfeasible, match="the dynamics NLP over the plan"):
+    problem = refused.checks["nlp_problem"]
+    assert not refused.checks["nlp_certified"] and re.search(r"violat\w+ .*\d", problem)
+    assert refused.kinematic_x_ref is None and not refused.checks["nlp_adopted"]  # never the plan
+    with pytest.raises(PlanInfeasible, match=re.escape(problem)):  # the same reason, raised
         plan_crossing(Trench(), options=PlanOptions(accel=8.0, speed=1.0, optimise_body=False,
                                                     require_dynamics_certificate=True))
 
@@ -92,11 +96,46 @@ def test_the_dynamics_nlps_solution_is_the_plan(trench_plan):
     loads_shift = np.abs(plan.u_ref[:, U.lam_z] - plan.kinematic_u_ref[:, U.lam_z]).max()
     assert loads_shift > 5.0  # N
     assert np.abs(plan.u_ref[:, U.lam_x]).max() > 1.0  # N: drive and brake forces from the tires
-    assert plan.checks["nlp_wheels_off_paths_m"] <= plan.options.nlp_wheel_path_tolerance_m
+    assert plan.checks["nlp_adopted"]
     # with plan_from_nlp=False the NLP only certifies, and stage 2's body is the plan
     kinematic = plan_crossing(Trench(), options=PlanOptions(plan_from_nlp=False, nlp_iterations=2))
-    assert kinematic.kinematic_x_ref is None
+    assert kinematic.kinematic_x_ref is None and not kinematic.checks["nlp_adopted"]
     np.testing.assert_allclose(kinematic.x_ref, plan.kinematic_x_ref, atol=1e-9)
+
+
+def test_the_nlps_plan_is_resampled_onto_the_plans_nodes():
+    """At 40 ms NLP nodes under the plan's 20 ms ones: the states interpolate, each input holds
+    over its NLP interval, and a wheel in swing at a plan node carries no force."""
+    plan = plan_crossing(Trench(), options=PlanOptions(nlp_dt=0.04))
+    assert plan.checks["nlp_adopted"]
+    sol = plan.nlp
+    np.testing.assert_allclose(plan.x_ref[::2][:len(sol.x)], sol.x, atol=1e-12)  # every other node is the NLP's
+    np.testing.assert_allclose(plan.x_ref[1:2 * len(sol.u):2], 0.5 * (sol.x[:-1] + sol.x[1:]), atol=1e-9)  # midpoints
+    held = plan.u_ref[:2 * len(sol.u)].reshape(len(sol.u), 2, -1)  # both plan nodes of each NLP interval
+    both_stance = np.all(plan.stance[:2 * len(sol.u)].reshape(len(sol.u), 2, 4) > 0, axis=(1, 2))
+    np.testing.assert_allclose(held[both_stance, 0], sol.u[both_stance], atol=1e-12)
+    np.testing.assert_allclose(held[both_stance, 1], sol.u[both_stance], atol=1e-12)
+    swing = np.repeat(plan.stance == 0, 3, axis=1)
+    assert swing.any() and np.all(plan.u_ref[:, U.lam][swing] == 0.0)
+
+
+def test_an_nlp_plan_that_fails_a_check_leaves_stage_2s_plan_or_raises():
+    """The NLP's CoM is a little nearer a support edge than stage 2's: with the least margin
+    asked between the two, the NLP's plan fails the support check on its own wheels, and stage
+    2's plan (which passes it) stays; with require_dynamics_certificate the planner refuses."""
+    base = plan_for_terrain(Trench())
+    stage2 = support_margins(base.wheel_paths[:, :2], base.stance, base.kinematic_x_ref[:, X.p_xy]).min()
+    nlp = base.checks["min_support_margin_m"]
+    assert nlp < stage2
+    between = PlanOptions(min_support_margin_m=0.5 * (nlp + stage2))
+    kept = plan_crossing(Trench(), options=between)
+    assert kept.checks["nlp_certified"] and not kept.checks["nlp_adopted"]
+    assert "support polygon" in kept.checks["nlp_adoption_problem"] and kept.kinematic_x_ref is None
+    np.testing.assert_allclose(kept.x_ref, base.kinematic_x_ref, atol=1e-9)
+    assert kept.checks["min_support_margin_m"] == pytest.approx(stage2)
+    with pytest.raises(PlanInfeasible, match="the dynamics NLP's plan fails a check"):
+        plan_crossing(Trench(), options=PlanOptions(min_support_margin_m=0.5 * (nlp + stage2),
+                                                    require_dynamics_certificate=True))
 
 
 def test_planned_wheel_speeds_roll_the_stance_wheels_without_slip(trench_plan):
