@@ -261,7 +261,7 @@ DRIVES = {"wbc": "`MPCExpert(env, drive=\"wbc\")` (the default on the slope): th
                         "disturbance, and seed 0 without it.",
           "trajectory_wbc_plan": "The same with `track_plan_in_wbc=True` (the default in PD mode and below 500 Hz): "
                                  "the WBC tracks the offline plan's pose, posture and wheel paths itself, the MPC "
-                                 "(the paper's Q and R) supplies the forces and wheel torques."}
+                                 "supplies the forces and wheel torques."}
 
 
 def _fmt(metrics: dict, keys) -> str:

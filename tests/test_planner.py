@@ -359,8 +359,8 @@ def test_a_foreign_or_corrupt_cache_file_is_planned_again(tmp_path, monkeypatch)
 
 def test_the_body_nlps_margin_is_what_holds_a_mid_swing_push():
     """The ablation (scripts/ablate_plan.py): a 45 N push for 0.1 s in the middle of the trench's
-    thinnest swing, outward across the nearest support edge. The optimised plan (3.6 cm of
-    margin there) holds it; the sequencer's rule-placed body (under 1 cm) does not."""
+    thinnest swing, outward across the nearest support edge. The optimised plan (3.5 cm of
+    CoM margin) holds it; the sequencer's rule-placed body (under 1 cm) does not."""
     import importlib.util
     from pathlib import Path
 
@@ -368,10 +368,10 @@ def test_the_body_nlps_margin_is_what_holds_a_mid_swing_push():
     ablate = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(ablate)
     swing = ablate.thinnest_swing("trench")
-    held, optimised = ablate.survives("trench", True, swing, 45.0)
-    fell, sequencer = ablate.survives("trench", False, swing, 45.0)
+    held, optimised = ablate.survives("trench", ablate.VARIANTS["optimised"], swing, 45.0)
+    fell, sequencer = ablate.survives("trench", ablate.VARIANTS["sequencer"], swing, 45.0)
     assert held and not fell
-    assert optimised["min_zmp_margin_cm"] >= 3.0 > sequencer["min_zmp_margin_cm"]
+    assert optimised["min_com_margin_cm"] >= 3.0 > sequencer["min_com_margin_cm"]
 
 
 def test_the_body_nlp_plans_stairs_the_sequencers_body_cannot_reach():
