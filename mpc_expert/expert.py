@@ -243,11 +243,37 @@ class MPCExpert:
         if observe is None:  # where it is exact and measured: one simulation substep per torque-control tick
             observe = (self.mode == "trajectory" and u.control_mode == "torque"
                        and abs(u.dt - u.model.opt.timestep) < 1e-12)
-        self.torque_observer = TorqueObserver(self.wbc.robot.act_v, self.wbc.robot.wheel_v, u.info.wheel_radius_m,
-                                              u.dt, config.observer_gains) if observe else None
+        self.torque_observer = self._new_observer() if observe else None
         self._user_schedule = self.mpc.schedule
         self._velocity_reference = self.mpc.reference
         self.reset()
+        self._load_kernels()
+
+    def _new_observer(self) -> TorqueObserver:
+        u = self.env
+        return TorqueObserver(self.wbc.robot.act_v, self.wbc.robot.wheel_v, u.info.wheel_radius_m, u.dt,
+                              self.config.observer_gains)
+
+    def _load_kernels(self) -> None:
+        """Run the torque path once on throwaway copies of the WBC, the anti-slip and the observer,
+        so that their compiled kernels are loaded from numba's on-disk cache now (in a new process
+        that took 80 ms inside the first ``predict()``); the expert's own WBC, anti-slip and observer
+        are untouched. An expert built before ``env.reset()`` loads them in its first ``predict()``."""
+        u = self.env
+        if not u.has_reset:  # no state to run from: the first predict() loads them
+            return
+        plan = self.mpc.plan
+        tp = float(plan.times[0])
+        ground = self._ground
+        target = self.wbc_target(plan.state_at(tp), plan.input_at(tp), tp)
+        self._ground = ground  # the first predict() sets it, as without this
+        q, v = self.wbc.robot.from_mujoco(u.model, u.data)
+        wbc = WholeBodyController(self.wbc.robot, self.wbc.w, self.wbc.r, self.wbc.torque_limit)
+        anti_slip = AntiSlip(self.anti_slip.gains) if self.anti_slip is not None else None
+        observer = self._new_observer() if self.torque_observer is not None else None
+        x_now = self._read_state(u.data)
+        for t in (u.time_s, u.time_s + u.dt):  # the second: the observer's estimate from the first's tick
+            self._torques(q, v, target, x_now, t, wbc, anti_slip, observer)
 
     @staticmethod
     def _zero_order_hold(env: LegoWheelEnv) -> bool:
@@ -458,22 +484,30 @@ class MPCExpert:
                 self._warned_trot_turn = True
             target = self.balance.apply(target, x_now, u.wheel_positions(), vx_cmd, u.dt, u.tires.fy)
         q, v = self.wbc.robot.from_mujoco(m, d)
-        observer = self.torque_observer
-        if observer is not None:  # the last control step's disturbance, from the tick remembered below
-            tires = u.tires
-            observer.estimate(v, t, d.qfrc_actuator, d.qfrc_constraint, np.stack([tires.fx, tires.fy], axis=1),
-                              tires.contact_normal)
-        tau = self.wbc.compute(q, v, target, u.tire_params.mu)
-        if self.anti_slip is not None:
-            wheels = slice(u.n_leg, None)  # the actuators: legs, then wheels
-            tau[wheels] = self._anti_slip_torques(tau[wheels], x_now, target)
-        if observer is not None:
-            observer.remember(self.wbc.last_kinematics, v, t)
-            tau = observer.compensated(tau, u.info.torque_limit_Nm)
+        tau = self._torques(q, v, target, x_now, t, self.wbc, self.anti_slip, self.torque_observer)
         self.timing.wbc.add(time.perf_counter() - start)
         if u.control_mode == "pd":
             return self._pd_targets(tau), state
         return (tau / u.info.torque_limit_Nm).astype(np.float32), state
+
+    def _torques(self, q: np.ndarray, v: np.ndarray, target: WbcTarget, x_now: np.ndarray | None, t: float,
+                 wbc: WholeBodyController, anti_slip: AntiSlip | None, observer: TorqueObserver | None) -> np.ndarray:
+        """The motor torques for ``target`` from these parts: the observer's estimate of the last
+        control step's disturbance, the WBC's QP, Eq. (35)'s anti-slip on the wheels, the
+        observer's compensation."""
+        u, d = self.env, self.env.data
+        if observer is not None:  # the last control step's disturbance, from the tick remembered below
+            tires = u.tires
+            observer.estimate(v, t, d.qfrc_actuator, d.qfrc_constraint, np.stack([tires.fx, tires.fy], axis=1),
+                              tires.contact_normal)
+        tau = wbc.compute(q, v, target, u.tire_params.mu)
+        if anti_slip is not None:
+            wheels = slice(u.n_leg, None)  # the actuators: legs, then wheels
+            tau[wheels] = self._anti_slip_torques(tau[wheels], x_now, target, anti_slip)
+        if observer is not None:
+            observer.remember(wbc.last_kinematics, v, t)
+            tau = observer.compensated(tau, u.info.torque_limit_Nm)
+        return tau
 
     def _offline_plan_state(self, tp: float, wheels: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
         """Trajectory mode: the WBC tracks the offline plan's pose and posture at plan time ``tp``
@@ -561,7 +595,8 @@ class MPCExpert:
         anchor is the WBC's target (the reference's, the terrain plan's, or the balance's)."""
         return self.drive == "mpc" and self.phase == "velocity" and isinstance(self.mpc.reference, VelocityReference)
 
-    def _anti_slip_torques(self, wheel_torque: np.ndarray, x: np.ndarray, target: WbcTarget) -> np.ndarray:
+    def _anti_slip_torques(self, wheel_torque: np.ndarray, x: np.ndarray, target: WbcTarget,
+                           anti_slip: AntiSlip) -> np.ndarray:
         """Eq. (35) on the torques of the wheels in the ``target``'s stance, given the measured state
         ``x``, for each one's slip beyond its anchor (the wheel centres' speeds along their
         headings from the measured state; a lifted wheel has no slip).
@@ -576,9 +611,9 @@ class MPCExpert:
         to_command = self._anchored_to_command()
         anchor = self.mpc.reference.steady_state()[0] if to_command else target.wheel_speed
         sv = self._slip_velocities(x, self._read_state.leg_velocities(u.data), self.mpc.ground_normal)[0]
-        slip = unplanned_slip(x[X.w], anchor, sv[0], u.info.wheel_radius_m, self.anti_slip.gains.min_speed)
+        slip = unplanned_slip(x[X.w], anchor, sv[0], u.info.wheel_radius_m, anti_slip.gains.min_speed)
         acting = target.stance & (slip * wheel_torque > 0.0) if to_command else target.stance
-        return self.anti_slip.apply(wheel_torque, np.where(acting, slip, 0.0), u.dt, u.info.torque_limit_Nm)
+        return anti_slip.apply(wheel_torque, np.where(acting, slip, 0.0), u.dt, u.info.torque_limit_Nm)
 
     def _prepared_for(self, t: float) -> bool:
         """Whether the plan made at reset is for this time, state and command (no step since)."""

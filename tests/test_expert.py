@@ -356,6 +356,40 @@ def test_reset_makes_the_first_plan_and_predict_uses_it_only_for_the_same_state(
     np.testing.assert_allclose(expert.mpc.plan.x[0, X.p], env.unwrapped.data.subtree_com[env.unwrapped.trunk_id])
 
 
+def test_construction_loads_the_torque_paths_kernels_without_touching_the_experts_parts(monkeypatch):
+    """The expert runs its torque path once at construction on throwaway copies of the WBC, the
+    anti-slip and the observer (loading their compiled kernels outside predict()): its own parts
+    have not solved or estimated anything, and its actions are those of an expert built without
+    that run, bit for bit."""
+    def actions(expert, env, obs, steps=50):
+        out = []
+        for _ in range(steps):
+            action, _ = expert.predict(obs)
+            out.append(action)
+            obs, *_ = env.step(action)
+        return np.array(out)
+
+    env = gym.make("LegoWheel-Trench-v0", control_mode="torque", control_freq=500, obs_noise=0.0)
+    obs, _ = env.reset(seed=0)
+    parts, torques = [], MPCExpert._torques
+
+    def spy(self, q, v, target, x_now, t, wbc, anti_slip, observer):
+        parts.append((wbc, anti_slip, observer))
+        return torques(self, q, v, target, x_now, t, wbc, anti_slip, observer)
+
+    monkeypatch.setattr(MPCExpert, "_torques", spy)
+    expert = MPCExpert(env)
+    assert len(parts) == 2 and parts[0][0].solves == 2 and parts[0][2].updates == 1  # the observer's kernel ran
+    for wbc, anti_slip, observer in parts:
+        assert wbc is not expert.wbc and anti_slip not in (None, expert.anti_slip)
+        assert observer not in (None, expert.torque_observer)
+    assert expert.wbc.solves == 0 and expert.torque_observer.updates == 0 and expert.anti_slip.active_ticks == 0
+    loaded = actions(expert, env, obs)
+    obs, _ = env.reset(seed=0)
+    monkeypatch.setattr(MPCExpert, "_load_kernels", lambda self: None)
+    np.testing.assert_array_equal(actions(MPCExpert(env), env, obs), loaded)
+
+
 def test_trajectory_mode_prepares_the_episode_heading_at_reset():
     from mpc_expert.planner import cached_plan
 
