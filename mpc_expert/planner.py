@@ -875,20 +875,11 @@ def _adopt_nlp_solution(plan: "TerrainPlan", P: VehicleParams, sol, nlp_dt: floa
     """Make the certified NLP solution the plan (``plan.checks["nlp_adopted"]``): its states
     and inputs at the plan's nodes become ``x_ref`` and ``u_ref``, stage 2's are kept as
     ``kinematic_x_ref`` and ``kinematic_u_ref``, and the sequencer's paths stay the wheel
-    targets. Refused (``nlp_adoption_problem``) when its wheels are further than
-    ``nlp_wheel_path_tolerance_m`` from their paths; :func:`_check_nlp_plan` then checks it as
-    a plan. Without it, stage 2's states and its static loads are the plan, and the MPC alone
-    finds forces consistent with them online."""
-    o = plan.options
+    targets. :func:`_check_nlp_plan` then checks it as a plan, its wheels within
+    ``nlp_wheel_path_tolerance_m`` of their paths among the rest. Without it, stage 2's states
+    and its static loads are the plan, and the MPC alone finds forces consistent with them
+    online."""
     x, u = _resample_nlp(sol, nlp_dt, plan.times, plan.stance)
-    _, _, wheels = body_frames(P, x[:, X.p], x[:, X.theta], x[:, X.q])
-    off = np.abs(wheels - plan.wheels).max(axis=1)
-    plan.checks["nlp_wheels_off_paths_m"] = float(off.max())
-    if off.max() > o.nlp_wheel_path_tolerance_m:
-        kk, i = np.unravel_index(np.argmax(off), off.shape)
-        _refuse_adoption(plan, f"the dynamics NLP's wheel {i} is {off[kk, i]:.3f} m off its path at "
-                               f"t = {plan.times[kk]:.2f} s (accepted: {o.nlp_wheel_path_tolerance_m:g} m)")
-        return
     plan.kinematic_x_ref, plan.kinematic_u_ref = plan.x_ref, plan.u_ref
     plan.set_states(P, x, u)
     plan.checks["nlp_adopted"] = True
@@ -908,14 +899,15 @@ def _check_nlp_plan(plan: "TerrainPlan", terrain, P: VehicleParams) -> None:
     nlp_checks = plan.checks
     try:
         plan.check(terrain, P)
-        plan.checks = {**nlp_checks, **plan.checks}
-        return
+        failure = None
     except PlanInfeasible as err:
+        failure = err
         plan.set_states(P, plan.kinematic_x_ref, plan.kinematic_u_ref)
         plan.kinematic_x_ref = plan.kinematic_u_ref = None
         plan.check(terrain, P)
-        plan.checks = {**nlp_checks, **plan.checks}
-        _refuse_adoption(plan, f"the dynamics NLP's plan fails a check: {err} ({terrain!r})")
+    plan.checks = {**nlp_checks, **plan.checks}
+    if failure is not None:
+        _refuse_adoption(plan, f"the dynamics NLP's plan fails a check: {failure} ({terrain!r})")
 
 
 def _schedule_from(events: list[tuple[float, int]]) -> ModeSchedule:
