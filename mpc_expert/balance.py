@@ -6,9 +6,9 @@ tips about that line with the time constant ``sqrt(h / g)`` ≈ 0.15 s, and a sw
 Without HAA joints a wheel cannot be placed sideways; the only correction is to roll the pair
 along its heading, which moves the line sideways at ``s = n · heading`` (≈ ±0.69 on our vehicle)
 of the wheels' speed — a two-wheeled balancing robot whose axle is skewed to the line between
-its wheels. Session 4 found that tracking the MPC's plan in the WBC leaves this unstable mode
-to the plan, which held it for 6-9 s at best, and that a balance law on the wheels' speed alone
-ran the vehicle backwards.
+its wheels. Tracking the MPC's plan in the WBC without this law (``balance=False``) leaves the
+unstable mode to the plan: in 8 s of trot at 0.3 m/s (seed 0) the trunk rolled up to 0.52 rad.
+A balance law on the wheels' speed alone ran the vehicle backwards.
 
 **What it does** (:class:`SupportLineBalance`, applied by :class:`~mpc_expert.expert.MPCExpert`
 to each WBC target while exactly one diagonal pair is on the ground):

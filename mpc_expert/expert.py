@@ -20,13 +20,14 @@ Wheel contact (``wheel_contact``, ``"auto"`` picks by task):
 * ``"slip"`` (flat ground, slope): skid steering slides the wheels. Who makes the motion is
   ``drive``:
 
-  - ``"mpc"`` (the default on flat ground): the MPC plans the slide with its saturating tire and a steady-turn reference
+  - ``"mpc"`` (the default on flat ground and the slope at 500 Hz): the MPC plans the slide with its saturating tire and a steady-turn reference
     (:class:`~mpc_expert.reference.VelocityReference`), and the WBC tracks the plan: its state,
     its contact forces (tangential ones pinned, normal ones with weight 100: at 0.01 the trunk
     sank 10 cm in 4 s of spot turn, as nothing else holds it), its wheel torques, and its joint
     velocities and wheel accelerations as feed-forward. With a frozen plan the vehicle then
-    tips within 1.3 s (``scripts/ablate_mpc.py``).
-  - ``"wbc"`` (the default on the slope): the paper's linear tire, which cannot plan a slide (its plan turned
+    tips within 1.3 s (``scripts/ablate_mpc.py``). On the slope the MPC's rows, tire frame and
+    reference use the ground plane estimated through the wheels at each call.
+  - ``"wbc"`` (the default in PD mode and below 500 Hz): the paper's linear tire, which cannot plan a slide (its plan turned
     0.00 rad/s for 0.3 commanded; tracking it made the WBC shuffle the legs instead of turning).
     The WBC's tangential contact forces are pinned to the tires' current ones (it chooses normal
   forces, accelerations and torques around them), and it tracks the velocity reference itself:
@@ -123,9 +124,10 @@ class MPCExpert:
               plan is tracked (trajectory mode's ablation: a plan frozen from the start never
               drives to the terrain).
             * ``drive``: with sliding wheels, who makes the motion: ``"auto"`` is ``"mpc"`` on
-              ``LegoWheel-Flat-v0`` in torque mode at 500 Hz and ``"wbc"`` elsewhere (on the slope
-              ``"mpc"`` crossed 10 of 10 seeds but rolled up to 0.13 rad; in PD mode at 50 Hz it
-              reached only 0.87-0.93 m/s 1-2 s after a 1 m/s step). ``"wbc"``: the WBC tracks the
+              flat ground and the slope in torque mode at 500 Hz (the slope: 10/10 seeds crossed at
+              mu = 0.5 and 0.6 with |roll| <= 0.018 rad, ``docs/paper/fig8_slope.md``; a frozen plan tips) and
+              ``"wbc"`` in PD mode and below 500 Hz (there ``"mpc"`` reached only 0.87-0.93 m/s
+              1-2 s after a 1 m/s step at 50 Hz). ``"wbc"``: the WBC tracks the
               velocity reference with Eq. (8)'s ``1 - s`` adapted online and pins the tires'
               current forces; the MPC supplies normal forces. ``"mpc"``: the MPC plans the slide
               (saturating tire, R = 1000 on joint velocities) and the WBC tracks the plan: its
@@ -166,8 +168,8 @@ class MPCExpert:
             wheel_contact = "rolling" if u.terrain.stepped or lifts else "slip"
         self.wheel_contact = wheel_contact
         slip = wheel_contact == "slip"
-        if drive == "auto":  # the MPC drives on flat ground at 500 Hz torque control (see the Args)
-            drive = "mpc" if slip and u.command_size == 2 and not self._zero_order_hold(u) else "wbc"
+        if drive == "auto":  # the MPC drives sliding wheels at 500 Hz torque control (see the Args)
+            drive = "mpc" if slip and not self._zero_order_hold(u) else "wbc"
         if drive == "mpc" and not slip:
             raise ValueError("drive='mpc' is for sliding wheels in velocity mode (wheel_contact='slip': flat ground, "
                              f"slope); got wheel_contact={wheel_contact!r}")

@@ -31,8 +31,9 @@ is as good with it as with the real MPC, the MPC did not drive it. Manoeuvres (t
 A frozen run that tips is degraded in every manoeuvre (its other figures cover less time).
 
 ``--drive``: ``wbc`` (the WBC tracks the velocity reference and pins the tires' current forces;
-the MPC supplies the normal forces; the default on the slope), ``mpc`` (the WBC tracks the MPC's
-plan: its state, contact forces, wheel torques and feed-forward; the default on flat ground). Writes ``<out>/ablation.json``
+the MPC supplies the normal forces; the default in PD mode and below 500 Hz), ``mpc`` (the WBC
+tracks the MPC's plan: its state, contact forces, wheel torques and feed-forward; the default on
+flat ground and the slope at 500 Hz). Writes ``<out>/ablation.json``
 (``{drive: {manoeuvre: {"mpc": metrics, "frozen": metrics, "degraded": bool}}}``) and
 ``<out>/ablation.md``.
 """
@@ -247,11 +248,11 @@ HEADLINE = {"spot_turn": ("mean_yaw_rate_last_5s_rad_s", "mean yaw rate, last 5 
                       "CoM RMS error from the plan, seed 0 undisturbed (mm)") for name in CROSSINGS}}
 
 
-DRIVES = {"wbc": "`MPCExpert(env, drive=\"wbc\")` (the default on the slope): the WBC tracks the velocity "
+DRIVES = {"wbc": "`MPCExpert(env, drive=\"wbc\")` (the default in PD mode and below 500 Hz): the WBC tracks the velocity "
                  "reference, pins the tires' current forces and adapts Eq. (8)'s slip online; the MPC (linear "
                  "tire) supplies normal forces. The trot rolls its wheels (no drive): the WBC and the "
                  "support-line balance (mpc_expert/balance.py) make its motion.",
-          "mpc": "`MPCExpert(env, drive=\"mpc\")` (the default on flat ground): the MPC plans the slide (saturating "
+          "mpc": "`MPCExpert(env, drive=\"mpc\")` (the default on flat ground and the slope at 500 Hz): the MPC plans the slide (saturating "
                  "tire, steady-turn reference) and the WBC tracks the plan's state, forces, torques and feed-forward.",
           "trajectory": "Trajectory mode on the trench and stairs (`MPCExpert(env)`, the default): the MPC tracks "
                         "the offline plan (the dynamics NLP's solution) from the measured state, each wheel held on "

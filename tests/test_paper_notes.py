@@ -109,6 +109,8 @@ def test_the_slope_note_states_the_roll_bound_either_way():
     assert "Every run's roll stayed within the paper's ±0.0533 rad" in notes.slope_note(inside, 0.0533, EXPERT)
     text = notes.slope_note(outside, 0.0533, EXPERT)
     assert "5 of 10 runs rolled beyond" in text and "Crossed 9/10 at μ = 0.5" in text
+    assert "tracks the MPC's plan" in text  # drive="mpc"
+    assert "tracks the plane-parallel reference" in notes.slope_note(inside, 0.0533, {**EXPERT, "drive": "wbc"})
 
 
 def test_the_energy_claim_and_its_split_follow_the_figures():
