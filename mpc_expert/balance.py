@@ -11,7 +11,26 @@ unstable mode to the plan: in 8 s of trot at 0.3 m/s (seed 0) the trunk rolled u
 A balance law on the wheels' speed alone ran the vehicle backwards.
 
 **What it does** (:class:`SupportLineBalance`, applied by :class:`~mpc_expert.expert.MPCExpert`
-to each WBC target while exactly one diagonal pair is on the ground):
+to each WBC target while exactly one diagonal pair is on the ground). Two sources of its targets
+(``BalanceGains.target``):
+
+* ``"plan"`` (the default): **the MPC's plan carries the trot.** The balance task tracks the
+  plan's offset of the CoM from the support line, ``ë = kp (e_plan - e) + kd (ė_plan - ė)``
+  (``e_plan`` and ``ė_plan`` of the plan's CoM and stance wheel centres at the current time, on
+  the measured line), and the swinging pair lands where the plan puts it (its wheel centres
+  ``placement_lookahead_s`` ahead, along the heading). The MPC plans the lean and the footholds
+  over its horizon; the plan's velocity lags its reference on two wheels, so the expert raises
+  the MPC's speed command by the integral of the measured speed error (``speed_ki``, offset-free
+  tracking; without it the trot ran 0.21 m/s for 0.3). With a frozen plan (``plan="frozen"``)
+  nothing places the landing wheels and the vehicle tips within about 2 s
+  (``scripts/ablate_mpc.py``). The tracking gains of the plan mode: R = 500 on the MPC's joint
+  velocities (1000: 0.13 m/s for 0.3 commanded without the integral, 0.20 at 500; 100: the
+  plan overshot to 0.55 m/s and tipped); the plan's offset 40 ms ahead instead of now tipped
+  the trot at 2.7 s, and the plan's second derivative as a feed-forward at 1.8 s.
+* ``"law"``: the support-line law below sets the lean and the footholds itself; the MPC's plan
+  supplies only the forces (a frozen plan trots as well, ``docs/ablation.md``'s history in git).
+
+The parts of the law (``"law"``):
 
 * *A balance task in the WBC* (``WbcTarget.balance``, weight ``WbcWeights.balance``): the
   horizontal acceleration of the CoM relative to the stance wheels' centres, along the support
@@ -30,6 +49,8 @@ to each WBC target while exactly one diagonal pair is on the ground):
   ``max_placement``) so that its line passes through the capture point
   ``ξ = n · (c - line) + n · (sideways CoM velocity) / ω``; the position term is ~0 by the
   centring, so the shift answers the sideways velocity and the lean.
+Both sources share the rest:
+
 * *The tires' lateral forces on two wheels* (``lateral="tire"``, ``WbcTarget.tire_forces``
   with the longitudinal component NaN): the QP takes each stance wheel's lateral force as the
   tire delivers it and lets the wheel slide sideways, so the pair can yaw (skid steering on two
@@ -42,7 +63,7 @@ to each WBC target while exactly one diagonal pair is on the ground):
   the swing task otherwise lifts the trunk).
 
 Measured (flat ground, μ = 0.5, 0.3 m/s, ``ModeSchedule.trot(period=1.0, t0=1.0)``, swing
-height 0.1 m, R = 1000 on joint velocities): see docs/wbc.md, "Trot".
+height 0.1 m): see docs/wbc.md, "Trot".
 """
 
 from __future__ import annotations
@@ -60,7 +81,7 @@ from mpc_expert.params import VehicleParams
 from mpc_expert.problem import X
 from mpc_expert.wbc import WbcTarget
 
-__all__ = ["BalanceGains", "SupportLineBalance"]
+__all__ = ["BalanceGains", "PlannedSupport", "SupportLineBalance"]
 
 
 @dataclass
@@ -83,10 +104,37 @@ class BalanceGains:
     # the stance wheels' lateral contact on two wheels: "tire" pins the lateral force to the tire's
     # (the wheels may slide: the trot can turn), "no_slip" holds them with hard rows (no turning)
     lateral: str = "tire"
+    # where the lean and the footholds come from: "plan" (the MPC's plan; straight trotting) or
+    # "law" (the law's speed-through-lean and capture point; kv, ki, max_acc, placement_gain,
+    # max_placement; the trot turns)
+    target: str = "plan"
+    placement_lookahead_s: float = 0.04  # "plan": the landing wheels' targets, this far along the plan
+    speed_ki: float = 1.5  # 1/s, "plan": the MPC's speed command raised by this times the speed error's integral
+    max_speed_boost: float = 0.3  # m/s, the most that integral adds to the command
 
     def __post_init__(self) -> None:
         if self.lateral not in ("tire", "no_slip"):
             raise ValueError(f"BalanceGains.lateral must be 'tire' or 'no_slip', got {self.lateral!r}")
+        if self.target not in ("plan", "law"):
+            raise ValueError(f"BalanceGains.target must be 'plan' or 'law', got {self.target!r}")
+        for name in ("placement_lookahead_s", "speed_ki", "max_speed_boost"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+                raise ValueError(f"BalanceGains.{name} must be a finite number >= 0, got {value!r}")
+
+
+@dataclass(frozen=True)
+class PlannedSupport:
+    """What the MPC's plan says at one tick, for ``BalanceGains(target="plan")`` (world x-y, m
+    and m/s): the CoM and its velocity, the wheel centres and their velocities (4 x 2), and the
+    wheel centres ``placement_lookahead_s`` ahead with their velocities over that time."""
+
+    com: np.ndarray
+    com_velocity: np.ndarray
+    wheels: np.ndarray
+    wheel_velocities: np.ndarray
+    landing: np.ndarray
+    landing_velocities: np.ndarray
 
 
 def standing_wheel_offsets(params: VehicleParams) -> np.ndarray:
@@ -141,27 +189,29 @@ class SupportLineBalance:
             out[i] = self._vel6[3:5]
         return out
 
+    @property
+    def tracks_plan(self) -> bool:
+        """Whether the lean and the footholds are the MPC plan's (``BalanceGains.target``)."""
+        return self.gains.target == "plan"
+
     def apply(self, target: WbcTarget, x: np.ndarray, wheel_centres: np.ndarray, speed_command: float,
-              dt: float, lateral_forces: np.ndarray | None = None) -> WbcTarget:
+              dt: float, lateral_forces: np.ndarray | None = None, planned: PlannedSupport | None = None) -> WbcTarget:
         """Edit ``target`` for one tick with the vehicle's MPC state ``x`` (Eq. 15, measured),
-        the (4, 3) wheel centres (world), the commanded speed along the heading and the tires'
-        current lateral forces (4, N; needed with ``lateral="tire"``); a target whose stance is
-        not one diagonal pair is returned unchanged."""
+        the (4, 3) wheel centres (world), the commanded speed along the heading, the tires'
+        current lateral forces (4, N; needed with ``lateral="tire"``) and, with
+        ``target="plan"``, what the MPC's plan says now (:class:`PlannedSupport`); a target
+        whose stance is not one diagonal pair is returned unchanged."""
         stance = np.asarray(target.stance, dtype=bool)
         if not self.applies(stance):
             self.last = {}
             return target
+        if self.tracks_plan and planned is None:
+            raise ValueError("SupportLineBalance.apply needs the plan's support (planned=) with target='plan'")
         gn = self.gains
         c, cd = x[X.p_xy], x[X.v_xy]
         yaw = float(x[X.yaw])
         head = np.array([math.cos(yaw), math.sin(yaw)])
-        lat = np.array([-head[1], head[0]])
         v = float(head @ cd)
-        err = speed_command - v
-        a_raw = gn.kv * err + gn.ki * (self.speed_integral + err * dt)
-        if abs(a_raw) < gn.max_acc:  # conditional integration: no wind-up while the lean is clipped
-            self.speed_integral += err * dt
-        a_des = _clipped(a_raw, gn.max_acc)
         height = max(float(x[X.p_z]) - (float(wheel_centres[:, 2].min()) - self.wheel_radius), 0.1)
         omega = math.sqrt(self.gravity / height)
 
@@ -170,12 +220,18 @@ class SupportLineBalance:
         a, b = wheel_centres[legs[0], :2], wheel_centres[legs[1], :2]
         along = _unit(b - a)
         n = np.array([-along[1], along[0]])
-        s = float(n @ head)
         wv = self._wheel_velocities()
         e = float(n @ (c - 0.5 * (a + b)))
         e_dot = float(n @ (cd - (wv[legs[0]] + wv[legs[1]]) / 2))
-        e_star = s * a_des / omega**2
-        target.balance = (n, gn.kp * (e_star - e) - gn.kd * e_dot)
+        swing = np.flatnonzero(~stance)
+        swing_x = np.full(4, np.nan)  # stance wheels: no x task (the balance moves them)
+        swing_vx = np.full(4, v)
+        if self.tracks_plan:
+            acc, self.last = self._plan_targets(planned, n, legs, swing, head, e, e_dot, swing_x, swing_vx)
+        else:
+            acc, self.last = self._law_targets(x, n, head, e, e_dot, omega, swing, speed_command, v, dt,
+                                               swing_x)
+        target.balance = (n, acc)
         target.base_horizontal = False
         if gn.lateral == "tire":
             if lateral_forces is None:
@@ -190,25 +246,48 @@ class SupportLineBalance:
         weights = np.ones(4)
         weights[legs] = gn.stance_wheel_weight
         target.wheel_weights = weights
+        target.swing_x, target.swing_vx, target.swing_x_axis = swing_x, swing_vx, head
+        self.active_ticks += 1
+        return target
 
+    def _plan_targets(self, planned: PlannedSupport, n, legs, swing, head, e, e_dot, swing_x, swing_vx):
+        """``target="plan"``: the balance acceleration towards the plan's offset from the measured
+        support line, and (into ``swing_x, swing_vx``) the plan's landing wheels along the heading."""
+        gn = self.gains
+        mid, mid_velocity = planned.wheels[legs].mean(axis=0), planned.wheel_velocities[legs].mean(axis=0)
+        e_plan = float(n @ (planned.com - mid))
+        e_dot_plan = float(n @ (planned.com_velocity - mid_velocity))
+        swing_x[swing] = planned.landing[swing] @ head  # coordinates along the heading
+        swing_vx[swing] = planned.landing_velocities[swing] @ head
+        acc = gn.kp * (e_plan - e) + gn.kd * (e_dot_plan - e_dot)
+        return acc, {"e": e, "e_dot": e_dot, "e_plan": e_plan, "e_dot_plan": e_dot_plan}
+
+    def _law_targets(self, x, n, head, e, e_dot, omega, swing, speed_command, v, dt, swing_x):
+        """``target="law"``: speed through lean and the capture point (see the module docstring);
+        the landing targets into ``swing_x``."""
+        gn = self.gains
+        c, cd = x[X.p_xy], x[X.v_xy]
+        lat = np.array([-head[1], head[0]])
+        err = speed_command - v
+        a_raw = gn.kv * err + gn.ki * (self.speed_integral + err * dt)
+        if abs(a_raw) < gn.max_acc:  # conditional integration: no wind-up while the lean is clipped
+            self.speed_integral += err * dt
+        a_des = _clipped(a_raw, gn.max_acc)
+        s = float(n @ head)
+        e_star = s * a_des / omega**2
         # the landing pair: its line through the capture point (plus the lean), by a shift along
         # the heading (a leg without HAA moves its wheel in the trunk's sagittal plane). The
         # nominal positions are centred on the CoM, so the capture point's position term is ~0
         # and the rule answers the CoM's lateral velocity and the lean.
-        swing = np.flatnonzero(~stance)
         nominal = c + self.offsets[swing] @ np.array([head, lat])
         along2 = _unit(nominal[1] - nominal[0])
         n2 = np.array([-along2[1], along2[0]])
         s2 = float(n2 @ head)
         xi2 = float(n2 @ (c - nominal[0])) + float(n2 @ lat) * float(lat @ cd) / omega
         shift = _clipped(gn.placement_gain * (xi2 - s2 * a_des / omega**2) / s2, gn.max_placement)
-        swing_x = np.full(4, np.nan)  # stance wheels: no x task (the balance moves them)
-        swing_vx = np.full(4, v)
         swing_x[swing] = nominal @ head + shift  # coordinates along the heading
-        target.swing_x, target.swing_vx, target.swing_x_axis = swing_x, swing_vx, head
-        self.active_ticks += 1
-        self.last = {"e": e, "e_dot": e_dot, "e_star": e_star, "shift": shift, "a_des": a_des}
-        return target
+        acc = gn.kp * (e_star - e) - gn.kd * e_dot
+        return acc, {"e": e, "e_dot": e_dot, "e_star": e_star, "shift": shift, "a_des": a_des}
 
 
 def _clipped(value: float, bound: float) -> float:

@@ -83,7 +83,7 @@ import numpy as np
 from legowheel_gym.base import LegoWheelEnv
 from legowheel_gym.tire import TireParams
 from mpc_expert.anti_slip import AntiSlip, unplanned_slip
-from mpc_expert.balance import SupportLineBalance
+from mpc_expert.balance import PlannedSupport, SupportLineBalance
 from mpc_expert.codegen import BufferedFunction, compiled
 from mpc_expert.config import ExpertConfig
 from mpc_expert.modes import LF_RH, RF_LH, STANCE, ModeSchedule
@@ -139,9 +139,10 @@ class MPCExpert:
         ocp: the MPC's problem (default: chosen by the schedule and the drive, see below).
 
     A ``schedule`` that lifts wheels is for velocity mode (in trajectory mode it raises). With one
-    (or ``drive="mpc"``) and no ``ocp``, the OCP's R on joint velocities is 1000 instead of the paper's 80 000: the
-    swing legs must move fast (trot seeds 1 and 8 fell within 7 s with 80 000, 10/10 trotted 10 s
-    with 1000).
+    and no ``ocp``, the OCP's R on joint velocities is 500 instead of the paper's 80 000 (with
+    ``drive="mpc"``, 1000): the plan moves the legs to lean and to place the landing wheels (the
+    trot's balance, :mod:`mpc_expert.balance`; at 1000 it trotted at 0.13 m/s for 0.3, at 100 it
+    overshot and tipped).
     """
 
     def __init__(self, env: Any, config: ExpertConfig | None = None, *, schedule: ModeSchedule | None = None,
@@ -237,6 +238,7 @@ class MPCExpert:
         self.angular_feedforward = (not slip and not balance) if ff is None else ff
         if self.balance is not None:
             self.wbc.w.base = self.balance.gains.base_weight
+            self._node_wheel_centres = self.mpc.ocp.wheel_centres.map(self.mpc.ocp.num_nodes + 1)
         if drive == "mpc" and u.friction_range is not None:
             warnings.warn(f"MPCExpert: drive='mpc' plans the slide with the tire of mu = {u.tire_params.mu:g} "
                           f"(the environment's at construction) while friction is drawn from {u.friction_range} per "
@@ -285,7 +287,7 @@ class MPCExpert:
     @staticmethod
     def default_ocp(lifts: bool, drive: str, tire: TireParams, terrain_plan: bool = False) -> LegoWheelOCP:
         """The OCP for a schedule that lifts wheels (or not) and a ``drive``: the paper's Q and R,
-        except R = 1000 on joint velocities when wheels lift or the MPC drives, and with
+        except R = 500 on joint velocities when wheels lift (the trot), 1000 when the MPC drives, and with
         ``drive="mpc"`` the saturating tire with the environment's parameters ``tire`` (mu and
         stiffnesses; the default drive keeps the MPC's default tire) and Q = 100 on wheel speeds
         (1000 held the plan to the steady-turn wheel speeds, whose geometry is the standing
@@ -298,6 +300,9 @@ class MPCExpert:
         which drifted from the plan) and Q = 10 on wheel speeds (the position rows, not the
         plan's speeds, say where a wheel rolls)."""
         Q, R = default_Q(), default_R()
+        if lifts and drive != "mpc":  # the trot: the plan leans and places the wheels with the legs
+            R[U.uj] = 500.0
+            return LegoWheelOCP(Q=Q, R=R, tire_model="linear")
         if terrain_plan:
             Q[X.w] = 10.0
             R[U.uj] = 50.0
@@ -374,6 +379,8 @@ class MPCExpert:
         self.phase = "approach" if self.mode == "trajectory" else "velocity"
         self._warned_trot_turn = False
         self._trot_yaw: float | None = None  # the trot's heading reference (balance on)
+        self._trot_speed_integral = 0.0  # m, of the speed error over the trot (balance on the plan)
+        self._plan_support: tuple = (None,)  # (plan, its nodes' CoM, slopes, wheel centres, slopes)
         if self.balance is not None:
             self.balance.reset()
         if self.anti_slip is not None:
@@ -478,19 +485,32 @@ class MPCExpert:
         target = self.wbc_target(xs, us, tp, wheels)
         if self.balance is not None:
             vx_cmd, wz_cmd = self._command()
-            if (abs(wz_cmd) > 0.05 and not self._warned_trot_turn and self.balance.gains.lateral == "no_slip"
-                    and self.balance.applies(target.stance)):
-                # on two wheels the lateral no-slip rows leave no way to yaw (docs/wbc.md, "Trot")
-                warnings.warn(f"MPCExpert: with BalanceGains(lateral='no_slip') the trot does not turn; the "
-                              f"yaw-rate command ({wz_cmd:.2f} rad/s) is not followed on a diagonal pair", stacklevel=2)
-                self._warned_trot_turn = True
-            target = self.balance.apply(target, x_now, u.wheel_positions(), vx_cmd, u.dt, u.tires.fy)
+            if abs(wz_cmd) > 0.05 and not self._warned_trot_turn and self.balance.applies(target.stance):
+                self._warn_trot_turn(wz_cmd)
+            on_plan = self.balance.tracks_plan and self.balance.applies(target.stance)
+            planned = self._planned_support(tp) if on_plan else None
+            target = self.balance.apply(target, x_now, u.wheel_positions(), vx_cmd, u.dt, u.tires.fy, planned)
         q, v = self.wbc.robot.from_mujoco(m, d)
         tau = self._torques(q, v, target, x_now, t, self.wbc, self.anti_slip, self.torque_observer)
         self.timing.wbc.add(time.perf_counter() - start)
         if u.control_mode == "pd":
             return self._pd_targets(tau), state
         return (tau / u.info.torque_limit_Nm).astype(np.float32), state
+
+    def _warn_trot_turn(self, wz_cmd: float) -> None:
+        """Once per episode: a yaw-rate command on a diagonal pair that the trot's settings do not
+        follow (docs/wbc.md, "Trot")."""
+        gains = self.balance.gains
+        if gains.lateral == "no_slip":  # on two wheels the lateral no-slip rows leave no way to yaw
+            warnings.warn(f"MPCExpert: with BalanceGains(lateral='no_slip') the trot does not turn; the "
+                          f"yaw-rate command ({wz_cmd:.2f} rad/s) is not followed on a diagonal pair", stacklevel=3)
+        elif gains.target == "plan":  # the plan's linear tire cannot slide the pair round
+            warnings.warn(f"MPCExpert: the trot is the MPC plan's (BalanceGains(target='plan')), which does not turn "
+                          f"on a diagonal pair: a yaw-rate command ({wz_cmd:.2f} rad/s) rolls the trunk and may tip "
+                          "it; BalanceGains(target='law') turns while trotting", stacklevel=3)
+        else:
+            return
+        self._warned_trot_turn = True
 
     def _torques(self, q: np.ndarray, v: np.ndarray, target: WbcTarget, x_now: np.ndarray | None, t: float,
                  wbc: WholeBodyController, anti_slip: AntiSlip | None, observer: TorqueObserver | None) -> np.ndarray:
@@ -560,15 +580,59 @@ class MPCExpert:
             xs[X.yaw] = self._trot_yaw
         return xs
 
+    def _planned_support(self, tp: float) -> PlannedSupport:
+        """The MPC plan's CoM and wheel centres at plan time ``tp`` (interpolated between its
+        nodes, with the node interval's velocities) and its wheel centres the balance's
+        ``placement_lookahead_s`` later: what the trot's balance tracks (``target="plan"``)."""
+        plan = self.mpc.plan
+        if self._plan_support[0] is not plan:  # once per plan: its nodes' CoM and wheels, and their slopes
+            wheels = np.array(self._node_wheel_centres(plan.x.T)).reshape(3, 4, -1, order="F")[:2].transpose(2, 1, 0)
+            com = plan.x[:, X.p_xy]
+            h = np.diff(plan.times)
+            self._plan_support = (plan, com, np.diff(com, axis=0) / h[:, None], wheels,
+                                  np.diff(wheels, axis=0) / h[:, None, None])
+        _, com, com_slope, wheels, wheel_slope = self._plan_support
+        k, dt = self._plan_interval(plan, tp)
+        centres = wheels[k] + dt * wheel_slope[k]
+        lookahead = self.balance.gains.placement_lookahead_s
+        kl, dtl = self._plan_interval(plan, tp + lookahead)
+        landing = wheels[kl] + dtl * wheel_slope[kl]
+        return PlannedSupport(com=com[k] + dt * com_slope[k], com_velocity=com_slope[k], wheels=centres,
+                              wheel_velocities=wheel_slope[k], landing=landing,
+                              landing_velocities=(landing - centres) / lookahead if lookahead > 0
+                              else wheel_slope[kl])
+
+    @staticmethod
+    def _plan_interval(plan: Any, t: float) -> tuple[int, float]:
+        """The plan's node interval holding ``t`` and the time into it (at most its length)."""
+        k = plan.interval_at(t)
+        return k, min(t - plan.times[k], plan.times[k + 1] - plan.times[k])
+
+    def _trot_speed_command(self, vx: float, x: np.ndarray, t: float) -> float:
+        """The MPC's speed command in the plan-carried trot: the command raised by the integral
+        of the measured speed error over the diagonal phases (offset-free tracking: the plan's
+        speed lags its reference on two wheels), within ``max_speed_boost``."""
+        gains = self.balance.gains
+        if self.balance.applies(self.mpc.schedule.flags_at(t)):
+            self._trot_speed_integral += (vx - forward_speed(x)) * self.mpc_period
+        boost = gains.speed_ki * self._trot_speed_integral
+        if abs(boost) > gains.max_speed_boost:  # no wind-up beyond the bound
+            boost = math.copysign(gains.max_speed_boost, boost)
+            self._trot_speed_integral = boost / gains.speed_ki
+        return vx + boost
+
     def _mpc_tick(self, t: float, timed: bool = True) -> None:
         """One MPC call at time ``t``: the command, the measured state, the plan (solved or
         frozen) and the velocity reference's state at ``t`` for the WBC targets. ``timed``: count
         it in :attr:`timing` (the call at reset, with its cold start, is not a control call)."""
         d = self.env.data
         start = time.perf_counter()
-        if isinstance(self.mpc.reference, VelocityReference):
-            self.mpc.set_command(*self._command())
         x = self._read_state(d)
+        if isinstance(self.mpc.reference, VelocityReference):
+            vx, wz = self._command()
+            if self.balance is not None and self.balance.tracks_plan and timed:
+                vx = self._trot_speed_command(vx, x, t)
+            self.mpc.set_command(vx, wz)
         by_reference = self.wheel_contact == "slip" and self.drive == "wbc"
         if by_reference and isinstance(self.mpc.reference, VelocityReference):
             self._adapt_slip(x)
@@ -724,3 +788,4 @@ class MPCExpert:
                 "observer_updates": 0 if self.torque_observer is None else self.torque_observer.updates,
                 "reset_solves": self.reset_solves,
                 "pd_clipped_fraction": self.pd_clipped / self.pd_targets if self.pd_targets else 0.0}
+

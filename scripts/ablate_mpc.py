@@ -13,8 +13,9 @@ is as good with it as with the real MPC, the MPC did not drive it. Manoeuvres (t
   RMS errors. Degraded: either RMS error at least 2x.
 * ``slope``: ``LegoWheel-Slope-v0``, the whole episode; crossed, max |roll|. Degraded: not
   crossed, or |roll| at least 3x.
-* ``trot``: 0.3 m/s trotting for 8 s (``drive="wbc"`` only: the trot rolls its wheels);
-  tipped, max |roll| and |pitch|. Degraded: tipped, or |roll| or |pitch| at least 3x.
+* ``trot`` (listed under ``trot``): 0.3 m/s trotting for 8 s on rolling wheels (no drive), the
+  MPC's plan balancing it (``BalanceGains(target="plan")``, the default); tipped, max |roll| and
+  |pitch|, mean speed. Degraded: tipped, or |roll| or |pitch| at least 3x.
 * ``fig9``: a 0.8 m/s step at t = 0.5 s, 3 s; rise time to 90 %. Degraded: no rise, or at least 2x.
 
 * ``trench``, ``stairs`` (trajectory mode, listed under ``trajectory``): the default crossing of
@@ -230,11 +231,12 @@ def _job(args):
 
 
 def jobs(drives, manoeuvres, seconds_fig4):
-    """(manoeuvre, drive, plan) runs; the trot rolls its wheels, so it has only drive='wbc'; the
+    """(manoeuvre, drive, plan) runs; the trot rolls its wheels (listed as drive "trot"); the
     crossings are trajectory mode (listed as drive "trajectory", or "trajectory_wbc_plan" with the
     WBC tracking the offline plan)."""
     runs = [(m, d, p, seconds_fig4) for d in drives for m in manoeuvres for p in ("mpc", "frozen")
-            if not (m == "trot" and d == "mpc") and m not in CROSSINGS]
+            if m != "trot" and m not in CROSSINGS]
+    runs += [("trot", "trot", p, seconds_fig4) for p in ("mpc", "frozen") if "trot" in manoeuvres]
     return runs + [(m, "trajectory_wbc_plan" if m.endswith(WBC_TRACKS_PLAN) else "trajectory", p, seconds_fig4)
                    for m in manoeuvres if m in CROSSINGS for p in ("mpc", "frozen")]
 
@@ -242,7 +244,8 @@ def jobs(drives, manoeuvres, seconds_fig4):
 HEADLINE = {"spot_turn": ("mean_yaw_rate_last_5s_rad_s", "mean yaw rate, last 5 s (rad/s; command 2.5)"),
             "fig4": (("rms_vx_error_m_s", "rms_wz_error_rad_s"), "RMS vx / wz error (m/s, rad/s)"),
             "slope": (("crossed", "max_abs_roll_rad"), "crossed / max abs roll (rad)"),
-            "trot": (("terminated", "max_abs_roll_rad", "max_abs_pitch_rad"), "tipped / max abs roll / pitch (rad)"),
+            "trot": (("max_abs_roll_rad", "max_abs_pitch_rad", "mean_speed_after_3s_m_s"),
+                     "max abs roll / pitch (rad), mean speed after 3 s (m/s; command 0.3)"),
             "fig9": ("rise_time_90pct_s", "rise time to 90 % of 0.8 m/s (s)"),
             **{name: (("crossings", "nominal_com_rms_error_mm"), "crossings of 5 under a 1 N m motor disturbance / "
                       "CoM RMS error from the plan, seed 0 undisturbed (mm)") for name in CROSSINGS}}
@@ -250,10 +253,12 @@ HEADLINE = {"spot_turn": ("mean_yaw_rate_last_5s_rad_s", "mean yaw rate, last 5 
 
 DRIVES = {"wbc": "`MPCExpert(env, drive=\"wbc\")` (the default in PD mode and below 500 Hz): the WBC tracks the velocity "
                  "reference, pins the tires' current forces and adapts Eq. (8)'s slip online; the MPC (linear "
-                 "tire) supplies normal forces. The trot rolls its wheels (no drive): the WBC and the "
-                 "support-line balance (mpc_expert/balance.py) make its motion.",
+                 "tire) supplies normal forces.",
           "mpc": "`MPCExpert(env, drive=\"mpc\")` (the default on flat ground and the slope at 500 Hz): the MPC plans the slide (saturating "
                  "tire, steady-turn reference) and the WBC tracks the plan's state, forces, torques and feed-forward.",
+          "trot": "The trot (`ModeSchedule.trot`, rolling wheels, no drive): the balance on each diagonal pair "
+                  "tracks the MPC plan's lean and lands the swinging wheels where the plan puts them "
+                  "(`BalanceGains(target=\"plan\")`, the default; mpc_expert/balance.py).",
           "trajectory": "Trajectory mode on the trench and stairs (`MPCExpert(env)`, the default): the MPC tracks "
                         "the offline plan (the dynamics NLP's solution) from the measured state, each wheel held on "
                         "its path; the WBC tracks the MPC: its predicted state, contact forces, wheel torques and "

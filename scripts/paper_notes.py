@@ -67,7 +67,9 @@ def controller_phrase(c: dict) -> str:
     if c["wheel_contact"] == "slip":
         parts.append(f"`drive=\"{c['drive']}\"` ({DRIVES[c['drive']]})")
     if c["balance"]:
-        parts.append("balance on the diagonal wheel pairs (`mpc_expert.balance`)")
+        parts.append("balance on the diagonal wheel pairs (`mpc_expert.balance`, "
+                     + ("the MPC's plan: its lean and its landing wheels)" if c.get("balance_target") == "plan"
+                        else "the support-line law)"))
     parts.append(f"the {c['tire_model']} tire in the MPC, R = {c['R_joint_velocity']:g} on joint velocities")
     parts.append("anti-slip control " + ("on" if c["anti_slip"] else "off"))
     return "`MPCExpert` with " + listing(parts)
@@ -265,8 +267,13 @@ def trot_note(means: dict[str, dict[str, float]], paper_swing: dict[str, float],
              variation_sentence(trot, same, paper_swing, paper_stance),
              f"Our {vehicle['mass_kg']:.1f} kg vehicle's masses and knee lever are guesses (the paper gives neither "
              "mass nor geometry beyond leg length and wheel size)."]
-    if controllers["trot"]["kind"] == "expert" and controllers["trot"]["balance"]:
-        parts.append("The trot balances on each diagonal pair with `mpc_expert.balance` (docs/wbc.md, \"Trot\").")
+    trot_controller = controllers["trot"]
+    if trot_controller["kind"] == "expert" and trot_controller["balance"]:
+        parts.append("The MPC's plan balances the trot on each diagonal pair: the WBC tracks the plan's lean and "
+                     "lands the swinging wheels where the plan puts them (docs/wbc.md, \"Trot\"; with a frozen plan "
+                     "it tips, docs/ablation.md)." if trot_controller.get("balance_target") == "plan" else
+                     "The trot balances on each diagonal pair with `mpc_expert.balance`'s support-line law "
+                     "(docs/wbc.md, \"Trot\").")
     return " ".join(parts)
 
 

@@ -113,6 +113,7 @@ def describe_controller(controller, u) -> dict:
     R = np.unique(controller.mpc.ocp.R[U.uj])
     return {"kind": "expert", "drive": controller.drive, "wheel_contact": controller.wheel_contact,
             "balance": controller.balance is not None, "anti_slip": controller.anti_slip is not None,
+            "balance_target": None if controller.balance is None else controller.balance.gains.target,
             "tire_model": controller.mpc.ocp.tire_model, "R_joint_velocity": float(R[0]) if len(R) == 1 else float("nan"),
             **where}
 

@@ -11,8 +11,9 @@ statuses), ``tracking.png`` and, with ``--video``, ``rollout.mp4``.
 2.5 rad/s from t = 1 s), ``fig4`` (random piecewise (vx, wz) commands from the ranges of
 ``LegoWheel-Flat-v0``, as in the paper's Fig. 4) and ``trot`` (0.3 m/s from t = 0.5 s, trotting
 from t = 1 s: ``ModeSchedule.trot(period=1.0)``, swing 0.5 s and 0.1 m high, the paper's
-Section 4.4) and ``trot_turn`` (the same, turning at +0.5 rad/s from 4 s and -0.5 rad/s from
-8 s), on ``--friction`` (default 0.5). ``slope``, ``trench``, ``stairs``:
+Section 4.4; the MPC's plan balances it) and ``trot_turn`` (the same, turning at +0.5 rad/s from
+4 s and -0.5 rad/s from 8 s, balanced by the support-line law: ``BalanceGains(target="law")``),
+on ``--friction`` (default 0.5). ``slope``, ``trench``, ``stairs``:
 one episode of the registered task (its time limit, default start jitter) with the expert in the
 mode it picks (trajectory mode on trench and stairs); the metrics add success, entrapment,
 tipping and, in trajectory mode, the CoM and wheel-centre errors against the plan, and
@@ -41,6 +42,7 @@ from tqdm import tqdm  # noqa: E402
 
 import legowheel_gym  # noqa: E402,F401
 from legowheel_gym import TASK_IDS  # noqa: E402
+from mpc_expert.balance import BalanceGains  # noqa: E402
 from mpc_expert.expert import MPCExpert  # noqa: E402
 from mpc_expert.modes import ModeSchedule  # noqa: E402
 from mpc_expert.problem import X  # noqa: E402
@@ -106,8 +108,10 @@ def rollout(args, seed: int, out: Path, video: bool) -> dict:
     u = env.unwrapped
     obs, _ = env.reset(seed=seed)
     segments = schedule(args.schedule, args.seconds, seed)
+    # the plan-carried trot (the default) does not turn: the turning trot is the support-line law's
+    extra = {"balance_gains": BalanceGains(target="law")} if args.schedule == "trot_turn" else {}
     expert = MPCExpert(env, wheel_contact=args.wheel_contact, drive=args.drive,
-                       schedule=trot_schedule() if args.schedule.startswith("trot") else None)
+                       schedule=trot_schedule() if args.schedule.startswith("trot") else None, **extra)
     log = {k: [] for k in ("t", "vx_cmd", "wz_cmd", "vx", "wz", "z", "roll", "pitch", "lift")}
     frames, start = [], time.perf_counter()
     terminated = False

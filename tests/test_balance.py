@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import legowheel_gym  # noqa: F401
-from mpc_expert.balance import BalanceGains, SupportLineBalance, standing_wheel_offsets
+from mpc_expert.balance import BalanceGains, PlannedSupport, SupportLineBalance, standing_wheel_offsets
 from mpc_expert.expert import MPCExpert
 from mpc_expert.modes import LF_RH, RF_LH, STANCE, ModeSchedule, contact_flags
 from mpc_expert.mpc import state_from_mujoco
@@ -25,11 +25,14 @@ def test_standing_offsets_put_the_crossing_of_the_diagonals_under_the_com():
     assert off[0, 0] > 0.15 and off[2, 0] < -0.15 and off[0, 1] > 0.15 and off[1, 1] < -0.15
 
 
-def _expert_and_target(stance_mode):
+LAW = BalanceGains(target="law")
+
+
+def _expert_and_target(stance_mode, gains=LAW):
     env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0)
     u = env.unwrapped
     env.reset(seed=0)
-    expert = MPCExpert(env, schedule=ModeSchedule([], [stance_mode]))
+    expert = MPCExpert(env, schedule=ModeSchedule([], [stance_mode]), balance_gains=gains)
     x = state_from_mujoco(u.model, u.data)
     expert.mpc.solve(x, 0.0)
     xs, us = expert.mpc.plan.state_at(0.0), expert.mpc.plan.input_at(0.0)
@@ -110,7 +113,7 @@ def test_no_slip_lateral_rows_hold_the_wheels_and_say_that_the_trot_cannot_turn(
     obs, _ = env.reset(seed=0)
     u.set_command(0.3, 0.5)
     expert = MPCExpert(env, schedule=ModeSchedule.trot(period=1.0, t0=0.0),
-                       balance_gains=BalanceGains(lateral="no_slip"))
+                       balance_gains=BalanceGains(lateral="no_slip", target="law"))
     x = state_from_mujoco(u.model, u.data)
     expert.mpc.solve(x, 0.0)
     target = expert.wbc_target(expert.mpc.plan.state_at(0.0), expert.mpc.plan.input_at(0.0), 0.0)
@@ -125,3 +128,55 @@ def test_no_slip_lateral_rows_hold_the_wheels_and_say_that_the_trot_cannot_turn(
         warnings.simplefilter("always")
         expert.predict(obs)  # once per episode
     assert not [w for w in caught if "does not turn" in str(w.message)]
+
+
+def test_on_the_plan_the_balance_tracks_the_plans_offset_and_lands_where_the_plan_puts_the_wheels():
+    """target="plan" (the default): the line task's acceleration is a PD towards the plan's CoM
+    offset from the measured support line, and the swinging pair's targets are the plan's landing
+    wheels along the heading; without the plan's support it refuses."""
+    expert, u, x, target = _expert_and_target(LF_RH, BalanceGains(target="plan"))
+    gains = expert.balance.gains
+    assert expert.balance.tracks_plan and BalanceGains().target == "plan"  # the default
+    with pytest.raises(ValueError, match="planned"):
+        expert.balance.apply(target, x, u.wheel_positions(), 0.3, u.dt, u.tires.fy)
+    wheels = u.wheel_positions()[:, :2]
+    planned = PlannedSupport(com=x[X.p_xy] + [0.01, 0.0], com_velocity=np.array([0.2, 0.0]), wheels=wheels,
+                             wheel_velocities=np.zeros((4, 2)), landing=wheels + [0.05, 0.0],
+                             landing_velocities=np.full((4, 2), 0.3))
+    out = expert.balance.apply(target, x, u.wheel_positions(), 0.3, u.dt, u.tires.fy, planned)
+    n, acc = out.balance
+    last = expert.balance.last
+    assert last["e_plan"] - last["e"] == pytest.approx(0.01 * n[0], abs=1e-12)  # the plan's CoM 1 cm along x
+    assert acc == pytest.approx(gains.kp * (last["e_plan"] - last["e"]) + gains.kd * (last["e_dot_plan"] - last["e_dot"]))
+    head = out.swing_x_axis
+    swing = np.array([False, True, True, False])  # LF_RH stands: RF and LH swing
+    assert np.allclose(out.swing_x[swing], (wheels[swing] + [0.05, 0.0]) @ head)
+    assert np.allclose(out.swing_vx[swing], np.full((2, 2), 0.3) @ head)
+    assert np.all(np.isnan(out.swing_x[~swing]))
+    with pytest.raises(ValueError, match="target"):
+        BalanceGains(target="pendulum")
+    with pytest.raises(ValueError, match="speed_ki"):
+        BalanceGains(speed_ki=-1.0)
+
+
+def test_the_plans_support_is_the_plan_interpolated_at_the_tick():
+    """What the expert hands the balance: the plan's CoM and wheel centres between its nodes,
+    their slopes, and the wheel centres the look-ahead later."""
+    env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0)
+    u = env.unwrapped
+    obs, _ = env.reset(seed=0)
+    u.set_command(0.3, 0.0)
+    expert = MPCExpert(env, schedule=ModeSchedule.trot(period=1.0, t0=0.0))
+    for _ in range(30):
+        obs = env.step(expert.predict(obs)[0])[0]
+    plan, centres = expert.mpc.plan, expert.mpc.ocp.wheel_centres
+    tp = plan.times[0] + 0.013
+    support = expert._planned_support(tp)
+    k = plan.interval_at(tp)
+    h = plan.times[k + 1] - plan.times[k]
+    w0, w1 = (np.array(centres(plan.x[i]))[:2].T for i in (k, k + 1))
+    assert np.allclose(support.wheels, w0 + (tp - plan.times[k]) / h * (w1 - w0), atol=1e-12)
+    assert np.allclose(support.wheel_velocities, (w1 - w0) / h, atol=1e-12)
+    assert np.allclose(support.com, plan.state_at(tp)[X.p_xy], atol=1e-12)
+    later = np.array(centres(plan.state_at(tp + expert.balance.gains.placement_lookahead_s)))[:2].T
+    assert np.abs(support.landing - later).max() < 1e-3  # the nodes' centres interpolated, not recomputed

@@ -149,16 +149,22 @@ def test_expert_trots_on_diagonal_pairs_with_the_balance_task():
     assert np.median(np.abs(planned - requested)) < 0.2 * np.median(np.abs(requested))
 
 
-def test_expert_turns_while_trotting():
-    """0.3 m/s and 0.5 rad/s while trotting: on two wheels the tires' lateral forces are taken as
-    they come (the wheels may slide), so the diagonal pair can yaw."""
+def test_expert_turns_while_trotting_with_the_support_line_law():
+    """0.3 m/s and 0.5 rad/s while trotting with BalanceGains(target="law"): on two wheels the
+    tires' lateral forces are taken as they come (the wheels may slide), so the diagonal pair can
+    yaw. The plan-carried trot (the default) says that it does not turn."""
+    from mpc_expert.balance import BalanceGains
     from mpc_expert.modes import ModeSchedule
 
     env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0, friction=0.5)
     u = env.unwrapped
     obs, _ = env.reset(seed=1)
     u.set_command(0.3, 0.5)
-    expert = MPCExpert(env, schedule=ModeSchedule.trot(period=1.0, t0=1.0, swing_height=0.1))
+    on_plan = MPCExpert(env, schedule=ModeSchedule.trot(period=1.0, t0=0.0, swing_height=0.1))
+    with pytest.warns(UserWarning, match="target='law'"):
+        on_plan.predict(obs)
+    expert = MPCExpert(env, schedule=ModeSchedule.trot(period=1.0, t0=1.0, swing_height=0.1),
+                       balance_gains=BalanceGains(target="law"))
     yaw0 = u.roll_pitch_yaw()[2]
     wz, tilt = [], 0.0
     for _ in range(1500):
@@ -170,6 +176,41 @@ def test_expert_turns_while_trotting():
     assert expert.wbc.failures == 0 and tilt < 0.05
     assert abs(np.mean(wz[1000:]) - 0.5) < 0.05  # the last second, trotting
     assert u.roll_pitch_yaw()[2] - yaw0 > 0.7  # over the two seconds of trotting (four wheels rolling do not yaw)
+
+
+def _trot(plan, seconds=2.5):
+    """Max |roll| and |pitch| of a trot at 0.3 m/s (trotting from 1 s), whether and when it tipped."""
+    from mpc_expert.modes import ModeSchedule
+
+    env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0, friction=0.5)
+    u = env.unwrapped
+    obs, _ = env.reset(seed=2)
+    u.set_command(0.3, 0.0)
+    expert = MPCExpert(env, schedule=ModeSchedule.trot(period=1.0, t0=1.0, swing_height=0.1), plan=plan)
+    roll = pitch = 0.0
+    for _ in range(int(seconds * 500)):
+        obs, _, terminated, _, info = env.step(expert.predict(obs)[0])
+        roll, pitch = max(roll, abs(info["roll"])), max(pitch, abs(info["pitch"]))
+        if terminated:
+            break
+    return {"terminated": bool(terminated), "simulated_s": u.time_s, "max_abs_roll_rad": roll,
+            "max_abs_pitch_rad": pitch}
+
+
+def test_the_mpcs_plan_carries_the_trot():
+    """The ablation (scripts/ablate_mpc.py): the trot's balance tracks the MPC plan's lean and
+    landing wheels, so with a frozen plan (measured state, gravity shared) nothing places the
+    landing pair and the vehicle tips within the first two swings."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("ablate_mpc", Path(__file__).parents[1] / "scripts" / "ablate_mpc.py")
+    ablate = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ablate)
+    planned, frozen = _trot("mpc"), _trot("frozen")
+    assert not planned["terminated"] and planned["max_abs_roll_rad"] < 0.02 and planned["max_abs_pitch_rad"] < 0.02
+    assert frozen["terminated"] and frozen["simulated_s"] < 2.5  # 1.85-2.07 s measured on seeds 0, 1, 10, 11
+    assert ablate.degraded("trot", planned, frozen)
 
 
 def test_balance_needs_velocity_mode_on_flat_ground_with_rolling_wheels():

@@ -96,6 +96,12 @@ def test_the_trot_ordering_and_ratios_follow_the_figures():
                             controllers)
     assert "holds for all four figures" in holds and "×1.93, above that" in holds and "15.2 kg" in holds
     assert "no sensor noise" in holds  # our all-stance variation is below the paper's
+    assert "support-line law" in holds  # TROT names no balance target
+    on_plan = {"trot": {**TROT, "balance_target": "plan"}, "same": TROT, "default": EXPERT}
+    planned = notes.trot_note({"trot": trot, "same": stance, "default": stance}, paper_swing, paper_stance, VEHICLE,
+                              on_plan)
+    assert "The MPC's plan balances the trot" in planned and "its lean and its landing wheels" in \
+        notes.controller_phrase(on_plan["trot"])
     heavy = {**stance, "RMS KFE torque (N·m)": 4.0, "roll variation (rad)": 0.05}
     mixed = notes.trot_note({"trot": trot, "same": heavy, "default": stance}, paper_swing, paper_stance, VEHICLE,
                             controllers)
