@@ -23,12 +23,15 @@ to each WBC target while exactly one diagonal pair is on the ground). Two source
   the MPC's speed command by the integral of the measured speed error (``speed_ki``, offset-free
   tracking; without it the trot ran 0.21 m/s for 0.3). With a frozen plan (``plan="frozen"``)
   nothing places the landing wheels and the vehicle tips within about 2 s
-  (``scripts/ablate_mpc.py``). The tracking gains of the plan mode: R = 500 on the MPC's joint
-  velocities (1000: 0.13 m/s for 0.3 commanded without the integral, 0.20 at 500; 100: the
-  plan overshot to 0.55 m/s and tipped); the plan's offset 40 ms ahead instead of now tipped
-  the trot at 2.7 s, and the plan's second derivative as a feed-forward at 1.8 s.
-* ``"law"``: the support-line law below sets the lean and the footholds itself; the MPC's plan
-  supplies only the forces (a frozen plan trots as well, ``docs/ablation.md``'s history in git).
+  (``scripts/ablate_mpc.py``). Measured on seed 0, 8 s: R = 500 on the MPC's joint velocities
+  (without the integral: 0.13 m/s for 0.3 at 1000, 0.21 at 500; at 100 the plan overshot to
+  0.55 m/s and tipped); the plan's offset 40 ms ahead instead of now tipped the trot at 2.7 s,
+  and the plan's second derivative as a feed-forward at 1.8 s. Tracking the plan's leg joints
+  harder (WBC joint weight 1 instead of 0.01) tipped it at 2.1 s.
+* ``"law"``: the support-line law below sets the lean and the footholds itself and the MPC's
+  plan supplies only the forces: a frozen plan trotted as well as the MPC (roll 0.006 against
+  0.016 rad, both at 0.30 m/s). The trot turns only this way: the plan's linear tire cannot slide
+  the pair round, and with ``"plan"`` 0.5 rad/s rolled the trunk 0.30 rad within 3 s.
 
 The parts of the law (``"law"``):
 
@@ -212,8 +215,6 @@ class SupportLineBalance:
         yaw = float(x[X.yaw])
         head = np.array([math.cos(yaw), math.sin(yaw)])
         v = float(head @ cd)
-        height = max(float(x[X.p_z]) - (float(wheel_centres[:, 2].min()) - self.wheel_radius), 0.1)
-        omega = math.sqrt(self.gravity / height)
 
         # the support line of the stance pair and the CoM's offset from it
         legs = np.flatnonzero(stance)
@@ -227,10 +228,13 @@ class SupportLineBalance:
         swing_x = np.full(4, np.nan)  # stance wheels: no x task (the balance moves them)
         swing_vx = np.full(4, v)
         if self.tracks_plan:
-            acc, self.last = self._plan_targets(planned, n, legs, swing, head, e, e_dot, swing_x, swing_vx)
+            acc, swing_x[swing], swing_vx[swing], self.last = self._plan_targets(planned, n, legs, swing, head,
+                                                                                 e, e_dot)
         else:
-            acc, self.last = self._law_targets(x, n, head, e, e_dot, omega, swing, speed_command, v, dt,
-                                               swing_x)
+            omega = math.sqrt(self.gravity / max(float(x[X.p_z]) - (float(wheel_centres[:, 2].min())
+                                                                    - self.wheel_radius), 0.1))
+            acc, swing_x[swing], self.last = self._law_targets(x, n, head, e, e_dot, omega, swing, speed_command,
+                                                               v, dt)
         target.balance = (n, acc)
         target.base_horizontal = False
         if gn.lateral == "tire":
@@ -250,21 +254,20 @@ class SupportLineBalance:
         self.active_ticks += 1
         return target
 
-    def _plan_targets(self, planned: PlannedSupport, n, legs, swing, head, e, e_dot, swing_x, swing_vx):
+    def _plan_targets(self, planned: PlannedSupport, n, legs, swing, head, e, e_dot):
         """``target="plan"``: the balance acceleration towards the plan's offset from the measured
-        support line, and (into ``swing_x, swing_vx``) the plan's landing wheels along the heading."""
+        support line, the plan's landing wheels along the heading and their speeds, the figures."""
         gn = self.gains
         mid, mid_velocity = planned.wheels[legs].mean(axis=0), planned.wheel_velocities[legs].mean(axis=0)
         e_plan = float(n @ (planned.com - mid))
         e_dot_plan = float(n @ (planned.com_velocity - mid_velocity))
-        swing_x[swing] = planned.landing[swing] @ head  # coordinates along the heading
-        swing_vx[swing] = planned.landing_velocities[swing] @ head
         acc = gn.kp * (e_plan - e) + gn.kd * (e_dot_plan - e_dot)
-        return acc, {"e": e, "e_dot": e_dot, "e_plan": e_plan, "e_dot_plan": e_dot_plan}
+        return (acc, planned.landing[swing] @ head, planned.landing_velocities[swing] @ head,
+                {"e": e, "e_dot": e_dot, "e_plan": e_plan, "e_dot_plan": e_dot_plan})
 
-    def _law_targets(self, x, n, head, e, e_dot, omega, swing, speed_command, v, dt, swing_x):
-        """``target="law"``: speed through lean and the capture point (see the module docstring);
-        the landing targets into ``swing_x``."""
+    def _law_targets(self, x, n, head, e, e_dot, omega, swing, speed_command, v, dt):
+        """``target="law"``: speed through lean and the capture point (see the module docstring):
+        the balance acceleration, the landing wheels along the heading, the figures."""
         gn = self.gains
         c, cd = x[X.p_xy], x[X.v_xy]
         lat = np.array([-head[1], head[0]])
@@ -285,9 +288,8 @@ class SupportLineBalance:
         s2 = float(n2 @ head)
         xi2 = float(n2 @ (c - nominal[0])) + float(n2 @ lat) * float(lat @ cd) / omega
         shift = _clipped(gn.placement_gain * (xi2 - s2 * a_des / omega**2) / s2, gn.max_placement)
-        swing_x[swing] = nominal @ head + shift  # coordinates along the heading
         acc = gn.kp * (e_star - e) - gn.kd * e_dot
-        return acc, {"e": e, "e_dot": e_dot, "e_star": e_star, "shift": shift, "a_des": a_des}
+        return acc, nominal @ head + shift, {"e": e, "e_dot": e_dot, "e_star": e_star, "shift": shift, "a_des": a_des}
 
 
 def _clipped(value: float, bound: float) -> float:

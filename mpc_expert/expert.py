@@ -76,7 +76,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -97,6 +97,17 @@ from mpc_expert.torque_observer import TorqueObserver
 from mpc_expert.wbc import WbcTarget, WbcWeights, WholeBodyController
 
 __all__ = ["MPCExpert"]
+
+
+class _PlanNodes(NamedTuple):
+    """A plan's nodes' CoM (N+1, 2) and wheel centres (N+1, 4, 2), world x-y, with their slopes
+    over each node interval (N, ...)."""
+
+    plan: Any
+    com: np.ndarray
+    com_slopes: np.ndarray
+    wheels: np.ndarray
+    wheel_slopes: np.ndarray
 
 
 class MPCExpert:
@@ -238,6 +249,10 @@ class MPCExpert:
         self.angular_feedforward = (not slip and not balance) if ff is None else ff
         if self.balance is not None:
             self.wbc.w.base = self.balance.gains.base_weight
+        if self.balance is not None and self.balance.tracks_plan:
+            if self.balance.gains.placement_lookahead_s > self.mpc.ocp.horizon_s:
+                raise ValueError(f"BalanceGains.placement_lookahead_s ({self.balance.gains.placement_lookahead_s:g} s) "
+                                 f"reaches past the MPC's horizon ({self.mpc.ocp.horizon_s:g} s)")
             self._node_wheel_centres = self.mpc.ocp.wheel_centres.map(self.mpc.ocp.num_nodes + 1)
         if drive == "mpc" and u.friction_range is not None:
             warnings.warn(f"MPCExpert: drive='mpc' plans the slide with the tire of mu = {u.tire_params.mu:g} "
@@ -380,7 +395,7 @@ class MPCExpert:
         self._warned_trot_turn = False
         self._trot_yaw: float | None = None  # the trot's heading reference (balance on)
         self._trot_speed_integral = 0.0  # m, of the speed error over the trot (balance on the plan)
-        self._plan_support: tuple = (None,)  # (plan, its nodes' CoM, slopes, wheel centres, slopes)
+        self._plan_node_cache: _PlanNodes | None = None  # the current plan's nodes, for the trot's balance
         if self.balance is not None:
             self.balance.reset()
         if self.anti_slip is not None:
@@ -581,26 +596,31 @@ class MPCExpert:
         return xs
 
     def _planned_support(self, tp: float) -> PlannedSupport:
-        """The MPC plan's CoM and wheel centres at plan time ``tp`` (interpolated between its
-        nodes, with the node interval's velocities) and its wheel centres the balance's
-        ``placement_lookahead_s`` later: what the trot's balance tracks (``target="plan"``)."""
+        """The MPC plan's CoM and wheel centres at plan time ``tp`` (between its nodes, with the
+        node interval's velocities) and its wheel centres the balance's ``placement_lookahead_s``
+        later: what the trot's balance tracks (``target="plan"``)."""
         plan = self.mpc.plan
-        if self._plan_support[0] is not plan:  # once per plan: its nodes' CoM and wheels, and their slopes
+        nodes = self._plan_nodes(plan)
+        k, dt = self._plan_interval(plan, tp)
+        centres = nodes.wheels[k] + dt * nodes.wheel_slopes[k]
+        lookahead = self.balance.gains.placement_lookahead_s
+        kl, dtl = self._plan_interval(plan, tp + lookahead)
+        landing = nodes.wheels[kl] + dtl * nodes.wheel_slopes[kl]
+        return PlannedSupport(com=nodes.com[k] + dt * nodes.com_slopes[k], com_velocity=nodes.com_slopes[k],
+                              wheels=centres, wheel_velocities=nodes.wheel_slopes[k], landing=landing,
+                              landing_velocities=(landing - centres) / lookahead if lookahead > 0
+                              else nodes.wheel_slopes[kl])
+
+    def _plan_nodes(self, plan: Any) -> _PlanNodes:
+        """The plan's nodes' CoM and wheel centres (world x-y) and their slopes, computed once per
+        plan (one mapped call for the wheels) and kept until the next."""
+        if self._plan_node_cache is None or self._plan_node_cache.plan is not plan:
             wheels = np.array(self._node_wheel_centres(plan.x.T)).reshape(3, 4, -1, order="F")[:2].transpose(2, 1, 0)
             com = plan.x[:, X.p_xy]
             h = np.diff(plan.times)
-            self._plan_support = (plan, com, np.diff(com, axis=0) / h[:, None], wheels,
-                                  np.diff(wheels, axis=0) / h[:, None, None])
-        _, com, com_slope, wheels, wheel_slope = self._plan_support
-        k, dt = self._plan_interval(plan, tp)
-        centres = wheels[k] + dt * wheel_slope[k]
-        lookahead = self.balance.gains.placement_lookahead_s
-        kl, dtl = self._plan_interval(plan, tp + lookahead)
-        landing = wheels[kl] + dtl * wheel_slope[kl]
-        return PlannedSupport(com=com[k] + dt * com_slope[k], com_velocity=com_slope[k], wheels=centres,
-                              wheel_velocities=wheel_slope[k], landing=landing,
-                              landing_velocities=(landing - centres) / lookahead if lookahead > 0
-                              else wheel_slope[kl])
+            self._plan_node_cache = _PlanNodes(plan, com, np.diff(com, axis=0) / h[:, None], wheels,
+                                               np.diff(wheels, axis=0) / h[:, None, None])
+        return self._plan_node_cache
 
     @staticmethod
     def _plan_interval(plan: Any, t: float) -> tuple[int, float]:
@@ -613,8 +633,9 @@ class MPCExpert:
         of the measured speed error over the diagonal phases (offset-free tracking: the plan's
         speed lags its reference on two wheels), within ``max_speed_boost``."""
         gains = self.balance.gains
-        if self.balance.applies(self.mpc.schedule.flags_at(t)):
-            self._trot_speed_integral += (vx - forward_speed(x)) * self.mpc_period
+        if not self.balance.applies(self.mpc.schedule.flags_at(t)):
+            return vx  # all wheels down: the command as it is (the integral is kept for the next two-wheel phase)
+        self._trot_speed_integral += (vx - forward_speed(x)) * self.mpc_period
         boost = gains.speed_ki * self._trot_speed_integral
         if abs(boost) > gains.max_speed_boost:  # no wind-up beyond the bound
             boost = math.copysign(gains.max_speed_boost, boost)

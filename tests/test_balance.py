@@ -147,6 +147,7 @@ def test_on_the_plan_the_balance_tracks_the_plans_offset_and_lands_where_the_pla
     n, acc = out.balance
     last = expert.balance.last
     assert last["e_plan"] - last["e"] == pytest.approx(0.01 * n[0], abs=1e-12)  # the plan's CoM 1 cm along x
+    assert last["e_dot_plan"] == pytest.approx(0.2 * n[0], abs=1e-12)  # the plan's CoM velocity, wheels at rest
     assert acc == pytest.approx(gains.kp * (last["e_plan"] - last["e"]) + gains.kd * (last["e_dot_plan"] - last["e_dot"]))
     head = out.swing_x_axis
     swing = np.array([False, True, True, False])  # LF_RH stands: RF and LH swing
@@ -180,3 +181,29 @@ def test_the_plans_support_is_the_plan_interpolated_at_the_tick():
     assert np.allclose(support.com, plan.state_at(tp)[X.p_xy], atol=1e-12)
     later = np.array(centres(plan.state_at(tp + expert.balance.gains.placement_lookahead_s)))[:2].T
     assert np.abs(support.landing - later).max() < 1e-3  # the nodes' centres interpolated, not recomputed
+
+
+def test_the_trots_speed_command_integrates_the_speed_error_on_two_wheels_within_its_bound():
+    """The plan-carried trot's MPC command: the command plus speed_ki times the integral of the
+    measured speed error over the diagonal phases, held at max_speed_boost without winding up;
+    with all wheels down the command as it is; forgotten at reset."""
+    env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0)
+    u = env.unwrapped
+    env.reset(seed=0)
+    expert = MPCExpert(env, schedule=ModeSchedule.trot(period=1.0, t0=1.0))
+    gains, period = expert.balance.gains, expert.mpc_period
+    x = state_from_mujoco(u.model, u.data)
+    x[X.yaw] = 0.0
+    x[X.v_xy] = [0.2, 0.0]  # 0.1 m/s short of the command
+    assert expert._trot_speed_command(0.3, x, 0.5) == 0.3  # stance: no boost, nothing integrated
+    assert expert._trot_speed_command(0.3, x, 1.2) == pytest.approx(0.3 + gains.speed_ki * 0.1 * period)
+    for _ in range(1000):  # 10 s of the same error: the bound, not wind-up
+        command = expert._trot_speed_command(0.3, x, 1.2)
+    assert command == pytest.approx(0.3 + gains.max_speed_boost)
+    x[X.v_xy] = [0.4, 0.0]  # now 0.1 m/s fast: the boost comes down at once
+    assert expert._trot_speed_command(0.3, x, 1.2) < 0.3 + gains.max_speed_boost
+    expert.reset()
+    assert expert._trot_speed_command(0.3, x, 0.5) == 0.3 and expert._trot_speed_integral == 0.0
+    with pytest.raises(ValueError, match="horizon"):
+        MPCExpert(env, schedule=ModeSchedule.trot(period=1.0, t0=1.0),
+                  balance_gains=BalanceGains(placement_lookahead_s=2.0))
