@@ -633,7 +633,7 @@ class LegoWheelEnv(MujocoEnv):
     @property
     def time_s(self) -> float:
         """Simulated time since the episode's reset (control steps times the control period), s."""
-        return self._steps * self.dt
+        return self._steps * self._dt  # MujocoEnv.dt reads the model's options anew (3 us a call)
 
     def trunk_rotation(self) -> np.ndarray:
         """Rotation matrix of the trunk (world from trunk), 3 x 3."""
