@@ -258,7 +258,9 @@ class SupportLineBalance:
         """``target="plan"``: the balance acceleration towards the plan's offset from the measured
         support line, the plan's landing wheels along the heading and their speeds, the figures."""
         gn = self.gains
-        mid, mid_velocity = planned.wheels[legs].mean(axis=0), planned.wheel_velocities[legs].mean(axis=0)
+        a, b = legs
+        mid = 0.5 * (planned.wheels[a] + planned.wheels[b])  # numpy's mean of two rows costs 20 us
+        mid_velocity = 0.5 * (planned.wheel_velocities[a] + planned.wheel_velocities[b])
         e_plan = float(n @ (planned.com - mid))
         e_dot_plan = float(n @ (planned.com_velocity - mid_velocity))
         acc = gn.kp * (e_plan - e) + gn.kd * (e_dot_plan - e_dot)

@@ -170,6 +170,7 @@ class MPCExpert:
             raise ValueError(f"MPCExpert models the LegoWheel (no HAA joints); vehicle={u.vehicle!r} needs "
                              "the conventional controller, mpc_expert.contact_point.ContactPointController")
         self.env = u
+        self._dt = u.dt  # the control period (MujocoEnv.dt reads the model's options anew: 3 us a call)
         modes = [] if schedule is None else list(schedule.modes)
         lifts = any(m != STANCE for m in modes)
         tracks_plan = mode == "trajectory" or (mode == "auto" and u.terrain.stepped)
@@ -253,7 +254,9 @@ class MPCExpert:
             if self.balance.gains.placement_lookahead_s > self.mpc.ocp.horizon_s:
                 raise ValueError(f"BalanceGains.placement_lookahead_s ({self.balance.gains.placement_lookahead_s:g} s) "
                                  f"reaches past the MPC's horizon ({self.mpc.ocp.horizon_s:g} s)")
-            self._node_wheel_centres = self.mpc.ocp.wheel_centres.map(self.mpc.ocp.num_nodes + 1)
+            # compiled and called on buffers: the mapped function's ordinary call took 0.31 ms a plan, this 0.013
+            fn = self.mpc.ocp.wheel_centres.map(self.mpc.ocp.num_nodes + 1)
+            self._node_wheel_centres = BufferedFunction(compiled(fn) if self.mpc.ocp.compile else fn)
         if drive == "mpc" and u.friction_range is not None:
             warnings.warn(f"MPCExpert: drive='mpc' plans the slide with the tire of mu = {u.tire_params.mu:g} "
                           f"(the environment's at construction) while friction is drawn from {u.friction_range} per "
@@ -504,7 +507,7 @@ class MPCExpert:
                 self._warn_trot_turn(wz_cmd)
             on_plan = self.balance.tracks_plan and self.balance.applies(target.stance)
             planned = self._planned_support(tp) if on_plan else None
-            target = self.balance.apply(target, x_now, u.wheel_positions(), vx_cmd, u.dt, u.tires.fy, planned)
+            target = self.balance.apply(target, x_now, u.wheel_positions(), vx_cmd, self._dt, u.tires.fy, planned)
         q, v = self.wbc.robot.from_mujoco(m, d)
         tau = self._torques(q, v, target, x_now, t, self.wbc, self.anti_slip, self.torque_observer)
         self.timing.wbc.add(time.perf_counter() - start)
@@ -589,7 +592,7 @@ class MPCExpert:
             yaw = float(x_now[X.yaw])
             if self._trot_yaw is None:
                 self._trot_yaw = yaw
-            self._trot_yaw += wz_ref * self.env.dt
+            self._trot_yaw += wz_ref * self._dt
             self._trot_yaw = yaw + float(np.clip(math.remainder(self._trot_yaw - yaw, 2 * math.pi), -0.1, 0.1))
             xs[X.yaw_rate] = wz_ref
             xs[X.yaw] = self._trot_yaw
@@ -615,7 +618,8 @@ class MPCExpert:
         """The plan's nodes' CoM and wheel centres (world x-y) and their slopes, computed once per
         plan (one mapped call for the wheels) and kept until the next."""
         if self._plan_node_cache is None or self._plan_node_cache.plan is not plan:
-            wheels = np.array(self._node_wheel_centres(plan.x.T)).reshape(3, 4, -1, order="F")[:2].transpose(2, 1, 0)
+            centres = self._node_wheel_centres(plan.x.ravel())[0]  # (3, 4 (N+1)): the nodes' wheels side by side
+            wheels = centres.reshape(3, 4, -1, order="F")[:2].transpose(2, 1, 0).copy()  # the buffer is reused
             com = plan.x[:, X.p_xy]
             h = np.diff(plan.times)
             self._plan_node_cache = _PlanNodes(plan, com, np.diff(com, axis=0) / h[:, None], wheels,
@@ -700,7 +704,7 @@ class MPCExpert:
         sv = self._slip_velocities(x, self._read_state.leg_velocities(u.data), self.mpc.ground_normal)[0]
         slip = unplanned_slip(x[X.w], anchor, sv[0], u.info.wheel_radius_m, anti_slip.gains.min_speed)
         acting = target.stance & (slip * wheel_torque > 0.0) if to_command else target.stance
-        return anti_slip.apply(wheel_torque, np.where(acting, slip, 0.0), u.dt, u.info.torque_limit_Nm)
+        return anti_slip.apply(wheel_torque, np.where(acting, slip, 0.0), self._dt, u.info.torque_limit_Nm)
 
     def _prepared_for(self, t: float) -> bool:
         """Whether the plan made at reset is for this time, state and command (no step since)."""
