@@ -27,11 +27,13 @@ to each WBC target while exactly one diagonal pair is on the ground). Two source
   (without the integral: 0.13 m/s for 0.3 at 1000, 0.21 at 500; at 100 the plan overshot to
   0.55 m/s and tipped); the plan's offset 40 ms ahead instead of now tipped the trot at 2.7 s,
   and the plan's second derivative as a feed-forward at 1.8 s. Tracking the plan's leg joints
-  harder (WBC joint weight 1 instead of 0.01) tipped it at 2.1 s.
+  harder (WBC joint weight 1 instead of 0.01) tipped it at 2.1 s. It trots up to 0.3 m/s
+  (backwards too); 0.4 m/s tipped at 9.3 s, 0.5 at 5.4 s.
 * ``"law"``: the support-line law below sets the lean and the footholds itself and the MPC's
   plan supplies only the forces: a frozen plan trotted as well as the MPC (roll 0.006 against
-  0.016 rad, both at 0.30 m/s). The trot turns only this way: the plan's linear tire cannot slide
-  the pair round, and with ``"plan"`` 0.5 rad/s rolled the trunk 0.30 rad within 3 s.
+  0.016 rad, both at 0.30 m/s). The trot turns, and runs 0.8 m/s, only this way: the plan's
+  linear tire cannot slide the pair round, and with ``"plan"`` 0.5 rad/s rolled the trunk
+  0.30 rad within 3 s.
 
 The parts of the law (``"law"``):
 

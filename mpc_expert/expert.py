@@ -99,6 +99,9 @@ from mpc_expert.wbc import WbcTarget, WbcWeights, WholeBodyController
 __all__ = ["MPCExpert"]
 
 
+PLAN_TROT_SPEED = 0.3  # m/s: the fastest trot measured stable with the balance on the MPC's plan (docs/wbc.md)
+
+
 class _PlanNodes(NamedTuple):
     """A plan's nodes' CoM (N+1, 2) and wheel centres (N+1, 4, 2), world x-y, with their slopes
     over each node interval (N, ...)."""
@@ -395,7 +398,7 @@ class MPCExpert:
         self._velocity_ref_state = None  # (time, reference state) of the last MPC call
         self.plan = self._base_plan
         self.phase = "approach" if self.mode == "trajectory" else "velocity"
-        self._warned_trot_turn = False
+        self._warned_trot_turn = self._warned_trot_speed = False
         self._trot_yaw: float | None = None  # the trot's heading reference (balance on)
         self._trot_speed_integral = 0.0  # m, of the speed error over the trot (balance on the plan)
         self._plan_node_cache: _PlanNodes | None = None  # the current plan's nodes, for the trot's balance
@@ -503,8 +506,8 @@ class MPCExpert:
         target = self.wbc_target(xs, us, tp, wheels)
         if self.balance is not None:
             vx_cmd, wz_cmd = self._command()
-            if abs(wz_cmd) > 0.05 and not self._warned_trot_turn and self.balance.applies(target.stance):
-                self._warn_trot_turn(wz_cmd)
+            if self.balance.applies(target.stance):
+                self._warn_trot_command(vx_cmd, wz_cmd)
             on_plan = self.balance.tracks_plan and self.balance.applies(target.stance)
             planned = self._planned_support(tp) if on_plan else None
             target = self.balance.apply(target, x_now, u.wheel_positions(), vx_cmd, self._dt, u.tires.fy, planned)
@@ -515,17 +518,28 @@ class MPCExpert:
             return self._pd_targets(tau), state
         return (tau / u.info.torque_limit_Nm).astype(np.float32), state
 
+    def _warn_trot_command(self, vx_cmd: float, wz_cmd: float) -> None:
+        """Once per episode each: a command on a diagonal pair that the trot's settings do not
+        follow (docs/wbc.md, "Trot"): a turn, or with the plan's balance a speed beyond the
+        0.3 m/s measured (0.4 tipped at 9.3 s, 0.5 at 5.4 s, 0.8 at 1.9 s; the law trotted 0.8)."""
+        if (self.balance.tracks_plan and abs(vx_cmd) > PLAN_TROT_SPEED + 1e-9 and not self._warned_trot_speed):
+            warnings.warn(f"MPCExpert: the trot balanced by the MPC's plan (BalanceGains(target='plan')) was measured "
+                          f"stable up to {PLAN_TROT_SPEED:g} m/s; at {vx_cmd:.2f} m/s it may tip; "
+                          "BalanceGains(target='law') trotted 0.8 m/s", stacklevel=3)
+            self._warned_trot_speed = True
+        if abs(wz_cmd) > 0.05 and not self._warned_trot_turn:
+            self._warn_trot_turn(wz_cmd)
+
     def _warn_trot_turn(self, wz_cmd: float) -> None:
-        """Once per episode: a yaw-rate command on a diagonal pair that the trot's settings do not
-        follow (docs/wbc.md, "Trot")."""
+        """A yaw-rate command on a diagonal pair that the trot's settings do not follow."""
         gains = self.balance.gains
         if gains.lateral == "no_slip":  # on two wheels the lateral no-slip rows leave no way to yaw
             warnings.warn(f"MPCExpert: with BalanceGains(lateral='no_slip') the trot does not turn; the "
-                          f"yaw-rate command ({wz_cmd:.2f} rad/s) is not followed on a diagonal pair", stacklevel=3)
+                          f"yaw-rate command ({wz_cmd:.2f} rad/s) is not followed on a diagonal pair", stacklevel=4)
         elif gains.target == "plan":  # the plan's linear tire cannot slide the pair round
             warnings.warn(f"MPCExpert: the trot is the MPC plan's (BalanceGains(target='plan')), which does not turn "
                           f"on a diagonal pair: a yaw-rate command ({wz_cmd:.2f} rad/s) rolls the trunk and may tip "
-                          "it; BalanceGains(target='law') turns while trotting", stacklevel=3)
+                          "it; BalanceGains(target='law') turns while trotting", stacklevel=4)
         else:
             return
         self._warned_trot_turn = True

@@ -207,3 +207,20 @@ def test_the_trots_speed_command_integrates_the_speed_error_on_two_wheels_within
     with pytest.raises(ValueError, match="horizon"):
         MPCExpert(env, schedule=ModeSchedule.trot(period=1.0, t0=1.0),
                   balance_gains=BalanceGains(placement_lookahead_s=2.0))
+
+
+def test_the_plan_carried_trot_says_when_a_command_is_beyond_what_it_was_measured_at():
+    """Faster than 0.3 m/s the plan-carried trot tipped (0.4 m/s at 9.3 s): the expert warns once;
+    the law, which trotted 0.8 m/s, does not."""
+    env = gym.make("LegoWheel-Flat-v0", control_mode="torque", control_freq=500, obs_noise=0.0)
+    u = env.unwrapped
+    obs, _ = env.reset(seed=0)
+    u.set_command(0.5, 0.0)
+    expert = MPCExpert(env, schedule=ModeSchedule.trot(period=1.0, t0=0.0))
+    with pytest.warns(UserWarning, match="stable up to 0.3 m/s"):
+        expert.predict(obs)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        expert.predict(obs)  # once per episode
+        MPCExpert(env, schedule=ModeSchedule.trot(period=1.0, t0=0.0), balance_gains=LAW).predict(obs)
+    assert not [w for w in caught if "stable up to" in str(w.message)]
