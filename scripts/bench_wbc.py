@@ -7,7 +7,9 @@ with ``drive="mpc"``, the trot at 0.3 m/s), then solves each recorded sequence w
 warm-started tick to tick as the WBC does (:func:`mpc_expert.wbc.new_qp`), in both forms, the
 rounds alternating. Reports the median over rounds of the mean µs per tick (proxsuite's update
 and solve; the condensation itself, about 7 us a tick, is not in it), the mean iterations, and
-the largest difference of the two forms' torques. A tick either form does not solve raises.
+the largest difference of the two forms' torques. A tick that proxsuite declares infeasible is
+solved again with a fresh object, as the WBC does (counted, "retries"); one it still does not
+solve raises.
 
     python scripts/bench_wbc.py [--seconds 2] [--rounds 5] [--json PATH]
     taskset -c 0 python scripts/bench_wbc.py   # on one core
@@ -60,11 +62,12 @@ def record(name: str, seconds: float, warmup_s: float = 1.0) -> list[dict[str, n
     return ticks
 
 
-def solve_all(ticks: list[dict[str, np.ndarray]], keys: tuple[str, ...]) -> tuple[float, float, np.ndarray]:
+def solve_all(ticks: list[dict[str, np.ndarray]], keys: tuple[str, ...]) -> tuple[float, float, np.ndarray, int]:
     """Mean s per tick of proxsuite's update and solve over ``ticks`` in the form ``keys``, warm
-    started (one QP object per number of equality rows), the mean iterations and the torques."""
+    started (one QP object per number of equality rows), the mean iterations, the torques and
+    how many ticks were solved again with a fresh object."""
     qps: dict[int, object] = {}
-    spent, iterations, torques = 0.0, 0, []
+    spent, iterations, torques, retries = 0.0, 0, [], 0
     for tick in ticks:
         H, g, A, b, C, lo, up = (tick[k] for k in keys)
         start = time.perf_counter()
@@ -76,6 +79,14 @@ def solve_all(ticks: list[dict[str, np.ndarray]], keys: tuple[str, ...]) -> tupl
             qp.update(H, g, A, b, C, lo, up)
         qp.solve()
         results = qp.results
+        if results.info.status != proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED:
+            # as the WBC does: once more with a fresh object (a warm start from the other contact
+            # mode's solution can make proxsuite declare a feasible QP primal infeasible)
+            retries += 1
+            qp = qps[len(A)] = new_qp(H.shape[0], len(A), len(C))
+            qp.init(H, g, A, b, C, lo, up)
+            qp.solve()
+            results = qp.results
         x = results.x
         spent += time.perf_counter() - start
         if results.info.status != proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED:
@@ -83,7 +94,7 @@ def solve_all(ticks: list[dict[str, np.ndarray]], keys: tuple[str, ...]) -> tupl
         iterations += results.info.iter
         nt = tick["T"].shape[1]
         torques.append(tick["T"] @ x + tick["t0"] if len(x) == nt else x[nt:].copy())
-    return spent / len(ticks), iterations / len(ticks), np.array(torques)
+    return spent / len(ticks), iterations / len(ticks), np.array(torques), retries
 
 
 def compare(ticks, rounds: int) -> dict[str, float]:
@@ -92,14 +103,14 @@ def compare(ticks, rounds: int) -> dict[str, float]:
     times, last = {"full": [], "condensed": []}, {}
     for _ in range(rounds):
         for form, keys in (("full", FULL), ("condensed", CONDENSED)):
-            mean_s, iters, tau = solve_all(ticks, keys)
+            mean_s, iters, tau, retries = solve_all(ticks, keys)
             times[form].append(mean_s)
-            last[form] = (iters, tau)
+            last[form] = (iters, tau, retries)
     full_us, condensed_us = (1e6 * float(np.median(times[f])) for f in ("full", "condensed"))
     return {"full_us": full_us, "condensed_us": condensed_us, "ratio": condensed_us / full_us,
             "full_iterations": last["full"][0], "condensed_iterations": last["condensed"][0],
             "max_torque_difference_Nm": float(np.abs(last["full"][1] - last["condensed"][1]).max()),
-            "ticks": len(ticks)}
+            "full_retries": last["full"][2], "condensed_retries": last["condensed"][2], "ticks": len(ticks)}
 
 
 def main() -> None:
@@ -114,11 +125,11 @@ def main() -> None:
     print(f"WBC QP, proxsuite update + solve per tick, {args.rounds} alternating rounds, medians; "
           f"CPU affinity: {len(os.sched_getaffinity(0))} core(s)\n")
     print("| manoeuvre | full QP µs (42 variables) | condensed µs (30) | ratio | iterations full / condensed "
-          "| max torque difference N·m |")
-    print("|---|---|---|---|---|---|")
+          "| max torque difference N·m | retries full / condensed |")
+    print("|---|---|---|---|---|---|---|")
     for name, r in out.items():
         print(f"| {name} | {r['full_us']:.0f} | {r['condensed_us']:.0f} | {r['ratio']:.2f} | "
-              f"{r['full_iterations']:.2f} / {r['condensed_iterations']:.2f} | {r['max_torque_difference_Nm']:.1e} |")
+              f"{r['full_iterations']:.2f} / {r['condensed_iterations']:.2f} | {r['max_torque_difference_Nm']:.1e} | {r['full_retries']} / {r['condensed_retries']} |")
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({"manoeuvres": out}, indent=2))
