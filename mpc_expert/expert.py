@@ -506,10 +506,10 @@ class MPCExpert:
         target = self.wbc_target(xs, us, tp, wheels)
         if self.balance is not None:
             vx_cmd, wz_cmd = self._command()
+            planned = None
             if self.balance.applies(target.stance):
                 self._warn_trot_command(vx_cmd, wz_cmd)
-            on_plan = self.balance.tracks_plan and self.balance.applies(target.stance)
-            planned = self._planned_support(tp) if on_plan else None
+                planned = self._planned_support(tp) if self.balance.tracks_plan else None
             target = self.balance.apply(target, x_now, u.wheel_positions(), vx_cmd, self._dt, u.tires.fy, planned)
         q, v = self.wbc.robot.from_mujoco(m, d)
         tau = self._torques(q, v, target, x_now, t, self.wbc, self.anti_slip, self.torque_observer)
@@ -827,4 +827,3 @@ class MPCExpert:
                 "observer_updates": 0 if self.torque_observer is None else self.torque_observer.updates,
                 "reset_solves": self.reset_solves,
                 "pd_clipped_fraction": self.pd_clipped / self.pd_targets if self.pd_targets else 0.0}
-

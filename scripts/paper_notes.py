@@ -302,13 +302,13 @@ def slope_note(runs: dict[float, dict], bound: float, controller: dict) -> str:
                 "perfectly uniform ramp.")
     else:
         roll = f"{beyond} of {total} runs rolled beyond the paper's ±{bound:g} rad (max |roll| {num(worst)} rad)."
-    tracked = ("the WBC uses the measured contact normals and tracks the MPC's plan, whose reference attitude and "
-               "height are the plane's" if controller.get("drive") == "mpc" else
-               "the WBC uses the measured contact normals and tracks the plane-parallel reference attitude and height")
+    tracked = ("the MPC's plan, whose reference attitude and height are the plane's" if controller.get("drive") == "mpc"
+               else "the plane-parallel reference attitude and height")
     return " ".join([
         ran_with("The LegoWheel", controller),
         "Perception-free: the MPC fits a ground plane through the four wheel centres at every call; its "
-        f"normal-velocity rows, tire frame and friction cones use that plane, and {tracked}.",
+        "normal-velocity rows, tire frame and friction cones use that plane, and the WBC uses the measured "
+        f"contact normals and tracks {tracked}.",
         f"Crossed {crossed}.", roll])
 
 
